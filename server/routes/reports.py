@@ -1,0 +1,7 @@
+"""Router for reports (being written)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+router = APIRouter()
