@@ -1,0 +1,31 @@
+"""Session reports: the paper's Section V for one session, as one self-contained HTML page and JSON.
+
+Pure part: :func:`build_report` turns a :class:`ReportInput` (plain values) into a :class:`Report`.
+Store part: :mod:`server.reports.from_store` reads a session from the store into a ReportInput.
+"""
+
+from __future__ import annotations
+
+from server.reports.build import Report, ReportSettings, build_report
+from server.reports.model import (
+    ActivityLabels,
+    DataQualityInput,
+    Reference,
+    ReportInput,
+    SessionMeta,
+    Track,
+    VariantData,
+)
+
+__all__ = [
+    "ActivityLabels",
+    "DataQualityInput",
+    "Reference",
+    "Report",
+    "ReportInput",
+    "ReportSettings",
+    "SessionMeta",
+    "Track",
+    "VariantData",
+    "build_report",
+]
