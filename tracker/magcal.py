@@ -32,6 +32,9 @@ from numpy.typing import NDArray
 
 #: Fewest points that determine a conic (5 degrees of freedom); the fit needs at least this many.
 MIN_POINTS = 5
+#: Reject a conic whose normalised discriminant (4AC − B²)/(A² + B² + C²), on the centred and scaled
+#: data, is below this: numerically a parabola or a line pair (axis ratio beyond ~10⁴), not an ellipse.
+_MIN_ELLIPTICITY = 1e-8
 #: Reject a fit whose conditioning is this bad (smallest/largest singular value of the reduced scatter).
 _RCOND = 1e-12
 
@@ -112,6 +115,8 @@ def fit_ellipse(xy: NDArray[np.float64]) -> EllipseFit | None:
     # Exactly one eigenvector satisfies the constraint in theory; with noise-free data two can
     # (eigenvalue 0); take the one with the smallest non-negative eigenvalue (smallest algebraic error).
     a1 = evecs[:, ok[np.argmin(np.abs(np.real(evals[ok])))]]
+    if (4.0 * a1[0] * a1[2] - a1[1] ** 2) / float(np.sum(a1**2)) < _MIN_ELLIPTICITY:
+        return None
     a2 = t @ a1
     q_u = _conic_matrix(np.concatenate([a1, a2]))
     # back to raw units: u = (p − mean)/scale, [u; 1] = T [p; 1]
@@ -235,9 +240,11 @@ class MagCalSettings:
     #: disturbed (steel racks): not used for heading, not added to the fit once stable, and trimmed
     #: from each refit.
     norm_tolerance: float = 0.15
-    #: This many consecutive disturbed readings while stable means the calibration itself changed
-    #: (the phone moved near new iron): drop it and start collecting again.
-    max_rejected_run: int = 600
+    #: While stable, when more than ``max_rejected_fraction`` of the last ``reject_window`` readings
+    #: are disturbed, the calibration itself has changed (the phone moved near new iron, not past a
+    #: rack): drop it and start collecting again. 400 readings = 20 s at the decimated 20 Hz.
+    reject_window: int = 400
+    max_rejected_fraction: float = 0.75
     #: Plausible horizontal Earth field (µT): fits outside are refused.
     min_radius_ut: float = 5.0
     max_radius_ut: float = 100.0
@@ -304,7 +311,7 @@ class OnlineMagCal:
         self._buf = _Buffer(s.max_readings)
         self._n_seen = 0  # raw readings seen (decimation index)
         self._n_accepted = 0  # readings added to the buffer (refit schedule)
-        self._rejected_run = 0
+        self._ok_hist = np.zeros(0, dtype=bool)
         self.n_rejected = 0  # readings refused by the norm test while stable
         self._candidate: EllipseFit | None = None  # latest refit
         self._in_use: EllipseFit | None = None  # the stable calibration
@@ -374,21 +381,23 @@ class OnlineMagCal:
         # position (within rest) of the accepted reading that triggers the next refit
         acc_pos = np.flatnonzero(ok)
         refit_at = acc_pos[need - 1] if len(acc_pos) >= need else None
-        # consecutive-rejection run length at each position, carrying the run from earlier chunks
-        pos = np.arange(len(rest))
-        last_ok = np.maximum.accumulate(np.where(ok, pos, -1))
-        run = np.where(last_ok >= 0, pos - last_ok, pos + 1 + self._rejected_run)
-        run[ok] = 0
-        over = np.flatnonzero(run >= s.max_rejected_run)
+        # disturbed readings among the last ``reject_window`` tested ones (history carried across chunks)
+        w_len = s.reject_window
+        hist = np.concatenate([self._ok_hist, ok])
+        cum = np.concatenate([[0], np.cumsum(~hist)])
+        end = len(self._ok_hist) + np.arange(1, len(rest) + 1)  # window ends, exclusive, in hist
+        bad = cum[end] - cum[np.maximum(end - w_len, 0)]
+        limit = int(np.ceil(s.max_rejected_fraction * w_len))
+        over = np.flatnonzero((end >= w_len) & (bad >= limit))
         reset_at = over[0] if len(over) else None
         stops = [x for x in (refit_at, reset_at) if x is not None]
-        stop = min(stops) if stops else len(rest) - 1
+        stop = int(min(stops)) if stops else len(rest) - 1
         seg_ok = ok[: stop + 1]
         self._buf.push(rest[: stop + 1][seg_ok], w[i : i + stop + 1][seg_ok])
         n_ok = int(seg_ok.sum())
         self._n_accepted += n_ok
         self.n_rejected += stop + 1 - n_ok
-        self._rejected_run = int(run[stop])
+        self._ok_hist = hist[: len(self._ok_hist) + stop + 1][-w_len:]
         if reset_at is not None and stop == reset_at:
             self._lose(int(t[i + stop]), clear=True)
         elif refit_at is not None and stop == refit_at:
@@ -443,13 +452,13 @@ class OnlineMagCal:
             return
         if self._agree >= s.stable_refits and self._spread_ok(f, xy, yaw):
             self._in_use = f
-            self._rejected_run = 0
+            self._ok_hist = np.zeros(0, dtype=bool)
             self.events.append((t_ns, "stable"))
 
     def _lose(self, t_ns: int, clear: bool) -> None:
         self._in_use = None
         self._agree = 0
-        self._rejected_run = 0
+        self._ok_hist = np.zeros(0, dtype=bool)
         if clear:
             self._buf.clear()
             self._candidate = None
@@ -489,10 +498,10 @@ class OnlineMagCal:
             "center": None if f is None else [float(v) for v in f.center],
             "matrix": None if f is None else [[float(v) for v in row] for row in f.matrix],
             "radius": None if f is None else float(f.radius),
-            "axes": None if f is None else [f.a, f.b],
-            "angle": None if f is None else f.angle,
+            "axes": None if f is None else [float(f.a), float(f.b)],
+            "angle": None if f is None else float(f.angle),
             "stable": self.stable,
             "samples": [[float(a), float(b)] for a, b in xy],
-            "accepted": self._n_accepted,
-            "rejected": self.n_rejected,
+            "accepted": int(self._n_accepted),
+            "rejected": int(self.n_rejected),
         }
