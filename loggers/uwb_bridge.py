@@ -27,7 +27,6 @@ through the same spool, batching and retry as the phone logger (:mod:`loggers.ph
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import re
 import sys
@@ -42,7 +41,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from loggers.phone_logger import UWB_ROUTE, Uploader, UploaderSettings
-from tracker.types import Site
+from tracker.types import Site, UwbRanges
 
 #: Fields of one anchor in a ``lec`` line: ANi, id, x, y, z, range.
 LEC_FIELDS_PER_ANCHOR = 6
@@ -345,12 +344,13 @@ class UwbPoster:
         self._last = self._clock()
         if not self._fixes and not self._ranges:
             return False
-        body: dict[str, Any] = {}
+        seq = self.uploader.spool.next_counter(f"uwb/{self.bridge_id}/{self.session_id}")
+        # messageId is unique per source across runs (session + sequence): the server de-duplicates on it.
+        body: dict[str, Any] = {"source": self.bridge_id, "messageId": f"{self.session_id}/{seq}"}
         if self._fixes:
             body["fixes"] = self._fixes
         if self._ranges:
             body["ranges"] = self._ranges
-        seq = self.uploader.spool.next_counter(f"uwb/{self.bridge_id}/{self.session_id}")
         self.uploader.submit(UWB_ROUTE, f"uwb/{self.bridge_id}/{self.session_id}/{seq}", body)
         self.fixes_sent += len(self._fixes)
         self.ranges_sent += len(self._ranges)
@@ -419,42 +419,48 @@ class Bridge:
 # -- sources ----------------------------------------------------------------------------------------
 
 
-def ranges_csv_rounds(
-    path: Path, site: Site, window_ns: int
-) -> Iterator[tuple[str, int, tuple[AnchorRange, ...]]]:
-    """Rounds (tag, time_ns, ranges) from a ranges CSV ``time_ns,tag,anchor,range_m``.
+def ranges_rounds(
+    ranges: UwbRanges, site: Site, window_ns: int
+) -> Iterator[tuple[int, tuple[AnchorRange, ...]]]:
+    """Rounds (time_ns, ranges) of one tag's ranges (as :func:`loggers.formats.read_uwb` gives them).
 
-    Rows of one tag within ``window_ns`` of the round's first row, with distinct anchors, form a round.
-    Anchor positions come from ``site``; rows naming an unknown anchor raise ValueError with the line.
+    Ranges within ``window_ns`` of a round's first range, from distinct anchors, form one round.
+    Anchor positions come from ``site``; a range from an anchor the site does not have raises ValueError.
     """
     anchors = site.anchor_xyz()
-    open_rounds: dict[str, tuple[int, dict[str, AnchorRange]]] = {}
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = [h.strip() for h in next(reader, [])]
-        want = ["time_ns", "tag", "anchor", "range_m"]
-        if header[:4] != want:
-            raise ValueError(f"{path}:1: expected header {','.join(want)}, got {','.join(header)}")
-        for lineno, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            try:
-                t, tag, anchor, r = int(row[0]), row[1].strip(), row[2].strip(), float(row[3])
-            except (ValueError, IndexError) as e:
-                raise ValueError(f"{path}:{lineno}: expected time_ns,tag,anchor,range_m ({e})") from e
-            if anchor not in anchors:
-                raise ValueError(f"{path}:{lineno}: anchor {anchor!r} is not in the site file")
-            a = anchors[anchor]
-            cur = open_rounds.get(tag)
-            if cur is not None and (t - cur[0] > window_ns or anchor in cur[1]):
-                yield tag, cur[0], tuple(cur[1].values())
-                cur = None
-            if cur is None:
-                cur = (t, {})
-                open_rounds[tag] = cur
-            cur[1][anchor] = AnchorRange(anchor, float(a[0]), float(a[1]), float(a[2]), r)
-    for tag, (t0, rs) in open_rounds.items():
-        yield tag, t0, tuple(rs.values())
+    t0: int | None = None
+    cur: dict[str, AnchorRange] = {}
+    for t, anchor, r in zip(ranges.t_ns.tolist(), ranges.anchor, ranges.range_m.tolist(), strict=True):
+        if anchor not in anchors:
+            raise ValueError(f"anchor {anchor!r} is not in the site file (anchors: {', '.join(anchors)})")
+        if t0 is not None and (t - t0 > window_ns or anchor in cur):
+            yield t0, tuple(cur.values())
+            t0, cur = None, {}
+        if t0 is None:
+            t0 = t
+        a = anchors[anchor]
+        cur[anchor] = AnchorRange(anchor, float(a[0]), float(a[1]), float(a[2]), float(r))
+    if t0 is not None:
+        yield t0, tuple(cur.values())
+
+
+def csv_rounds(path: Path, site: Site | None, window_ns: int) -> list[tuple[int, str, Any]]:
+    """Time-ordered (time_ns, tag, round) of a UWB CSV: ('fix', (x, y, z, q)) rows of a fixes file,
+    ('ranges', (AnchorRange, ...)) rounds of a ranges file (which needs the ``site``)."""
+    from loggers.formats import read_uwb
+
+    data = read_uwb(path)
+    out: list[tuple[int, str, Any]] = []
+    for tag, fx in data.fixes.items():
+        for t, x, y, z, q in zip(fx.t_ns.tolist(), fx.x, fx.y, fx.z, fx.quality, strict=True):
+            out.append((t, tag, ("fix", (float(x), float(y), float(z), float(q)))))
+    if data.ranges and site is None:
+        raise ValueError(f"{path}: a ranges CSV needs --site SITE.json for the anchor positions")
+    for tag, rg in data.ranges.items():
+        for t, rs in ranges_rounds(rg, site, window_ns):  # type: ignore[arg-type]
+            out.append((t, tag, ("ranges", rs)))
+    out.sort(key=lambda r: r[0])
+    return out
 
 
 def _paced(times_ns: Iterable[tuple[int, Any]], speed: float | None) -> Iterator[tuple[int, Any]]:
@@ -562,14 +568,15 @@ def _serial_lines(port: str, baud: int, command: str, stop: threading.Event) -> 
 
 def run(args: argparse.Namespace) -> int:
     """``humantrack uwb-bridge``: read, parse, multilaterate, post; print counters at the end."""
-    import json
 
     from rich.console import Console
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, soft_wrap=True)
     site = None
     if args.site:
-        site = Site.from_dict(json.loads(Path(args.site).read_text()))
+        from loggers.formats import read_site
+
+        site = read_site(args.site)
     tag_height = args.tag_height if args.tag_height is not None else (site.tag_height_m if site else None)
     settings = UploaderSettings(batch_period_s=args.batch_period)
     uploader = Uploader(args.server, args.token, args.spool, settings).start()
@@ -591,16 +598,20 @@ def run(args: argparse.Namespace) -> int:
                 bridge.feed_line(line, time.time_ns())
         else:
             path = Path(args.input)
-            with open(path, newline="") as f:
+            with open(path, newline="", errors="replace") as f:
                 first = f.readline()
-            if first.strip().startswith("time_ns,tag,anchor"):
-                if site is None:
-                    console.print("uwb-bridge: a ranges CSV needs --site SITE.json for the anchor positions")
+            if first.strip().lower().startswith("time_ns,tag,"):
+                try:
+                    rounds = csv_rounds(path, site, round(args.round_window_ms * 1e6))
+                except ValueError as e:
+                    console.print(f"uwb-bridge: {e}", markup=False)
                     return 2
-                rounds = ranges_csv_rounds(path, site, round(args.round_window_ms * 1e6))
-                for t, (tag, rs) in _paced(((t, (tag, rs)) for tag, t, rs in rounds), args.speed):
+                for t, (tag, (kind, val)) in _paced(((t, (tag, v)) for t, tag, v in rounds), args.speed):
                     bridge.tag = tag
-                    bridge.feed_round(t, rs, None)
+                    if kind == "fix":
+                        bridge.feed_round(t, (), val)
+                    else:
+                        bridge.feed_round(t, val, None)
             else:
                 with open(path, errors="replace") as f:
                     timed = _file_lines(f, args.rate, time.time_ns())

@@ -1,0 +1,434 @@
+"""``humantrack replay``: stream a recorded phone file (and its UWB file) to a server.
+
+``humantrack replay FILE --server URL [--token T] [--speed 1|N|max] [--person NAME] [--uwb UWB.csv]``
+
+FILE is any phone recording :func:`loggers.formats.read_phone` reads: Sensor Logger push JSON Lines,
+a Sensor Logger zipped-CSV export (folder or .zip), a GetSensorData/IPIN logfile, or an Oxford
+step-counter CSV (accelerometer only). It goes out as Sensor Logger push messages, one per batch
+period of sample time, through the phone logger's spool and retrying uploader
+(:mod:`loggers.phone_logger`); a UWB CSV (fixes or ranges, :func:`loggers.formats.read_uwb`) is
+replayed alongside on the same timeline, to ``/api/v1/ingest/uwb``.
+
+Pacing: real time by default (a message leaves when the last sample in it would have been taken),
+``--speed N`` N times faster, ``--speed max`` as fast as the server takes it.
+
+Times: the server refuses samples stamped far from its clock, and some recordings are stamped in
+another clock (Oxford: ns since boot) or long ago. ``--time auto`` (default) shifts phone and UWB
+times by one common offset so the recording starts now, when its first sample is more than
+:data:`AUTO_SHIFT_S` from now; ``--time now`` always shifts, ``--time keep`` never does.
+A Sensor Logger JSON Lines file replayed with its own times and device is resent exactly as
+recorded (the same lines, the same messageIds).
+
+Resuming: the run's session id and time offset are kept in the spool. If a replay is interrupted
+(Ctrl-C, ``kill -9``, a server outage longer than the drain timeout), running the same command again
+resends what is pending and continues where it stopped, with the same messageIds, so the server
+stores every message once. A replay of a file whose previous run finished starts a new session.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import heapq
+import json
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from loggers.formats import FormatError, PhoneRecording, UwbData, push_messages, read_phone, read_uwb
+from loggers.phone_logger import (
+    SENSORLOGGER_ROUTE,
+    UWB_ROUTE,
+    Uploader,
+    UploaderSettings,
+    message_key,
+)
+from tracker.types import ImuChunk, UwbFixes, UwbRanges
+
+NS_PER_S = 1_000_000_000
+#: --time auto shifts a recording whose first sample is further than this from now (s).
+AUTO_SHIFT_S = 12 * 3600.0
+#: How often the progress display refreshes (Hz).
+PROGRESS_REFRESH_HZ = 4.0
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """One message of the replay timeline: when it is due (sample time, ns), route, key, body."""
+
+    t_ns: int
+    route: str
+    key: str
+    body: dict[str, Any] | bytes
+    samples: int
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay did: messages made/queued/acknowledged, POSTs sent, retries, rejections."""
+
+    session_id: str
+    device_id: str
+    messages: int = 0
+    queued: int = 0
+    resumed: int = 0
+    samples: int = 0
+    uwb_messages: int = 0
+    sent: int = 0
+    acknowledged: int = 0
+    retried: int = 0
+    rejected: int = 0
+    pending: int = 0
+    wall_s: float = 0.0
+    time_offset_ns: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def shift_chunks(chunks: dict[str, ImuChunk], offset_ns: int) -> dict[str, ImuChunk]:
+    """The same samples with ``offset_ns`` added to every time."""
+    if offset_ns == 0:
+        return dict(chunks)
+    return {k: ImuChunk(c.sensor, c.t_ns + np.int64(offset_ns), c.xyz) for k, c in chunks.items()}
+
+
+def choose_offset(rec: PhoneRecording, mode: str, now_ns: int) -> int:
+    """Time offset (ns) for ``--time auto|now|keep`` (see the module docstring)."""
+    t0 = rec.t_start_ns
+    if t0 is None or mode == "keep":
+        return 0
+    if mode == "now" or abs(now_ns - t0) > AUTO_SHIFT_S * NS_PER_S:
+        return now_ns - t0
+    return 0
+
+
+def file_fingerprint(path: Path) -> str:
+    """A short id of a file or folder's content (size and name of each file, its first 64 KiB)."""
+    h = hashlib.sha1()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for p in files:
+        h.update(p.name.encode())
+        h.update(str(p.stat().st_size).encode())
+        with open(p, "rb") as f:
+            h.update(f.read(65536))
+    return h.hexdigest()[:16]
+
+
+def phone_outgoing(
+    rec: PhoneRecording, device_id: str, session_id: str, offset_ns: int, batch_s: float, raw: bool
+) -> Iterator[Outgoing]:
+    """The phone messages of the replay, in time order.
+
+    raw: resend the file's own push messages unchanged (JSON Lines, no shift, same device).
+    """
+    if raw and rec.messages is not None:
+        for i in range(len(rec.messages)):
+            msg = rec.messages[i]
+            times = [int(r["time"]) for r in msg.get("payload", []) if isinstance(r, dict) and "time" in r]
+            if not times:
+                continue
+            key = message_key(
+                str(msg.get("deviceId")), str(msg.get("sessionId")), int(msg.get("messageId", i))
+            )
+            yield Outgoing(max(times), SENSORLOGGER_ROUTE, key, rec.messages.raw(i).encode(), len(times))
+        return
+    for msg in push_messages(shift_chunks(rec.chunks, offset_ns), device_id, session_id, batch_s):
+        payload = msg["payload"]
+        yield Outgoing(
+            int(payload[-1]["time"]),
+            SENSORLOGGER_ROUTE,
+            message_key(device_id, session_id, msg["messageId"]),
+            msg,
+            len(payload),
+        )
+
+
+def _uwb_rows(
+    uwb: UwbData, tag_override: str | None, offset_ns: int
+) -> list[tuple[int, str, dict[str, Any]]]:
+    rows: list[tuple[int, str, dict[str, Any]]] = []
+    for tag, fx in uwb.fixes.items():
+        rows += _fix_rows(tag_override or tag, fx, offset_ns)
+    for tag, rg in uwb.ranges.items():
+        rows += _range_rows(tag_override or tag, rg, offset_ns)
+    rows.sort(key=lambda r: r[0])
+    return rows
+
+
+def _fix_rows(tag: str, fx: UwbFixes, offset_ns: int) -> list[tuple[int, str, dict[str, Any]]]:
+    out = []
+    for t, x, y, z, q in zip(
+        fx.t_ns.tolist(), fx.x.tolist(), fx.y.tolist(), fx.z.tolist(), fx.quality.tolist(), strict=True
+    ):
+        d: dict[str, Any] = {"tag": tag, "time_ns": t + offset_ns, "x": x, "y": y}
+        if np.isfinite(z):
+            d["z"] = z
+        if np.isfinite(q):
+            d["quality"] = q
+        out.append((t + offset_ns, "fixes", d))
+    return out
+
+
+def _range_rows(tag: str, rg: UwbRanges, offset_ns: int) -> list[tuple[int, str, dict[str, Any]]]:
+    return [
+        (t + offset_ns, "ranges", {"tag": tag, "time_ns": t + offset_ns, "anchor": a, "range_m": r})
+        for t, a, r in zip(rg.t_ns.tolist(), rg.anchor, rg.range_m.tolist(), strict=True)
+    ]
+
+
+def uwb_outgoing(
+    uwb: UwbData, tag: str | None, session_id: str, offset_ns: int, batch_s: float
+) -> Iterator[Outgoing]:
+    """UWB batches of the replay (one per ``batch_s`` of UWB time), in time order."""
+    rows = _uwb_rows(uwb, tag, offset_ns)
+    if not rows:
+        return
+    batch_ns = max(1, round(batch_s * NS_PER_S))
+    t_first = rows[0][0]
+    seq = 0
+    i = 0
+    while i < len(rows):
+        k = (rows[i][0] - t_first) // batch_ns
+        # messageId unique per source across runs: the server de-duplicates on (source, messageId).
+        body: dict[str, Any] = {"source": "replay", "messageId": f"{session_id}/{seq}"}
+        j = i
+        while j < len(rows) and (rows[j][0] - t_first) // batch_ns == k:
+            body.setdefault(rows[j][1], []).append(rows[j][2])
+            j += 1
+        yield Outgoing(rows[j - 1][0], UWB_ROUTE, f"uwb/replay/{session_id}/{seq}", body, j - i)
+        seq += 1
+        i = j
+
+
+def replay(
+    rec: PhoneRecording,
+    uploader: Uploader,
+    *,
+    device_id: str,
+    session_id: str,
+    offset_ns: int,
+    speed: float | None,
+    uwb: UwbData | None = None,
+    tag: str | None = None,
+    raw: bool = False,
+    progress: Any = None,
+    drain_timeout_s: float = 60.0,
+) -> ReplaySummary:
+    """Stream ``rec`` (and ``uwb``) through ``uploader``, paced by sample time / ``speed`` (None: max).
+
+    progress: a callable (done, total) for the progress display, or None.
+    Returns the summary after waiting up to ``drain_timeout_s`` for the spool to drain.
+    """
+    batch_s = uploader.settings.batch_period_s
+    streams = [phone_outgoing(rec, device_id, session_id, offset_ns, batch_s, raw)]
+    if uwb is not None:
+        streams.append(uwb_outgoing(uwb, tag, session_id, offset_ns, batch_s))
+    timeline = list(heapq.merge(*streams, key=lambda o: o.t_ns))
+    summary = ReplaySummary(session_id=session_id, device_id=device_id, time_offset_ns=offset_ns)
+    summary.messages = len(timeline)
+    wall0 = time.monotonic()
+    t0 = timeline[0].t_ns if timeline else 0
+    for n, out in enumerate(timeline, 1):
+        if speed is not None:
+            delay = wall0 + (out.t_ns - t0) / NS_PER_S / speed - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        if uploader.spool.known(out.key):
+            summary.resumed += 1
+        elif uploader.submit(out.route, out.key, out.body):
+            summary.queued += 1
+        if out.route == SENSORLOGGER_ROUTE:
+            summary.samples += out.samples
+        else:
+            summary.uwb_messages += 1
+        if progress is not None:
+            progress(n, len(timeline))
+    uploader.close(drain_timeout_s)
+    s = uploader.stats
+    summary.sent, summary.acknowledged, summary.retried, summary.rejected = (
+        s.sent,
+        s.acknowledged,
+        s.retried,
+        s.rejected,
+    )
+    summary.pending = uploader.pending()
+    summary.wall_s = time.monotonic() - wall0
+    return summary
+
+
+def parse_speed(s: str) -> float | None:
+    """``--speed``: a positive factor or 'max' (None: no pacing)."""
+    if s == "max":
+        return None
+    try:
+        v = float(s)
+    except ValueError:
+        v = 0.0
+    if not v > 0:
+        raise argparse.ArgumentTypeError("--speed must be a positive number or 'max'")
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``humantrack replay``."""
+    parser.add_argument(
+        "file", help="phone recording (Sensor Logger JSONL/export, GetSensorData, Oxford CSV)"
+    )
+    parser.add_argument("--server", required=True, help="server base URL, e.g. http://127.0.0.1:8000")
+    parser.add_argument("--token", default=None, help="ingest token (bearer)")
+    parser.add_argument(
+        "--speed", type=parse_speed, default=1.0, help="1 (real time), N (N times faster) or max"
+    )
+    parser.add_argument("--person", default=None, help="send as this phone/device id (default: the file's)")
+    parser.add_argument("--uwb", default=None, help="UWB CSV (fixes or ranges) to replay alongside")
+    parser.add_argument(
+        "--tag", default=None, help="post the UWB data under this tag id (default: the file's)"
+    )
+    parser.add_argument(
+        "--time",
+        choices=("auto", "now", "keep"),
+        default="auto",
+        help="shift times so the recording starts now: auto (if far from now), now, keep",
+    )
+    parser.add_argument("--session", default=None, help="session id to send under (default: new, or resumed)")
+    parser.add_argument(
+        "--spool", default=".humantrack/replay-spool.sqlite", help="spool file (unsent messages)"
+    )
+    parser.add_argument(
+        "--batch-period",
+        type=float,
+        default=UploaderSettings.batch_period_s,
+        help="seconds of samples per message (default 0.25)",
+    )
+    parser.add_argument("--timeout", type=float, default=UploaderSettings.timeout_s, help="seconds per POST")
+    parser.add_argument(
+        "--drain-timeout",
+        type=float,
+        default=60.0,
+        help="seconds to wait at the end for the server to take what is pending",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+
+
+def _resume_state(
+    uploader: Uploader, run_key: str, session: str | None, rec: PhoneRecording, mode: str
+) -> tuple[str, int]:
+    """(session id, offset) for this run: resumed from the spool if the last run of this file did not finish."""
+    spool = uploader.spool
+    if session is None:
+        prev = spool.get_meta(f"run/{run_key}")
+        if prev is not None and spool.get_meta(f"complete/{prev}") is None:
+            session = prev
+    if session is None:
+        session = f"replay-{uuid.uuid4().hex[:12]}"
+    spool.set_meta(f"run/{run_key}", session)
+    offset = int(spool.meta_default(f"offset/{session}", str(choose_offset(rec, mode, time.time_ns()))))
+    return session, offset
+
+
+def run(args: argparse.Namespace) -> int:
+    """``humantrack replay``: read, stream, show progress, print the summary."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    console = Console(stderr=True, soft_wrap=True)
+    path = Path(args.file)
+    try:
+        rec = read_phone(path)
+        uwb = read_uwb(args.uwb) if args.uwb else None
+    except FormatError as e:
+        console.print(f"replay: {e}", markup=False)
+        return 2
+    settings = UploaderSettings(batch_period_s=args.batch_period, timeout_s=args.timeout)
+    uploader = Uploader(args.server, args.token, args.spool, settings).start()
+    device = args.person or rec.device_id or f"replay-{path.stem}"
+    run_key = f"{file_fingerprint(path)}/{device}/{args.uwb or ''}"
+    session, offset = _resume_state(uploader, run_key, args.session, rec, args.time)
+    raw = rec.messages is not None and offset == 0 and args.person is None and args.session is None
+    if raw:
+        session = rec.session_id or session
+    if not args.json:
+        console.print(
+            f"replay: {path.name} ({rec.kind}, {rec.n_samples} samples, {rec.duration_s:.1f} s, "
+            f"sensors {', '.join(rec.chunks)}) as device {device!r} session {session!r}"
+            + (f", times shifted by {offset / NS_PER_S:.3f} s" if offset else ""),
+            markup=False,
+        )
+    with Progress(
+        TextColumn("[bold]replay"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn(
+            "acked {task.fields[acked]} retried {task.fields[retried]} pending {task.fields[pending]}"
+        ),
+        TimeRemainingColumn(),
+        console=console,
+        disable=args.no_progress,
+        refresh_per_second=PROGRESS_REFRESH_HZ,
+    ) as bar:
+        task = bar.add_task("replay", total=None, acked=0, retried=0, pending=0)
+        last = [0.0]
+
+        def progress(done: int, total: int) -> None:
+            now = time.monotonic()
+            if done == total or now - last[0] >= 1.0 / PROGRESS_REFRESH_HZ:
+                last[0] = now
+                s = uploader.stats
+                bar.update(
+                    task,
+                    completed=done,
+                    total=total,
+                    acked=s.acknowledged,
+                    retried=s.retried,
+                    pending=uploader.pending(),
+                )
+
+        try:
+            summary = replay(
+                rec,
+                uploader,
+                device_id=device,
+                session_id=session,
+                offset_ns=offset,
+                speed=args.speed,
+                uwb=uwb,
+                tag=args.tag,
+                raw=raw,
+                progress=progress,
+                drain_timeout_s=args.drain_timeout,
+            )
+        except KeyboardInterrupt:
+            uploader.close(0)
+            console.print(
+                f"replay: interrupted; {uploader.pending()} messages pending in {args.spool} "
+                "(run the same command again to resume)"
+            )
+            return 130
+    if summary.pending == 0:
+        uploader.spool.set_meta(f"complete/{session}", "1")
+    if args.json:
+        print(json.dumps(summary.as_dict()))
+    else:
+        console.print(
+            f"replay: {summary.messages} messages ({summary.samples} samples, {summary.uwb_messages} UWB batches) "
+            f"in {summary.wall_s:.1f} s: queued {summary.queued}, resumed {summary.resumed}, "
+            f"sent {summary.sent}, acknowledged {summary.acknowledged}, retried {summary.retried}, "
+            f"rejected {summary.rejected}, pending {summary.pending}",
+            markup=False,
+        )
+        for key, status, text in uploader.spool.rejected()[-5:]:
+            console.print(f"  rejected {key}: HTTP {status} {text[:200]}", markup=False)
+        if summary.pending:
+            console.print(
+                f"replay: server unreachable or slow ({uploader.stats.last_error}); "
+                f"{summary.pending} messages kept in {args.spool}: run again to resend",
+                markup=False,
+            )
+    return 0 if summary.pending == 0 else 1
