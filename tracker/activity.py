@@ -1,0 +1,96 @@
+"""Activity detection, Eq. 1–2, Section III.A: standing still vs motion.
+
+Eq. 1: cov(m_i, …, m_{i+k}) ≤ t_m  → standing still, for the accelerometer and the gyroscope
+windows (the covariance of a 3-axis window is summarised by its trace, which does not depend on
+how the phone is mounted). The paper's rule: still when one of the covariances is below its
+threshold ('any'); 'all' requires both.
+Eq. 2: k = 3 l, with l the number of samples in one walking step (adapted by the step detector).
+
+The window ends at the sample being classified (causal). Its length k is set by the caller and may
+change between calls; the last samples are carried over, so any chunking gives the same output.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def window_cov_trace(x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
+    """Trace of the covariance of each window of ``k`` rows ending at each row, Eq. 1.
+
+    x: (N, C) samples (rows in time order); rows before the first are taken as absent, so the first
+    k−1 outputs use shorter windows. Returns (N,) in x's unit squared.
+    """
+    n = len(x)
+    if n == 0:
+        return np.zeros(0)
+    k = max(2, int(k))
+    # Centre on the first row to keep the running sums well conditioned.
+    xc = x - x[0]
+    c1 = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(xc, axis=0)])
+    c2 = np.concatenate([[0.0], np.cumsum(np.einsum("ij,ij->i", xc, xc))])
+    hi = np.arange(1, n + 1)
+    lo = np.maximum(0, hi - k)
+    cnt = (hi - lo).astype(float)
+    s1 = c1[hi] - c1[lo]
+    s2 = c2[hi] - c2[lo]
+    # tr cov = Σ E[x²] − E[x]²
+    tr = s2 / cnt - np.einsum("ij,ij->i", s1, s1) / cnt**2
+    return np.maximum(tr, 0.0)
+
+
+class ActivityDetector:
+    """Online Eq. 1 classifier over accelerometer and gyroscope windows of length k (Eq. 2).
+
+    acc_var, gyro_var: thresholds t_m, (m/s²)² and (rad/s)²; rule: 'any' or 'all'.
+    """
+
+    def __init__(self, acc_var: float, gyro_var: float, rule: str, k_max: int) -> None:
+        if rule not in ("any", "all"):
+            raise ValueError("activity rule must be 'any' or 'all'")
+        self.acc_var = acc_var
+        self.gyro_var = gyro_var
+        self.rule = rule
+        self.k_max = int(k_max)
+        self._tail_acc = np.zeros((0, 3))
+        self._tail_gyro = np.zeros((0, 3))
+        self._tail_gyro_ok = np.zeros(0, dtype=bool)
+
+    def classify(
+        self, acc: NDArray[np.float64], gyro: NDArray[np.float64], k: int
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+        """Classify each sample.
+
+        acc: (N, 3) m/s² phone frame; gyro: (N, 3) rad/s phone frame, NaN rows where missing;
+        k: window length in samples. Returns (moving (N,) bool, acc trace (N,), gyro trace (N,)).
+        """
+        n = len(acc)
+        k = int(min(max(k, 4), self.k_max))
+        ok = np.isfinite(gyro).all(axis=1)
+        g = np.where(ok[:, None], gyro, 0.0)
+        a_all = np.vstack([self._tail_acc, acc])
+        g_all = np.vstack([self._tail_gyro, g])
+        ok_all = np.concatenate([self._tail_gyro_ok, ok])
+        m = len(self._tail_acc)
+        va = window_cov_trace(a_all, k)[m:]
+        vg = window_cov_trace(g_all, k)[m:]
+        # The gyroscope only votes where its whole window had data.
+        okc = np.concatenate([[0], np.cumsum(~ok_all)])
+        hi = np.arange(m + 1, m + n + 1)
+        lo = np.maximum(0, hi - k)
+        gyro_window_ok = (okc[hi] - okc[lo]) == 0
+        still_a = va <= self.acc_var
+        still_g = np.where(gyro_window_ok, vg <= self.gyro_var, still_a)
+        still = (still_a | still_g) if self.rule == "any" else (still_a & still_g)
+        keep = self.k_max
+        self._tail_acc = a_all[-keep:]
+        self._tail_gyro = g_all[-keep:]
+        self._tail_gyro_ok = ok_all[-keep:]
+        return ~still, va, vg
+
+    def reset(self) -> None:
+        """Forget the window (after an IMU gap)."""
+        self._tail_acc = np.zeros((0, 3))
+        self._tail_gyro = np.zeros((0, 3))
+        self._tail_gyro_ok = np.zeros(0, dtype=bool)

@@ -1,0 +1,251 @@
+"""The phone front end of one person: frames, activity (Eq. 1–2), bias (Eq. 3), steps (Eq. 4).
+
+Turns merged phone samples (acceleration with gravity, angular rate, magnetic field, all phone
+frame) into what the tracking filter needs: step events, the gyro heading integral Θ(t) over
+every sample, the activity, and magnetometer headings. Processing is vectorised per chunk;
+parameters that adapt (k = 3 l, the biases) change only at fixed sample counts of the stream
+(``block_samples``), and every filter carries its state, so the output does not depend on how the
+stream was cut into chunks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker.activity import ActivityDetector
+from tracker.bias import StandstillBias
+from tracker.frames import GravityLowPass, project_horizontal, reference_axis, unit_rows, vertical
+from tracker.magcal import OnlineMagCal
+from tracker.settings import TrackerSettings
+from tracker.steps import RawStep, StepDetector
+from tracker.types import MOTION, STILL, UNKNOWN, TrackerEvent
+
+
+@dataclass
+class FrontEndOutput:
+    """What one call of :meth:`PdrFrontEnd.process` produced."""
+
+    steps: list[RawStep] = field(default_factory=list)
+    events: list[TrackerEvent] = field(default_factory=list)
+
+
+class History:
+    """A bounded time series (t_ns, values) for interpolation by the filter (Θ, up vector)."""
+
+    def __init__(self, width: int, keep_ns: int) -> None:
+        self.t = np.zeros(0, dtype=np.int64)
+        self.v = np.zeros((0, width))
+        self.keep_ns = keep_ns
+
+    def append(self, t: NDArray[np.int64], v: NDArray[np.float64]) -> None:
+        if len(t) == 0:
+            return
+        self.t = np.concatenate([self.t, t])
+        self.v = np.vstack([self.v, v.reshape(len(t), -1)])
+        cut = np.searchsorted(self.t, self.t[-1] - self.keep_ns)
+        if cut > 4096:
+            self.t = self.t[cut:]
+            self.v = self.v[cut:]
+
+    @property
+    def last_t(self) -> int | None:
+        return int(self.t[-1]) if len(self.t) else None
+
+    def covers(self, t: int) -> bool:
+        return len(self.t) > 0 and self.t[0] <= t <= self.t[-1]
+
+    def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
+        """Linear interpolation of column ``col`` (held constant outside the span)."""
+        if len(self.t) == 0:
+            return np.zeros_like(np.asarray(t, dtype=float)) if np.ndim(t) else 0.0
+        tt = self.t - self.t[0]
+        r = np.interp(np.asarray(t, dtype=np.float64) - self.t[0], tt.astype(np.float64), self.v[:, col])
+        return r if np.ndim(t) else float(r)
+
+
+class PdrFrontEnd:
+    """Online Section III processing of one phone.
+
+    settings: thresholds; rate_hz: nominal accelerometer rate (estimated by the caller from the
+    first samples).
+    """
+
+    def __init__(self, settings: TrackerSettings, rate_hz: float) -> None:
+        s = settings
+        self.s = s
+        self.rate_hz = rate_hz
+        self.gravity = GravityLowPass(s.gravity_tau_s, rate_hz)
+        self.k_max = int(np.ceil(s.window_steps * s.max_step_s * rate_hz)) + 1
+        self.activity = ActivityDetector(s.still_acc_var, s.still_gyro_var, s.activity_rule, self.k_max)
+        self.bias = StandstillBias(int(s.bias_min_still_s * rate_hz), s.max_gyro_bias)
+        self.steps = StepDetector(rate_hz, s)
+        self.magcal = OnlineMagCal(s.magcal)
+        self.k = int(round(s.window_steps * self.steps.l))
+        self.theta = History(1, int(60e9))  # gyro heading integral Θ(t), rad
+        self.up = History(3, int(60e9))  # unit vertical in the phone frame
+        self.mag = History(3, int(30e9))  # magnetometer: [phi (rad, unwrapped NaN-free), valid, ok]
+        self._mag_axis: int | None = None
+        self._theta_last = 0.0
+        self._t_last: int | None = None
+        self._n = 0  # samples processed (absolute index, for block boundaries)
+        self.moving = False
+        self.activity_label = UNKNOWN
+        self._last_step_end_ns: int | None = None
+        self._still_run_start: int | None = None
+        self.counters = {"imu_samples": 0, "imu_gaps": 0, "mag_samples": 0, "mag_rejected": 0}
+
+    # -- accelerometer + gyroscope ---------------------------------------------------------------
+    def process(
+        self, t: NDArray[np.int64], acc: NDArray[np.float64], gyro: NDArray[np.float64]
+    ) -> FrontEndOutput:
+        """Process merged samples.
+
+        t: (N,) ns phone clock, increasing; acc: (N, 3) m/s² phone frame, gravity included;
+        gyro: (N, 3) rad/s phone frame (NaN rows where no gyroscope sample was near).
+        """
+        out = FrontEndOutput()
+        if len(t) == 0:
+            return out
+        # Split at IMU gaps (the filters restart) and at block boundaries (parameters adapt).
+        gap_ns = int(self.s.imu_gap_s * 1e9)
+        prev = self._t_last if self._t_last is not None else int(t[0])
+        dt_all = np.diff(np.concatenate([[prev], t]))
+        gaps = np.flatnonzero(dt_all > gap_ns)
+        B = self.s.block_samples
+        first_boundary = (B - self._n % B) % B
+        blocks = np.arange(first_boundary if first_boundary else B, len(t), B)
+        cuts = np.unique(np.concatenate([[0], gaps, blocks, [len(t)]]))
+        for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+            if lo in set(gaps.tolist()):
+                self._gap(int(t[lo]), float(dt_all[lo]) / 1e9, out)
+            self._segment(t[lo:hi], acc[lo:hi], gyro[lo:hi], out)
+            if self._n % B == 0:
+                self._block_boundary(int(t[hi - 1]), out)
+        return out
+
+    def _gap(self, t_ns: int, seconds: float, out: FrontEndOutput) -> None:
+        self.counters["imu_gaps"] += 1
+        out.events.append(TrackerEvent(t_ns, "gap", round(seconds, 3)))
+        self.steps.reset()
+        self.activity.reset()
+        self._t_last = None
+
+    def _segment(
+        self, t: NDArray[np.int64], acc: NDArray[np.float64], gyro: NDArray[np.float64], out: FrontEndOutput
+    ) -> None:
+        n = len(t)
+        self._n += n
+        self.counters["imu_samples"] += n
+        g_lp = self.gravity(acc)
+        up = unit_rows(g_lp)
+        # Eq. 3: gravity (with the accelerometer bias along the vertical) is a bias measured at rest.
+        if self.bias.gravity is not None:
+            g_mag = float(np.linalg.norm(self.bias.gravity))
+            a_v = vertical(acc, up) - g_mag
+        else:
+            a_v = vertical(acc, up) - np.linalg.norm(g_lp, axis=1)
+        gyro_c = gyro - self.bias.gyro
+        w_v = vertical(np.nan_to_num(gyro_c, nan=0.0), up)
+        # Θ: the gyro heading, integrated over every sample (turns while standing are kept).
+        prev = self._t_last if self._t_last is not None else int(t[0])
+        dt = np.diff(np.concatenate([[prev], t])).astype(np.float64) / 1e9
+        dt = np.clip(dt, 0.0, self.s.max_interp_gap_s)
+        theta = self._theta_last + np.cumsum(w_v * dt)
+        self._theta_last = float(theta[-1])
+        self._t_last = int(t[-1])
+        self.theta.append(t, theta)
+        self.up.append(t, up)
+        moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
+        self.bias.add(acc, gyro, ~moving)
+        steps = self.steps.process(t, a_v, moving)
+        for st in steps:
+            self._last_step_end_ns = st.t_end_ns
+        out.steps.extend(steps)
+        self._activity_events(t, moving, steps, out)
+
+    def _activity_events(
+        self, t: NDArray[np.int64], moving: NDArray[np.bool_], steps: list[RawStep], out: FrontEndOutput
+    ) -> None:
+        """Activity changes, with the post-processing of Section III.C: a change to standing still
+        is dated back to the end of the last step (the window needed k samples to see it)."""
+        state = self.moving
+        change = np.flatnonzero(moving != np.concatenate([[state], moving[:-1]]))
+        for i in change:
+            now_moving = bool(moving[i])
+            t_i = int(t[i])
+            if now_moving:
+                label_t = t_i
+                self.activity_label = MOTION
+            else:
+                window_ns = int(self.k / self.rate_hz * 1e9)
+                label_t = t_i - window_ns
+                if self._last_step_end_ns is not None:
+                    label_t = max(label_t, self._last_step_end_ns)
+                label_t = min(label_t, t_i)
+                self.activity_label = STILL
+                self.steps.restart_reference()
+            out.events.append(TrackerEvent(label_t, "activity", MOTION if now_moving else STILL))
+        if len(moving):
+            self.moving = bool(moving[-1])
+            if self.activity_label == UNKNOWN:
+                self.activity_label = MOTION if self.moving else STILL
+                out.events.append(TrackerEvent(int(t[0]), "activity", self.activity_label))
+
+    def _block_boundary(self, t_ns: int, out: FrontEndOutput) -> None:
+        """Adapt k = 3 l (Eq. 2) and the biases (Eq. 3) at a fixed sample count."""
+        k = int(round(self.s.window_steps * self.steps.l))
+        if k != self.k:
+            self.k = k
+            out.events.append(TrackerEvent(t_ns, "samples_per_step", round(self.steps.l, 2)))
+        old_gyro = self.bias.gyro.copy()
+        if self.bias.update():
+            if self.bias.gravity is not None:
+                out.events.append(
+                    TrackerEvent(t_ns, "acc_bias", round(float(np.linalg.norm(self.bias.gravity)), 4))
+                )
+            if not np.array_equal(old_gyro, self.bias.gyro):
+                out.events.append(TrackerEvent(t_ns, "gyro_bias", round(float(np.linalg.norm(self.bias.gyro)), 5)))
+
+    # -- magnetometer ----------------------------------------------------------------------------
+    def process_mag(self, t: NDArray[np.int64], mag: NDArray[np.float64]) -> list[TrackerEvent]:
+        """Section III.D: horizontal field, online calibration, Eq. 7 heading of the phone.
+
+        t: (N,) ns; mag: (N, 3) µT phone frame, all at times the accelerometer already covers.
+        """
+        if len(t) == 0 or self.up.last_t is None:
+            return []
+        self.counters["mag_samples"] += len(t)
+        up = np.stack([self.up.at(t, c) for c in range(3)], axis=1)
+        up = unit_rows(up)
+        if self._mag_axis is None:
+            self._mag_axis = reference_axis(up[0])
+        h = project_horizontal(mag, up, self._mag_axis)
+        yaw = np.asarray(self.theta.at(t), dtype=float)
+        self.magcal.add(t, h, yaw)
+        phi, valid = self.magcal.apply(h)
+        if self.magcal.stable:
+            self.counters["mag_rejected"] += int((~valid).sum())
+        self.mag.append(t, np.stack([np.nan_to_num(phi), valid.astype(float), yaw], axis=1))
+        return [TrackerEvent(int(tt), "magcal", what) for tt, what in self.magcal.drain_events()]
+
+    def mag_heading(self, t0: int, t1: int) -> tuple[float, float] | None:
+        """The phone's magnetic yaw at t1 from the readings in [t0, t1], each carried to t1 by the
+        gyro (φ_i + Θ(t1) − Θ(t_i)), circular mean; returns (yaw, circular spread) or None."""
+        if not self.magcal.stable or len(self.mag.t) == 0:
+            return None
+        i0, i1 = np.searchsorted(self.mag.t, [t0, t1 + 1])
+        if i1 - i0 < 3:
+            return None
+        v = self.mag.v[i0:i1]
+        ok = v[:, 1] > 0.5
+        if ok.sum() < max(3, 0.6 * (i1 - i0)):
+            return None
+        th1 = float(self.theta.at(t1))
+        ang = v[ok, 0] + (th1 - v[ok, 2])
+        c, s = np.cos(ang).mean(), np.sin(ang).mean()
+        r = float(np.hypot(c, s))
+        spread = float(np.sqrt(max(-2.0 * np.log(max(r, 1e-9)), 0.0)))
+        return float(np.arctan2(s, c)), spread

@@ -1,0 +1,166 @@
+"""Every threshold of the tracker, named and documented, in one frozen dataclass.
+
+Nothing here is person-specific: the tracker learns the walker (β, samples per step l, biases,
+magnetometer calibration, UWB noise, clock offset) online. The values are physical or sensor
+properties (phone noise floors, human gait ranges, UWB error levels), not tuned to one recording.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from tracker.magcal import MagCalSettings
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """Settings of :class:`tracker.person.PersonTracker` (Fusion's ``FusionAhrsSettings`` style)."""
+
+    # --- stream handling -------------------------------------------------------------------------
+    #: Samples are released for processing once every sensor stream is this far past them, so that
+    #: sensors (and UWB) arriving in separate messages are merged in time order.
+    reorder_window_s: float = 0.3
+    #: A gyroscope/magnetometer sample farther than this from an accelerometer sample is not
+    #: interpolated onto it (the sensor is treated as missing there).
+    max_interp_gap_s: float = 0.15
+    #: A gap between accelerometer samples longer than this is an IMU gap: step detection restarts
+    #: and the heading is not integrated across it.
+    imu_gap_s: float = 0.5
+    #: UWB data this far ahead of the newest IMU data is processed without waiting for the phone
+    #: (a phone that stopped still gets UWB-only positions).
+    imu_absent_s: float = 2.0
+    #: Longest time a UWB fix waits for the step that contains it to be detected.
+    max_uwb_hold_s: float = 1.2
+
+    # --- frames (gravity, vertical axis) ----------------------------------------------------------
+    #: Time constant of the gravity low-pass that finds "up" for any phone mounting (s).
+    gravity_tau_s: float = 1.5
+
+    # --- activity detection, Eq. 1-2 --------------------------------------------------------------
+    #: t_m for the accelerometer: trace of the window covariance, (m/s²)².
+    still_acc_var: float = 0.12
+    #: t_m for the gyroscope: trace of the window covariance, (rad/s)².
+    still_gyro_var: float = 0.015
+    #: Eq. 1 rule: 'any' (the paper: still if one covariance is below its threshold) or 'all'.
+    activity_rule: str = "any"
+    #: Window length k = window_steps · l (Eq. 2: k = 3 l).
+    window_steps: float = 3.0
+    #: Parameters (k, biases) change only at multiples of this many samples of the stream, so
+    #: results do not depend on how the stream was chunked.
+    block_samples: int = 128
+
+    # --- adaptive bias, Eq. 3 ---------------------------------------------------------------------
+    #: Minimum standstill before its average is used as the bias (s).
+    bias_min_still_s: float = 1.0
+    #: Largest plausible gyroscope bias (rad/s); a larger standstill mean is a slow turn, not a bias.
+    max_gyro_bias: float = 0.1
+
+    # --- step detection, Section III.C ------------------------------------------------------------
+    #: Average human step frequency used to initialise l (Hz).
+    step_freq_init_hz: float = 1.5
+    #: Low-pass prefilter cut-off (Hz), 2nd-order Butterworth.
+    step_lowpass_hz: float = 3.0
+    #: Adaptive thresholds p_a = ratio·a_M, v_a = ratio·a_m of recent steps.
+    threshold_ratio: float = 0.8
+    #: Number of recent steps whose peaks and valleys set the reference a_M, a_m.
+    threshold_memory: int = 4
+    #: Floors under the adaptive thresholds (m/s²): below this a lobe is noise, never a step.
+    min_peak: float = 0.6
+    min_valley: float = -0.6
+    #: If no step is accepted for this many step durations while moving, the reference relaxes.
+    threshold_relax_steps: float = 1.5
+    #: Factor applied to the reference at each relaxation.
+    threshold_relax_factor: float = 0.6
+    #: Plausible step duration (s).
+    min_step_s: float = 0.25
+    max_step_s: float = 1.6
+    #: Weight of each new step in the running mean of l (samples per step).
+    l_update_weight: float = 0.2
+
+    # --- step length, Eq. 4-5 ---------------------------------------------------------------------
+    #: β before any UWB has been seen (Weinberg coefficient for an average adult, m/(m/s²)^¼).
+    beta_prior: float = 0.47
+    #: β_n from UWB: window of at least this many steps ...
+    beta_window_steps: int = 5
+    #: ... and at least this UWB chord (m).
+    beta_min_chord_m: float = 3.0
+    #: Plausible β range; β_n outside it are rejected.
+    beta_min: float = 0.2
+    beta_max: float = 0.9
+    #: Reject β_n farther than this many robust sigmas (MAD) from the running median.
+    beta_outlier_sigmas: float = 3.0
+    #: Relative floor of the robust sigma (a β_n within this fraction of the median is kept).
+    beta_outlier_floor: float = 0.08
+    #: Step-length noise as a fraction of the step (process noise Q).
+    step_length_sigma_ratio: float = 0.08
+
+    # --- heading, magnetometer (Eq. 6-7, 9-10) ----------------------------------------------------
+    magcal: MagCalSettings = field(default_factory=MagCalSettings)
+    #: Gyro heading random walk (rad/√s) in Q.
+    gyro_heading_noise: float = 0.01
+    #: Magnetometer heading noise r (rad) for Eq. 10.
+    mag_heading_sigma: float = 0.12
+    #: Shift between magnetic and GF heading: samples needed, and their allowed spread (rad).
+    mag_shift_min_samples: int = 3
+    mag_shift_max_spread: float = 0.25
+    #: A step whose magnetometer heading change disagrees with the gyroscope by more than this
+    #: (rad) is disturbed (steel racks) and not used.
+    mag_gyro_consistency: float = 0.25
+
+    # --- UWB (Eq. 11-12) --------------------------------------------------------------------------
+    #: Blinker lever arm: distance behind the body centre, along the heading (m).
+    lever_arm_m: float = 0.10
+    #: Initial UWB fix noise (m, per axis); learned online from the innovations.
+    uwb_sigma_init: float = 0.3
+    uwb_sigma_min: float = 0.05
+    uwb_sigma_max: float = 2.0
+    #: Weight of each innovation in the learned UWB noise.
+    uwb_sigma_learn_rate: float = 0.02
+    #: Initial raw-range noise (m); learned online.
+    range_sigma_init: float = 0.2
+    #: Range variance factor for anchors in front of the walker (body shadowing).
+    shadow_variance_factor: float = 4.0
+    #: Learned body-shadow range bias is clamped to [0, this] (m).
+    shadow_bias_max: float = 0.8
+    #: Chi-square gates (probability 0.999) for 2-D fixes, scalar ranges and headings.
+    gate_chi2_2d: float = 13.8
+    gate_chi2_1d: float = 10.8
+    #: Filter is lost when UWB keeps being gated this long and this consistently: re-initialise.
+    lockout_s: float = 2.5
+    lockout_min_fixes: int = 5
+    lockout_max_spread_m: float = 1.0
+    #: Heading from UWB: chord of at least this (m) over a straight stretch (gyro turn below
+    #: uwb_heading_max_turn rad), measured over windows of uwb_heading_window_s.
+    uwb_heading_min_chord_m: float = 2.0
+    uwb_heading_max_turn: float = 0.15
+    uwb_heading_window_s: float = 3.0
+    #: Fixes averaged at each end of a chord: half-width (s).
+    chord_end_halfwidth_s: float = 0.3
+    #: Position random walk when the IMU says nothing about motion (IMU missing) (m/√s).
+    no_imu_position_noise: float = 1.0
+    #: Position random walk while standing still (m/√s).
+    still_position_noise: float = 0.02
+    #: Position random walk while moving, on top of the step noise (m/√s).
+    motion_position_noise: float = 0.05
+    #: Initial heading uncertainty once set from the UWB course (rad), floor.
+    heading_init_sigma_min: float = 0.05
+    #: Clock offset (UWB master minus phone) learning rate and bound (s).
+    clock_learn_rate: float = 0.02
+    clock_offset_max_s: float = 0.5
+    #: Minimum speed for clock-offset learning (m/s).
+    clock_min_speed: float = 0.5
+    #: Range epochs: ranges within this time form one multilateration epoch (s).
+    range_epoch_s: float = 0.02
+    #: Use raw ranges in the EKF when they arrive ('auto'), or always fixes ('fixes').
+    uwb_mode: str = "auto"
+    #: Fixes farther than this outside the site's bounds are rejected (m).
+    site_margin_m: float = 20.0
+
+    def replace(self, **changes: Any) -> TrackerSettings:
+        """A copy with ``changes``; unknown names raise TypeError naming them."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise TypeError(f"unknown tracker settings: {', '.join(unknown)}")
+        return replace(self, **changes)

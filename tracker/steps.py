@@ -1,0 +1,261 @@
+"""Adaptive step detection and step length, Section III.C, Eq. 4–5.
+
+Step detection: the vertical acceleration (bias and gravity removed) is low-pass prefiltered; the
+two phases of the gait cycle give a peak and a valley around zero (Fig. 2). A step is a positive
+lobe whose peak a_M reaches p_a followed by a negative lobe whose valley a_m reaches v_a, bounded by
+the zero crossings around them. The thresholds adapt: p_a = 0.8·a_M, v_a = 0.8·a_m of the recent
+steps, with floors below which a lobe is noise; l, the samples per step, is updated as the mean
+number of samples of the detected steps. When walking slows down, the peaks shrink faster than 20 %
+(the step length goes as the fourth root of the amplitude), so the reference relaxes whenever no
+step is found for a while although the person moves; when the activity changes to standing still
+the reference restarts from the floors (the paper's post-processing at activity changes).
+
+Step length, Eq. 4 (Weinberg): Δs_n = β·(a_M,n − a_m,n)^¼.
+β, Eq. 5: β = avg(β_1, …, β_n), each β_n from the UWB displacement over a run of steps
+(:class:`BetaLearner`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import butter, group_delay, lfilter, lfilter_zi
+
+from tracker.settings import TrackerSettings
+
+
+def weinberg_length(beta: float, a_max: float, a_min: float) -> float:
+    """Eq. 4: Δs = β·(a_M − a_m)^¼.
+
+    beta: m/(m/s²)^¼; a_max, a_min: step peak and valley of the vertical acceleration, m/s².
+    Returns the step length in metres.
+    """
+    return beta * max(a_max - a_min, 0.0) ** 0.25
+
+
+@dataclass(frozen=True)
+class RawStep:
+    """A step as the detector finds it (times already corrected for the prefilter's delay)."""
+
+    t_start_ns: int
+    t_end_ns: int
+    a_max: float
+    a_min: float
+    samples: int
+
+
+class StepDetector:
+    """Online adaptive step detector (Section III.C). Feed it in time order, any chunking.
+
+    rate_hz: nominal accelerometer rate (Hz); settings: thresholds and plausible step durations.
+    """
+
+    def __init__(self, rate_hz: float, settings: TrackerSettings) -> None:
+        self.s = settings
+        self.rate_hz = rate_hz
+        self.b, self.a = butter(2, settings.step_lowpass_hz / (rate_hz / 2.0))
+        # Prefilter delay at the initial step frequency: step times are shifted back by it.
+        _, gd = group_delay((self.b, self.a), w=[settings.step_freq_init_hz], fs=rate_hz)
+        self.delay_ns = int(round(float(gd[0]) / rate_hz * 1e9))
+        #: l: samples per walking step, initialised from the rate and 1.5 Hz.
+        self.l = rate_hz / settings.step_freq_init_hz
+        self._zi: NDArray[np.float64] | None = None
+        self._ref_max: list[float] = []
+        self._ref_min: list[float] = []
+        self._reset_lobe()
+        self._phase = "idle"
+        self._cand_start_i = 0
+        self._cand_start_t = 0
+        self._cand_max = 0.0
+        self._last_end_i = 0
+        self._last_relax_i = 0
+        self._i = 0  # absolute index of the next sample
+
+    def _reset_lobe(self) -> None:
+        self._lobe_sign: bool | None = None
+        self._lobe_start_i = 0
+        self._lobe_start_t = 0
+        self._lobe_ext = 0.0
+
+    def reset(self) -> None:
+        """Forget the current lobe and candidate (after an IMU gap); l and β stay."""
+        self._zi = None
+        self._reset_lobe()
+        self._phase = "idle"
+
+    def restart_reference(self) -> None:
+        """Activity changed to standing still: thresholds go back to their floors."""
+        self._ref_max.clear()
+        self._ref_min.clear()
+
+    @property
+    def p_a(self) -> float:
+        """Peak threshold p_a = 0.8·a_M of the weakest recent step (left and right steps differ,
+        e.g. with the phone in a pocket), never below the floor."""
+        if not self._ref_max:
+            return self.s.min_peak
+        return max(self.s.min_peak, self.s.threshold_ratio * min(self._ref_max))
+
+    @property
+    def v_a(self) -> float:
+        """Valley threshold v_a = 0.8·a_m of the shallowest recent step, never above the floor."""
+        if not self._ref_min:
+            return self.s.min_valley
+        return min(self.s.min_valley, self.s.threshold_ratio * max(self._ref_min))
+
+    def open_since_ns(self) -> int | None:
+        """Start time of a step that may still be in progress (None: no step can cover earlier
+        data than what is processed). Used to hold UWB fixes until their step is known."""
+        if self._phase == "peak":
+            return self._cand_start_t - self.delay_ns
+        if self._lobe_sign:
+            return self._lobe_start_t - self.delay_ns
+        return None
+
+    def prefilter(self, a_v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Low-pass prefilter (2nd-order Butterworth), state carried across chunks."""
+        if len(a_v) == 0:
+            return a_v.copy()
+        if self._zi is None:
+            self._zi = lfilter_zi(self.b, self.a) * a_v[0]
+        out, self._zi = lfilter(self.b, self.a, a_v, zi=self._zi)
+        return out
+
+    def process(
+        self, t_ns: NDArray[np.int64], a_v: NDArray[np.float64], moving: NDArray[np.bool_]
+    ) -> list[RawStep]:
+        """Detect the steps completed in this chunk.
+
+        t_ns: (N,) sample times; a_v: (N,) vertical acceleration, m/s², bias and gravity removed;
+        moving: (N,) activity (Eq. 1) at each sample. Returns the steps, in time order.
+        """
+        n = len(t_ns)
+        if n == 0:
+            return []
+        sig = self.prefilter(a_v)
+        pos = sig > 0.0
+        base = self._i
+        self._i += n
+        if self._lobe_sign is None:
+            self._lobe_sign = bool(pos[0])
+            self._lobe_start_i = base
+            self._lobe_start_t = int(t_ns[0])
+            self._lobe_ext = float(sig[0])
+        # A new lobe starts wherever the sign differs from the previous sample's.
+        prev = np.concatenate([[self._lobe_sign], pos[:-1]])
+        change = np.flatnonzero(pos != prev)
+        bounds = np.unique(np.concatenate([[0], change, [n]]))
+        starts = bounds[:-1]
+        seg_max = np.maximum.reduceat(sig, starts)
+        seg_min = np.minimum.reduceat(sig, starts)
+        first_is_new = len(change) > 0 and change[0] == 0
+        steps: list[RawStep] = []
+        for j, lo in enumerate(starts):
+            sign = bool(pos[lo])
+            ext = float(seg_max[j]) if sign else float(seg_min[j])
+            if j > 0 or first_is_new:
+                step = self._close_lobe(base + int(lo), int(t_ns[lo]), bool(moving[lo]))
+                if step is not None:
+                    steps.append(step)
+                self._lobe_sign = sign
+                self._lobe_start_i = base + int(lo)
+                self._lobe_start_t = int(t_ns[lo])
+                self._lobe_ext = ext
+            else:
+                self._lobe_ext = max(self._lobe_ext, ext) if sign else min(self._lobe_ext, ext)
+        return steps
+
+    def _close_lobe(self, end_i: int, end_t: int, moving: bool) -> RawStep | None:
+        """The lobe that started at _lobe_start_i ended at end_i (exclusive): advance the step state."""
+        s = self.s
+        max_len = s.max_step_s * self.rate_hz
+        min_len = s.min_step_s * self.rate_hz
+        # Relax the reference when the person moves but no step has been found for a while.
+        if (
+            moving
+            and (end_i - self._last_end_i) > s.threshold_relax_steps * self.l
+            and (end_i - self._last_relax_i) > s.threshold_relax_steps * self.l
+            and self._ref_max
+        ):
+            self._ref_max = [v * s.threshold_relax_factor for v in self._ref_max]
+            self._ref_min = [v * s.threshold_relax_factor for v in self._ref_min]
+            self._last_relax_i = end_i
+        ext = self._lobe_ext
+        if self._lobe_sign:  # a positive lobe ended
+            if self._phase == "peak":
+                if end_i - self._cand_start_i > max_len:
+                    self._phase = "idle"
+                else:
+                    self._cand_max = max(self._cand_max, ext)
+                    return None
+            if ext >= self.p_a:
+                self._phase = "peak"
+                self._cand_start_i = self._lobe_start_i
+                self._cand_start_t = self._lobe_start_t
+                self._cand_max = ext
+            return None
+        # A negative lobe ended.
+        if self._phase != "peak":
+            return None
+        length = end_i - self._cand_start_i
+        if length > max_len:
+            self._phase = "idle"
+            return None
+        if ext > self.v_a:
+            return None  # a shallow dip inside the peak phase: keep waiting for the valley
+        self._phase = "idle"
+        if length < min_len or not moving:
+            return None
+        step = RawStep(
+            t_start_ns=self._cand_start_t - self.delay_ns,
+            t_end_ns=end_t - self.delay_ns,
+            a_max=self._cand_max,
+            a_min=ext,
+            samples=int(length),
+        )
+        self._ref_max = (self._ref_max + [self._cand_max])[-s.threshold_memory :]
+        self._ref_min = (self._ref_min + [ext])[-s.threshold_memory :]
+        w = s.l_update_weight
+        self.l = float(np.clip((1 - w) * self.l + w * length, min_len, max_len))
+        self._last_end_i = end_i
+        return step
+
+
+class BetaLearner:
+    """Eq. 5: β = avg(β_1, …, β_n), learned online from UWB, robust to bad UWB stretches.
+
+    Each β_n compares the UWB chord over a run of steps (at least ``beta_window_steps`` steps and
+    ``beta_min_chord_m`` metres) with the PDR chord of the same steps at unit β:
+    β_n = |p_UWB(t_b) − p_UWB(t_a)| / |Σ_j (a_M,j − a_m,j)^¼ · u(θ_j)|, with θ_j the gyro heading of
+    step j (only heading differences matter). Comparing chords, not path lengths, keeps turns
+    honest. A β_n outside the plausible range or far from the running median (MAD) is rejected;
+    the average is weighted by the chord's UWB quality (inverse variance of β_n).
+    """
+
+    def __init__(self, settings: TrackerSettings) -> None:
+        self.s = settings
+        self.samples: list[tuple[float, float]] = []  # (β_n, weight)
+        self.beta: float | None = None
+        self.rejected = 0
+
+    def offer(self, beta_n: float, sigma_rel: float) -> bool:
+        """Offer a β_n with relative standard deviation ``sigma_rel``; returns True if kept."""
+        s = self.s
+        if not (np.isfinite(beta_n) and s.beta_min <= beta_n <= s.beta_max):
+            self.rejected += 1
+            return False
+        if len(self.samples) >= 3:
+            vals = np.array([b for b, _ in self.samples])
+            med = float(np.median(vals))
+            mad = 1.4826 * float(np.median(np.abs(vals - med)))
+            tol = s.beta_outlier_sigmas * max(mad, s.beta_outlier_floor * med, sigma_rel * med)
+            if abs(beta_n - med) > tol:
+                self.rejected += 1
+                return False
+        w = 1.0 / max(sigma_rel, 1e-3) ** 2
+        self.samples.append((beta_n, w))
+        vals = np.array(self.samples)
+        self.beta = float(np.sum(vals[:, 0] * vals[:, 1]) / np.sum(vals[:, 1]))
+        return True
