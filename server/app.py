@@ -1,0 +1,163 @@
+"""``create_app(settings)``: the FastAPI app. Its lifespan opens the store, then the runtime, then runs
+the startup callbacks (the live map attaches here); it closes them in reverse order.
+
+Hooks for other parts (e.g. ``web/demo.py`` attaching the viser live map)::
+
+    app = create_app(settings)
+    app.state.on_started.append(lambda app: start_map(app.state.runtime, app.state.store))
+    app.state.on_stopping.append(lambda app: stop_map())
+
+Callbacks get the app; they may be plain functions or coroutines. ``on_started`` runs after the
+store and runtime are up (``app.state.store``, ``app.state.runtime``, ``app.state.settings``,
+``app.state.metrics``); ``on_stopping`` runs before they close.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import time
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from server.config import Settings
+from server.errors import error_body, install_handlers
+from server.metrics import Metrics
+from server.routes import health, index, ingest, persons, phone, reports, sessions, site, stream
+from server.runtime import Runtime, TrackerFactory
+from server.store import Store
+from tracker.types import Site
+
+#: Paths whose latency goes into ``humantrack_ingest_latency_seconds``.
+INGEST_PREFIX = "/api/v1/ingest/"
+
+
+class BodyLimit:
+    """ASGI middleware: 413 when Content-Length or the bytes actually sent exceed the limit.
+
+    Reads the whole body first (ingest bodies are small and are read whole anyway), then replays it
+    to the app, so a too-large body never reaches a route. Also times ingest requests.
+    """
+
+    def __init__(self, app: ASGIApp, max_bytes: int, metrics: Metrics) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+        self.metrics = metrics
+
+    async def _too_large(self, send: Send, size: str) -> None:
+        body = json.dumps(
+            error_body(413, f"request body {size} is over the limit of {self.max_bytes} bytes")
+        ).encode()
+        await send({"type": "http.response.start", "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                                (b"connection", b"close")]})  # fmt: skip
+        await send({"type": "http.response.body", "body": body})
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
+            await self.app(scope, receive, send)
+            return
+        t0 = time.perf_counter()
+        for name, value in scope.get("headers", []):
+            if name == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    declared = 0
+                if declared > self.max_bytes:
+                    await self._too_large(send, f"of {declared} bytes (Content-Length)")
+                    return
+        chunks: list[bytes] = []
+        size = 0
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > self.max_bytes:
+                await self._too_large(send, "sent")
+                return
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                break
+        body = b"".join(chunks)
+        sent = False
+
+        async def replay() -> Message:
+            nonlocal sent
+            if not sent:
+                sent = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        path: str = scope.get("path", "")
+        if not path.startswith(INGEST_PREFIX):
+            await self.app(scope, replay, send)
+            return
+        route = path[len(INGEST_PREFIX) :].strip("/") or "unknown"
+
+        async def timed_send(message: Message) -> None:
+            if message["type"] == "http.response.start" and route in ("sensorlogger", "imu", "uwb"):
+                self.metrics.ingest_latency.labels(route).observe(time.perf_counter() - t0)
+            await send(message)
+
+        await self.app(scope, replay, timed_send)
+
+
+async def _call(fn: Callable[[FastAPI], Any], app: FastAPI) -> None:
+    result = fn(app)
+    if inspect.isawaitable(result):
+        await result
+
+
+def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None) -> FastAPI:
+    """Build the app. ``settings`` should already carry tokens (``Settings.with_tokens``) when auth is on.
+
+    tracker_factory: how the runtime makes a tracker for a person (default ``PersonTracker``).
+    """
+    metrics = Metrics()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        store = Store(settings.db, settings.sqlite_synchronous, settings.write_batch_max).open()
+        app.state.store = store
+        try:
+            if settings.site is not None:
+                store.put_site(Site.from_dict(json.loads(settings.site.read_text())))
+            runtime = Runtime(store, settings, metrics, tracker_factory)
+            app.state.runtime = runtime
+            runtime.start()
+            try:
+                for fn in list(app.state.on_started):
+                    await _call(fn, app)
+                yield
+            finally:
+                for fn in reversed(list(app.state.on_stopping)):
+                    await _call(fn, app)
+                runtime.stop()
+        finally:
+            store.close()
+
+    app = FastAPI(
+        title="humantrack",
+        version="0.1.0",
+        summary="Phones and UWB streamed in; one PDR+UWB tracker per person; every session in SQLite.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.metrics = metrics
+    #: startup / shutdown callbacks (the live map attaches here; see the module docstring)
+    app.state.on_started = []
+    app.state.on_stopping = []
+    #: session id -> acceleration frame detected for it (iOS unstandardised ...)
+    app.state.session_frames = {}
+    install_handlers(app)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, metrics=metrics)
+    for module in (health, ingest, persons, site, sessions, stream, reports, phone, index):
+        app.include_router(module.router)
+    return app

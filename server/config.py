@@ -1,0 +1,116 @@
+"""Server settings: one frozen pydantic model, read from ``HUMANTRACK_*`` environment variables and
+command-line arguments (arguments win).
+
+Every threshold the server applies to incoming data is a named, documented field here.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+#: Environment variable prefix: ``HUMANTRACK_DB``, ``HUMANTRACK_PORT``, ``HUMANTRACK_TOKEN`` ...
+ENV_PREFIX = "HUMANTRACK_"
+
+#: File (in the data folder) holding the generated write token when none is configured.
+TOKEN_FILE = "token"
+#: File (in the data folder) holding the generated read token.
+READ_TOKEN_FILE = "read_token"
+#: Length in bytes of generated tokens (before URL-safe base64).
+TOKEN_BYTES = 24
+
+
+class Settings(BaseModel):
+    """Everything ``humantrack serve`` can be told. Immutable once built."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    db: Path = Field(Path("data/humantrack.db"), description="SQLite file (its folder is the data folder)")
+    host: str = Field("127.0.0.1", description="address to listen on")
+    port: int = Field(8000, description="HTTP port")
+    map_port: int = Field(8080, description="live map (viser) port; 0 disables the map")
+    site: Path | None = Field(
+        None, description="site JSON loaded at start (stored, replaces the stored site)"
+    )
+    token: str | None = Field(None, description="write token (ingest and configuration); read is allowed too")
+    read_token: str | None = Field(None, description="read-only token (API, reports, stream)")
+    auth: bool = Field(True, description="require tokens; False only for local experiments and tests")
+    auto_register: bool = Field(True, description="register unknown phones and tags on first data")
+    ssl_certfile: Path | None = None
+    ssl_keyfile: Path | None = None
+
+    # ---- ingest checks
+    max_body_bytes: int = Field(4 * 1024 * 1024, description="request bodies larger than this get 413")
+    max_clock_skew_s: float = Field(86400.0, description="reject data stamped further than this from now")
+    uwb_site_margin_m: float = Field(
+        10.0, description="UWB fixes further than this outside the site: rejected"
+    )
+    max_range_m: float = Field(500.0, description="UWB ranges above this (or negative) are dropped")
+
+    # ---- store
+    sqlite_synchronous: str = Field("FULL", description="PRAGMA synchronous: FULL (power-safe) or NORMAL")
+    write_batch_max: int = Field(512, description="most requests committed in one transaction (group commit)")
+
+    # ---- runtime
+    reorder_window_s: float = Field(0.1, description="hold data this long to feed each tracker in time order")
+    runtime_tick_s: float = Field(0.01, description="runtime worker wake-up period")
+    clock_window: int = Field(200, description="messages over which a source's clock offset is estimated")
+    session_margin_s: float = Field(
+        5.0, description="UWB data this far outside a session's span belongs to it"
+    )
+    replay_max_s: float = Field(6 * 3600.0, description="on restart, replay at most this much recent data")
+    track_flush_s: float = Field(0.5, description="how often live tracks are written to the store")
+    ws_queue_max: int = Field(
+        10000, description="per-subscriber WebSocket queue; older poses dropped past it"
+    )
+
+    @property
+    def data_dir(self) -> Path:
+        """The folder of the SQLite file: generated tokens live here too."""
+        return self.db.parent
+
+    @classmethod
+    def from_env(cls, environ: dict[str, str] | None = None, **overrides: Any) -> Settings:
+        """Build from ``HUMANTRACK_<FIELD>`` variables, then ``overrides`` (None values ignored)."""
+        env = os.environ if environ is None else environ
+        values: dict[str, Any] = {}
+        for name, field in cls.model_fields.items():
+            raw = env.get(ENV_PREFIX + name.upper())
+            if raw is None:
+                continue
+            if field.annotation is bool:
+                values[name] = raw.strip().lower() in ("1", "true", "yes", "on")
+            else:
+                values[name] = raw
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls.model_validate(values)
+
+    def with_tokens(self, announce: bool = True) -> Settings:
+        """Fill in missing tokens from the data folder, generating and storing them on first start.
+
+        announce: print generated/loaded tokens so the operator can paste them into the phones.
+        """
+        if not self.auth:
+            return self
+        updates: dict[str, str] = {}
+        for field, fname, label in (("token", TOKEN_FILE, "write"), ("read_token", READ_TOKEN_FILE, "read")):
+            if getattr(self, field):
+                continue
+            path = self.data_dir / fname
+            if path.exists():
+                updates[field] = path.read_text().strip()
+                state = "loaded from"
+            else:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tok = secrets.token_urlsafe(TOKEN_BYTES)
+                path.write_text(tok + "\n")
+                path.chmod(0o600)
+                updates[field] = tok
+                state = "generated into"
+            if announce:
+                print(f"humantrack: {label} token ({state} {path}): {updates[field]}")
+        return self.model_copy(update=updates)

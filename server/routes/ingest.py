@@ -1,0 +1,194 @@
+"""Ingest: Sensor Logger HTTP Push, our columnar IMU batches, UWB master data.
+
+Each route: check the token (a dependency, before the body is read), read and parse the body,
+convert it (server.parse), commit it (the store's writer), hand it to the runtime, reply.
+A 200 reply means committed. The same ``(deviceId, sessionId, messageId)`` again is answered 200
+with ``"duplicate": true`` and stored once.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from typing import Any
+
+from fastapi import APIRouter, Request
+
+from server.auth import WriteAuth
+from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
+from server.errors import BadInput, HumantrackError
+from server.parse import (
+    ImuMessage,
+    ParseStats,
+    SensorLoggerMessage,
+    UwbMessage,
+    body_schema,
+    imu_batch,
+    is_test_push,
+    sensorlogger_batch,
+    uwb_batches,
+    validate,
+)
+from server.store import IngestResult, PhoneBatch
+
+router = APIRouter(prefix="/api/v1/ingest", tags=["ingest"])
+
+
+class MalformedJson(HumantrackError):
+    """The body is not JSON."""
+
+    status = 400
+
+
+async def read_json(request: Request) -> Any:
+    """The request body decoded as JSON (the size limit is enforced by the app's body middleware)."""
+    raw = await request.body()
+    try:
+        return json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        raise MalformedJson(f"malformed JSON body: {e}", for_phone=True) from e
+
+
+def _reply(res: IngestResult, stats: ParseStats, samples: int) -> dict[str, Any]:
+    return {
+        "status": "ok",
+        "stored": res.stored,
+        "duplicate": not res.stored,
+        "samples": samples if res.stored else 0,
+        "dropped": stats.dropped,
+        "ignored_readings": stats.ignored_readings,
+        "person_id": res.person_id,
+    }
+
+
+async def _ingest_phone(
+    route: str, batch: PhoneBatch, stats: ParseStats, store: StoreDep, runtime: RuntimeDep, settings: SettingsDep,
+    metrics: MetricsDep,
+) -> dict[str, Any]:  # fmt: skip
+    auto = settings.auto_register
+
+    def job(conn: sqlite3.Connection) -> IngestResult:
+        return store.insert_phone_batch(conn, batch, auto)
+
+    res = await store.write_async(job)
+    metrics.messages.labels(route, "stored" if res.stored else "duplicate").inc()
+    if res.stored:
+        metrics.samples.labels("phone").inc(batch.n_samples)
+        metrics.drop(stats.dropped)
+        if res.person_id is not None:
+            runtime.submit_phone(res.person_id, batch)
+    return _reply(res, stats, batch.n_samples)
+
+
+def _rejected(metrics: MetricsDep, route: str) -> None:
+    metrics.messages.labels(route, "rejected").inc()
+
+
+@router.post(
+    "/sensorlogger",
+    openapi_extra=body_schema(SensorLoggerMessage),
+    summary="Sensor Logger HTTP Push (body unchanged)",
+    responses={499: {"description": "a message for the phone's user (Sensor Logger shows it)"}},
+)
+async def ingest_sensorlogger(
+    request: Request,
+    _: WriteAuth,
+    store: StoreDep,
+    runtime: RuntimeDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+) -> dict[str, Any]:
+    """Store one Sensor Logger message; 'test' pushes get 200 and are not stored."""
+    received_ns = time.time_ns()
+    try:
+        obj = await read_json(request)
+        if is_test_push(obj):
+            metrics.messages.labels("sensorlogger", "test").inc()
+            return {"status": "ok", "test": True}
+        msg: SensorLoggerMessage = validate(SensorLoggerMessage, obj)
+        frames: dict[str, str] = request.app.state.session_frames
+        batch, stats = sensorlogger_batch(
+            msg, received_ns, settings.max_clock_skew_s, frames.get(msg.sessionId)
+        )
+        if batch.frame is not None:
+            frames[msg.sessionId] = batch.frame
+        return await _ingest_phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
+    except HumantrackError:
+        _rejected(metrics, "sensorlogger")
+        raise
+
+
+@router.post("/imu", openapi_extra=body_schema(ImuMessage), summary="columnar IMU batch (our loggers)")
+async def ingest_imu(
+    request: Request,
+    _: WriteAuth,
+    store: StoreDep,
+    runtime: RuntimeDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+) -> dict[str, Any]:
+    """Store one columnar batch ``{deviceId, sessionId, messageId, sensors: {name: {t_ns, x, y, z}}}``."""
+    received_ns = time.time_ns()
+    try:
+        msg: ImuMessage = validate(ImuMessage, await read_json(request))
+        batch, stats = imu_batch(msg, received_ns, settings.max_clock_skew_s)
+        return await _ingest_phone("imu", batch, stats, store, runtime, settings, metrics)
+    except HumantrackError:
+        _rejected(metrics, "imu")
+        raise
+
+
+@router.post("/uwb", openapi_extra=body_schema(UwbMessage), summary="UWB master fixes and/or ranges")
+async def ingest_uwb(
+    request: Request,
+    _: WriteAuth,
+    store: StoreDep,
+    runtime: RuntimeDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+) -> dict[str, Any]:
+    """Store fixes ``{tag, time_ns, x, y, z?, quality?}`` and ranges ``{tag, time_ns, anchor, range_m}``.
+
+    Fixes further than ``uwb_site_margin_m`` outside the site are rejected and counted
+    (``dropped.outside_site``). With a ``messageId`` a repeat is stored once.
+    """
+    received_ns = time.time_ns()
+    try:
+        msg: UwbMessage = validate(UwbMessage, await read_json(request))
+        if not msg.fixes and not msg.ranges:
+            raise BadInput("fixes, ranges: a UWB message needs at least one fix or range", field="fixes")
+        batches, stats = uwb_batches(
+            msg,
+            received_ns,
+            settings.max_clock_skew_s,
+            runtime.site,
+            settings.uwb_site_margin_m,
+            settings.max_range_m,
+        )
+        auto = settings.auto_register
+
+        def job(conn: sqlite3.Connection) -> list[IngestResult]:
+            return [store.insert_uwb_batch(conn, b, auto) for b in batches]
+
+        results = await store.write_async(job) if batches else []
+    except HumantrackError:
+        _rejected(metrics, "uwb")
+        raise
+    new = [(b, r) for b, r in zip(batches, results, strict=True) if r.stored]
+    metrics.messages.labels("uwb", "stored" if new or not batches else "duplicate").inc()
+    metrics.drop(stats.dropped)
+    for b, r in new:
+        metrics.samples.labels("uwb_fix").inc(b.n_fixes)
+        metrics.samples.labels("uwb_range").inc(b.n_ranges)
+        if r.person_id is not None:
+            runtime.submit_uwb(r.person_id, b)
+    return {
+        "status": "ok",
+        "stored": bool(new),
+        "duplicate": bool(batches) and not new,
+        "fixes": sum(b.n_fixes for b, _ in new),
+        "ranges": sum(b.n_ranges for b, _ in new),
+        "dropped": stats.dropped,
+        "tags": {b.tag_id: r.person_id for b, r in zip(batches, results, strict=True)},
+    }

@@ -1,0 +1,102 @@
+"""Sessions (one per phone recording) and their tracks as DESIGN.md's track CSV and as GeoJSON."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from enum import StrEnum
+from typing import Any
+
+from fastapi import APIRouter, Query
+from fastapi.responses import Response
+
+from server.auth import ReadAuth
+from server.deps import StoreDep
+from server.store import LIVE
+from tracker.types import Pose
+
+router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
+
+#: DESIGN.md's track CSV header.
+TRACK_COLUMNS = ("time_ns", "x", "y", "heading_rad", "source", "activity", "step_length_m")
+
+
+class Source(StrEnum):
+    fused = "fused"
+    pdr = "pdr"
+    uwb = "uwb"
+
+
+def _f(v: float, digits: int = 4) -> str:
+    return "" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def track_csv(poses: list[Pose]) -> str:
+    """Poses as DESIGN.md's track CSV text."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(TRACK_COLUMNS)
+    for p in poses:
+        w.writerow([p.t_ns, _f(p.x), _f(p.y), _f(p.heading), p.source, p.activity, _f(p.step_length, 3)])
+    return buf.getvalue()
+
+
+def track_geojson(session_id: str, source: str, poses: list[Pose]) -> dict[str, Any]:
+    """A FeatureCollection: the track as a LineString (local metres, crs 'local') plus one Point per pose."""
+    coords = [[round(p.x, 4), round(p.y, 4)] for p in poses if math.isfinite(p.x) and math.isfinite(p.y)]
+    features: list[dict[str, Any]] = [
+        {
+            "type": "Feature",
+            "geometry": {"type": "LineString", "coordinates": coords},
+            "properties": {"session_id": session_id, "source": source, "poses": len(coords)},
+        }
+    ]
+    for p in poses:
+        if math.isfinite(p.x) and math.isfinite(p.y):
+            features.append(
+                {
+                    "type": "Feature",
+                    "geometry": {"type": "Point", "coordinates": [round(p.x, 4), round(p.y, 4)]},
+                    "properties": {"time_ns": p.t_ns, "heading_rad": p.heading if math.isfinite(p.heading) else None,
+                                   "activity": p.activity, "source": p.source},
+                }
+            )  # fmt: skip
+    return {"type": "FeatureCollection", "crs": "local", "features": features}
+
+
+def _poses(store: StoreDep, session_id: str, source: Source, variant: str) -> list[Pose]:
+    out = store.session_output(session_id, variant)
+    return sorted(out.by_source(source.value), key=lambda p: p.t_ns)
+
+
+@router.get("")
+def list_sessions(_: ReadAuth, store: StoreDep, person: str | None = None) -> list[dict[str, Any]]:
+    return [s.to_dict() for s in store.sessions(person)]
+
+
+@router.get("/{session_id}")
+def get_session(session_id: str, _: ReadAuth, store: StoreDep) -> dict[str, Any]:
+    info = store.session(session_id).to_dict()
+    info["variants"] = store.variants(session_id)
+    info["references"] = store.references(session_id)
+    return info
+
+
+@router.get(
+    "/{session_id}/track.csv", response_class=Response, responses={200: {"content": {"text/csv": {}}}}
+)
+def get_track_csv(
+    session_id: str, _: ReadAuth, store: StoreDep, source: Source = Source.fused,
+    variant: str = Query(LIVE, max_length=100),
+) -> Response:  # fmt: skip
+    text = track_csv(_poses(store, session_id, source, variant))
+    return Response(text, media_type="text/csv")
+
+
+@router.get("/{session_id}/track.geojson")
+def get_track_geojson(
+    session_id: str, _: ReadAuth, store: StoreDep, source: Source = Source.fused,
+    variant: str = Query(LIVE, max_length=100),
+) -> dict[str, Any]:  # fmt: skip
+    return track_geojson(session_id, source.value, _poses(store, session_id, source, variant))

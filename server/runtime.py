@@ -1,0 +1,524 @@
+"""The runtime: one ``tracker.person.PersonTracker`` per person, fed in time order in a worker thread.
+
+Ingest routes hand over data only after it is committed (:meth:`Runtime.submit_phone`,
+:meth:`Runtime.submit_uwb`); the worker thread does the rest:
+
+1. Each source's clock (a phone, a UWB master) is mapped onto the server clock by a running
+   minimum of ``receive time - newest sample time`` over the last ``clock_window`` messages (the
+   minimum-delay estimate: the offset plus the smallest network delay seen).
+2. Every message waits in its person's heap, keyed by its newest sample time on the server clock,
+   until ``reorder_window_s`` has passed, then is fed in key order: phone and UWB data interleaved
+   in time, messages that arrived out of order put back in order. Samples older than what a
+   sensor stream already got (a message later than the window, a replayed duplicate) are dropped
+   from the live feed and counted ``late``; they stay in the store for re-processing.
+3. New poses, steps and events are written to the store in chunks every ``track_flush_s``,
+   published to WebSocket subscribers, and each person's snapshot is replaced (readers such as the
+   API and the live map get a consistent copy, never a tracker half-way through an update).
+
+On start, each person's tracker is rebuilt by replaying their stored raw data (their latest
+session and their tag's data since), and any poses the previous process computed but had not yet
+written are written then, so the stored track continues without a gap.
+
+The tracker is the only thing that does signal processing; this module only moves data.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import heapq
+import itertools
+import logging
+import math
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from server.config import Settings
+from server.metrics import Metrics
+from server.store import LIVE, PhoneBatch, Store, UwbBatch
+from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, UwbFixes, UwbRanges
+
+log = logging.getLogger("humantrack.runtime")
+
+NS = 1_000_000_000
+
+
+class TrackerLike(Protocol):
+    """What the runtime needs of a tracker (``tracker.person.PersonTracker``)."""
+
+    def feed_imu(self, chunk: ImuChunk) -> None: ...
+    def feed_uwb_fixes(self, fixes: UwbFixes) -> None: ...
+    def feed_uwb_ranges(self, ranges: UwbRanges) -> None: ...
+    def drain(self) -> TrackerOutput: ...
+    def snapshot(self) -> TrackerSnapshot: ...
+
+
+TrackerFactory = Callable[[Site | None], TrackerLike]
+
+
+def default_tracker_factory(site: Site | None) -> TrackerLike:
+    """A ``PersonTracker`` with default settings."""
+    from tracker.person import PersonTracker
+    from tracker.settings import TrackerSettings
+
+    return PersonTracker(settings=TrackerSettings(), site=site)
+
+
+class ClockOffset:
+    """Source clock -> server clock, by the minimum of (receive time - data time) over a window."""
+
+    def __init__(self, window: int) -> None:
+        self._obs: deque[int] = deque(maxlen=window)
+        self.offset_ns: int | None = None
+
+    def update(self, received_ns: int, data_t_ns: int) -> int:
+        d = received_ns - data_t_ns
+        self._obs.append(d)
+        if self.offset_ns is None or d < self.offset_ns or len(self._obs) == self._obs.maxlen:
+            self.offset_ns = min(self._obs)
+        return self.offset_ns
+
+    def to_server(self, t_ns: int) -> int:
+        return t_ns + (self.offset_ns or 0)
+
+
+@dataclass(order=True)
+class _Item:
+    key_ns: int
+    seq: int
+    kind: str = field(compare=False)  # 'phone' | 'uwb'
+    data: Any = field(compare=False)
+    received_ns: int = field(compare=False)
+
+
+@dataclass
+class PersonView:
+    """What the API and the map read about one person (replaced whole, never mutated)."""
+
+    person_id: str
+    session_id: str | None
+    snapshot: TrackerSnapshot | None
+    last_pose: Pose | None
+    last_received_ns: int | None
+    lag_s: float | None
+
+
+@dataclass
+class _Person:
+    id: str
+    tracker: TrackerLike
+    heap: list[_Item] = field(default_factory=list)
+    last_t: dict[str, int] = field(default_factory=dict)
+    session_id: str | None = None
+    pending: TrackerOutput = field(default_factory=TrackerOutput)
+    pending_session: str | None = None
+    last_received_ns: int | None = None
+    last_pose: Pose | None = None
+    lag_s: float | None = None
+    write_after_ns: int | None = None  # during replay: only poses newer than this are written
+
+
+class Runtime:
+    """Per-person trackers in one worker thread. ``start()``, ``submit_*()``, ``stop()``."""
+
+    def __init__(
+        self,
+        store: Store,
+        settings: Settings,
+        metrics: Metrics | None = None,
+        tracker_factory: TrackerFactory | None = None,
+    ) -> None:
+        self.store = store
+        self.settings = settings
+        self.metrics = metrics
+        self.factory = tracker_factory or default_tracker_factory
+        self.site: Site | None = None
+        self._inbox: queue.SimpleQueue[tuple[str, str, Any, int] | None] = queue.SimpleQueue()
+        self._persons: dict[str, _Person] = {}
+        self._views: dict[str, PersonView] = {}
+        self._clocks: dict[str, ClockOffset] = {}
+        self._seq = itertools.count()
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self._subscribers: list[
+            tuple[asyncio.AbstractEventLoop, asyncio.Queue[list[dict[str, Any]]], set[str]]
+        ] = []
+        self._sub_lock = threading.Lock()
+        self._last_flush = 0.0
+        self.counters: dict[str, int] = {"late": 0, "fed_messages": 0, "poses": 0, "replayed_messages": 0}
+        self.ready = threading.Event()
+        self.error: BaseException | None = None
+        if metrics is not None:
+            metrics.add_gauges(self._gauges)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self, rebuild: bool = True) -> None:
+        """Start the worker; it first rebuilds every person's tracker from the store (``ready`` is set then)."""
+        self.site = self.store.site()
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, args=(rebuild,), name="runtime", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Feed everything held, write pending outputs, stop the worker."""
+        if not self._running:
+            return
+        self._running = False
+        self._inbox.put(None)
+        if self._thread is not None:
+            self._thread.join()
+        self._flush(force=True, wait=True)
+
+    def set_site(self, site: Site | None) -> None:
+        """New site: trackers created from now on use it (existing ones keep theirs until restart)."""
+        self.site = site
+
+    def forget(self, person_id: str) -> None:
+        """A person's registry entry changed: their tracker is rebuilt on their next data."""
+        self._inbox.put(("forget", person_id, None, 0))
+
+    # ------------------------------------------------------------------ input (any thread)
+
+    def submit_phone(self, person_id: str, batch: PhoneBatch) -> None:
+        """Hand over a committed phone message."""
+        self._inbox.put(("phone", person_id, batch, batch.received_ns))
+
+    def submit_uwb(self, person_id: str, batch: UwbBatch) -> None:
+        """Hand over a committed UWB batch (one tag)."""
+        self._inbox.put(("uwb", person_id, batch, batch.received_ns))
+
+    # ------------------------------------------------------------------ output (any thread)
+
+    def views(self) -> dict[str, PersonView]:
+        """Every person's latest view (a shallow copy of the dict; the views are immutable)."""
+        return dict(self._views)
+
+    def view(self, person_id: str) -> PersonView | None:
+        return self._views.get(person_id)
+
+    def subscribe(self, sources: set[str], maxsize: int | None = None) -> asyncio.Queue[list[dict[str, Any]]]:
+        """A queue receiving lists of omlox Location dicts for new poses of ``sources`` (call in the loop)."""
+        q: asyncio.Queue[list[dict[str, Any]]] = asyncio.Queue(maxsize=maxsize or self.settings.ws_queue_max)
+        with self._sub_lock:
+            self._subscribers.append((asyncio.get_running_loop(), q, sources))
+        return q
+
+    def unsubscribe(self, q: asyncio.Queue[list[dict[str, Any]]]) -> None:
+        with self._sub_lock:
+            self._subscribers = [s for s in self._subscribers if s[1] is not q]
+
+    @property
+    def inbox_depth(self) -> int:
+        return self._inbox.qsize()
+
+    @property
+    def held(self) -> int:
+        return sum(len(p.heap) for p in list(self._persons.values()))
+
+    # ------------------------------------------------------------------ worker
+
+    def _loop(self, rebuild: bool) -> None:
+        try:
+            if rebuild:
+                self._rebuild()
+        except Exception as e:  # noqa: BLE001 - reported on /healthz; live tracking still starts
+            log.exception("rebuilding trackers failed")
+            self.error = e
+        self.ready.set()
+        tick = self.settings.runtime_tick_s
+        stop = False
+        while not stop:
+            try:
+                msg = self._inbox.get(timeout=tick)
+            except queue.Empty:
+                msg = ()
+            while msg is not None:
+                if msg:
+                    self._accept(*msg)
+                try:
+                    msg = self._inbox.get_nowait()
+                except queue.Empty:
+                    break
+            if msg is None or not self._running:
+                stop = True
+            try:
+                self._release(time.time_ns() - (0 if stop else int(self.settings.reorder_window_s * NS)))
+                self._flush()
+            except Exception as e:  # noqa: BLE001 - one bad batch must not stop every person's tracking
+                log.exception("runtime step failed")
+                self.error = e
+
+    def _clock(self, source: str) -> ClockOffset:
+        c = self._clocks.get(source)
+        if c is None:
+            c = self._clocks[source] = ClockOffset(self.settings.clock_window)
+        return c
+
+    def _person(self, person_id: str) -> _Person:
+        p = self._persons.get(person_id)
+        if p is None:
+            p = self._persons[person_id] = _Person(person_id, self.factory(self.site))
+        return p
+
+    def _key(self, kind: str, data: Any, received_ns: int) -> int | None:
+        if kind == "phone":
+            _, t1 = data.t_range()
+            if t1 is None:
+                return None
+            clock = self._clock("phone:" + data.device_id)
+        else:
+            _, t1 = data.t_range()
+            clock = self._clock("uwb:" + data.source)
+        clock.update(received_ns, t1)
+        return clock.to_server(t1)
+
+    def _accept(self, kind: str, person_id: str, data: Any, received_ns: int) -> None:
+        if kind == "forget":
+            self._persons.pop(person_id, None)
+            return
+        key = self._key(kind, data, received_ns)
+        if key is None:
+            return
+        p = self._person(person_id)
+        heapq.heappush(p.heap, _Item(key, next(self._seq), kind, data, received_ns))
+
+    def _release(self, watermark_ns: int) -> None:
+        published: list[tuple[str, Pose]] = []
+        for p in list(self._persons.values()):
+            fed: _Item | None = None
+            while p.heap and p.heap[0].key_ns <= watermark_ns:
+                item = heapq.heappop(p.heap)
+                self._feed(p, item)
+                fed = item
+            if fed is not None:
+                published.extend(self._collect(p, fed.received_ns))
+        if published:
+            self._publish(published)
+
+    def _fresh(self, p: _Person, stream: str, t: np.ndarray) -> np.ndarray:
+        """Mask of samples newer than what ``stream`` already got; advances the stream's time."""
+        last = p.last_t.get(stream)
+        mask = np.ones(len(t), dtype=bool) if last is None else t > last
+        late = int(len(t) - mask.sum())
+        if late:
+            self.counters["late"] += late
+            if self.metrics is not None:
+                self.metrics.dropped.labels("late").inc(late)
+        if mask.any():
+            p.last_t[stream] = int(t[mask][-1])
+        return mask
+
+    def _feed(self, p: _Person, item: _Item) -> None:
+        self.counters["fed_messages"] += 1
+        p.last_received_ns = max(p.last_received_ns or 0, item.received_ns)
+        tr = p.tracker
+        if item.kind == "phone":
+            b: PhoneBatch = item.data
+            if b.session_id != p.session_id:
+                self._flush_person(p)
+                p.session_id = b.session_id
+            for sensor, (t, xyz) in b.sensors.items():
+                m = self._fresh(p, sensor, t)
+                if m.any():
+                    tr.feed_imu(ImuChunk(sensor, t[m], xyz[m]))
+        else:
+            u: UwbBatch = item.data
+            if u.fixes is not None and len(u.fixes):
+                f = u.fixes
+                m = self._fresh(p, "uwb_fixes", f.t_ns)
+                if m.any():
+                    tr.feed_uwb_fixes(UwbFixes(f.t_ns[m], f.x[m], f.y[m], f.z[m], f.quality[m]))
+            if u.ranges is not None and len(u.ranges):
+                r = u.ranges
+                m = self._fresh(p, "uwb_ranges", r.t_ns)
+                if m.any():
+                    anchors = tuple(a for a, k in zip(r.anchor, m, strict=True) if k)
+                    tr.feed_uwb_ranges(UwbRanges(r.t_ns[m], anchors, r.range_m[m]))
+
+    def _collect(self, p: _Person, received_ns: int) -> list[tuple[str, Pose]]:
+        out = p.tracker.drain()
+        now = time.time_ns()
+        if p.write_after_ns is not None:
+            cut = p.write_after_ns
+            out = TrackerOutput(
+                [x for x in out.poses if x.t_ns > cut],
+                [s for s in out.steps if s.t_end_ns > cut],
+                [e for e in out.events if e.t_ns > cut],
+            )
+        if p.pending_session != p.session_id and (p.pending.poses or p.pending.steps or p.pending.events):
+            self._flush_person(p)
+        p.pending_session = p.session_id
+        p.pending.extend(out)
+        if out.poses:
+            lag = (now - received_ns) / NS
+            p.lag_s = lag
+            p.last_pose = next(
+                (x for x in reversed(out.poses) if x.source == "fused"), p.last_pose or out.poses[-1]
+            )
+            self.counters["poses"] += len(out.poses)
+            if self.metrics is not None and p.write_after_ns is None:
+                for _ in out.poses:
+                    self.metrics.pose_lag.observe(lag)
+        self._views[p.id] = PersonView(
+            p.id, p.session_id, p.tracker.snapshot(), p.last_pose, p.last_received_ns, p.lag_s
+        )
+        return [(p.id, x) for x in out.poses] if p.write_after_ns is None else []
+
+    # ------------------------------------------------------------------ outputs
+
+    def _flush_person(self, p: _Person) -> None:
+        out, sid = p.pending, p.pending_session
+        if not (out.poses or out.steps or out.events):
+            return
+        p.pending = TrackerOutput()
+        pid = p.id
+
+        def job(conn: Any) -> None:
+            self.store.append_output(conn, pid, sid, LIVE, out)
+
+        self.store.submit(job)
+
+    def _flush(self, force: bool = False, wait: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_flush < self.settings.track_flush_s:
+            return
+        self._last_flush = now
+        for p in list(self._persons.values()):
+            self._flush_person(p)
+        if wait:
+            with contextlib.suppress(Exception):
+                self.store.write(lambda conn: None)
+
+    def _publish(self, poses: list[tuple[str, Pose]]) -> None:
+        with self._sub_lock:
+            subs = list(self._subscribers)
+        if not subs:
+            return
+        now_ns = time.time_ns()
+        for loop, q, sources in subs:
+            msgs = [location(pid, pose, now_ns) for pid, pose in poses if pose.source in sources]
+            if msgs:
+                with contextlib.suppress(RuntimeError):  # loop closed: subscriber gone
+                    loop.call_soon_threadsafe(_offer, q, msgs)
+
+    # ------------------------------------------------------------------ rebuild after restart
+
+    def _rebuild(self) -> None:
+        """Replay each person's recent stored data through a fresh tracker (see the module docstring)."""
+        horizon = time.time_ns() - int(self.settings.replay_max_s * NS)
+        margin = int(self.settings.session_margin_s * NS)
+        for person in self.store.persons():
+            items: list[_Item] = []
+            start: int | None = None
+            if person.device_id is not None:
+                sessions = [s for s in self.store.sessions(person.id) if s.last_received_ns >= horizon]
+                if sessions:
+                    latest = sessions[0]
+                    start = latest.started_ns
+                    for b in self.store.phone_batches(latest.id):
+                        b.received_ns = b.received_ns
+                        key = self._key("phone", b, b.received_ns)
+                        if key is not None:
+                            items.append(_Item(key, next(self._seq), "phone", b, b.received_ns))
+            if person.tag_id is not None:
+                t0 = horizon if start is None else start - margin
+                for u in self.store.uwb_batches(person.tag_id, t0, None):
+                    key = self._key("uwb", u, u.received_ns)
+                    items.append(_Item(key, next(self._seq), "uwb", u, u.received_ns))
+            if not items:
+                continue
+            items.sort()
+            p = self._person(person.id)
+            p.write_after_ns = self.store.last_output_t(person.id)
+            for item in items:
+                self._feed(p, item)
+                self._collect(p, item.received_ns)
+                self.counters["replayed_messages"] += 1
+            p.write_after_ns = None
+        self._flush(force=True)
+
+    # ------------------------------------------------------------------ metrics
+
+    def _gauges(self) -> dict[str, tuple[str, list[str], list[tuple[list[str], float]]]]:
+        now = time.time_ns()
+        views = self.views()
+        return {
+            "humantrack_queue_depth": (
+                "items waiting",
+                ["queue"],
+                [
+                    (["store"], float(self.store.queue_depth)),
+                    (["runtime_inbox"], float(self.inbox_depth)),
+                    (["runtime_held"], float(self.held)),
+                ],
+            ),  # fmt: skip
+            "humantrack_persons": ("persons with a tracker", [], [([], float(len(self._persons)))]),
+            "humantrack_tracker_lag_seconds": (
+                "latest sample-to-pose lag per person",
+                ["person"],
+                [([v.person_id], v.lag_s) for v in views.values() if v.lag_s is not None],
+            ),
+            "humantrack_data_age_seconds": (
+                "time since the person's newest data arrived",
+                ["person"],
+                [
+                    ([v.person_id], (now - v.last_received_ns) / NS)
+                    for v in views.values()
+                    if v.last_received_ns
+                ],
+            ),
+        }
+
+
+def _offer(q: asyncio.Queue[list[dict[str, Any]]], msgs: list[dict[str, Any]]) -> None:
+    """Put without blocking; a full queue (slow subscriber) loses its oldest entry."""
+    if q.full():
+        with contextlib.suppress(asyncio.QueueEmpty):
+            q.get_nowait()
+    q.put_nowait(msgs)
+
+
+def _iso(t_ns: int) -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t_ns // NS)) + f".{(t_ns % NS) // 1_000_000:03d}Z"
+
+
+def location(
+    person_id: str, pose: Pose, sent_ns: int | None = None, provider_id: str | None = None
+) -> dict[str, Any]:
+    """An omlox-style Location object for a pose (DESIGN.md).
+
+    position: GeoJSON Point [x, y] in the site's local frame (crs "local", metres); accuracy: m,
+    sqrt of the larger eigenvalue of the xy covariance (omitted when unknown); true_heading:
+    degrees, counter-clockwise from the site's +x axis (our GF convention, not compass degrees).
+    """
+    loc: dict[str, Any] = {
+        "position": {"type": "Point", "coordinates": [round(pose.x, 4), round(pose.y, 4)]},
+        "source": "humantrack",
+        "provider_type": "uwb",
+        "provider_id": provider_id or person_id,
+        "timestamp_generated": _iso(pose.t_ns),
+        "crs": "local",
+        "properties": {
+            "person_id": person_id,
+            "source": pose.source,
+            "activity": pose.activity,
+            "trigger": pose.trigger,
+            "time_ns": pose.t_ns,
+        },
+    }
+    if sent_ns is not None:
+        loc["timestamp_sent"] = _iso(sent_ns)
+    cov = np.asarray(pose.cov, dtype=float)
+    if cov.shape == (3, 3) and np.isfinite(cov[:2, :2]).all():
+        loc["accuracy"] = round(float(math.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0))), 4)
+    if math.isfinite(pose.heading):
+        loc["true_heading"] = round(math.degrees(pose.heading) % 360.0, 2)
+    return loc
