@@ -375,9 +375,7 @@ def read_phone(path: str | Path) -> PhoneRecording:
 
 
 def _collect(
-    path: str,
-    kind: str,
-    streams: dict[str, tuple[list[int] | np.ndarray, np.ndarray, bool]],
+    streams: dict[str, tuple[np.ndarray, np.ndarray, bool]],
 ) -> tuple[dict[str, ImuChunk], int, int, tuple[str, ...]]:
     """Pick calibrated over uncalibrated streams per sensor, sort, de-duplicate.
 
@@ -401,31 +399,36 @@ def _collect(
     return chunks, dups, back, tuple(uncal)
 
 
+_MISSING: Any = object()
+_JSONL_EXPECTED = "expected a Sensor Logger push message {messageId, sessionId, deviceId, payload: [...]}"
+
+
 def _read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
+    """Push JSON Lines: json per line, readings appended to per-sensor lists, arrays at the end.
+
+    The per-reading loop does no checking (it is the hot path of a one-hour file); anything odd
+    raises inside it, and :func:`_check_message` then names the line and what was wrong."""
     spath = str(path)
     lines: list[str] = []
-    # per source key: times, x, y, z (plain lists: appending is the fast part, arrays come after)
-    acc: dict[str, tuple[list[Any], list[Any], list[Any], list[Any], list[int]]] = {}
+    buckets: dict[str, tuple[list[Any], list[Any]] | None] = {}  # reading name -> (times, xyz) or None
+    by_key: dict[str, tuple[list[Any], list[Any]]] = {}  # source key -> (times, xyz)
     ignored: dict[str, int] = {}
     device_id = session_id = ""
     n_test = 0
-    expected_msg = "expected a Sensor Logger push message {messageId, sessionId, deviceId, payload: [...]}"
+    loads = json.loads
     for no, line in enumerate(text.splitlines(), 1):
         s = line.strip()
         if not s:
             continue
         try:
-            msg = json.loads(s)
-        except json.JSONDecodeError as e:
-            raise FormatError(
-                spath,
-                no,
-                f"{expected_msg} as one JSON object per line; found invalid JSON ({e.msg}, column {e.colno})",
-            ) from None
-        if not isinstance(msg, dict) or not isinstance(msg.get("payload"), list):
-            raise FormatError(spath, no, f"{expected_msg}; found {_quote(s)}")
+            msg = loads(s)
+            payload = msg["payload"]
+            if not isinstance(payload, list):
+                raise TypeError
+        except (json.JSONDecodeError, KeyError, TypeError):
+            _check_message(spath, no, s)
+            raise  # pragma: no cover - _check_message always raises here
         lines.append(s)
-        payload = msg["payload"]
         if payload and isinstance(payload[0], dict) and payload[0].get("name") == TEST_READING_NAME:
             n_test += 1
             continue
@@ -433,59 +436,41 @@ def _read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
             device_id = str(msg["deviceId"])
         if not session_id and msg.get("sessionId") is not None:
             session_id = str(msg["sessionId"])
-        for i, r in enumerate(payload):
-            name = r.get("name") if isinstance(r, dict) else None
-            if not isinstance(name, str):
-                raise FormatError(
-                    spath,
-                    no,
-                    f"expected payload[{i}] to be a reading {{name, time, values}}; found {_quote(json.dumps(r))}",
-                )
-            target = SENSOR_LOGGER_NAMES.get(name.lower())
-            if target is None:
-                ignored[name] = ignored.get(name, 0) + 1
-                continue
-            key = target[0] + ("~u" if target[1] else "")
-            bucket = acc.get(key)
-            if bucket is None:
-                bucket = acc[key] = ([], [], [], [], [])
-            try:
-                v = r["values"]
-                t = r["time"]
-                x, y, z = v["x"], v["y"], v["z"]
-                if isinstance(t, bool) or not isinstance(t, int | str | float):
-                    raise TypeError
-            except (KeyError, TypeError):
-                raise FormatError(
-                    spath,
-                    no,
-                    f"expected payload[{i}] ({name}) to have time (epoch ns) and values {{x, y, z}}; found {_quote(json.dumps(r))}",
-                ) from None
-            bucket[0].append(t)
-            bucket[1].append(x)
-            bucket[2].append(y)
-            bucket[3].append(z)
-            bucket[4].append(no)
-    streams: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
-    for key, (ts, xs, ys, zs, nos) in acc.items():
-        t = _json_times(spath, ts, nos, key)
         try:
-            xyz = np.array([xs, ys, zs], dtype=np.float64).T
-        except (TypeError, ValueError):
-            for k in range(len(xs)):
-                try:
-                    float(xs[k]), float(ys[k]), float(zs[k])
-                except (TypeError, ValueError):
-                    raise FormatError(
-                        spath,
-                        nos[k],
-                        f"expected numbers in values {{x, y, z}} of a {key.removesuffix('~u')} reading; found {xs[k]!r}, {ys[k]!r}, {zs[k]!r}",
-                    ) from None
+            for r in payload:
+                name = r["name"]
+                b = buckets.get(name, _MISSING)
+                if b is _MISSING:
+                    target = SENSOR_LOGGER_NAMES.get(name.lower())
+                    if target is None:
+                        b = None
+                    else:
+                        key = target[0] + ("~u" if target[1] else "")
+                        b = by_key.setdefault(key, ([], []))
+                    buckets[name] = b
+                if b is None:
+                    ignored[name] = ignored.get(name, 0) + 1
+                    continue
+                v = r["values"]
+                b[0].append(r["time"])
+                b[1].append((v["x"], v["y"], v["z"]))
+        except (KeyError, TypeError, AttributeError):
+            _check_message(spath, no, s)
+            raise  # pragma: no cover
+    if not lines:
+        raise FormatError(spath, None, f"{_JSONL_EXPECTED}; found no messages")
+    streams: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
+    for key, (ts, vals) in by_key.items():
+        try:
+            t = _json_times(ts)
+            xyz = np.array(vals, dtype=np.float64).reshape(-1, 3)
+        except (ValueError, TypeError, OverflowError):
+            for no, line in enumerate(text.splitlines(), 1):
+                if line.strip():
+                    _check_message(spath, no, line.strip(), values=True)
             raise
         streams[key] = (t, xyz, key.endswith("~u"))
-    if not lines:
-        raise FormatError(spath, None, f"{expected_msg}; found no messages")
-    chunks, dups, back, uncal = _collect(spath, "sensorlogger-jsonl", streams)
+    chunks, dups, back, uncal = _collect(streams)
     return PhoneRecording(
         path=spath,
         kind="sensorlogger-jsonl",
@@ -501,28 +486,80 @@ def _read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
     )
 
 
-def _json_times(path: str, ts: list[Any], nos: list[int], key: str) -> np.ndarray:
-    """Epoch-ns times given as ints or digit strings (or floats) -> int64."""
+def _is_number(v: Any) -> bool:
+    """A JSON number, or a string holding one (Sensor Logger's JSON export writes strings)."""
+    if isinstance(v, str):
+        try:
+            float(v)
+        except ValueError:
+            return False
+        return True
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _time_ok(t: Any) -> bool:
+    if isinstance(t, str):
+        return re.fullmatch(r"\s*-?\d+\s*", t) is not None
+    return _is_number(t) and math.isfinite(t)
+
+
+def _check_message(spath: str, no: int, s: str, values: bool = False) -> None:
+    """Raise the FormatError that says what is wrong with the message on line ``no`` (if anything).
+
+    values: also check that times and x, y, z are numbers (the slow path after a failed conversion)."""
     try:
-        return np.array([int(t) for t in ts], dtype=np.int64)
+        msg = json.loads(s)
+    except json.JSONDecodeError as e:
+        raise FormatError(
+            spath,
+            no,
+            f"{_JSONL_EXPECTED} as one JSON object per line; found invalid JSON ({e.msg}, column {e.colno})",
+        ) from None
+    if not isinstance(msg, dict) or not isinstance(msg.get("payload"), list):
+        raise FormatError(spath, no, f"{_JSONL_EXPECTED}; found {_quote(s)}")
+    payload = msg["payload"]
+    if payload and isinstance(payload[0], dict) and payload[0].get("name") == TEST_READING_NAME:
+        return
+    for i, r in enumerate(payload):
+        name = r.get("name") if isinstance(r, dict) else None
+        if not isinstance(name, str):
+            raise FormatError(
+                spath,
+                no,
+                f"expected payload[{i}] to be a reading {{name, time, values}}; found {_quote(json.dumps(r))}",
+            )
+        if name.lower() not in SENSOR_LOGGER_NAMES:
+            continue
+        v = r.get("values")
+        if "time" not in r or not isinstance(v, dict) or not all(c in v for c in "xyz"):
+            raise FormatError(
+                spath,
+                no,
+                f"expected payload[{i}] ({name}) to have time (epoch ns) and values {{x, y, z}}; found {_quote(json.dumps(r))}",
+            )
+        if values and not _time_ok(r["time"]):
+            raise FormatError(
+                spath, no, f"expected payload[{i}] ({name}) time in epoch nanoseconds; found {r['time']!r}"
+            )
+        if values and not all(_is_number(v[c]) for c in "xyz"):
+            raise FormatError(
+                spath,
+                no,
+                f"expected numbers in payload[{i}] ({name}) values {{x, y, z}}; found {v['x']!r}, {v['y']!r}, {v['z']!r}",
+            )
+
+
+def _json_times(ts: list[Any]) -> np.ndarray:
+    """Epoch-ns times given as ints, digit strings or floats -> int64 (ValueError if any is not)."""
+    try:
+        return np.array(ts, dtype=np.int64)
     except (ValueError, OverflowError, TypeError):
         pass
     out = np.empty(len(ts), np.int64)
     for k, t in enumerate(ts):
-        try:
-            out[k] = int(t)
-        except (ValueError, OverflowError, TypeError):
-            try:
-                v = float(t)
-                if not math.isfinite(v):
-                    raise ValueError
-                out[k] = round(v)
-            except (ValueError, OverflowError, TypeError):
-                raise FormatError(
-                    path,
-                    nos[k],
-                    f"expected time in epoch nanoseconds of a {key.removesuffix('~u')} reading; found {t!r}",
-                ) from None
+        if not _time_ok(t):
+            raise ValueError(f"bad time {t!r}")
+        out[k] = int(t) if isinstance(t, str | int) else round(t)
     return out
 
 
@@ -582,7 +619,7 @@ def _read_sensorlogger_export(path: Path) -> PhoneRecording:
         if len(t):
             key = _EXPORT_FILES[stem]
             streams[key] = (t, xyz, key.endswith("~u"))
-    chunks, dups, back, uncal = _collect(spath, "sensorlogger-csv", streams)
+    chunks, dups, back, uncal = _collect(streams)
     meta = _read_metadata(*meta_text) if meta_text else {}
     device_id = meta.get("device id") or meta.get("deviceid") or meta.get("device name") or ""
     return PhoneRecording(
@@ -761,7 +798,7 @@ def _read_getsensordata(path: Path, text: str) -> PhoneRecording:
         raise FormatError(
             spath, None, "expected ACCE, GYRO or MAGN lines in a GetSensorData logfile; found none"
         )
-    chunks, dups, back, uncal = _collect(spath, "getsensordata", streams)
+    chunks, dups, back, uncal = _collect(streams)
     device = ""
     for h in header:
         m = re.match(r"%\s*Model:\s*(.+)$", h)
@@ -894,7 +931,11 @@ def standardise(chunks: dict[str, ImuChunk], check: IosFrameCheck | None = None)
         c = out.get(name)
         if c is None:
             continue
-        scale = STANDARD_GRAVITY if G_UNIT_BAND[0] <= _median_norm(c) <= G_UNIT_BAND[1] else 1.0
+        # Only gravity-included streams can be judged by magnitude (linear acceleration is ~0 at
+        # rest in any unit); calibrated iOS acceleration is m/s² anyway.
+        judged = name in ("totalacceleration", "gravity")
+        in_g = judged and G_UNIT_BAND[0] <= _median_norm(c) <= G_UNIT_BAND[1]
+        scale = STANDARD_GRAVITY if in_g else 1.0
         out[name] = ImuChunk(name, c.t_ns, -scale * c.xyz)
     return out
 
@@ -902,6 +943,29 @@ def standardise(chunks: dict[str, ImuChunk], check: IosFrameCheck | None = None)
 # --------------------------------------------------------------------------------------------
 # Phone writers
 # --------------------------------------------------------------------------------------------
+
+
+def _batches(
+    chunks: dict[str, ImuChunk], batch_s: float
+) -> Iterator[tuple[list[str], list[int], list[int], list[list[float]]]]:
+    """Readings of all sensors merged in time order (ties by sensor order), cut every ``batch_s``
+    seconds of data: yields (JSON-quoted sensor names, times, sensor index, xyz) per batch."""
+    parts = [(c.sensor, c) for c in chunks.values() if len(c)]
+    if not parts:
+        return
+    names = [json.dumps(s) for s, _ in parts]
+    t = np.concatenate([c.t_ns for _, c in parts])
+    which = np.concatenate([np.full(len(c), k) for k, (_, c) in enumerate(parts)])
+    xyz = np.concatenate([c.xyz for _, c in parts])
+    order = np.lexsort((which, t))
+    t, which, xyz = t[order], which[order], xyz[order]
+    batch_ns = max(1, int(round(batch_s * NS_PER_S)))
+    batch = (t - t[0]) // batch_ns
+    cuts = np.flatnonzero(np.diff(batch)) + 1
+    starts = np.concatenate([[0], cuts]).tolist()
+    ends = np.concatenate([cuts, [len(t)]]).tolist()
+    for a, b in zip(starts, ends, strict=True):
+        yield names, t[a:b].tolist(), which[a:b].tolist(), xyz[a:b].tolist()
 
 
 def push_messages(
@@ -915,25 +979,11 @@ def push_messages(
 
     Readings of all sensors are merged in time order (ties by sensor order in ``chunks``); messageId
     counts up from ``first_message_id`` like the app's. NaN values stay NaN (Python's JSON)."""
-    parts = [(c.sensor, c) for c in chunks.values() if len(c)]
-    if not parts:
-        return
-    names = [s for s, _ in parts]
-    t = np.concatenate([c.t_ns for _, c in parts])
-    which = np.concatenate([np.full(len(c), k) for k, (_, c) in enumerate(parts)])
-    xyz = np.concatenate([c.xyz for _, c in parts])
-    order = np.lexsort((which, t))
-    t, which, xyz = t[order], which[order], xyz[order]
-    batch_ns = max(1, int(round(batch_s * NS_PER_S)))
-    batch = (t - t[0]) // batch_ns
-    cuts = np.flatnonzero(np.diff(batch)) + 1
-    starts = np.concatenate([[0], cuts])
-    ends = np.concatenate([cuts, [len(t)]])
-    tl, wl, xl = t.tolist(), which.tolist(), xyz.tolist()
-    for k, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+    for k, (names, tl, wl, xl) in enumerate(_batches(chunks, batch_s)):
+        plain = [json.loads(nm) for nm in names]
         payload = [
-            {"name": names[wl[i]], "time": tl[i], "values": {"x": xl[i][0], "y": xl[i][1], "z": xl[i][2]}}
-            for i in range(a, b)
+            {"name": plain[w], "time": t, "values": {"x": x, "y": y, "z": z}}
+            for t, w, (x, y, z) in zip(tl, wl, xl, strict=True)
         ]
         yield {
             "messageId": first_message_id + k,
@@ -950,15 +1000,32 @@ def write_phone_jsonl(
     session_id: str,
     batch_s: float = DEFAULT_BATCH_S,
 ) -> int:
-    """Write the samples as Sensor Logger push JSON Lines (one message per line). Returns the
-    number of messages written."""
+    """Write the samples as Sensor Logger push JSON Lines, one :func:`push_messages` message per
+    line (compact JSON). Returns the number of messages written."""
     n = 0
+    head = json.dumps
     with open(path, "w", encoding="utf-8", newline="\n") as f:
-        for msg in push_messages(chunks, device_id, session_id, batch_s):
-            f.write(json.dumps(msg, separators=(",", ":")))
-            f.write("\n")
+        for batch in _batches(chunks, batch_s):
+            names, tl, wl, xl = batch
+            # Text built directly (the same JSON json.dumps gives, several times faster).
+            parts = [
+                f'{{"name":{names[w]},"time":{t},"values":{{"x":{_jnum(x)},"y":{_jnum(y)},"z":{_jnum(z)}}}}}'
+                for t, w, (x, y, z) in zip(tl, wl, xl, strict=True)
+            ]
+            f.write(
+                f'{{"messageId":{n},"sessionId":{head(session_id)},"deviceId":{head(device_id)},"payload":[{",".join(parts)}]}}\n'
+            )
             n += 1
     return n
+
+
+def _jnum(v: float) -> str:
+    """A float as Python's json module writes it (NaN, Infinity, -Infinity for non-finite)."""
+    if v != v:
+        return "NaN"
+    if v in (math.inf, -math.inf):
+        return "Infinity" if v > 0 else "-Infinity"
+    return repr(v)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,0 +1,216 @@
+"""``humantrack track``: track a recording offline and write DESIGN.md's track CSV.
+
+    humantrack track --phone PHONE [--uwb UWB.csv] [--site SITE.json] [--source fused|pdr|uwb|all]
+                     [--tag TAG] [--events EVENTS.csv] -o TRACK.csv
+
+PHONE is any recording :func:`loggers.formats.read_phone` reads (Sensor Logger push JSON Lines, a
+Sensor Logger zipped-CSV export folder or .zip, a GetSensorData/IPIN logfile, an Oxford step-counter
+CSV). The track has one ``pdr`` and one ``fused`` row per detected step and one ``uwb`` row per UWB
+fix; ``--source`` keeps one kind. ``--uwb`` and ``--site`` are optional (PDR only); UWB ranges need
+the site's anchors. Problems with the input files are reported as "PATH:LINE: what was expected,
+what was found" on stderr with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from loggers.formats import (
+    FormatError,
+    PhoneRecording,
+    UwbData,
+    detect_ios_unstandardised,
+    read_phone,
+    read_site,
+    read_uwb,
+    standardise,
+    write_events_csv,
+    write_track_csv,
+)
+from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
+
+#: Seconds of data handed to the tracker at a time: small enough to interleave sensors and UWB
+#: closely (the tracker's reorder window is short), large enough to keep per-call overhead low.
+FEED_WINDOW_S = 1.0
+SOURCES = ("fused", "pdr", "uwb", "all")
+#: Pose triggers that count as "a detected step" for the fused and pdr rows.
+STEP_TRIGGER = "step"
+EXIT_USAGE = 2
+NS_PER_S = 1_000_000_000
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``humantrack track``."""
+    parser.add_argument(
+        "--phone", required=True, metavar="PHONE", help="phone recording (file, folder or .zip)"
+    )
+    parser.add_argument("--uwb", metavar="UWB.csv", help="UWB fixes or ranges CSV (optional)")
+    parser.add_argument("--site", metavar="SITE.json", help="site JSON (needed for UWB ranges)")
+    parser.add_argument("--source", choices=SOURCES, default="all", help="which rows to write (default all)")
+    parser.add_argument("--tag", help="UWB tag to use when the UWB file has several")
+    parser.add_argument(
+        "--events", metavar="EVENTS.csv", help="also write what the tracker learned and decided"
+    )
+    parser.add_argument("-o", "--output", required=True, metavar="TRACK.csv", help="track CSV to write")
+
+
+class UsageError(Exception):
+    """The inputs are readable but cannot be used together (reported like a FormatError)."""
+
+
+def _pick_tag(uwb: UwbData, tag: str | None) -> tuple[UwbFixes | None, UwbRanges | None]:
+    tags = uwb.tags
+    if tag is None:
+        if len(tags) > 1:
+            raise UsageError(f"{uwb.path}: the file has tags {', '.join(tags)}: choose one with --tag")
+        if not tags:
+            return None, None
+        tag = tags[0]
+    elif tag not in tags:
+        raise UsageError(f"{uwb.path}: no tag {tag!r} in the file (it has {', '.join(tags) or 'none'})")
+    return uwb.fixes.get(tag), uwb.ranges.get(tag)
+
+
+def _windows(
+    chunks: dict[str, ImuChunk], fixes: UwbFixes | None, ranges: UwbRanges | None, window_ns: int
+) -> Iterator[tuple[list[ImuChunk], UwbFixes | None, UwbRanges | None]]:
+    """Cut every stream into ``window_ns`` pieces and yield them window by window, in time order.
+
+    Only windows holding data are visited, so a large offset between clocks costs nothing."""
+    streams = [c.t_ns for c in chunks.values() if len(c)]
+    if fixes is not None and len(fixes):
+        streams.append(fixes.t_ns)
+    if ranges is not None and len(ranges):
+        streams.append(ranges.t_ns)
+    if not streams:
+        return
+    keys = np.unique(np.concatenate([t // window_ns for t in streams]))
+    for k in keys.tolist():
+        lo, hi = k * window_ns, (k + 1) * window_ns
+        imu = []
+        for c in chunks.values():
+            a, b = np.searchsorted(c.t_ns, [lo, hi])
+            if b > a:
+                imu.append(ImuChunk(c.sensor, c.t_ns[a:b], c.xyz[a:b]))
+        fx = rg = None
+        if fixes is not None and len(fixes):
+            a, b = np.searchsorted(fixes.t_ns, [lo, hi])
+            if b > a:
+                fx = UwbFixes(fixes.t_ns[a:b], fixes.x[a:b], fixes.y[a:b], fixes.z[a:b], fixes.quality[a:b])
+        if ranges is not None and len(ranges):
+            a, b = np.searchsorted(ranges.t_ns, [lo, hi])
+            if b > a:
+                rg = UwbRanges(ranges.t_ns[a:b], ranges.anchor[a:b], ranges.range_m[a:b])
+        yield imu, fx, rg
+
+
+def track(
+    chunks: dict[str, ImuChunk],
+    fixes: UwbFixes | None = None,
+    ranges: UwbRanges | None = None,
+    site: Site | None = None,
+    window_s: float = FEED_WINDOW_S,
+) -> TrackerOutput:
+    """Run one PersonTracker over a whole recording, fed in time order ``window_s`` at a time.
+
+    chunks: sensor -> all samples (sorted). fixes / ranges: one tag's UWB data. site: needed for ranges."""
+    from tracker.person import PersonTracker
+
+    tr = PersonTracker(site=site)
+    out = TrackerOutput()
+    for imu, fx, rg in _windows(chunks, fixes, ranges, max(1, int(window_s * NS_PER_S))):
+        for c in imu:
+            tr.feed_imu(c)
+        if fx is not None:
+            tr.feed_uwb_fixes(fx)
+        if rg is not None:
+            tr.feed_uwb_ranges(rg)
+        out.extend(tr.drain())
+    tr.finish()
+    out.extend(tr.drain())
+    return out
+
+
+def track_rows(out: TrackerOutput, source: str = "all") -> list[Pose]:
+    """The track CSV's rows: fused and pdr poses of detected steps, uwb poses, in time order."""
+    keep = []
+    for p in out.poses:
+        if source != "all" and p.source != source:
+            continue
+        if p.source in ("fused", "pdr") and p.trigger != STEP_TRIGGER:
+            continue
+        if p.source not in ("fused", "pdr", "uwb"):
+            continue
+        keep.append(p)
+    keep.sort(key=lambda p: p.t_ns)  # stable: a step's rows keep the tracker's order
+    return keep
+
+
+def _load(args: argparse.Namespace) -> tuple[PhoneRecording, UwbFixes | None, UwbRanges | None, Site | None]:
+    rec = read_phone(args.phone)
+    if not rec.chunks:
+        raise UsageError(f"{rec.path}: expected accelerometer samples; the recording has no IMU data")
+    site = read_site(args.site) if args.site else None
+    fixes = ranges = None
+    if args.uwb:
+        uwb = read_uwb(args.uwb)
+        fixes, ranges = _pick_tag(uwb, args.tag)
+        if ranges is not None and len(ranges) and site is None:
+            raise UsageError(
+                f"{uwb.path}: the file holds UWB ranges; a site is needed for ranges: give its anchors with --site SITE.json"
+            )
+    return rec, fixes, ranges, site
+
+
+def run(args: argparse.Namespace) -> int:
+    """``humantrack track``: read, track, write; one summary line on stdout."""
+    prog = "humantrack track"
+    try:
+        rec, fixes, ranges, site = _load(args)
+    except (FormatError, UsageError) as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    chunks = rec.chunks
+    check = detect_ios_unstandardised(chunks)
+    if check:
+        print(
+            f"{prog}: {rec.path}: iOS frames without 'Standardise Units & Frames' ({check.reason}): converted",
+            file=sys.stderr,
+        )
+        chunks = standardise(chunks, check)
+    for note in rec.notes:
+        print(f"{prog}: {rec.path}: {note}", file=sys.stderr)
+    out = track(chunks, fixes, ranges, site)
+    rows = track_rows(out, args.source)
+    try:
+        write_track_csv(args.output, rows)
+        if args.events:
+            write_events_csv(args.events, out.events)
+    except OSError as e:
+        print(f"{prog}: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    counts = {s: sum(1 for p in rows if p.source == s) for s in ("fused", "pdr", "uwb")}
+    truth = f" (the file's ground truth: {rec.truth_steps})" if rec.truth_steps is not None else ""
+    n_fix = len(fixes) if fixes is not None else 0
+    print(
+        f"{Path(args.phone).name}: {len(out.steps)} steps{truth} in {rec.duration_s:.1f} s, "
+        f"{rec.n_samples} IMU samples, {n_fix} UWB fixes; wrote {len(rows)} rows "
+        f"({counts['fused']} fused, {counts['pdr']} pdr, {counts['uwb']} uwb) to {args.output}"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``humantrack track`` with ``argv`` (for tests and ``python -m loggers.offline``)."""
+    parser = argparse.ArgumentParser(prog="humantrack track", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
