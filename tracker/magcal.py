@@ -91,11 +91,11 @@ def fit_ellipse(xy: NDArray[np.float64]) -> EllipseFit | None:
         return None
     u = (p - mean) / scale
     x, y = u[:, 0], u[:, 1]
-    d1 = np.column_stack([x * x, x * y, y * y])  # quadratic part of the design matrix
-    d2 = np.column_stack([x, y, np.ones_like(x)])  # linear part
-    s1 = d1.T @ d1
-    s2 = d1.T @ d2
-    s3 = d2.T @ d2
+    d = np.empty((len(u), 6))
+    d[:, 0], d[:, 1], d[:, 2] = x * x, x * y, y * y  # quadratic part of the design matrix (D1)
+    d[:, 3], d[:, 4], d[:, 5] = x, y, 1.0  # linear part (D2)
+    scatter = d.T @ d
+    s1, s2, s3 = scatter[:3, :3], scatter[:3, 3:], scatter[3:, 3:]  # D1ᵀD1, D1ᵀD2, D2ᵀD2
     sv = np.linalg.svd(s3, compute_uv=False)
     if sv[-1] <= _RCOND * sv[0]:
         return None
@@ -219,9 +219,13 @@ class MagCalSettings:
     #: Readings buffered before the first fit.
     min_samples: int = 60
     #: Ring buffer length: the fit uses at most this many recent readings.
-    max_readings: int = 1500
-    #: Refit after every K accepted readings (deterministic reading counts: chunk-independent).
+    max_readings: int = 1000
+    #: Refit after every K accepted readings while not stable (deterministic reading counts:
+    #: chunk-independent) ...
     refit_every: int = 20
+    #: ... and after every K accepted readings once stable (refinement and the "moving again" check;
+    #: a sudden change is caught sooner by the rejection rate below). 200 = 10 s at 20 Hz.
+    refit_every_stable: int = 200
     #: Stable when the last M refits each changed by less than ``stable_tolerance`` (see fit_change).
     stable_refits: int = 3
     #: Relative change (centre / radius, matrix Frobenius) counted as "not moving".
@@ -306,11 +310,14 @@ class OnlineMagCal:
     def __init__(self, settings: MagCalSettings | None = None) -> None:
         self.settings = settings or MagCalSettings()
         s = self.settings
-        if s.decimation < 1 or s.refit_every < 1 or s.min_samples < MIN_POINTS:
-            raise ValueError("MagCalSettings: decimation, refit_every >= 1 and min_samples >= 5 required")
+        if s.decimation < 1 or min(s.refit_every, s.refit_every_stable) < 1 or s.min_samples < MIN_POINTS:
+            raise ValueError(
+                "MagCalSettings: decimation, refit_every(_stable) >= 1 and min_samples >= 5 required"
+            )
         self._buf = _Buffer(s.max_readings)
         self._n_seen = 0  # raw readings seen (decimation index)
-        self._n_accepted = 0  # readings added to the buffer (refit schedule)
+        self._n_accepted = 0  # readings added to the buffer
+        self._since_refit = 0  # accepted readings since the last refit (refit schedule)
         self._ok_hist = np.zeros(0, dtype=bool)
         self.n_rejected = 0  # readings refused by the norm test while stable
         self._candidate: EllipseFit | None = None  # latest refit
@@ -368,15 +375,18 @@ class OnlineMagCal:
     def _consume(self, t: NDArray[np.int64], p: NDArray[np.float64], w: NDArray[np.float64], i: int) -> int:
         """Process candidates from i up to the next decision point (refit or reset); return new i."""
         s = self.settings
-        need = s.refit_every - self._n_accepted % s.refit_every  # accepted readings until next refit
-        rest = p[i:]
         if self._in_use is None:
-            end = i + min(need, len(rest))
+            need = max(1, s.refit_every - self._since_refit)  # accepted readings until the next refit
+            end = i + min(need, len(p) - i)
             self._buf.push(p[i:end], w[i:end])
             self._n_accepted += end - i
-            if (self._n_accepted % s.refit_every) == 0:
+            self._since_refit += end - i
+            if self._since_refit >= s.refit_every:
                 self._refit(int(t[end - 1]))
             return end
+        need = max(1, s.refit_every_stable - self._since_refit)
+        # look ahead no further than a decision can lie: the result does not depend on this window
+        rest = p[i : i + need + s.reject_window]
         ok = np.abs(norm_ratio(self._in_use, rest) - 1.0) <= s.norm_tolerance
         # position (within rest) of the accepted reading that triggers the next refit
         acc_pos = np.flatnonzero(ok)
@@ -396,6 +406,7 @@ class OnlineMagCal:
         self._buf.push(rest[: stop + 1][seg_ok], w[i : i + stop + 1][seg_ok])
         n_ok = int(seg_ok.sum())
         self._n_accepted += n_ok
+        self._since_refit += n_ok
         self.n_rejected += stop + 1 - n_ok
         self._ok_hist = hist[: len(self._ok_hist) + stop + 1][-w_len:]
         if reset_at is not None and stop == reset_at:
@@ -431,6 +442,7 @@ class OnlineMagCal:
 
     def _refit(self, t_ns: int) -> None:
         s = self.settings
+        self._since_refit = 0
         if len(self._buf) < s.min_samples:
             return
         xy, yaw = self._buf.ordered()
@@ -458,6 +470,7 @@ class OnlineMagCal:
     def _lose(self, t_ns: int, clear: bool) -> None:
         self._in_use = None
         self._agree = 0
+        self._since_refit = 0
         self._ok_hist = np.zeros(0, dtype=bool)
         if clear:
             self._buf.clear()
