@@ -6,7 +6,7 @@ Store part: :mod:`server.reports.from_store` reads a session from the store into
 
 from __future__ import annotations
 
-from server.reports.build import Report, ReportSettings, build_report
+from server.reports.build import Report, ReportSettings, build_report, report_json
 from server.reports.model import (
     ActivityLabels,
     DataQualityInput,
@@ -28,4 +28,5 @@ __all__ = [
     "Track",
     "VariantData",
     "build_report",
+    "report_json",
 ]

@@ -362,6 +362,7 @@ def activity(v: VariantData, data: ReportInput, rs: ReportSettings, start: int, 
     out: dict[str, Any] = {
         "intervals": [(_secs([a], start)[0], _secs([b], start)[0], lab) for a, b, lab in intervals]
     }
+    out["label_intervals"] = []
     if data.labels is None:
         out["confusion"] = None
         out["missing"] = "no activity labels for this session: no confusion matrix"
@@ -662,7 +663,7 @@ def _variants_figure(
     """Fused tracks of every variant on the site plan."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=fs.square)
+    fig, ax = plt.subplots(figsize=fs.square, layout="constrained")
     if data.site is not None:
         ax.plot(
             [a.x for a in data.site.anchors],
@@ -705,20 +706,17 @@ def _strip_private(d: Any) -> Any:
     return d
 
 
-def build_report(data: ReportInput, settings: ReportSettings | None = None) -> Report:
-    """The report of one session: every number in ``.json``, the page in ``.html``.
-
-    A session without UWB, without a reference, without labels or without any track still gets a
-    report; ``json["missing"]`` and the page say what could not be computed and why.
-    """
-    rs = settings or ReportSettings()
+def _compute(data: ReportInput, rs: ReportSettings) -> tuple[dict[str, Any], dict[str, Any], int, int]:
+    """(JSON document, raw sections for the figures, start ns, end ns)."""
     if not data.variants:
         raise ValueError("a report needs at least one variant (the session's tracker output)")
-    start, end = _span(data)
+    start_or_none, end_or_none = _span(data)
     missing: list[str] = []
-    if start is None or end is None:
+    if start_or_none is None or end_or_none is None:
         start = end = 0
         missing.append("no data at all in this session")
+    else:
+        start, end = start_or_none, end_or_none
     t0 = start
     variants = []
     for v in data.variants:
@@ -742,18 +740,14 @@ def build_report(data: ReportInput, settings: ReportSettings | None = None) -> R
     missing += sections["data_quality"]["missing"]
     for s in main["accuracy"].get("missing_sources", []):
         missing.append(f"no {s} track in this session: its errors are not shown")
+    if data.reference is None:
+        missing += [f"no {s} track in this session" for s in SOURCES if not len(data.variants[0].track(s))]
     if data.site is None:
         missing.append("no site (anchors, racks) known: the plan shows the tracks only")
     if data.variants[0].magcal_state is None:
         missing.append("the magnetometer was never calibrated (no calibration ellipse)")
     if not data.variants[0].steps:
         missing.append("no steps detected")
-    if (
-        not len(data.variants[0].track("uwb"))
-        and "no UWB fixes in this session: UWB rate, gaps and UWB-only track unavailable" not in missing
-    ):
-        missing.append("no UWB-only track")
-    figs = _figures(data, sections, rs, start, end) if start != end else {}
     m = data.meta
     doc: dict[str, Any] = {
         "report_version": REPORT_VERSION,
@@ -778,7 +772,23 @@ def build_report(data: ReportInput, settings: ReportSettings | None = None) -> R
         "data_quality": _strip_private(sections["data_quality"]),
         "settings": asdict(rs),
     }
-    doc = _clean(doc)
+    return _clean(doc), sections, start, end
+
+
+def report_json(data: ReportInput, settings: ReportSettings | None = None) -> dict[str, Any]:
+    """Only the numbers (what ``build_report(data).json`` holds), without drawing any figure."""
+    return _compute(data, settings or ReportSettings())[0]
+
+
+def build_report(data: ReportInput, settings: ReportSettings | None = None) -> Report:
+    """The report of one session: every number in ``.json``, the page in ``.html``.
+
+    A session without UWB, without a reference, without labels or without any track still gets a
+    report; ``json["missing"]`` and the page say what could not be computed and why.
+    """
+    rs = settings or ReportSettings()
+    doc, sections, start, end = _compute(data, rs)
+    figs = _figures(data, sections, rs, start, end) if start != end else {}
     html = _render(doc, figs)
     return Report(html=html, json=doc)
 
@@ -812,10 +822,25 @@ _ENV.filters["num"] = _fmt
 _ENV.filters["pct"] = _pct
 
 
+#: Every figure the page may show (absent ones are None).
+FIGURE_KEYS = (
+    "trajectory",
+    "error_vs_time",
+    "error_cdf",
+    "activity",
+    "learning",
+    "magcal",
+    "intervals",
+    "residuals",
+    "variants",
+    "variants_cdf",
+)
+
+
 def _render(doc: dict[str, Any], figs: Mapping[str, str]) -> str:
     return _ENV.get_template("report.html.j2").render(
         r=doc,
-        fig=dict(figs),
+        fig={k: figs.get(k) for k in FIGURE_KEYS},
         sources=SOURCES,
         source_label={k: v[1] for k, v in figures.SOURCE_STYLE.items()},
     )

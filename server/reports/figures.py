@@ -47,7 +47,7 @@ class FigureSettings:
 
 def _png(fig: Figure, fs: FigureSettings) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=fs.dpi, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=fs.dpi)  # constrained layout: one draw, no "tight" re-draw
     plt.close(fig)
     return buf.getvalue()
 
@@ -71,7 +71,7 @@ def trajectory(
     tracks: source -> (N, 2) GF metres.  reference: (M, 2) GF metres or None; drawn as a line if
     ``reference_is_path`` else as marked points.  start_xy: the start point S.
     """
-    fig, ax = plt.subplots(figsize=fs.square)
+    fig, ax = plt.subplots(figsize=fs.square, layout="constrained")
     if site is not None:
         for r in site.racks:
             ax.add_patch(
@@ -131,7 +131,7 @@ def error_vs_time(
     series: Mapping[str, tuple[NDArray[np.float64], NDArray[np.float64]]], fs: FigureSettings
 ) -> bytes:
     """Error [m] against time [s] per source (the paper's Fig. 5). series: source -> (t_s, err_m)."""
-    fig, ax = plt.subplots(figsize=fs.wide)
+    fig, ax = plt.subplots(figsize=fs.wide, layout="constrained")
     for source in ("fused", "uwb", "pdr"):
         if source not in series:
             continue
@@ -149,7 +149,7 @@ def error_cdf(
     errors: Mapping[str, NDArray[np.float64]], fs: FigureSettings, colours: Mapping[str, str] | None = None
 ) -> bytes:
     """Empirical CDF of the error per named series (source or variant)."""
-    fig, ax = plt.subplots(figsize=fs.wide)
+    fig, ax = plt.subplots(figsize=fs.wide, layout="constrained")
     for i, (name, e) in enumerate(errors.items()):
         e = np.sort(np.asarray(e, dtype=float))
         e = e[np.isfinite(e)]
@@ -170,7 +170,7 @@ def activity_timeline(
     rows: Sequence[tuple[str, Sequence[tuple[float, float, str]]]], t_end_s: float, fs: FigureSettings
 ) -> bytes:
     """Bands of standing and moving. rows: (row name, [(t0_s, t1_s, label), ...]) from top to bottom."""
-    fig, ax = plt.subplots(figsize=(fs.wide[0], 0.6 + 0.55 * max(1, len(rows))))
+    fig, ax = plt.subplots(figsize=(fs.wide[0], 0.6 + 0.55 * max(1, len(rows))), layout="constrained")
     for i, (_, intervals) in enumerate(rows):
         y = len(rows) - 1 - i
         for t0, t1, label in intervals:
@@ -197,7 +197,9 @@ def learning(
     n = max(1, len(panels))
     cols = 2 if n > 1 else 1
     nrows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(nrows, cols, figsize=(fs.panel[0], 2.4 * nrows), squeeze=False)
+    fig, axes = plt.subplots(
+        nrows, cols, figsize=(fs.panel[0], 2.4 * nrows), squeeze=False, layout="constrained"
+    )
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     for ax, (title, ylabel, series, stable) in zip(axes.flat, panels, strict=False):
@@ -223,7 +225,6 @@ def learning(
         ax.grid(True, alpha=0.3)
         if len(series) > 1:
             ax.legend(fontsize=7)
-    fig.tight_layout()
     return _png(fig, fs)
 
 
@@ -236,7 +237,7 @@ def magcal_ellipse(
 ) -> bytes:
     """Magnetometer calibration (the paper's Fig. 3): raw horizontal readings and the fitted ellipse,
     the corrected readings and the circle they should lie on. All (N, 2) µT."""
-    fig, ax = plt.subplots(figsize=fs.square)
+    fig, ax = plt.subplots(figsize=fs.square, layout="constrained")
     s = _thin(len(raw), fs.max_scatter_points)
     ax.plot(raw[s, 0], raw[s, 1], ".", color="tab:orange", ms=fs.point_size, alpha=0.5, label="raw readings")
     ax.plot(ellipse[:, 0], ellipse[:, 1], "-", color="tab:red", lw=1.5, label="fitted ellipse")
@@ -265,7 +266,7 @@ def intervals_histogram(
     xlabel: str = "interval between samples [s]",
 ) -> bytes:
     """Histogram (log count) of the time between successive samples per stream."""
-    fig, ax = plt.subplots(figsize=fs.wide)
+    fig, ax = plt.subplots(figsize=fs.wide, layout="constrained")
     for i, (name, dt) in enumerate(intervals.items()):
         dt = np.asarray(dt, dtype=float)
         dt = dt[np.isfinite(dt) & (dt > 0)]
@@ -284,7 +285,7 @@ def intervals_histogram(
 
 def range_residuals(residuals: Mapping[str, NDArray[np.float64]], fs: FigureSettings) -> bytes:
     """Box plot of range residuals (measured − expected range, m) per anchor: NLOS shows as a positive bias."""
-    fig, ax = plt.subplots(figsize=fs.wide)
+    fig, ax = plt.subplots(figsize=fs.wide, layout="constrained")
     names = list(residuals)
     data = [np.asarray(residuals[n], dtype=float) for n in names]
     ax.boxplot(data, tick_labels=names, showfliers=False)

@@ -1,0 +1,277 @@
+"""Read a stored session into a :class:`ReportInput`; re-process stored raw data as a new variant.
+
+This is the only part of the reports that knows the store (:mod:`server.store`). It uses:
+``session``, ``session_inputs`` (raw data as tracker input), ``session_output`` and ``variants``
+(tracks and events by variant), ``put_variant`` and ``put_reference`` / ``reference``.
+
+Besides tracks, a report wants each variant's settings overrides, tracker counters and final
+magnetometer calibration. The store keeps tracker *outputs* only, so these are saved as a small JSON
+document beside the session's references, under the name ``variant-meta:<variant>``
+(:data:`VARIANT_META_PREFIX`). Where none is stored (the live variant), they are recovered by running
+the stored raw data through the tracker once more with default settings: deterministic, and the raw
+data is only read.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from server.errors import NotFound
+from server.reports.model import (
+    ActivityLabels,
+    DataQualityInput,
+    Reference,
+    ReportInput,
+    SessionMeta,
+    VariantData,
+)
+from tracker.settings import TrackerSettings
+from tracker.types import TrackerOutput
+
+#: Reference name under which the session's ground truth is stored.
+REFERENCE_NAME = "reference"
+#: Reference name under which the session's activity labels are stored.
+LABELS_NAME = "activity-labels"
+#: Prefix of the per-variant metadata documents (settings, counters, magcal state).
+VARIANT_META_PREFIX = "variant-meta:"
+#: The runtime's own variant (server.store.LIVE).
+LIVE = "live"
+#: Allowed variant names: short, URL- and file-safe.
+VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+NS = 1_000_000_000
+
+
+class SettingsError(ValueError):
+    """An override names an unknown TrackerSettings field or gives it a value of the wrong type."""
+
+    def __init__(self, detail: str, field: str) -> None:
+        super().__init__(detail)
+        self.field = field
+
+
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    """``value`` checked against the type of the default; nested settings dataclasses from dicts."""
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):
+        if not isinstance(value, Mapping):
+            raise SettingsError(f"{name}: expected an object of {type(default).__name__} fields", name)
+        return _replace(default, value, prefix=f"{name}.")
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise SettingsError(f"{name}: expected true or false", name)
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SettingsError(f"{name}: expected an integer", name)
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+            raise SettingsError(f"{name}: expected a finite number", name)
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise SettingsError(f"{name}: expected a string", name)
+        return value
+    if isinstance(default, tuple) and isinstance(value, list):
+        return tuple(value)
+    if type(value) is not type(default):
+        raise SettingsError(f"{name}: expected {type(default).__name__}", name)
+    return value
+
+
+def _replace(base: Any, overrides: Mapping[str, Any], prefix: str = "") -> Any:
+    known = {f.name for f in dataclasses.fields(base)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        names = ", ".join(prefix + u for u in unknown)
+        raise SettingsError(f"unknown tracker setting(s): {names}", prefix + unknown[0])
+    changes = {k: _coerce(prefix + k, getattr(base, k), v) for k, v in overrides.items()}
+    return dataclasses.replace(base, **changes)
+
+
+def settings_with(overrides: Mapping[str, Any]) -> TrackerSettings:
+    """``dataclasses.replace(TrackerSettings(), **overrides)`` with every name and type checked.
+
+    Nested settings (``magcal``) take an object of their own fields. Raises :class:`SettingsError`.
+    """
+    return _replace(TrackerSettings(), overrides)
+
+
+@dataclass
+class Processed:
+    """One run of the tracker over a session's stored raw data."""
+
+    output: TrackerOutput
+    counters: dict[str, int]
+    magcal_state: dict[str, Any] | None
+
+
+def process_inputs(inputs: Any, settings: TrackerSettings) -> Processed:
+    """Run stored raw data (``server.store.SessionInputs``) through a fresh PersonTracker, offline.
+
+    Fed as :func:`tracker.person.run_tracker` feeds it (every IMU stream, then fixes, then ranges,
+    then ``finish``), but keeping the tracker to read its counters and magnetometer calibration.
+    """
+    from tracker.person import PersonTracker
+
+    tr = PersonTracker(settings=settings, site=inputs.site)
+    out = TrackerOutput()
+    for chunk in inputs.chunks:
+        tr.feed_imu(chunk)
+    if inputs.fixes is not None and len(inputs.fixes):
+        tr.feed_uwb_fixes(inputs.fixes)
+    if inputs.ranges is not None and len(inputs.ranges):
+        tr.feed_uwb_ranges(inputs.ranges)
+    out.extend(tr.drain())
+    tr.finish()
+    out.extend(tr.drain())
+    state = tr.magcal_state()
+    return Processed(out, {str(k): int(v) for k, v in tr.counters.items()}, _plain(state))
+
+
+def _plain(v: Any) -> Any:
+    """JSON-ready copy of a magcal state (numpy to lists)."""
+    if v is None:
+        return None
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def reprocess(store: Any, session_id: str, variant: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Run a session's stored raw data through the tracker with ``overrides`` and store it as ``variant``.
+
+    The raw data is only read. Returns a summary (variant, settings, counts). Raises SettingsError for
+    bad overrides, ValueError for a bad variant name, the store's NotFound for an unknown session.
+    """
+    if not VARIANT_NAME.match(variant) or variant == LIVE:
+        raise ValueError(f"variant: 1-64 letters, digits, '_', '-' or '.', and not {LIVE!r}")
+    settings = settings_with(overrides)
+    inputs = store.session_inputs(session_id)
+    res = process_inputs(inputs, settings)
+    store.put_variant(session_id, variant, res.output)
+    meta = {"settings": _plain(dict(overrides)), "counters": res.counters, "magcal_state": res.magcal_state}
+    store.put_reference(session_id, VARIANT_META_PREFIX + variant, meta)
+    return {
+        "session": session_id,
+        "variant": variant,
+        "settings": meta["settings"],
+        "poses": len(res.output.poses),
+        "steps": len(res.output.steps),
+        "events": len(res.output.events),
+        "counters": res.counters,
+    }
+
+
+def put_reference(store: Any, session_id: str, ref: Reference) -> None:
+    """Store a session's reference (replacing an earlier one)."""
+    store.session(session_id)  # NotFound for an unknown session
+    store.put_reference(session_id, REFERENCE_NAME, ref.to_dict())
+
+
+def put_labels(store: Any, session_id: str, labels: ActivityLabels) -> None:
+    """Store a session's activity labels (replacing earlier ones)."""
+    store.session(session_id)
+    store.put_reference(
+        session_id, LABELS_NAME, {"t_ns": labels.t_ns.tolist(), "labels": list(labels.labels)}
+    )
+
+
+def labels_from_dict(d: Mapping[str, Any]) -> ActivityLabels:
+    """``{"t_ns": [...], "labels": ["still"|"motion", ...]}``: each label holds until the next time."""
+    if not isinstance(d, Mapping):
+        raise ValueError("labels: expected a JSON object {t_ns: [...], labels: [...]}")
+    t, lab = d.get("t_ns"), d.get("labels")
+    if not isinstance(t, list) or not isinstance(lab, list):
+        raise ValueError("labels: expected lists t_ns and labels")
+    bad = sorted({str(x) for x in lab} - {"still", "motion"})
+    if bad:
+        raise ValueError(f"labels.labels: expected 'still' or 'motion', got {bad[:3]}")
+    try:
+        times = np.array([int(x) for x in t], dtype=np.int64)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise ValueError("labels.t_ns: expected integers (epoch ns)") from e
+    return ActivityLabels(times, tuple(str(x) for x in lab))
+
+
+def load_report_input(
+    store: Any,
+    session_id: str,
+    reference: Reference | None = None,
+    labels: ActivityLabels | None = None,
+    recompute_live_state: bool = True,
+) -> ReportInput:
+    """A stored session as a ReportInput: every variant (live first), raw-data facts, the stored
+    reference and labels (``reference`` / ``labels`` given here win over stored ones)."""
+    info = store.session(session_id)
+    inputs = store.session_inputs(session_id)
+    names = store.variants(session_id)
+    names = ([LIVE] if LIVE in names else []) + [n for n in names if n != LIVE]
+    if not names:
+        names = [LIVE]
+    variants = []
+    for name in names:
+        out = store.session_output(session_id, name)
+        meta = store.reference(session_id, VARIANT_META_PREFIX + name)
+        if meta is None and recompute_live_state and inputs.chunks:
+            res = process_inputs(inputs, TrackerSettings())
+            meta = {"settings": {}, "counters": res.counters, "magcal_state": res.magcal_state}
+        meta = meta or {}
+        variants.append(
+            VariantData(
+                name=name,
+                tracks={s: out.by_source(s) for s in ("fused", "pdr", "uwb")},
+                steps=out.steps,
+                events=out.events,
+                settings=meta.get("settings") or {},
+                counters=meta.get("counters") or {},
+                magcal_state=meta.get("magcal_state"),
+            )
+        )
+    if reference is None:
+        stored = store.reference(session_id, REFERENCE_NAME)
+        reference = Reference.from_dict(stored) if stored else None
+    if labels is None:
+        stored = store.reference(session_id, LABELS_NAME)
+        labels = labels_from_dict(stored) if stored else None
+    person = None
+    if info.person_id is not None:
+        try:
+            p = store.person(info.person_id)
+            person = p.name or p.id
+        except NotFound:  # a session whose person was removed still gets a report
+            person = info.person_id
+    duration = None
+    if info.started_ns is not None and info.ended_ns is not None:
+        duration = (info.ended_ns - info.started_ns) / NS
+    quality = DataQualityInput(
+        imu_times={c.sensor: c.t_ns for c in inputs.chunks},
+        uwb_fix_times=None if inputs.fixes is None else inputs.fixes.t_ns,
+        ranges=inputs.ranges,
+    )
+    return ReportInput(
+        meta=SessionMeta(
+            session_id=info.id,
+            person=person,
+            device=info.device_id,
+            tag=info.tag_id,
+            start_ns=info.started_ns,
+            duration_s=duration,
+        ),
+        variants=variants,
+        site=inputs.site,
+        quality=quality,
+        reference=reference,
+        labels=labels,
+    )

@@ -1,0 +1,391 @@
+"""Session reports from plain values: the numbers are tracker.metrics', the page stands alone.
+
+The session is hand-made (a walk along a line with stops, noisy fused / UWB tracks, a drifting PDR
+track, an NLOS-biased anchor, a 3 s UWB gap) so that every figure has a known answer.
+"""
+
+from __future__ import annotations
+
+import json
+from html.parser import HTMLParser
+
+import numpy as np
+import pytest
+
+from server.reports import (
+    ActivityLabels,
+    DataQualityInput,
+    Reference,
+    ReportInput,
+    SessionMeta,
+    Track,
+    VariantData,
+    build_report,
+    report_json,
+)
+from server.reports.build import stable_since
+from tracker import metrics
+from tracker.types import Anchor, Rack, Site, StepEvent, TrackerEvent, UwbRanges
+
+T0 = 1_700_000_000_000_000_000
+NS = 1_000_000_000
+NLOS_ANCHOR = "3"
+NLOS_BIAS_M = 0.6
+UWB_GAP = (30.0, 33.0)  # s: no UWB fixes in this span
+
+
+def walk(dt: float = 0.01) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Truth: stand 10 s, 20 m along +x at 1 m/s, stand 5 s, walk back, stand 5 s. (t_ns, x, y)."""
+    t, x = [0.0], [0.0]
+    for dur, v in [(10, 0.0), (20, 1.0), (5, 0.0), (20, -1.0), (5, 0.0)]:
+        for _ in range(int(round(dur / dt))):
+            t.append(t[-1] + dt)
+            x.append(x[-1] + v * dt)
+    ta, xa = np.array(t), np.array(x) + 2.0
+    return T0 + np.round(ta * NS).astype(np.int64), xa, np.full_like(xa, 3.0)
+
+
+SITE = Site(
+    anchors=(Anchor("1", 0, 0, 2), Anchor("2", 25, 0, 2), Anchor("3", 25, 8, 2), Anchor("4", 0, 8, 2)),
+    racks=(Rack(5, 5, 20, 6),),
+    name="test hall",
+)
+
+
+def session(
+    seed: int = 1, uwb: bool = True, reference: str | None = "track", labels: bool = True, variants: int = 1
+) -> ReportInput:
+    rng = np.random.default_rng(seed)
+    tn, x, y = walk()
+    ts = (tn - T0) / NS
+    step_idx = np.arange(0, len(tn), 50)
+    step_idx = step_idx[np.abs(np.gradient(x, ts))[step_idx] > 0.05]
+    n = len(step_idx)
+    fused = Track(tn[step_idx], x[step_idx] + rng.normal(0, 0.2, n), y[step_idx] + rng.normal(0, 0.2, n))
+    pdr = Track(tn[step_idx], x[step_idx] + np.linspace(0, 2, n), y[step_idx] + np.linspace(0, 1, n))
+    ui = np.arange(0, len(tn), 10)
+    ui = ui[(ts[ui] < UWB_GAP[0]) | (ts[ui] > UWB_GAP[1])]
+    uwb_track = Track(tn[ui], x[ui] + rng.normal(0, 0.3, len(ui)), y[ui] + rng.normal(0, 0.3, len(ui)))
+    steps = [
+        StepEvent(int(tn[i]) - NS // 4, int(tn[i]), 2.0, -2.0, 0.0, 0.5 + 0.01 * rng.normal(), 40)
+        for i in step_idx
+    ]
+    ev = [
+        TrackerEvent(int(T0 + 2.0 * NS), "activity", "still"),
+        TrackerEvent(int(T0 + 10.3 * NS), "activity", "motion"),
+        TrackerEvent(int(T0 + 30.5 * NS), "activity", "still"),
+        TrackerEvent(int(T0 + 35.2 * NS), "activity", "motion"),
+        TrackerEvent(int(T0 + 55.4 * NS), "activity", "still"),
+        TrackerEvent(int(T0 + 20 * NS), "magcal", "stable"),
+        TrackerEvent(int(T0 + 12 * NS), "uwb_gated", 25.0),
+    ]
+    for k in range(20):
+        ev.append(TrackerEvent(int(T0 + (11 + k) * NS), "beta", 0.45 + 0.1 * np.exp(-k / 3)))
+        ev.append(TrackerEvent(int(T0 + (11 + k) * NS), "samples_per_step", 40 + 5 * np.exp(-k / 2)))
+    ang = rng.uniform(0, 2 * np.pi, 300)
+    cmat, centre, radius = np.array([[1.2, 0.1], [0.1, 0.8]]), np.array([12.0, -5.0]), 20.0
+    raw = centre + radius * np.column_stack([np.cos(ang), np.sin(ang)]) @ np.linalg.inv(cmat).T
+    mag = {
+        "center": centre.tolist(),
+        "matrix": cmat.tolist(),
+        "radius": radius,
+        "stable": True,
+        "samples": raw.tolist(),
+    }
+    counters = {
+        "imu_samples": 2 * len(tn),
+        "imu_dropped_nonfinite": 2,
+        "uwb_fixes": len(ui) if uwb else 0,
+        "uwb_gated": 1,
+        "mag_rejected": 17,
+        "steps": n,
+    }
+    vs = [
+        VariantData(
+            "live" if i == 0 else f"v{i}",
+            {"fused": fused, "pdr": pdr, "uwb": uwb_track if uwb else None},
+            steps,
+            ev,
+            {} if i == 0 else {"beta_prior": 0.5 + 0.1 * i},
+            counters,
+            mag,
+        )
+        for i in range(variants)
+    ]
+    imu = {s: np.sort(tn + rng.integers(0, NS // 1000, len(tn))) for s in ("totalacceleration", "gyroscope")}
+    ranges = None
+    if uwb:
+        rt, ra, rr = [], [], []
+        for i in ui:
+            for a in SITE.anchors:
+                d = np.sqrt((x[i] - a.x) ** 2 + (y[i] - a.y) ** 2 + (SITE.tag_height_m - a.z) ** 2)
+                rt.append(tn[i])
+                ra.append(a.id)
+                rr.append(d + rng.normal(0, 0.05) + (NLOS_BIAS_M if a.id == NLOS_ANCHOR else 0.0))
+        ranges = UwbRanges(np.array(rt), tuple(ra), np.array(rr))
+    quality = DataQualityInput(imu, tn[ui] if uwb else None, ranges)
+    ref = None
+    if reference == "track":
+        ref = Reference("track", np.column_stack([x, y]), tn, "simulator truth")
+    elif reference == "polyline":
+        ref = Reference("polyline", np.array([[2.0, 3.5], [22.0, 3.5]]), None, "line y = 3.5")
+    elif reference == "points":
+        pts_t = T0 + np.array([5, 34, 58]) * NS  # 34 s: 0.9 s after the UWB gap
+        ref = Reference("points", np.array([[2.0, 3.0], [22.0, 3.0], [2.0, 3.0]]), pts_t, "marks")
+    lab = None
+    if labels:
+        lab = ActivityLabels(
+            T0 + np.array([0, 10, 30, 35, 55]) * NS, ("still", "motion", "still", "motion", "still")
+        )
+    meta = SessionMeta("s1", "alice", "phone-1", "tag-7", T0, float(ts[-1]))
+    return ReportInput(meta, vs, SITE, quality, ref, lab)
+
+
+class _Checker(HTMLParser):
+    """Checks that tags nest and collects every src/href value."""
+
+    VOID = {"meta", "img", "br", "hr", "link", "input", "source", "col", "area", "base", "wbr"}
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.stack: list[str] = []
+        self.errors: list[str] = []
+        self.urls: list[str] = []
+        self.tags: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.tags.append(tag)
+        for k, v in attrs:
+            if k in ("src", "href", "action", "poster", "data") and v is not None:
+                self.urls.append(v)
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag in self.VOID:
+            return
+        if not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"</{tag}> closes <{self.stack[-1] if self.stack else None}>")
+            return
+        self.stack.pop()
+
+
+def check_page(html: str) -> _Checker:
+    """Well-formed and self-contained, or an assertion error saying why."""
+    assert html.startswith("<!DOCTYPE html>")
+    c = _Checker()
+    c.feed(html)
+    c.close()
+    assert not c.errors, c.errors[:5]
+    assert not c.stack, f"unclosed tags: {c.stack}"
+    assert "http://" not in html and "https://" not in html
+    assert "//" not in "".join(u for u in c.urls if not u.startswith("data:"))
+    for u in c.urls:
+        assert u.startswith("data:image/png;base64,") or u.startswith("#"), u[:80]
+    assert "<script" not in html and "<link" not in html and "@import" not in html
+    return c
+
+
+@pytest.fixture(scope="module")
+def full():
+    data = session()
+    return data, build_report(data)
+
+
+def test_path_and_timed_errors_equal_tracker_metrics(full) -> None:
+    data, rep = full
+    acc = rep.json["variants"][0]["accuracy"]
+    v = data.variants[0]
+    for source in ("fused", "uwb", "pdr"):
+        tr = v.track(source)
+        path = metrics.error_stats(metrics.distance_to_polyline(tr.xy, data.reference.xy)).as_dict()
+        timed = metrics.error_stats(
+            metrics.error_vs_time(tr.t_ns, tr.xy, data.reference.t_ns, data.reference.xy)
+        ).as_dict()
+        for key in ("n", "mean", "cov", "min", "max", "p75", "p95", "rmse"):
+            assert acc["path"][source][key] == pytest.approx(path[key], rel=1e-12, abs=1e-15), (source, key)
+            assert acc["timed"][source][key] == pytest.approx(timed[key], rel=1e-12, abs=1e-15), (source, key)
+    # the made-up tracks rank as built: fused (0.2 m noise) < UWB (0.3 m) < PDR (drift to 2 m)
+    means = {s: acc["timed"][s]["mean"] for s in ("fused", "uwb", "pdr")}
+    assert means["fused"] < means["uwb"] < means["pdr"]
+    assert acc["timed"]["pdr"]["max"] == pytest.approx(np.hypot(2, 1), abs=0.05)
+
+
+def test_end_error_and_stops_follow_the_reference(full) -> None:
+    data, rep = full
+    acc = rep.json["variants"][0]["accuracy"]
+    pdr = data.variants[0].track("pdr")
+    # the PDR track ends 2 m, 1 m off: its end error is that offset
+    assert acc["at_end"]["pdr"]["error_m"] == pytest.approx(np.hypot(2, 1), abs=1e-9)
+    # the truth stands still 0-10 s, 30-35 s and 55-60 s: three stops found at their middles
+    stops = acc["at_stops"]["uwb"]["t_s"]
+    assert len(stops) == 3
+    assert stops == pytest.approx([5.0, 32.5, 57.5], abs=0.02)
+    # the UWB gap 30-33 s still leaves a fix within 1 s of 32.5 s; the PDR track has no pose at stops
+    assert acc["at_stops"]["uwb"]["with_estimate"] == 3
+    assert acc["at_stops"]["pdr"]["with_estimate"] == 0 and acc["at_stops"]["pdr"]["mean_m"] is None
+    assert len(pdr) > 0
+
+
+def test_confusion_matrix_matches_the_hand_count(full) -> None:
+    _, rep = full
+    c = rep.json["variants"][0]["activity"]["confusion"]
+    # every 0.5 s over 60 s: 4 instants before the first decision; detection lags each change by
+    # 0.2-0.5 s, so exactly one instant per change is wrong: 2 false negatives, 2 false positives
+    assert (c["tp"], c["fp"], c["tn"], c["fn"]) == (78, 2, 34, 2)
+    assert c["accuracy"] == pytest.approx(112 / 116)
+    assert c["sensitivity"] == pytest.approx(78 / 80)
+    assert c["specificity"] == pytest.approx(34 / 36)
+    assert c["ppv"] == pytest.approx(78 / 80)
+    assert c["npv"] == pytest.approx(34 / 36)
+    s = rep.json["variants"][0]["summary"]
+    assert s["time_still_s"] == pytest.approx(8.3 + 4.7 + 4.6)
+    assert s["time_motion_s"] == pytest.approx(20.2 + 20.2)
+    assert s["time_unknown_s"] == pytest.approx(2.0)
+
+
+def test_learning_reports_final_values_and_when_they_settled(full) -> None:
+    _, rep = full
+    lr = rep.json["variants"][0]["learning"]
+    assert lr["beta"]["updates"] == 20
+    assert lr["beta"]["final"] == pytest.approx(0.45 + 0.1 * np.exp(-19 / 3))
+    # β = 0.45 + 0.1 e^(−k/3) is within 5 % of its final value from k = 5 on (t = 16 s)
+    assert lr["beta"]["stable_since_s"] == pytest.approx(16.0)
+    assert lr["magcal"]["stable_since_s"] == pytest.approx(20.0)
+    assert lr["magcal"]["state"]["radius_uT"] == 20.0
+    assert lr["acc_bias"]["updates"] == 0 and lr["acc_bias"]["final"] is None
+
+
+def test_stable_since_known_answers() -> None:
+    t = np.arange(6, dtype=np.int64)
+    assert stable_since(t, np.array([5, 1, 1.01, 0.99, 1, 1.0]), 0.05, 0.0) == 1
+    assert stable_since(t, np.array([1, 1, 1, 1, 2, 1.0]), 0.05, 0.0) == 5
+    assert stable_since(t, np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0]), 0.0, 0.0) == 0
+    assert stable_since(t[:1], np.array([1.0]), 0.05, 0.0) is None
+
+
+def test_data_quality_finds_the_uwb_gap_and_the_nlos_anchor(full) -> None:
+    data, rep = full
+    dq = rep.json["data_quality"]
+    assert dq["uwb"]["gaps"] == 1
+    # fixes every 0.1 s with none strictly inside 30-33 s: one gap of 3.1-3.2 s, as stored
+    assert 3.1 - 1e-9 <= dq["uwb"]["longest_gap_s"] <= 3.2 + 1e-9
+    assert dq["uwb"]["longest_gap_s"] == pytest.approx(np.diff(data.quality.uwb_fix_times).max() / NS)
+    assert dq["uwb"]["median_rate_hz"] == pytest.approx(10.0, rel=1e-6)
+    assert dq["phone"]["gyroscope"]["median_rate_hz"] == pytest.approx(100.0, rel=0.01)
+    res = dq["nlos"]["residuals"]["per_anchor"]
+    assert res[NLOS_ANCHOR]["suspect_nlos"] is True
+    assert res[NLOS_ANCHOR]["median_m"] == pytest.approx(NLOS_BIAS_M, abs=0.02)
+    for aid in ("1", "2", "4"):
+        assert res[aid]["suspect_nlos"] is False and abs(res[aid]["median_m"]) < 0.02
+    fixes = len(data.quality.uwb_fix_times)
+    assert dq["anchors"]["seen"] == {a: fixes for a in ("1", "2", "3", "4")}
+    assert dq["nlos"]["gated_fixes"] == 1
+
+
+def test_html_is_well_formed_self_contained_and_has_every_figure(full) -> None:
+    _, rep = full
+    c = check_page(rep.html)
+    assert (
+        c.tags.count("img") == 8
+    )  # trajectory, error/time, CDF, activity, learning, magcal, residuals, intervals
+    assert "@media print" in rep.html
+    for text in ("Tables III–IV", "Table II", "Fig. 3", "Fig. 6", "ISO/IEC 18305"):
+        assert text in rep.html
+    # the page shows the JSON's numbers
+    fused_mean = rep.json["variants"][0]["accuracy"]["timed"]["fused"]["mean"]
+    assert f"<td>{fused_mean:.2f}</td>" in rep.html
+    json.loads(rep.json_text())  # strict JSON: no NaN
+
+
+def test_report_is_deterministic(full) -> None:
+    _, rep = full
+    again = build_report(session())
+    assert again.html == rep.html and again.json == rep.json
+    assert report_json(session()) == rep.json
+
+
+def test_session_without_uwb_says_what_is_missing() -> None:
+    rep = build_report(session(uwb=False))
+    check_page(rep.html)
+    missing = " ".join(rep.json["missing"])
+    assert "no UWB fixes" in missing and "no uwb track" in missing
+    assert rep.json["data_quality"]["uwb"] is None
+    assert "uwb" not in rep.json["variants"][0]["accuracy"]["timed"]
+    assert "No UWB fixes in this session" in rep.html
+
+
+def test_session_without_reference_or_labels_says_what_is_missing() -> None:
+    rep = build_report(session(reference=None, labels=False))
+    c = check_page(rep.html)
+    assert rep.json["variants"][0]["accuracy"] == {
+        "available": False,
+        "missing": "no reference set for this session: no error figures",
+    }
+    assert rep.json["variants"][0]["activity"]["confusion"] is None
+    assert "no reference set for this session" in rep.html
+    assert "no activity labels" in rep.html
+    assert c.tags.count("img") == 6  # no error figures
+
+
+def test_polyline_reference_scores_distance_to_the_path() -> None:
+    acc = report_json(session(reference="polyline"))["variants"][0]["accuracy"]
+    assert acc["timed"] == {}
+    assert acc["path"]["uwb"]["n"] == len(session(reference="polyline").variants[0].track("uwb"))
+    assert acc["at_end"]["fused"]["against"].startswith("distance of the last estimate")
+    data = session(reference="polyline")
+    fused = data.variants[0].track("fused")
+    direct = metrics.distance_to_polyline(fused.xy, data.reference.xy)
+    assert acc["path"]["fused"]["mean"] == pytest.approx(float(np.mean(direct)), rel=1e-12)
+
+
+def test_timed_points_reference_scores_the_points() -> None:
+    data = session(reference="points")
+    rep = build_report(data)
+    acc = rep.json["variants"][0]["accuracy"]
+    uwb = data.variants[0].track("uwb")
+    direct = metrics.errors_at_points(uwb.t_ns, uwb.xy, data.reference.t_ns, data.reference.xy, NS)
+    assert acc["timed"]["uwb"]["n"] == 3
+    assert acc["timed"]["uwb"]["mean"] == pytest.approx(float(np.mean(direct)), rel=1e-12)
+    assert acc["stops_found_by"] == "reference points"
+    check_page(rep.html)
+
+
+def test_variants_are_put_side_by_side() -> None:
+    rep = build_report(session(variants=2))
+    assert [v["name"] for v in rep.json["variants"]] == ["live", "v1"]
+    assert rep.json["variants"][1]["summary"]["settings"] == {"beta_prior": pytest.approx(0.6)}
+    assert 'id="variants"' in rep.html and "beta_prior=0.6" in rep.html
+    assert check_page(rep.html).tags.count("img") == 10
+
+
+def test_session_with_no_data_at_all_still_gets_a_report() -> None:
+    data = ReportInput(SessionMeta("empty"), [VariantData("live", {})])
+    rep = build_report(data)
+    check_page(rep.html)
+    assert "no data at all in this session" in rep.json["missing"]
+    assert "no steps detected" in rep.json["missing"]
+
+
+@pytest.mark.parametrize(
+    "body, field",
+    [
+        ({"kind": "circle"}, "reference.kind"),
+        ({"kind": "polyline", "points": [[0, 0]]}, "at least 2"),
+        ({"kind": "polyline", "points": [[0, "a"], [1, 1]]}, "could not convert"),
+        ({"kind": "points", "points": [[0, 0]]}, "malformed point"),
+        ({"kind": "track", "t_ns": [2, 1], "x": [0, 1], "y": [0, 1]}, "increase strictly"),
+        ({"kind": "track", "t_ns": [1, 2], "x": [0, float("nan")], "y": [0, 1]}, "finite"),
+    ],
+)
+def test_bad_reference_is_refused_naming_the_problem(body: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=field):
+        Reference.from_dict(body)
+
+
+def test_reference_round_trips_through_json() -> None:
+    for kind in ("track", "polyline", "points"):
+        ref = session(reference=kind).reference
+        back = Reference.from_dict(json.loads(json.dumps(ref.to_dict())))
+        assert back.kind == ref.kind and np.array_equal(back.xy, ref.xy)
+        assert (back.t_ns is None and ref.t_ns is None) or np.array_equal(back.t_ns, ref.t_ns)
