@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -76,37 +75,23 @@ def _pick_tag(uwb: UwbData, tag: str | None) -> tuple[UwbFixes | None, UwbRanges
     return uwb.fixes.get(tag), uwb.ranges.get(tag)
 
 
-def _windows(
-    chunks: dict[str, ImuChunk], fixes: UwbFixes | None, ranges: UwbRanges | None, window_ns: int
-) -> Iterator[tuple[list[ImuChunk], UwbFixes | None, UwbRanges | None]]:
-    """Cut every stream into ``window_ns`` pieces and yield them window by window, in time order.
+def imu_pieces(chunks: dict[str, ImuChunk], window_s: float = FEED_WINDOW_S) -> list[ImuChunk]:
+    """Cut every sensor's samples into ``window_s`` pieces on a common grid, in time order.
 
-    Only windows holding data are visited, so a large offset between clocks costs nothing."""
-    streams = [c.t_ns for c in chunks.values() if len(c)]
-    if fixes is not None and len(fixes):
-        streams.append(fixes.t_ns)
-    if ranges is not None and len(ranges):
-        streams.append(ranges.t_ns)
+    Only windows holding data are visited, so gaps and a clock far from zero cost nothing."""
+    window_ns = max(1, int(window_s * NS_PER_S))
+    streams = [c for c in chunks.values() if len(c)]
     if not streams:
-        return
-    keys = np.unique(np.concatenate([t // window_ns for t in streams]))
-    for k in keys.tolist():
-        lo, hi = k * window_ns, (k + 1) * window_ns
-        imu = []
-        for c in chunks.values():
-            a, b = np.searchsorted(c.t_ns, [lo, hi])
+        return []
+    keys = np.unique(np.concatenate([c.t_ns // window_ns for c in streams]))
+    out = []
+    for c in streams:
+        bounds = np.searchsorted(c.t_ns, np.concatenate([keys, [keys[-1] + 1]]) * window_ns)
+        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
             if b > a:
-                imu.append(ImuChunk(c.sensor, c.t_ns[a:b], c.xyz[a:b]))
-        fx = rg = None
-        if fixes is not None and len(fixes):
-            a, b = np.searchsorted(fixes.t_ns, [lo, hi])
-            if b > a:
-                fx = UwbFixes(fixes.t_ns[a:b], fixes.x[a:b], fixes.y[a:b], fixes.z[a:b], fixes.quality[a:b])
-        if ranges is not None and len(ranges):
-            a, b = np.searchsorted(ranges.t_ns, [lo, hi])
-            if b > a:
-                rg = UwbRanges(ranges.t_ns[a:b], ranges.anchor[a:b], ranges.range_m[a:b])
-        yield imu, fx, rg
+                out.append(ImuChunk(c.sensor, c.t_ns[a:b], c.xyz[a:b]))
+    out.sort(key=lambda c: int(c.t_ns[0]))  # stable: sensors keep their order within a window
+    return out
 
 
 def track(
@@ -116,24 +101,13 @@ def track(
     site: Site | None = None,
     window_s: float = FEED_WINDOW_S,
 ) -> TrackerOutput:
-    """Run one PersonTracker over a whole recording, fed in time order ``window_s`` at a time.
+    """Run :func:`tracker.person.run_tracker` over a whole recording, the IMU fed ``window_s`` at a
+    time in time order (run_tracker interleaves the UWB data by time).
 
     chunks: sensor -> all samples (sorted). fixes / ranges: one tag's UWB data. site: needed for ranges."""
-    from tracker.person import PersonTracker
+    from tracker.person import run_tracker
 
-    tr = PersonTracker(site=site)
-    out = TrackerOutput()
-    for imu, fx, rg in _windows(chunks, fixes, ranges, max(1, int(window_s * NS_PER_S))):
-        for c in imu:
-            tr.feed_imu(c)
-        if fx is not None:
-            tr.feed_uwb_fixes(fx)
-        if rg is not None:
-            tr.feed_uwb_ranges(rg)
-        out.extend(tr.drain())
-    tr.finish()
-    out.extend(tr.drain())
-    return out
+    return run_tracker(imu_pieces(chunks, window_s), fixes=fixes, ranges=ranges, site=site)
 
 
 def track_rows(out: TrackerOutput, source: str = "all") -> list[Pose]:
@@ -190,16 +164,18 @@ def run(args: argparse.Namespace) -> int:
     try:
         write_track_csv(args.output, rows)
         if args.events:
-            write_events_csv(args.events, out.events)
+            write_events_csv(args.events, sorted(out.events, key=lambda e: e.t_ns))
     except OSError as e:
         print(f"{prog}: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
         return EXIT_USAGE
     counts = {s: sum(1 for p in rows if p.source == s) for s in ("fused", "pdr", "uwb")}
     truth = f" (the file's ground truth: {rec.truth_steps})" if rec.truth_steps is not None else ""
     n_fix = len(fixes) if fixes is not None else 0
+    n_rng = len(ranges) if ranges is not None else 0
+    uwb_in = f"{n_fix} UWB fixes" + (f", {n_rng} UWB ranges" if n_rng else "")
     print(
         f"{Path(args.phone).name}: {len(out.steps)} steps{truth} in {rec.duration_s:.1f} s, "
-        f"{rec.n_samples} IMU samples, {n_fix} UWB fixes; wrote {len(rows)} rows "
+        f"{rec.n_samples} IMU samples, {uwb_in}; wrote {len(rows)} rows "
         f"({counts['fused']} fused, {counts['pdr']} pdr, {counts['uwb']} uwb) to {args.output}"
     )
     return 0
