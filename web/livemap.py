@@ -141,6 +141,8 @@ class LiveMapSettings:
     do not lean outwards).
     panel_width_px: canvas width the GUI panel covers (the top view frames the site beside it).
     list_rows: persons shown in the GUI list (the rest are counted).  list_hz: list refresh rate.
+    site_check_s: how often ``site_source`` is asked for a new site.  empty_extent_m: half-size of
+    the floor drawn for a site with no anchors or racks yet.
     """
 
     update_hz: float = 10.0
@@ -167,6 +169,8 @@ class LiveMapSettings:
     panel_width_px: float = 340.0
     list_rows: int = 25
     list_hz: float = 1.0
+    site_check_s: float = 2.0
+    empty_extent_m: float = 10.0
     replay_speeds: tuple[str, ...] = ("0.5x", "1x", "2x", "5x", "10x", "30x")
 
 
@@ -440,7 +444,9 @@ class LiveMap:
     site: the floor.  source: returns the current ``PersonView`` list (copies; called from the map's
     thread).  host/port: where the viser server listens.  sessions: returns ``[(session_id, label)]``
     of stored sessions; load_session: returns a ``ReplaySession`` (both optional; without them the
-    replay panel is hidden).  floorplan_dir: base for a relative floor-plan path.
+    replay panel is hidden).  site_source: returns the current site; checked every
+    ``site_check_s`` and the floor redrawn when it changed.  floorplan_dir: base for a relative
+    floor-plan path.
     """
 
     def __init__(
@@ -454,6 +460,7 @@ class LiveMap:
         settings: LiveMapSettings | None = None,
         sessions: Callable[[], Sequence[tuple[str, str]]] | None = None,
         load_session: Callable[[str], ReplaySession] | None = None,
+        site_source: Callable[[], Site | None] | None = None,
         floorplan_dir: Path | None = None,
         title: str = "humantrack live map",
     ) -> None:
@@ -466,6 +473,9 @@ class LiveMap:
         self.host, self.port = host, port
         self.sessions_source = sessions
         self.load_session = load_session
+        self.site_source = site_source
+        self._last_site_check = time.monotonic()
+        self._floor_nodes: list[Any] = []
         self.floorplan_dir = floorplan_dir
         self.title = title
         self.server: viser.ViserServer | None = None
@@ -565,11 +575,39 @@ class LiveMap:
 
     # ------------------------------------------------------------------ static scene
 
+    def set_site(self, site: Site) -> None:
+        """Show another site (the floor is removed and drawn again; persons are kept)."""
+        with self._lock:
+            self.site = site
+            if self.server is None:
+                return
+            for node in self._floor_nodes:
+                node.remove()
+            self._floor_nodes = []
+            self._floorplan_rect = None
+            self._draw_site()
+
     def _draw_site(self) -> None:
         assert self.server is not None
-        scene = self.server.scene
         s = self.settings
         site = self.site
+        nodes = self._floor_nodes
+
+        class _Collect:
+            """The scene API, remembering every node added (so a new site can replace them)."""
+
+            def __getattr__(self, name: str) -> Any:
+                fn = getattr(server_scene, name)
+
+                def add(*a: Any, **k: Any) -> Any:
+                    h = fn(*a, **k)
+                    nodes.append(h)
+                    return h
+
+                return add
+
+        server_scene = self.server.scene
+        scene = _Collect()
         if site.floorplan:
             try:
                 pixels, rect = load_floorplan(site.floorplan, self.floorplan_dir)
@@ -588,6 +626,9 @@ class LiveMap:
                     receive_shadow=False,
                 )
         self._extent = site_extent(site, self._floorplan_rect)
+        if self._extent[2] - self._extent[0] <= 0 or self._extent[3] - self._extent[1] <= 0:
+            e = s.empty_extent_m
+            self._extent = (-e, -e, e, e)
         xmin, ymin, xmax, ymax = self._extent
         w, h = math.ceil(xmax - xmin + 2 * s.view_margin_m), math.ceil(ymax - ymin + 2 * s.view_margin_m)
         scene.add_grid(
@@ -842,8 +883,22 @@ class LiveMap:
 
     # ------------------------------------------------------------------ per frame
 
+    def _check_site(self) -> None:
+        now = time.monotonic()
+        if self.site_source is None or now - self._last_site_check < self.settings.site_check_s:
+            return
+        self._last_site_check = now
+        try:
+            site = self.site_source()
+        except Exception:
+            log.exception("cannot read the site")
+            return
+        if site is not None and site != self.site:
+            self.set_site(site)
+
     def current_views(self) -> list[PersonView]:
         """What the next frame shows: the live source, or the replayed session at the replay time."""
+        self._check_site()
         now = time.monotonic()
         dt, self._last_tick = now - self._last_tick, now
         with self._lock:
@@ -1059,3 +1114,14 @@ class LiveMap:
 def _safe(name: str) -> str:
     """A scene-node name part from any id (no slashes)."""
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name) or "_"
+
+
+def attach(app: Any, settings: Any) -> None:
+    """Hook the live map onto a ``server.app.create_app`` app (``humantrack serve`` calls this).
+
+    See :func:`web.adapter.attach`: the map starts after the store and runtime, on
+    ``settings.host``:``settings.map_port``, and stops before them.
+    """
+    from web.adapter import attach as _attach
+
+    _attach(app, settings)

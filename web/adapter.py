@@ -1,0 +1,242 @@
+"""From the server's runtime and store to what the live map draws.
+
+The runtime keeps only each person's latest view (``server.runtime.PersonView``: a tracker snapshot
+copy, the last fused pose, the last receive time); the map wants trails and recent fixes too. The
+:class:`RuntimeAdapter` samples those views (from the map's thread, at the map's rate) and keeps a
+short history per person: fused positions (the trail), PDR-only positions, raw UWB fixes and the
+fixes the filter rejected. Rejected fixes are recognised by the tracker's ``uwb_gated`` counter
+going up while its latest fix changed; when several fixes arrive between two samples only the
+newest is seen, so the layers are a sampled view, not a complete record (the store has that).
+
+It also reads stored sessions for the map's replay panel, and :func:`attach` hooks the map onto
+the app's startup and shutdown callbacks (``server/app.py``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracker.types import Site
+from web.livemap import LiveMap, PersonView, ReplaySession, ReplayTrack
+
+log = logging.getLogger(__name__)
+
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class AdapterSettings:
+    """history_s: how much trail and layer history is kept.  max_points: per person and kind.
+    names_refresh_s: how often person names are re-read from the store.
+    site_check_s: how often the stored site is compared with what the map shows."""
+
+    history_s: float = 300.0
+    max_points: int = 4000
+    names_refresh_s: float = 5.0
+    site_check_s: float = 2.0
+
+
+@dataclass
+class _History:
+    trail: deque[tuple[int, float, float]] = field(default_factory=deque)  # (pose t_ns, x, y)
+    pdr: deque[tuple[int, float, float]] = field(default_factory=deque)  # (server ns, x, y)
+    uwb: deque[tuple[int, float, float]] = field(default_factory=deque)
+    gated: deque[tuple[int, float, float]] = field(default_factory=deque)
+    last_pose_t: int | None = None
+    last_pdr: tuple[float, float] | None = None
+    last_uwb: tuple[float, float] | None = None
+    gated_count: int = 0
+
+
+def _push(d: deque[tuple[int, float, float]], item: tuple[int, float, float], cut: int, cap: int) -> None:
+    d.append(item)
+    while d and (d[0][0] < cut or len(d) > cap):
+        d.popleft()
+
+
+def _xy(d: deque[tuple[int, float, float]], since: int) -> np.ndarray:
+    pts = [(x, y) for t, x, y in d if t >= since]
+    return np.asarray(pts, dtype=float).reshape(-1, 2)
+
+
+class RuntimeAdapter:
+    """Runtime views -> ``PersonView`` list; the store -> replay sessions.
+
+    runtime: ``server.runtime.Runtime`` (``views()``, ``site``).  store: ``server.store.Store``.
+    clock: server time in epoch ns (a parameter for tests).
+    """
+
+    def __init__(
+        self,
+        runtime: Any,
+        store: Any,
+        settings: AdapterSettings | None = None,
+        clock: Callable[[], int] = time.time_ns,
+    ) -> None:
+        self.runtime = runtime
+        self.store = store
+        self.settings = settings or AdapterSettings()
+        self.clock = clock
+        self._hist: dict[str, _History] = {}
+        self._names: dict[str, str] = {}
+        self._names_t = -math.inf
+
+    def _name(self, person_id: str) -> str:
+        now = time.monotonic()
+        if person_id not in self._names or now - self._names_t > self.settings.names_refresh_s:
+            try:
+                self._names = {p.id: (p.name or p.id) for p in self.store.persons()}
+            except Exception:  # noqa: BLE001 - a busy store must not break the map
+                log.debug("cannot read person names", exc_info=True)
+            self._names_t = now
+        return self._names.get(person_id, person_id)
+
+    def views(self) -> list[PersonView]:
+        """The current persons with trails (the map's ``source``)."""
+        s = self.settings
+        now = self.clock()
+        keep_ns = int(s.history_s * NS)
+        out: list[PersonView] = []
+        live = self.runtime.views()
+        for pid in [p for p in self._hist if p not in live]:
+            del self._hist[pid]
+        for pid, v in live.items():
+            snap = v.snapshot
+            pose = v.last_pose
+            if snap is None or snap.t_ns is None:
+                continue
+            h = self._hist.setdefault(pid, _History())
+            x, y = float(snap.x), float(snap.y)
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            if h.last_pose_t != snap.t_ns:
+                h.last_pose_t = snap.t_ns
+                _push(h.trail, (snap.t_ns, x, y), snap.t_ns - keep_ns, s.max_points)
+            if snap.pdr_xy is not None and snap.pdr_xy != h.last_pdr:
+                h.last_pdr = snap.pdr_xy
+                _push(h.pdr, (now, *snap.pdr_xy), now - keep_ns, s.max_points)
+            gated = int(snap.counters.get("uwb_gated", 0))
+            if snap.last_uwb_xy is not None and snap.last_uwb_xy != h.last_uwb:
+                h.last_uwb = snap.last_uwb_xy
+                target = h.gated if gated > h.gated_count else h.uwb
+                _push(target, (now, *snap.last_uwb_xy), now - keep_ns, s.max_points)
+            h.gated_count = gated
+            t_arr = np.fromiter((t for t, _, _ in h.trail), dtype=np.int64, count=len(h.trail))
+            trail = np.asarray([(a, b) for _, a, b in h.trail], dtype=float).reshape(-1, 2)
+            age = None if v.last_received_ns is None else (now - v.last_received_ns) / NS
+            layer_since = now - keep_ns
+            out.append(
+                PersonView(
+                    person_id=pid,
+                    name=self._name(pid),
+                    x=x,
+                    y=y,
+                    heading=float(snap.heading),
+                    cov=np.asarray(snap.cov, dtype=float),
+                    activity=snap.activity,
+                    speed=float(snap.speed),
+                    data_age_s=float(age) if age is not None else float("inf"),
+                    trail=trail,
+                    trail_age_s=(snap.t_ns - t_arr) / NS,
+                    uwb_fixes=_xy(h.uwb, layer_since),
+                    pdr_trail=_xy(h.pdr, layer_since) if pose is not None or h.pdr else None,
+                    gated_fixes=_xy(h.gated, layer_since),
+                )
+            )
+        return out
+
+    # ------------------------------------------------------------------ replay
+
+    def sessions(self) -> list[tuple[str, str]]:
+        """Stored sessions as (id, label), newest first."""
+        items = []
+        for s in self.store.sessions():
+            who = self._name(s.person_id) if s.person_id else s.device_id
+            when = time.strftime("%Y-%m-%d %H:%M", time.localtime((s.started_ns or s.first_received_ns) / NS))
+            items.append((s.id, f"{who} {when}"))
+        return items
+
+    def load_session(self, session_id: str) -> ReplaySession:
+        """A stored session's fused, PDR-only and UWB tracks."""
+        info = self.store.session(session_id)
+        out = self.store.session_output(session_id)
+        by: dict[str, list[Any]] = {"fused": [], "pdr": [], "uwb": []}
+        for p in out.poses:
+            if p.source in by and math.isfinite(p.x) and math.isfinite(p.y):
+                by[p.source].append(p)
+        for k in by:
+            by[k].sort(key=lambda p: p.t_ns)
+        fused = by["fused"]
+        pid = info.person_id or info.device_id
+
+        def arr(poses: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+            t = np.asarray([p.t_ns for p in poses], dtype=np.int64)
+            return t, np.asarray([(p.x, p.y) for p in poses], dtype=float).reshape(-1, 2)
+
+        t, xy = arr(fused)
+        pdr_t, pdr_xy = arr(by["pdr"])
+        uwb_t, uwb_xy = arr(by["uwb"])
+        track = ReplayTrack(
+            person_id=pid,
+            name=self._name(pid),
+            t_ns=t,
+            xy=xy,
+            heading=np.asarray([p.heading if math.isfinite(p.heading) else 0.0 for p in fused], dtype=float),
+            activity=tuple(p.activity for p in fused),
+            pdr_t_ns=pdr_t,
+            pdr_xy=pdr_xy,
+            uwb_t_ns=uwb_t,
+            uwb_xy=uwb_xy,
+        )
+        return ReplaySession(session_id, (track,) if len(t) else ())
+
+    def site(self) -> Site | None:
+        """The site the runtime currently uses (changes after ``PUT /api/v1/site``)."""
+        return getattr(self.runtime, "site", None) or self.store.site()
+
+
+#: Drawn when no site is stored yet: one anchor at the origin, so the map has a floor to show.
+EMPTY_SITE = Site(anchors=(), name="no site yet")
+
+
+def attach(app: Any, settings: Any) -> None:
+    """Start the live map when the app starts and stop it when it stops (``app.state`` hooks).
+
+    settings: ``server.config.Settings`` (``host``, ``map_port``; ``site`` for a floor-plan base path).
+    The running map is ``app.state.livemap``.
+    """
+
+    def started(app: Any) -> None:
+        adapter = RuntimeAdapter(app.state.runtime, app.state.store)
+        site = adapter.site() or EMPTY_SITE
+        base = Path(settings.site).parent if getattr(settings, "site", None) else None
+        live = LiveMap(
+            site,
+            adapter.views,
+            host=settings.host,
+            port=settings.map_port,
+            sessions=adapter.sessions,
+            load_session=adapter.load_session,
+            site_source=adapter.site,
+            floorplan_dir=base,
+        ).start()
+        app.state.livemap = live
+        print(f"humantrack: live map on http://{settings.host}:{live.port}/", flush=True)
+
+    def stopping(app: Any) -> None:
+        live = getattr(app.state, "livemap", None)
+        if live is not None:
+            live.stop()
+            app.state.livemap = None
+
+    app.state.on_started.append(started)
+    app.state.on_stopping.append(stopping)
