@@ -53,6 +53,10 @@ from tracker.types import ImuChunk, UwbFixes, UwbRanges
 NS_PER_S = 1_000_000_000
 #: --time auto shifts a recording whose first sample is further than this from now (s).
 AUTO_SHIFT_S = 12 * 3600.0
+#: After the replay, the server's step count is read once it has been steady this long (s).
+SETTLE_S = 1.5
+SETTLE_POLL_S = 0.25
+SETTLE_MAX_S = 30.0
 #: How often the progress display refreshes (Hz).
 PROGRESS_REFRESH_HZ = 4.0
 
@@ -86,6 +90,8 @@ class ReplaySummary:
     pending: int = 0
     wall_s: float = 0.0
     time_offset_ns: int = 0
+    server_person: str | None = None
+    server_steps: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -262,6 +268,60 @@ def replay(
     return summary
 
 
+def server_person(
+    server: str, token: str | None, device_id: str, settle_s: float, poll_s: float = SETTLE_POLL_S
+) -> dict[str, Any] | None:
+    """The server's view of the person using ``device_id`` (GET /api/v1/persons), or None.
+
+    Polls until the person's step count has not changed for ``settle_s`` (the server tracks a
+    little behind ingest), at most :data:`SETTLE_MAX_S`. Any HTTP failure gives None.
+    """
+    import httpx
+
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    deadline = time.monotonic() + SETTLE_MAX_S
+    last: dict[str, Any] | None = None
+    stable_since = time.monotonic()
+    with httpx.Client(timeout=UploaderSettings.timeout_s, headers=headers) as client:
+        while True:
+            try:
+                reply = client.get(server.rstrip("/") + "/api/v1/persons")
+            except httpx.HTTPError:
+                return last
+            if reply.status_code != 200:
+                return last
+            person = next((p for p in reply.json() if p.get("device_id") == device_id), None)
+            if person is None or last is None or person.get("steps") != last.get("steps"):
+                stable_since = time.monotonic()
+            last = person
+            if time.monotonic() - stable_since >= settle_s or time.monotonic() > deadline:
+                return last
+            time.sleep(poll_s)
+
+
+def register_person(server: str, token: str | None, person: str, device_id: str, tag_id: str | None) -> str:
+    """PUT /api/v1/persons/{person} pairing the phone (and tag) so their data feed one tracker.
+
+    Returns '' on success, else the reason (the replay goes on: auto-registration still takes the data).
+    """
+    import httpx
+
+    body: dict[str, Any] = {"device_id": device_id}
+    if tag_id:
+        body["tag_id"] = tag_id
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    try:
+        reply = httpx.put(
+            f"{server.rstrip('/')}/api/v1/persons/{person}",
+            json=body,
+            headers=headers,
+            timeout=UploaderSettings.timeout_s,
+        )
+    except httpx.HTTPError as e:
+        return f"{type(e).__name__}: {e}"
+    return "" if reply.status_code < 300 else f"HTTP {reply.status_code}: {reply.text[:200]}"
+
+
 def parse_speed(s: str) -> float | None:
     """``--speed``: a positive factor or 'max' (None: no pacing)."""
     if s == "max":
@@ -313,6 +373,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=60.0,
         help="seconds to wait at the end for the server to take what is pending",
     )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=SETTLE_S,
+        help="then read the person's step count from the server once steady this long (s; 0: skip)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 
@@ -361,6 +427,15 @@ def run(args: argparse.Namespace) -> int:
             + (f", times shifted by {offset / NS_PER_S:.3f} s" if offset else ""),
             markup=False,
         )
+    if args.person:
+        tags = ([args.tag] if args.tag else uwb.tags) if uwb is not None else []
+        why = register_person(
+            args.server, args.token, args.person, device, tags[0] if len(tags) == 1 else None
+        )
+        if why:
+            console.print(
+                f"replay: could not register person {args.person!r} ({why}); sending anyway", markup=False
+            )
     with Progress(
         TextColumn("[bold]replay"),
         BarColumn(),
@@ -413,6 +488,14 @@ def run(args: argparse.Namespace) -> int:
             return 130
     if summary.pending == 0:
         uploader.spool.set_meta(f"complete/{session}", "1")
+    person = None
+    if summary.acknowledged and args.settle > 0:
+        person = server_person(
+            args.server, args.token, summary.device_id if not raw else rec.device_id, args.settle
+        )
+    if person is not None:
+        summary.server_person = str(person.get("id"))
+        summary.server_steps = person.get("steps")
     if args.json:
         print(json.dumps(summary.as_dict()))
     else:
@@ -423,6 +506,12 @@ def run(args: argparse.Namespace) -> int:
             f"rejected {summary.rejected}, pending {summary.pending}",
             markup=False,
         )
+        if person is not None:
+            console.print(
+                f"server: person {person.get('id')!r}, session {person.get('session_id')!r}, "
+                f"steps {person.get('steps')}, activity {person.get('activity')}",
+                markup=False,
+            )
         for key, status, text in uploader.spool.rejected()[-5:]:
             console.print(f"  rejected {key}: HTTP {status} {text[:200]}", markup=False)
         if summary.pending:

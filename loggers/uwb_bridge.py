@@ -59,6 +59,14 @@ MIN_ANCHORS_FOR_FIX = 3
 DEFAULT_TAG_HEIGHT_M = 1.0
 #: A multilaterated fix whose rms range residual reaches this (m) gets quality 0.
 QUALITY_ZERO_RMS_M = 1.0
+#: Most fixes + ranges in one posted batch (keeps a fast file replay under the server's body limit).
+MAX_BATCH_ITEMS = 2000
+#: Tag id posted under when --tag is not given.
+DEFAULT_TAG = "tag0"
+#: --simulate: ranges this close in time are one ranging round (ns).
+SIM_ROUND_WINDOW_NS = 20_000_000
+#: --simulate: quality printed for a master fix that has none.
+SIM_DEFAULT_QF = 50.0
 #: A timestamp prefix with at least this many digits is epoch ns, otherwise epoch seconds.
 NS_DIGITS = 16
 NS_PER_S = 1_000_000_000
@@ -127,7 +135,7 @@ def _num(s: str, what: str, limit: float = MAX_PLAUSIBLE_M) -> float:
 def _anchor_id(s: str) -> str:
     if not re.fullmatch(_HEX_ID, s):
         raise GarbledLine(f"anchor id {s!r} is not hexadecimal")
-    return s.upper()
+    return s
 
 
 def _pos(fields: list[str]) -> tuple[float, float, float, float]:
@@ -183,7 +191,7 @@ def parse_les(body: str) -> ShellRecord:
             r = _num(m.group(5), "range")
             if r < 0:
                 raise GarbledLine(f"range {r} is negative")
-            ranges.append(AnchorRange(m.group(1).upper(), x, y, z, r))
+            ranges.append(AnchorRange(m.group(1), x, y, z, r))
         elif m := _LES_EST.match(tok):
             qf = float(m.group(4))
             if qf > QF_MAX:
@@ -334,8 +342,9 @@ class UwbPoster:
         )
 
     def tick(self) -> bool:
-        """Flush if the batch period has passed; True if a message was queued."""
-        if self._clock() - self._last >= self.uploader.settings.batch_period_s:
+        """Flush if the batch period has passed or the batch is full; True if a message was queued."""
+        full = len(self._fixes) + len(self._ranges) >= MAX_BATCH_ITEMS
+        if full or self._clock() - self._last >= self.uploader.settings.batch_period_s:
             return self.flush()
         return False
 
@@ -478,15 +487,46 @@ def _paced(times_ns: Iterable[tuple[int, Any]], speed: float | None) -> Iterator
 
 
 def simulated_lines(
-    seed: int, duration_s: float, rate_hz: float, start_ns: int
-) -> tuple[Site, list[tuple[int, str]]]:
-    """A simulated site and the ``lec`` lines its master would print for one walking tag.
+    seed: int, duration_s: float, start_ns: int, window_ns: int = SIM_ROUND_WINDOW_NS
+) -> tuple[Site, str, list[tuple[int, str]]]:
+    """A simulated site, its tag id, and the timed ``lec`` lines its DWM1001 master would print.
 
-    Uses :mod:`loggers.sim` for the site, the walk and the ranges (noise, NLOS, dropouts).
+    The walk, ranges (noise, body shadowing, rack NLOS, dropouts) and the master's own fixes come
+    from :func:`loggers.sim.simulate` of the warehouse-aisles scenario; rounds with a master fix
+    print ``POS``, the others only ``DIST`` (the bridge multilaterates those). Times are shifted so
+    the first round is at ``start_ns``; at most ``duration_s`` seconds are returned.
     """
     from loggers import sim
 
-    return sim.dwm1001_shell(seed=seed, duration_s=duration_s, rate_hz=rate_hz, start_ns=start_ns)
+    rec = sim.simulate(sim.warehouse_aisles(seed), seed=seed)
+    fixes = {
+        int(t): (float(x), float(y), float(z) if np.isfinite(z) else rec.site.tag_height_m, float(q))
+        for t, x, y, z, q in zip(
+            rec.all_fixes.t_ns.tolist(),
+            rec.all_fixes.x,
+            rec.all_fixes.y,
+            rec.all_fixes.z,
+            rec.all_fixes.quality,
+            strict=True,
+        )
+    }
+    fix_times = np.array(sorted(fixes), dtype=np.int64)
+    lines: list[tuple[int, str]] = []
+    t_first: int | None = None
+    for t, rs in ranges_rounds(rec.all_ranges, rec.site, window_ns):
+        t_first = t if t_first is None else t_first
+        if (t - t_first) / NS_PER_S > duration_s:
+            break
+        pos = None
+        if len(fix_times):
+            k = int(np.searchsorted(fix_times, t))
+            near = [int(fix_times[j]) for j in (k - 1, k) if 0 <= j < len(fix_times)]
+            best = min(near, key=lambda f: abs(f - t))
+            if abs(best - t) <= window_ns:
+                q = fixes[best]
+                pos = (q[0], q[1], q[2], q[3] if np.isfinite(q[3]) else SIM_DEFAULT_QF)
+        lines.append((t - t_first + start_ns, format_lec(rs, pos)))
+    return rec.site, rec.tag_id, lines
 
 
 def parse_speed(s: str) -> float | None:
@@ -507,7 +547,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--serial", help="serial port of the DWM1001 (e.g. /dev/ttyACM0)")
     src.add_argument("--input", help="a file of shell output or a ranges CSV, or - for stdin")
     src.add_argument("--simulate", action="store_true", help="a simulated master for a simulated site")
-    parser.add_argument("--tag", default="tag0", help="tag id to post under (default tag0)")
+    parser.add_argument("--tag", default=DEFAULT_TAG, help=f"tag id to post under (default {DEFAULT_TAG})")
     parser.add_argument("--baud", type=int, default=115200, help="serial baud rate (DWM1001: 115200)")
     parser.add_argument(
         "--shell-command",
@@ -585,9 +625,15 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     try:
         if args.simulate:
-            sim_site, lines = simulated_lines(args.seed, args.duration, args.rate, time.time_ns())
+            sim_site, sim_tag, lines = simulated_lines(args.seed, args.duration, time.time_ns())
             if bridge.tag_height_m is None:
                 bridge.tag_height_m = sim_site.tag_height_m
+            if args.tag == DEFAULT_TAG:
+                bridge.tag = sim_tag
+            console.print(
+                f"uwb-bridge: simulated master for site {sim_site.name!r} "
+                f"({len(sim_site.anchors)} anchors), tag {bridge.tag!r}, {len(lines)} rounds"
+            )
             for t, line in _paced(lines, args.speed):
                 bridge.feed_line(line, t)
         elif args.serial:
