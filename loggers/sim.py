@@ -102,6 +102,8 @@ GRAVITY_FUSION_TAU_S = 0.5
 MASTER_ITERATIONS = 10
 #: The master rejects a solve whose normal matrix determinant (m⁴, per anchor²) is below this.
 MASTER_MIN_DET = 1e-6
+#: The master rejects epochs whose visible anchors spread less than this (m) across their best line.
+MASTER_MIN_SPREAD_M = 1.0
 #: The master rejects fixes this far (m) outside the anchors' bounding box.
 MASTER_BOUNDS_MARGIN_M = 10.0
 #: DWM1001-like quality: 100 at zero residual, 0 at this RMS residual (m); scaled by anchor count.
@@ -209,8 +211,10 @@ _PAPER_ZUP = np.eye(3)
 #: Phone y up, screen (z) facing backward, x to the walker's right: a belt clip on the back.
 _BELT_UPRIGHT = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 #: Phone y up, screen facing forward, x left, tilted 40° forward and rolled 15°: front trouser pocket.
-_POCKET = _rot_x(math.radians(15.0)) @ _rot_y(math.radians(40.0)) @ np.array(
-    [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+_POCKET = (
+    _rot_x(math.radians(15.0))
+    @ _rot_y(math.radians(40.0))
+    @ np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 )
 #: Phone screen up, top (y) forward and raised 30°, x right: held in front to read the screen.
 _HAND = _rot_y(math.radians(-30.0)) @ np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
@@ -346,7 +350,9 @@ class EarthField:
     def vector(self) -> NDArray[np.float64]:
         """(3,) field in the GF, µT."""
         d = math.radians(self.declination_deg)
-        return np.array([self.horizontal_uT * math.cos(d), self.horizontal_uT * math.sin(d), self.vertical_uT])
+        return np.array(
+            [self.horizontal_uT * math.cos(d), self.horizontal_uT * math.sin(d), self.vertical_uT]
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -788,7 +794,9 @@ class _Path:
     """A walking path of straight lines and smooth turns, parametrised by arc length."""
 
     def __init__(self, x: float, y: float, h: float) -> None:
-        self.parts: list[tuple[float, float, float, float, float, tuple[NDArray[np.float64], ...] | None]] = []
+        self.parts: list[
+            tuple[float, float, float, float, float, tuple[NDArray[np.float64], ...] | None]
+        ] = []
         self.end = (x, y, h)
         self.total = 0.0
 
@@ -1052,7 +1060,9 @@ def _body_motion(sc: Scenario, phases: list[_Phase], rng: np.random.Generator) -
         elif ph.kind == "turn":
             tau = np.clip((tm - ph.t0) / (ph.t1 - ph.t0), 0.0, 1.0)
             cx[m], cy[m] = ph.x, ph.y
-            hd[m] = ph.heading + ph.delta * (tau - np.sin(2 * np.pi * tau) / (2 * np.pi))  # raised-cosine rate
+            hd[m] = ph.heading + ph.delta * (
+                tau - np.sin(2 * np.pi * tau) / (2 * np.pi)
+            )  # raised-cosine rate
         else:
             b = ph.walk
             assert b is not None
@@ -1070,7 +1080,9 @@ def _body_motion(sc: Scenario, phases: list[_Phase], rng: np.random.Generator) -
             dt_peak = tm - (b.t_knots[i] + wave.phi_peak * b.durations[i])
             impact = np.where(
                 dt_peak >= 0,
-                w.impact_ratio * np.exp(-dt_peak / w.impact_tau_s) * np.sin(2 * np.pi * w.impact_hz * dt_peak),
+                w.impact_ratio
+                * np.exp(-dt_peak / w.impact_tau_s)
+                * np.sin(2 * np.pi * w.impact_hz * dt_peak),
                 0.0,
             )
             az[m] = b.d[i] * (wave(phi) + impact)
@@ -1083,8 +1095,14 @@ def _body_motion(sc: Scenario, phases: list[_Phase], rng: np.random.Generator) -
     cx = cx - np.sin(hd) * lat + _random_sines(rng, t, w.still_sway_m, SWAY_BAND_HZ)
     cy = cy + np.cos(hd) * lat + _random_sines(rng, t, w.still_sway_m, SWAY_BAND_HZ)
     sway = math.radians(w.still_sway_deg)
-    yaw = hd + math.radians(w.sway_yaw_deg) * env * np.cos(np.pi * stride) + _random_sines(rng, t, sway, SWAY_BAND_HZ)
-    roll = math.radians(w.sway_roll_deg) * env * np.sin(np.pi * stride) + _random_sines(rng, t, sway, SWAY_BAND_HZ)
+    yaw = (
+        hd
+        + math.radians(w.sway_yaw_deg) * env * np.cos(np.pi * stride)
+        + _random_sines(rng, t, sway, SWAY_BAND_HZ)
+    )
+    roll = math.radians(w.sway_roll_deg) * env * np.sin(np.pi * stride) + _random_sines(
+        rng, t, sway, SWAY_BAND_HZ
+    )
     pitch = math.radians(w.sway_pitch_deg) * env * np.sin(2 * np.pi * stride) + _random_sines(
         rng, t, sway, SWAY_BAND_HZ
     )
@@ -1135,7 +1153,9 @@ def _phone_motion(sc: Scenario, body: _Body, rng: np.random.Generator) -> _Phone
     dr[1:-1] = (r_wp[2:] - r_wp[:-2]) / (2 * dt)
     dr[0], dr[-1] = dr[1], dr[-2]
     om = r_pw @ dr
-    w_p = 0.5 * np.stack([om[:, 2, 1] - om[:, 1, 2], om[:, 0, 2] - om[:, 2, 0], om[:, 1, 0] - om[:, 0, 1]], axis=1)
+    w_p = 0.5 * np.stack(
+        [om[:, 2, 1] - om[:, 1, 2], om[:, 0, 2] - om[:, 2, 0], om[:, 1, 0] - om[:, 0, 1]], axis=1
+    )
     return _PhoneMotion(np.ascontiguousarray(r_wp), pos, f_p, w_p, lin_p)
 
 
@@ -1144,7 +1164,9 @@ def _phone_motion(sc: Scenario, body: _Body, rng: np.random.Generator) -> _Phone
 # --------------------------------------------------------------------------------------------
 
 
-def _gaps(rng: np.random.Generator, duration: float, rate: float, span: tuple[float, float]) -> NDArray[np.float64]:
+def _gaps(
+    rng: np.random.Generator, duration: float, rate: float, span: tuple[float, float]
+) -> NDArray[np.float64]:
     """(K, 2) random [start, end) intervals (s)."""
     k = int(rng.poisson(rate * duration))
     starts = np.sort(rng.uniform(0.0, duration, k))
@@ -1168,7 +1190,9 @@ def _sample_times(
     return t[keep]
 
 
-def _interp_cols(tq: NDArray[np.float64], t: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+def _interp_cols(
+    tq: NDArray[np.float64], t: NDArray[np.float64], v: NDArray[np.float64]
+) -> NDArray[np.float64]:
     return np.stack([np.interp(tq, t, v[:, j]) for j in range(v.shape[1])], axis=1)
 
 
@@ -1192,7 +1216,9 @@ def _rack_dipoles(sc: Scenario, rng: np.random.Generator) -> tuple[NDArray[np.fl
     return np.concatenate(pos), np.concatenate(mom)
 
 
-def _rack_field(p: NDArray[np.float64], dip_pos: NDArray[np.float64], dip_m: NDArray[np.float64]) -> NDArray[np.float64]:
+def _rack_field(
+    p: NDArray[np.float64], dip_pos: NDArray[np.float64], dip_m: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Field (N, 3) µT of the rack dipoles at points p (N, 3): B = (3(m·r̂)r̂ − m) / (2 r³)."""
     if len(dip_pos) == 0:
         return np.zeros_like(p)
@@ -1229,14 +1255,17 @@ def _phone_streams(
     # magnetometer: h = A Rᵀ (h_E + h_racks(p)) + b
     rng_m = _rng(seed, "mag")
     dip_pos, dip_m = _rack_dipoles(sc, rng_m)
-    pos_m = _interp_cols(tm, body.t, mo.pos)
     r_m = _interp_cols(tm, body.t, mo.r_wp.reshape(-1, 9)).reshape(-1, 3, 3)
     # the rack field changes slowly along the path: evaluate it at RACK_FIELD_HZ and interpolate
     t_f = np.arange(0.0, duration + 1.0 / RACK_FIELD_HZ, 1.0 / RACK_FIELD_HZ)
     field_f = _rack_field(_interp_cols(t_f, body.t, mo.pos), dip_pos, dip_m)
     h_world = sc.earth.vector()[None, :] + _interp_cols(tm, t_f, field_f)
     h_phone = np.einsum("nji,nj->ni", r_m, h_world)
-    mag = h_phone @ np.asarray(p.soft_iron).T + np.asarray(p.hard_iron_uT) + rng_m.normal(0.0, p.mag_noise_uT, h_phone.shape)
+    mag = (
+        h_phone @ np.asarray(p.soft_iron).T
+        + np.asarray(p.hard_iron_uT)
+        + rng_m.normal(0.0, p.mag_noise_uT, h_phone.shape)
+    )
     # NaN samples (optional)
     rng_n = _rng(seed, "nan")
     for arr in (total, gyro, mag):
@@ -1315,7 +1344,9 @@ def _segment_rack_hits(
     return count, pen
 
 
-def _gamma(rng: np.random.Generator, mean: NDArray[np.float64] | float, sd: float, shape: tuple[int, ...]) -> NDArray[np.float64]:
+def _gamma(
+    rng: np.random.Generator, mean: NDArray[np.float64] | float, sd: float, shape: tuple[int, ...]
+) -> NDArray[np.float64]:
     """Positive draws with the given mean and standard deviation."""
     mean = np.broadcast_to(np.asarray(mean, dtype=float), shape)
     k = (mean / sd) ** 2
@@ -1351,7 +1382,14 @@ def _simulate_uwb(sc: Scenario, body: _Body, seed: int) -> _UwbSim:
     cx = np.interp(te, body.t, body.cx)
     cy = np.interp(te, body.t, body.cy)
     yaw = np.interp(te, body.t, body.yaw)
-    tag = np.stack([cx - u.lever_arm_m * np.cos(yaw), cy - u.lever_arm_m * np.sin(yaw), np.full_like(cx, site.tag_height_m)], axis=1)
+    tag = np.stack(
+        [
+            cx - u.lever_arm_m * np.cos(yaw),
+            cy - u.lever_arm_m * np.sin(yaw),
+            np.full_like(cx, site.tag_height_m),
+        ],
+        axis=1,
+    )
     anc = np.array([[a.x, a.y, a.z] for a in site.anchors])
     e, na = len(te), len(anc)
     diff = anc[None, :, :] - tag[:, None, :]
@@ -1371,7 +1409,9 @@ def _simulate_uwb(sc: Scenario, body: _Body, seed: int) -> _UwbSim:
     bias = bias + np.where(outlier, sign * rng.uniform(*u.outlier_m, (e, na)), 0.0)
     noise = rng.normal(0.0, u.range_sigma, (e, na))
     drop = rng.random((e, na)) < (
-        u.dropout_prob + np.where(shadowed, u.shadow_dropout_prob, 0.0) + np.where(nlos, u.nlos_dropout_prob, 0.0)
+        u.dropout_prob
+        + np.where(shadowed, u.shadow_dropout_prob, 0.0)
+        + np.where(nlos, u.nlos_dropout_prob, 0.0)
     )
     drop |= true > u.max_range_m
     meas = np.maximum(true + noise + bias, 0.0)
@@ -1386,8 +1426,8 @@ def master_solve(
     heights, from a linearised start and Gauss-Newton.
 
     ranges: (E, A) metres, NaN where missing.  anchors: (A, 3) GF.
-    Returns xy (E, 2), quality (E,) DWM1001-like 0–100, ok (E,) solved (>= min_anchors, good
-    geometry, converged inside the site).
+    Returns xy (E, 2), quality (E,) DWM1001-like 0–100, ok (E,) solved (>= min_anchors, not all
+    on one line, good geometry, inside the site).
     """
     e = len(ranges)
     m = np.isfinite(ranges)
@@ -1396,7 +1436,14 @@ def master_solve(
     rho2 = np.where(m, ranges**2 - (tag_height - anchors[None, :, 2]) ** 2, 0.0)
     ax, ay = anchors[None, :, 0], anchors[None, :, 1]
     # linear start: x² + y² − 2 xᵢ x − 2 yᵢ y + (xᵢ² + yᵢ²) = ρᵢ², unknowns (x, y, x²+y²)
-    a = np.stack([np.broadcast_to(-2 * ax, (e, len(anchors))), np.broadcast_to(-2 * ay, (e, len(anchors))), np.ones((e, len(anchors)))], axis=2)
+    a = np.stack(
+        [
+            np.broadcast_to(-2 * ax, (e, len(anchors))),
+            np.broadcast_to(-2 * ay, (e, len(anchors))),
+            np.ones((e, len(anchors))),
+        ],
+        axis=2,
+    )
     bvec = rho2 - ax**2 - ay**2
     ata = np.einsum("ea,eai,eaj->eij", wgt, a, a) + 1e-9 * np.eye(3)
     atb = np.einsum("ea,eai,ea->ei", wgt, a, bvec)
@@ -1404,7 +1451,8 @@ def master_solve(
     xy = np.zeros((e, 2))
     cen = np.array([ax.mean(), ay.mean()])
     if ok.any():
-        sol = np.linalg.solve(ata[ok], atb[ok][:, :, None])[:, :, 0]
+        with np.errstate(all="ignore"):
+            sol = np.linalg.solve(ata[ok], atb[ok][:, :, None])[:, :, 0]
         xy[ok] = sol[:, :2]
     xy[~ok] = cen
     bad = ~np.all(np.isfinite(xy), axis=1)
@@ -1435,10 +1483,21 @@ def master_solve(
     xmin, xmax = anchors[:, 0].min() - MASTER_BOUNDS_MARGIN_M, anchors[:, 0].max() + MASTER_BOUNDS_MARGIN_M
     ymin, ymax = anchors[:, 1].min() - MASTER_BOUNDS_MARGIN_M, anchors[:, 1].max() + MASTER_BOUNDS_MARGIN_M
     ok &= det > MASTER_MIN_DET * np.maximum(nvis, 1) ** 2
+    # visible anchors on one line leave a mirror ambiguity: such an epoch cannot be solved
+    nv = np.maximum(nvis, 1)
+    mx = np.sum(wgt * ax, 1) / nv
+    my = np.sum(wgt * ay, 1) / nv
+    sxx = np.sum(wgt * (ax - mx[:, None]) ** 2, 1) / nv
+    syy = np.sum(wgt * (ay - my[:, None]) ** 2, 1) / nv
+    sxy = np.sum(wgt * (ax - mx[:, None]) * (ay - my[:, None]), 1) / nv
+    min_spread = np.sqrt(np.maximum(0.5 * (sxx + syy) - np.sqrt(0.25 * (sxx - syy) ** 2 + sxy**2), 0.0))
+    ok &= min_spread > MASTER_MIN_SPREAD_M
     ok &= np.all(np.isfinite(xy), axis=1)
     ok &= (xy[:, 0] > xmin) & (xy[:, 0] < xmax) & (xy[:, 1] > ymin) & (xy[:, 1] < ymax)
-    quality = 100.0 * np.clip(1.0 - rms / QUALITY_RMS_ZERO_M, 0.0, 1.0) * np.clip(
-        (nvis - 2) / (QUALITY_FULL_ANCHORS - 2), 0.0, 1.0
+    quality = (
+        100.0
+        * np.clip(1.0 - rms / QUALITY_RMS_ZERO_M, 0.0, 1.0)
+        * np.clip((nvis - 2) / (QUALITY_FULL_ANCHORS - 2), 0.0, 1.0)
     )
     return xy, np.round(quality), ok
 
@@ -1456,7 +1515,9 @@ def _anchor_ranges(sc: Scenario, seed: int) -> AnchorRanges:
             cnt, _ = _segment_rack_hits(p[None], q[None], sc.site.racks)
             r = d + rng.normal(0.0, u.range_sigma, u.anchor_range_repeats)
             if cnt[0] > 0:
-                r += np.clip(_gamma(rng, u.nlos_bias_mean, u.nlos_sigma_m, (u.anchor_range_repeats,)), *u.nlos_bias_m)
+                r += np.clip(
+                    _gamma(rng, u.nlos_bias_mean, u.nlos_sigma_m, (u.anchor_range_repeats,)), *u.nlos_bias_m
+                )
             for v in r:
                 a_ids.append(anc[i].id)
                 b_ids.append(anc[j].id)
@@ -1481,15 +1542,21 @@ def simulate(scenario: Scenario, seed: int = 0) -> Recording:
     # UWB ranges, the master's fixes, UWB master clock
     uw = _simulate_uwb(sc, body, seed)
     drift = sc.uwb.clock_drift_ppm * 1e-6
-    t_uwb = t0 + int(sc.uwb.clock_offset_ns) + np.round(uw.t_phone * (1.0 + drift) * NS_PER_S).astype(np.int64)
+    t_uwb = (
+        t0 + int(sc.uwb.clock_offset_ns) + np.round(uw.t_phone * (1.0 + drift) * NS_PER_S).astype(np.int64)
+    )
     ids = [a.id for a in sc.site.anchors]
     mask = np.isfinite(uw.ranges)
     ei, ai = np.nonzero(mask)
     all_ranges = UwbRanges(t_uwb[ei], tuple(ids[k] for k in ai), uw.ranges[ei, ai])
-    range_truth = RangeTruth(uw.true[ei, ai], uw.bias[ei, ai], uw.shadowed[ei, ai], uw.nlos[ei, ai], uw.outlier[ei, ai])
+    range_truth = RangeTruth(
+        uw.true[ei, ai], uw.bias[ei, ai], uw.shadowed[ei, ai], uw.nlos[ei, ai], uw.outlier[ei, ai]
+    )
     anc = np.array([[a.x, a.y, a.z] for a in sc.site.anchors])
     xy, qual, ok = master_solve(uw.ranges, anc, sc.site.tag_height_m, sc.uwb.master_min_anchors)
-    all_fixes = UwbFixes(t_uwb[ok], xy[ok, 0], xy[ok, 1], np.full(int(ok.sum()), sc.site.tag_height_m), qual[ok])
+    all_fixes = UwbFixes(
+        t_uwb[ok], xy[ok, 0], xy[ok, 1], np.full(int(ok.sum()), sc.site.tag_height_m), qual[ok]
+    )
     empty_f = UwbFixes(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
     empty_r = UwbRanges(np.zeros(0, np.int64), (), np.zeros(0))
     # truth at TRUTH_HZ
@@ -1600,7 +1667,9 @@ def warehouse_site() -> Site:
         Anchor("8", 0.0, 12.5, 5.0),
     )
     racks = tuple(
-        Rack(x0, y0, x1, y0 + 1.2, 2.5) for y0 in (4.0, 9.0, 14.0, 19.0) for x0, x1 in ((6.0, 19.0), (21.0, 34.0))
+        Rack(x0, y0, x1, y0 + 1.2, 2.5)
+        for y0 in (4.0, 9.0, 14.0, 19.0)
+        for x0, x1 in ((6.0, 19.0), (21.0, 34.0))
     )
     return Site(anchors=anchors, racks=racks, tag_height_m=1.0, name="warehouse")
 
@@ -1736,7 +1805,9 @@ def warehouse_aisles(seed: int = 0, mount: str = "belt_upright") -> Scenario:
         phone=phone,
         uwb=uwb,
         earth=earth,
-        reference=tuple(sc_pt for sc_pt in [(2.0, 2.0)] + [(leg.x, leg.y) for leg in plan if isinstance(leg, Walk)]),
+        reference=tuple(
+            sc_pt for sc_pt in [(2.0, 2.0)] + [(leg.x, leg.y) for leg in plan if isinstance(leg, Walk)]
+        ),
     )
 
 
@@ -1784,7 +1855,14 @@ def write_recording(rec: Recording, folder: str | Path) -> dict[str, Path]:
     paths["truth"] = out / "truth.csv"
     with open(paths["truth"], "w", encoding="utf-8", newline="\n") as f:
         f.write(",".join(TRUTH_HEADER) + "\n")
-        for row in zip(tr.t_ns.tolist(), tr.x.tolist(), tr.y.tolist(), tr.heading.tolist(), tr.activity.tolist(), strict=True):
+        for row in zip(
+            tr.t_ns.tolist(),
+            tr.x.tolist(),
+            tr.y.tolist(),
+            tr.heading.tolist(),
+            tr.activity.tolist(),
+            strict=True,
+        ):
             f.write(f"{row[0]},{row[1]!r},{row[2]!r},{row[3]!r},{row[4]}\n")
     st = tr.steps
     paths["truth_steps"] = out / "truth_steps.csv"
@@ -1814,7 +1892,16 @@ def write_recording(rec: Recording, folder: str | Path) -> dict[str, Path]:
         "hidden": {
             k: np.asarray(v).tolist()
             for k, v in rec.hidden.items()
-            if k in ("acc_bias", "gyro_bias", "hard_iron_uT", "soft_iron", "earth_field_uT", "declination_rad", "mount_rotation")
+            if k
+            in (
+                "acc_bias",
+                "gyro_bias",
+                "hard_iron_uT",
+                "soft_iron",
+                "earth_field_uT",
+                "declination_rad",
+                "mount_rotation",
+            )
         },
     }
     with open(paths["meta"], "w", encoding="utf-8") as f:
