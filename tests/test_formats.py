@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from loggers.formats import (
     STANDARD_GRAVITY,
@@ -198,9 +200,20 @@ def test_oxford_excerpt_gives_accelerometer_and_step_counts():
     assert rec.duration_s == pytest.approx(19.96, abs=0.01)
 
 
-def test_full_oxford_file_matches_its_readme():
-    rec = read_phone(Path("/work/shared/data/oxford-step-counter/user1_bag_1506423095164.csv"))
-    assert (rec.truth_steps, rec.app_steps) == (346, 321)
+OXFORD_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "oxford-step-counter"
+
+
+@pytest.mark.skipif(not OXFORD_DIR.is_dir(), reason="../shared/data/oxford-step-counter is not here")
+@pytest.mark.parametrize(
+    ("place", "truth", "app"),
+    [("armband", 335, 316), ("backpocket", 343, 501), ("bag", 346, 321),
+     ("frontpocket", 327, 338), ("hand", 326, 311), ("neckpouch", 346, 344)],
+)  # fmt: skip
+def test_every_oxford_file_gives_the_step_counts_of_its_readme(place, truth, app):
+    (path,) = OXFORD_DIR.glob(f"user1_{place}_*.csv")
+    rec = read_phone(path)
+    assert (rec.truth_steps, rec.app_steps) == (truth, app)
+    assert 190 < rec.duration_s < 210
 
 
 # ---------------------------------------------------------------- errors in users' files
@@ -361,6 +374,33 @@ def test_phone_jsonl_round_trip_is_exact(tmp_path):
     for m in msgs:
         times = [r["time"] for r in m["payload"]]
         assert times == sorted(times) and times[-1] - times[0] < 250_000_000
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    batch_s=st.floats(0.01, 2.0),
+    sizes=st.lists(st.integers(0, 60), min_size=1, max_size=5),
+)
+def test_any_samples_survive_the_jsonl_round_trip(tmp_path_factory, seed, batch_s, sizes):
+    rng = np.random.default_rng(seed)
+    chunks = {}
+    for name, n in zip(
+        ("totalacceleration", "gyroscope", "magnetometer", "gravity", "accelerometer"), sizes, strict=False
+    ):
+        t = T0 + np.cumsum(rng.integers(1, 40_000_000, n))
+        chunks[name] = ImuChunk(name, t, rng.normal(0, 50, (n, 3)))
+    p = tmp_path_factory.mktemp("rt") / "r.jsonl"
+    n_msgs = write_phone_jsonl(p, chunks, "d", "s", batch_s)
+    if not any(sizes):
+        assert n_msgs == 0
+        return
+    rec = read_phone(p)
+    for name, c in chunks.items():
+        if len(c):
+            np.testing.assert_array_equal(rec.chunks[name].t_ns, c.t_ns)
+            np.testing.assert_array_equal(rec.chunks[name].xyz, c.xyz)
+    assert sum(len(m["payload"]) for m in rec.messages) == sum(sizes)
 
 
 def test_push_messages_in_memory_equal_the_written_file(tmp_path):
