@@ -556,6 +556,13 @@ class Recording:
     t_start_ns: int
     t_end_ns: int
 
+    def __repr__(self) -> str:
+        return (
+            f"Recording({self.scenario.name!r}, seed={self.seed}, {self.duration_s:.1f} s, "
+            f"{self.truth.step_count} steps, imu={ {k: len(v) for k, v in self.imu.items()} }, "
+            f"fixes={len(self.fixes)}, ranges={len(self.ranges)}, beta={self.beta:.3f})"
+        )
+
     @property
     def tag_id(self) -> str:
         return self.scenario.uwb.tag_id
@@ -786,7 +793,7 @@ def _turn_table(h0: float, turn: float, length: float) -> tuple[NDArray[np.float
     du = np.diff(u)
     dx = np.concatenate([[0.0], np.cumsum(0.5 * (c[1:] + c[:-1]) * du)])
     dy = np.concatenate([[0.0], np.cumsum(0.5 * (s[1:] + s[:-1]) * du)])
-    # Simpson-like correction is unnecessary: 256 intervals over a few metres err by < 1e-6 m
+    # trapezoid over TURN_TABLE_POINTS samples: ~1e-10 m error over a 5 m turn
     return u, dx, dy, h
 
 
@@ -852,7 +859,8 @@ def _build_path(
                     length = 2.0 * r * abs(turn)
                     tab = _turn_table(h, turn, length)
                     ex, ey = px + float(tab[1][-1]), py + float(tab[2][-1])
-                    new = h + float(_wrap(math.atan2(qy - ey, qx - ex) - h - turn)) + turn - h
+                    # turn further until the end heading h + turn points at the target
+                    new = turn + float(_wrap(math.atan2(qy - ey, qx - ex) - (h + turn)))
                     if abs(new - turn) < 1e-12:
                         break
                     turn = new
@@ -1503,26 +1511,21 @@ def master_solve(
 
 
 def _anchor_ranges(sc: Scenario, seed: int) -> AnchorRanges:
+    """Every anchor pair measured ``anchor_range_repeats`` times: LOS noise, NLOS bias through racks."""
     u = sc.uwb
     rng = _rng(seed, "anchor_ranges")
     anc = sc.site.anchors
-    a_ids, b_ids, vals = [], [], []
-    for i in range(len(anc)):
-        for j in range(i + 1, len(anc)):
-            p = np.array([anc[i].x, anc[i].y, anc[i].z])
-            q = np.array([anc[j].x, anc[j].y, anc[j].z])
-            d = float(np.linalg.norm(q - p))
-            cnt, _ = _segment_rack_hits(p[None], q[None], sc.site.racks)
-            r = d + rng.normal(0.0, u.range_sigma, u.anchor_range_repeats)
-            if cnt[0] > 0:
-                r += np.clip(
-                    _gamma(rng, u.nlos_bias_mean, u.nlos_sigma_m, (u.anchor_range_repeats,)), *u.nlos_bias_m
-                )
-            for v in r:
-                a_ids.append(anc[i].id)
-                b_ids.append(anc[j].id)
-                vals.append(float(v))
-    return AnchorRanges(tuple(a_ids), tuple(b_ids), np.asarray(vals))
+    xyz = np.array([[a.x, a.y, a.z] for a in anc])
+    ii, jj = np.triu_indices(len(anc), k=1)
+    true = np.linalg.norm(xyz[jj] - xyz[ii], axis=1)
+    blocked, _ = _segment_rack_hits(xyz[ii], xyz[jj], sc.site.racks)
+    k = u.anchor_range_repeats
+    shape = (len(ii), k)
+    bias = np.clip(_gamma(rng, u.nlos_bias_mean, u.nlos_sigma_m, shape), *u.nlos_bias_m)
+    r = true[:, None] + rng.normal(0.0, u.range_sigma, shape) + np.where(blocked[:, None] > 0, bias, 0.0)
+    a_ids = tuple(anc[i].id for i in ii for _ in range(k))
+    b_ids = tuple(anc[j].id for j in jj for _ in range(k))
+    return AnchorRanges(a_ids, b_ids, r.reshape(-1))
 
 
 # --------------------------------------------------------------------------------------------
@@ -1805,9 +1808,7 @@ def warehouse_aisles(seed: int = 0, mount: str = "belt_upright") -> Scenario:
         phone=phone,
         uwb=uwb,
         earth=earth,
-        reference=tuple(
-            sc_pt for sc_pt in [(2.0, 2.0)] + [(leg.x, leg.y) for leg in plan if isinstance(leg, Walk)]
-        ),
+        reference=((2.0, 2.0), *((leg.x, leg.y) for leg in plan if isinstance(leg, Walk))),
     )
 
 
