@@ -127,8 +127,12 @@ def track_rows(out: TrackerOutput, source: str = "all") -> list[Pose]:
 
 def _load(args: argparse.Namespace) -> tuple[PhoneRecording, UwbFixes | None, UwbRanges | None, Site | None]:
     rec = read_phone(args.phone)
-    if not rec.chunks:
-        raise UsageError(f"{rec.path}: expected accelerometer samples; the recording has no IMU data")
+    has_acc = "totalacceleration" in rec.chunks or {"accelerometer", "gravity"} <= set(rec.chunks)
+    if not has_acc:
+        found = ", ".join(rec.chunks) or "no IMU data"
+        raise UsageError(
+            f"{rec.path}: expected accelerometer samples (totalacceleration, or accelerometer with gravity); found {found}"
+        )
     site = read_site(args.site) if args.site else None
     fixes = ranges = None
     if args.uwb:

@@ -316,3 +316,11 @@ def test_several_tags_need_the_tag_option(tmp_path, walk_files, capsys):
     assert "no tag 'tag8'" in capsys.readouterr().err
     assert main([*args, "--tag", "tag9", "--source", "uwb", "-o", str(tmp_path / "t.csv")]) == 0
     assert len(read_track(tmp_path / "t.csv")) == len(fixes)
+
+
+def test_recording_without_accelerometer_is_refused(tmp_path, capsys):
+    chunks, _ = _walk()
+    phone = tmp_path / "gyro_only.jsonl"
+    write_phone_jsonl(phone, {"gyroscope": chunks["gyroscope"]}, "d", "s")
+    assert main(["--phone", str(phone), "-o", str(tmp_path / "t.csv")]) == 2
+    assert "expected accelerometer samples" in capsys.readouterr().err
