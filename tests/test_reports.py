@@ -17,13 +17,14 @@ from server.reports import (
     DataQualityInput,
     Reference,
     ReportInput,
+    ReportSettings,
     SessionMeta,
     Track,
     VariantData,
     build_report,
     report_json,
 )
-from server.reports.build import stable_since
+from server.reports.build import simplify_path, stable_since
 from tracker import metrics
 from tracker.types import Anchor, Rack, Site, StepEvent, TrackerEvent, UwbRanges
 
@@ -202,8 +203,11 @@ def test_path_and_timed_errors_equal_tracker_metrics(full) -> None:
         timed = metrics.error_stats(
             metrics.error_vs_time(tr.t_ns, tr.xy, data.reference.t_ns, data.reference.xy)
         ).as_dict()
+        tol = ReportSettings().path_tolerance_m  # the path is simplified to within this
+        for key in ("n", "mean", "min", "max", "p75", "p95", "rmse"):
+            assert acc["path"][source][key] == pytest.approx(path[key], abs=tol), (source, key)
+        assert acc["path"][source]["cov"] == pytest.approx(path["cov"], abs=4 * tol * path["mean"] + tol**2)
         for key in ("n", "mean", "cov", "min", "max", "p75", "p95", "rmse"):
-            assert acc["path"][source][key] == pytest.approx(path[key], rel=1e-12, abs=1e-15), (source, key)
             assert acc["timed"][source][key] == pytest.approx(timed[key], rel=1e-12, abs=1e-15), (source, key)
     # the made-up tracks rank as built: fused (0.2 m noise) < UWB (0.3 m) < PDR (drift to 2 m)
     means = {s: acc["timed"][s]["mean"] for s in ("fused", "uwb", "pdr")}
@@ -389,3 +393,86 @@ def test_reference_round_trips_through_json() -> None:
         back = Reference.from_dict(json.loads(json.dumps(ref.to_dict())))
         assert back.kind == ref.kind and np.array_equal(back.xy, ref.xy)
         assert (back.t_ns is None and ref.t_ns is None) or np.array_equal(back.t_ns, ref.t_ns)
+
+
+def test_path_simplification_keeps_turning_points_and_stays_within_tolerance() -> None:
+    rng = np.random.default_rng(4)
+    # out along x, back to the middle, then an arc: the turn-back vertex must survive
+    line = np.column_stack([np.linspace(0, 10, 1001), np.zeros(1001)])
+    back = np.column_stack([np.linspace(10, 5, 501), np.zeros(501)])
+    ang = np.linspace(0, np.pi, 300)
+    arc = np.column_stack([5 + 2 * np.sin(ang), 2 - 2 * np.cos(ang)])
+    path = np.vstack([line, back, arc])
+    simple = simplify_path(path, 1e-4)
+    assert len(simple) < len(path) / 5
+    assert any(np.allclose(p, [10, 0]) for p in simple)
+    probes = rng.uniform(-3, 13, (400, 2))
+    exact = metrics.distance_to_polyline(probes, path)
+    approx = metrics.distance_to_polyline(probes, simple)
+    assert np.max(np.abs(exact - approx)) <= 1e-4
+    assert np.max(metrics.distance_to_polyline(path, simple)) <= 1e-4
+
+
+@pytest.fixture(scope="module")
+def simulated():
+    from loggers.sim import paper_line, simulate
+    from server.reports.from_recording import input_from_recording
+
+    rec = simulate(paper_line(0), 0)
+    return rec, input_from_recording(rec)
+
+
+def test_simulated_session_report_equals_tracker_metrics(simulated) -> None:
+    """The paper's first experiment, simulated: the report's numbers are run_tracker's + tracker.metrics'."""
+    from tracker.person import run_tracker
+
+    rec, data = simulated
+    doc = report_json(data)
+    out = run_tracker(list(rec.imu.values()), rec.fixes, rec.ranges, rec.site)
+    truth = rec.truth
+    ref_xy = np.column_stack([truth.x, truth.y])
+    acc = doc["variants"][0]["accuracy"]
+    tol = ReportSettings().path_tolerance_m
+    for source in ("fused", "uwb", "pdr"):
+        poses = sorted(out.by_source(source), key=lambda p: p.t_ns)
+        t = np.array([p.t_ns for p in poses], dtype=np.int64)
+        xy = np.array([[p.x, p.y] for p in poses])
+        timed = metrics.error_stats(metrics.error_vs_time(t, xy, truth.t_ns, ref_xy)).as_dict()
+        path = metrics.error_stats(metrics.distance_to_polyline(xy, ref_xy)).as_dict()
+        assert acc["timed"][source]["n"] == timed["n"] == len(poses)
+        for key in ("mean", "cov", "min", "max", "p75", "p95", "rmse"):
+            assert acc["timed"][source][key] == pytest.approx(timed[key], rel=1e-12, abs=1e-15), (source, key)
+            assert acc["path"][source][key] == pytest.approx(path[key], abs=2 * tol), (source, key)
+    # the fused track beats UWB-only on the simulated walk, as in Table III
+    assert acc["timed"]["fused"]["mean"] < acc["timed"]["uwb"]["mean"]
+    # activity: Tables I-II from the truth's labels, every 0.5 s, directly
+    start = rec.t_start_ns
+    grid = np.arange(start, start + int(rec.duration_s * NS), int(0.5 * NS), dtype=np.int64)
+    act = [(e.t_ns, e.value) for e in out.events if e.event == "activity"]
+    detected = metrics.labels_at(grid, np.array([a for a, _ in act]), [b for _, b in act])
+    true = metrics.labels_at(grid, data.labels.t_ns, data.labels.labels)
+    assert doc["variants"][0]["activity"]["confusion"] == pytest.approx(
+        metrics.activity_confusion(detected, true).as_dict(), nan_ok=True
+    )
+    s = doc["variants"][0]["summary"]
+    assert s["steps"] == len(out.steps)
+    assert s["received"]["imu_samples"] == sum(len(c) for c in rec.imu.values())
+    assert doc["data_quality"]["uwb"]["count"] == len(rec.fixes)
+    assert doc["missing"] == []
+
+
+def test_process_inputs_feeds_the_tracker_exactly_as_run_tracker(simulated) -> None:
+    from server.reports.from_recording import recording_inputs
+    from server.reports.from_store import process_inputs
+    from tracker.person import run_tracker
+    from tracker.settings import TrackerSettings
+
+    rec, _ = simulated
+    mine = process_inputs(recording_inputs(rec), TrackerSettings()).output
+    theirs = run_tracker(list(rec.imu.values()), rec.fixes, rec.ranges if len(rec.ranges) else None, rec.site)
+    key = lambda p: repr((p.t_ns, p.source, p.x, p.y, p.heading))  # noqa: E731  (repr: NaN == NaN)
+    assert [key(p) for p in mine.poses] == [key(p) for p in theirs.poses]
+    assert mine.steps == theirs.steps
+    assert [(e.t_ns, e.event, e.value) for e in mine.events] == [
+        (e.t_ns, e.event, e.value) for e in theirs.events
+    ]

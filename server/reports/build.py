@@ -52,6 +52,8 @@ class ReportSettings:
     point_max_dt_s: at a timed reference point (a stop, the end), the estimate nearest in time counts
         only if it lies within this many seconds.
     polyline_budget: estimates × path segments per call of the path-distance metric (bounds memory).
+    path_tolerance_m: the reference path is simplified (Douglas–Peucker) to this before path errors
+        are computed; every path error is within this of the exact one.
     residual_max_dt_s: a range is compared with the track only if an estimate lies within this time.
     beta_rel_tol, l_rel_tol: β / l count as stable once they stay within this fraction of their final value.
     gyro_bias_abs_tol (rad/s), acc_bias_abs_tol (m/s²): the same for the biases, as absolute bands.
@@ -64,6 +66,7 @@ class ReportSettings:
     imu_gap_factor: float = 5.0
     point_max_dt_s: float = 1.0
     polyline_budget: int = 4_000_000
+    path_tolerance_m: float = 1e-4
     nlos_bias_m: float = 0.3
     residual_max_dt_s: float = 0.5
     beta_rel_tol: float = 0.05
@@ -121,16 +124,44 @@ def _stats(errors: NDArray[np.float64]) -> dict[str, Any]:
     return metrics.error_stats(np.asarray(errors, dtype=float)).as_dict()
 
 
-def path_errors(xy: NDArray[np.float64], path: NDArray[np.float64], budget: int) -> NDArray[np.float64]:
-    """tracker.metrics.distance_to_polyline, in chunks of estimates so that memory stays bounded.
+def simplify_path(v: NDArray[np.float64], tol_m: float) -> NDArray[np.float64]:
+    """Douglas–Peucker: the fewest vertices of ``v`` (M, 2) such that every dropped vertex lies within
+    ``tol_m`` of the kept segment that replaces it.
 
-    Consecutive repeated vertices (a reference track standing still) are dropped first: a zero-length
-    segment is its own endpoint, so the distances do not change. budget: estimates × segments per call.
+    Distances are to the segment (clamped), not its line, so a path that turns back on itself keeps
+    its turning point. As the distance to a segment is convex, the whole original path then lies within
+    ``tol_m`` of the simplified one, and any point's distance to the path changes by at most ``tol_m``.
     """
-    v = np.asarray(path, dtype=float).reshape(-1, 2)
-    if len(v) > 1:
-        keep = np.concatenate([[True], np.any(np.diff(v, axis=0) != 0, axis=1)])
-        v = v[keep]
+    v = np.asarray(v, dtype=float).reshape(-1, 2)
+    if len(v) < 3:
+        return v
+    keep = np.zeros(len(v), dtype=bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, len(v) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j <= i + 1:
+            continue
+        a, ab = v[i], v[j] - v[i]
+        pts = v[i + 1 : j] - a
+        len2 = float(ab @ ab)
+        s = np.clip(pts @ ab / len2, 0.0, 1.0) if len2 > 0 else np.zeros(len(pts))
+        d = np.hypot(*(pts - s[:, None] * ab).T)
+        k = int(np.argmax(d))
+        if d[k] > tol_m:
+            keep[i + 1 + k] = True
+            stack += [(i, i + 1 + k), (i + 1 + k, j)]
+    return v[keep]
+
+
+def path_errors(
+    xy: NDArray[np.float64], path: NDArray[np.float64], tol_m: float, budget: int
+) -> NDArray[np.float64]:
+    """tracker.metrics.distance_to_polyline against the path simplified to ``tol_m`` (a 100 Hz
+    reference track has a vertex every centimetre), in chunks of estimates so that memory stays
+    bounded (budget: estimates × segments per call). Each distance is within ``tol_m`` of the exact one.
+    """
+    v = simplify_path(path, tol_m)
     p = np.asarray(xy, dtype=float).reshape(-1, 2)
     step = max(1, budget // max(1, len(v)))
     parts = [metrics.distance_to_polyline(p[i : i + step], v) for i in range(0, len(p), step)]
@@ -235,7 +266,10 @@ def summary(v: VariantData, start: int | None, end: int | None, data: ReportInpu
     out["time_unknown_s"] = time_by[UNKNOWN]
     c = v.counters
     out["received"] = {
-        "imu_samples": int(c.get("imu_samples", sum(len(t) for t in data.quality.imu_times.values()))),
+        # every sample of every phone sensor as stored (the tracker's imu_samples counts one stream)
+        "imu_samples": sum(len(t) for t in data.quality.imu_times.values())
+        if data.quality.imu_times
+        else int(c.get("imu_samples", 0)),
         "uwb_fixes": int(
             c.get("uwb_fixes", 0 if data.quality.uwb_fix_times is None else len(data.quality.uwb_fix_times))
         ),
@@ -315,7 +349,7 @@ def accuracy(v: VariantData, data: ReportInput, rs: ReportSettings, t0: int) -> 
             out["missing_sources"].append(source)
             continue
         if ref.kind in ("polyline", "track"):
-            path_err = path_errors(tr.xy, ref.xy, rs.polyline_budget)
+            path_err = path_errors(tr.xy, ref.xy, rs.path_tolerance_m, rs.polyline_budget)
             out["path"][source] = _stats(path_err)
             out["series"][source] = {
                 "t_s": _secs(tr.t_ns, t0),
