@@ -581,7 +581,7 @@ class LiveMap:
             self.site = site
             if self.server is None:
                 return
-            for node in self._floor_nodes:
+            for node in reversed(self._floor_nodes):  # children (labels) before their parents
                 node.remove()
             self._floor_nodes = []
             self._floorplan_rect = None
@@ -707,13 +707,19 @@ class LiveMap:
             nopts = np.zeros((0, 3), dtype=np.float32)
             fx = s.fix_point_size_m
             self._uwb_layer = scene.add_point_cloud(
-                "/layers/uwb", nopts, (0, 0, 0), point_size=fx, visible=False
+                "/layers/uwb", nopts, (0, 0, 0), point_size=fx, precision="float32", visible=False
             )
             self._pdr_layer = scene.add_line_segments(
                 "/layers/pdr", empty, (0, 0, 0), thickness=0.05, visible=False
             )
             self._gated_layer = scene.add_point_cloud(
-                "/layers/gated", nopts, GATED_COLOR, point_size=1.5 * fx, point_shape="diamond", visible=False
+                "/layers/gated",
+                nopts,
+                GATED_COLOR,
+                point_size=1.5 * fx,
+                point_shape="diamond",
+                precision="float32",
+                visible=False,
             )
         self._capacity = n
 

@@ -1,0 +1,317 @@
+"""The live map: geometry it computes (ellipses, top view, trails, replay) and what it puts in the
+viser scene for a given set of persons (a real viser server on a free port, no browser)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from browser import free_port, project
+
+from tracker.types import Anchor, Rack, Site, TrackerSnapshot
+from web.adapter import RuntimeAdapter
+from web.livemap import (
+    PERSON_PALETTE,
+    STALE_COLOR,
+    LiveMap,
+    LiveMapSettings,
+    PersonView,
+    ReplaySession,
+    ReplayTrack,
+    ellipse_axes,
+    load_floorplan,
+    replay_views,
+    site_extent,
+    top_view_camera,
+    trail_points,
+)
+
+SITE = Site(
+    anchors=(Anchor("1", 0, 0, 3), Anchor("2", 30, 0, 3), Anchor("3", 30, 20, 3), Anchor("4", 0, 20, 3)),
+    racks=(Rack(6, 4, 8, 16), Rack(14, 4, 16, 16)),
+    zones=({"name": "dock", "xmin": 26, "ymin": 2, "xmax": 29, "ymax": 8},),
+)
+
+
+def view(i: int, x: float, y: float, age: float = 0.5, **kw: Any) -> PersonView:
+    return PersonView(f"p{i}", f"worker {i}", x, y, heading=0.3, cov=np.diag([0.25, 0.04, 0.01]),
+                      activity="motion", speed=1.2, data_age_s=age, **kw)  # fmt: skip
+
+
+@pytest.fixture
+def live() -> Any:
+    m = LiveMap(SITE, list, port=free_port())
+    m.start()
+    m._stop.set()  # drive frames by hand: no background thread racing the assertions
+    m._thread.join()
+    m._last_trail_t = -math.inf  # the thread's frame must not throttle the first trail
+    yield m
+    m.stop()
+
+
+# ------------------------------------------------------------------ pure geometry
+
+
+def test_ellipse_of_a_diagonal_covariance_has_two_sigma_semi_axes() -> None:
+    major, minor, angle = ellipse_axes(np.diag([4.0, 1.0, 0.1]), sigma=2.0)
+    assert major == pytest.approx(4.0)
+    assert minor == pytest.approx(2.0)
+    assert math.cos(angle) == pytest.approx(1.0, abs=1e-9) or math.cos(angle) == pytest.approx(-1.0, abs=1e-9)
+
+
+def test_ellipse_of_a_rotated_covariance_points_along_the_major_axis() -> None:
+    th = math.radians(30)
+    r = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    cov = r @ np.diag([9.0, 0.25]) @ r.T
+    major, minor, angle = ellipse_axes(cov, sigma=2.0)
+    assert (major, minor) == (pytest.approx(6.0), pytest.approx(1.0))
+    assert math.tan(angle) == pytest.approx(math.tan(th))
+
+
+def test_missing_or_nan_covariance_draws_no_ellipse() -> None:
+    assert ellipse_axes(None, 2.0) is None
+    assert ellipse_axes(np.full((3, 3), np.nan), 2.0) is None
+    assert ellipse_axes(np.zeros((2, 2)), 2.0) is None
+
+
+def test_top_view_shows_every_corner_of_the_site_left_of_the_panel() -> None:
+    ext = site_extent(SITE)
+    w, h, inset = 1280, 800, 340 / 1280
+    fov = math.radians(30)
+    pos, look, up = top_view_camera(ext, fov, w / h, 2.0, inset)
+    us, vs = [], []
+    for x in (ext[0], ext[2]):
+        for y in (ext[1], ext[3]):
+            u, v = project((x, y, 0.0), pos, look, fov, w, h, up)
+            us.append(u)
+            vs.append(v)
+    assert min(us) > 0 and max(us) < w * (1 - inset)
+    assert min(vs) > 0 and max(vs) < h
+    # x grows to the right and y upwards on screen
+    u0, v0 = project((0, 0, 0), pos, look, fov, w, h, up)
+    u1, v1 = project((10, 10, 0), pos, look, fov, w, h, up)
+    assert u1 > u0 and v1 < v0
+
+
+def test_trail_keeps_only_the_chosen_seconds_and_is_decimated() -> None:
+    xy = np.column_stack([np.arange(600.0), np.zeros(600)])
+    v = view(0, 599, 0, trail=xy, trail_age_s=np.linspace(59.9, 0.0, 600))
+    assert len(trail_points(v, 60.0, 1000)) == 600
+    short = trail_points(v, 10.0, 1000)
+    assert 95 <= len(short) <= 101 and short[-1, 0] == 599
+    assert len(trail_points(v, 60.0, 50)) == 50
+
+
+def _track(t0: int = 10**18) -> ReplayTrack:
+    t = t0 + np.arange(0, 61) * 1_000_000_000  # one pose a second for 60 s, walking +x at 1 m/s
+    return ReplayTrack("p1", "Ada", t, np.column_stack([np.arange(61.0), np.full(61, 5.0)]), np.zeros(61),
+                       ("motion",) * 61)  # fmt: skip
+
+
+def test_replay_interpolates_the_stored_track_and_its_trail() -> None:
+    tr = _track()
+    s = ReplaySession("s1", (tr,))
+    (v,) = replay_views(s, int(tr.t_ns[0]) + 10_500_000_000, trail_s=5.0, remove_after_s=30.0)
+    assert v.x == pytest.approx(10.5) and v.y == pytest.approx(5.0)
+    assert v.speed == pytest.approx(1.0)
+    assert v.trail[0, 0] == pytest.approx(6.0) and v.trail[-1, 0] == pytest.approx(10.5)
+    assert replay_views(s, int(tr.t_ns[0]) - 1, 5.0, 30.0) == []
+    late = replay_views(s, int(tr.t_ns[-1]) + 31_000_000_000, 5.0, 30.0)
+    assert late == []
+    (after,) = replay_views(s, int(tr.t_ns[-1]) + 10_000_000_000, 5.0, 30.0)
+    assert after.data_age_s == pytest.approx(10.0)
+
+
+def test_floor_plan_is_placed_by_origin_and_scale(tmp_path: Path) -> None:
+    from PIL import Image
+
+    Image.new("RGB", (200, 100), (10, 200, 30)).save(tmp_path / "plan.png")
+    px, rect = load_floorplan(
+        {"image": "plan.png", "origin": [-1.0, -2.0], "metres_per_pixel": 0.2}, tmp_path
+    )
+    assert px.shape == (100, 200, 3)
+    assert rect == pytest.approx((-1.0, -2.0, 39.0, 18.0))
+    with pytest.raises(ValueError, match="metres_per_pixel"):
+        load_floorplan({"image": "plan.png", "metres_per_pixel": -1}, tmp_path)
+
+
+# ------------------------------------------------------------------ the scene
+
+
+def test_each_person_gets_their_own_colour_and_a_stale_one_turns_grey(live: LiveMap) -> None:
+    views = [view(i, 2.0 + i, 3.0) for i in range(12)] + [view(12, 20.0, 10.0, age=7.0)]
+    st = live.update_once(views)
+    assert st.persons == 13 and st.stale == 1
+    colors = live._bodies.batched_colors[:13]
+    assert len({tuple(c) for c in colors[:12]}) == 12
+    assert {tuple(c) for c in colors[:12]} == set(PERSON_PALETTE)
+    assert tuple(colors[12]) == STALE_COLOR
+    assert np.allclose(live._bodies.batched_positions[12], (20.0, 10.0, 0.0))
+    assert live._labels["p12"].text.startswith("worker 12 · no data")
+    assert "worker 3 · motion · 1.2 m/s · 0 s" == live._labels["p3"].text
+
+
+def test_a_person_without_data_for_too_long_leaves_the_map(live: LiveMap) -> None:
+    live.update_once([view(0, 1, 1), view(1, 2, 2)])
+    assert set(live._labels) == {"p0", "p1"}
+    st = live.update_once([view(0, 1, 1), view(1, 2, 2, age=live.settings.remove_after_s + 1)])
+    assert st.removed == 1 and set(live._labels) == {"p0"}
+    assert np.all(live._bodies.batched_scales[1] == 0)  # the freed slot draws nothing
+
+
+def test_ellipse_and_heading_follow_the_snapshot(live: LiveMap) -> None:
+    live.update_once([view(0, 5, 6)])
+    s = live._ellipses.batched_scales[0]
+    assert s[0] == pytest.approx(1.0) and s[1] == pytest.approx(0.4)  # 2·√0.25, 2·√0.04
+    w, _, _, z = live._arrows.batched_wxyzs[0]
+    assert 2 * math.atan2(z, w) == pytest.approx(0.3, abs=1e-6)
+
+
+def test_three_hundred_persons_grow_the_batched_nodes(live: LiveMap) -> None:
+    rng = np.random.default_rng(4)
+    views = [view(i, *rng.uniform(0, 30, 2)) for i in range(300)]
+    st = live.update_once(views)
+    assert st.persons == 300 and live._capacity >= 300
+    assert len(live._labels) == 300
+    assert st.seconds < 1.0
+
+
+def test_layers_switch_on_and_carry_the_fixes(live: LiveMap) -> None:
+    fixes = np.array([[1.0, 1.0], [1.5, 1.2]])
+    gated = np.array([[9.0, 9.0]])
+    v = view(0, 1, 1, uwb_fixes=fixes, gated_fixes=gated, pdr_trail=np.array([[0, 0], [1, 0], [2, 0.5]]))
+    live.update_once([v])
+    assert not live._uwb_layer.visible
+    for layer in ("uwb", "gated", "pdr"):
+        live.set_layer(layer, True)
+    live.update_once([v])
+    assert live._uwb_layer.visible and live._gated_layer.visible and live._pdr_layer.visible
+    assert np.allclose(live._uwb_layer.points[:, :2], fixes)
+    assert np.allclose(live._gated_layer.points[:, :2], gated)
+    assert live._pdr_layer.points.shape == (2, 2, 3)
+    live.set_layer("uwb", False)
+    assert not live._uwb_layer.visible
+
+
+def test_trail_length_setting_shortens_the_drawn_trail(live: LiveMap) -> None:
+    xy = np.column_stack([np.linspace(0, 59, 60), np.zeros(60)])
+    v = view(0, 59, 0, trail=xy, trail_age_s=np.linspace(59, 0, 60))
+    live.update_once([v])
+    assert len(live._trails.points) == 59
+    live.set_trail_length(10.0)
+    live.update_once([v])
+    assert len(live._trails.points) == 10
+
+
+def test_replay_of_a_stored_session_replaces_the_live_persons(tmp_path: Path) -> None:
+    tr = _track()
+    m = LiveMap(SITE, lambda: [view(9, 1, 1)], port=free_port(), sessions=lambda: [("s1", "Ada 10:00")],
+                load_session=lambda sid: ReplaySession(sid, (tr,)))  # fmt: skip
+    m.start()
+    m._stop.set()
+    m._thread.join()
+    try:
+        assert "Ada 10:00 [s1]" in m._session_dd.options
+        m.choose_session("Ada 10:00 [s1]")
+        assert m.replaying and m._scrub.max == pytest.approx(60.0)
+        m.replay_seek(20.0)
+        m.update_once()
+        assert set(m._labels) == {"p1"}
+        assert m._bodies.batched_positions[0][0] == pytest.approx(20.0)
+        m.set_replay_speed("10x")
+        m.replay_play(True)
+        m._last_tick -= 1.0  # one second of wall time passes
+        m.update_once()
+        assert m._bodies.batched_positions[0][0] == pytest.approx(30.0, abs=0.5)
+        m.choose_session("(live)")
+        m.update_once()
+        assert set(m._labels) == {"p9"}
+    finally:
+        m.stop()
+
+
+def test_a_new_site_redraws_the_floor(live: LiveMap) -> None:
+    assert len(live._floor_nodes) == 13  # grid, 2 racks, zone outline + name, 4 anchors + ids
+    bigger = Site(anchors=SITE.anchors + (Anchor("5", 60, 0, 3),), racks=SITE.racks)
+    live.set_site(bigger)
+    assert live._extent[2] == 60
+    assert len(live._floor_nodes) == 13  # grid, 2 racks, 5 anchors + ids
+    assert live.site is bigger
+
+
+# ------------------------------------------------------------------ adapter from the runtime
+
+
+@dataclass
+class _RView:
+    person_id: str
+    session_id: str | None
+    snapshot: TrackerSnapshot | None
+    last_pose: Any = None
+    last_received_ns: int | None = None
+    lag_s: float | None = None
+
+
+@dataclass
+class _Runtime:
+    now: int
+    views_: dict[str, _RView] = field(default_factory=dict)
+    site: Site | None = None
+
+    def views(self) -> dict[str, _RView]:
+        return dict(self.views_)
+
+
+class _Store:
+    def persons(self) -> list[Any]:
+        return [type("P", (), {"id": "w1", "name": "Ada"})()]
+
+
+def _snap(t: int, x: float, gated: int = 0, uwb: tuple[float, float] | None = None) -> TrackerSnapshot:
+    return TrackerSnapshot(t, x, 2.0, 0.0, np.eye(3) * 0.1, "motion", 1.0, 0.5, 0.7, 3, True, t,
+                           {"uwb_gated": gated}, pdr_xy=(x, 2.5), last_uwb_xy=uwb)  # fmt: skip
+
+
+def test_adapter_builds_trails_and_sorts_fixes_into_accepted_and_gated() -> None:
+    rt = _Runtime(now=10**18)
+    ad = RuntimeAdapter(rt, _Store(), clock=lambda: rt.now)
+    for k in range(5):
+        t = 10**18 + k * 500_000_000
+        rt.now = t + 100_000_000
+        gated = 1 if k >= 3 else 0  # the fourth fix was rejected
+        rt.views_["w1"] = _RView("w1", "s", _snap(t, float(k), gated, (k + 0.1, 2.1)), last_received_ns=t)
+        (v,) = ad.views()
+    assert v.name == "Ada" and v.x == 4.0
+    assert np.allclose(v.trail[:, 0], [0, 1, 2, 3, 4])
+    assert np.allclose(v.trail_age_s, [2.0, 1.5, 1.0, 0.5, 0.0])
+    assert v.data_age_s == pytest.approx(0.1)
+    assert np.allclose(v.uwb_fixes[:, 0], [0.1, 1.1, 2.1, 4.1])
+    assert np.allclose(v.gated_fixes[:, 0], [3.1])
+    assert len(v.pdr_trail) == 5
+    rt.views_.clear()
+    assert ad.views() == []
+
+
+def test_live_map_runs_its_own_thread_at_the_requested_rate() -> None:
+    calls: list[float] = []
+
+    def source() -> list[PersonView]:
+        import time
+
+        calls.append(time.monotonic())
+        return [view(0, 1, 1)]
+
+    m = LiveMap(SITE, source, port=free_port(), settings=LiveMapSettings(update_hz=10.0))
+    m.start()
+    try:
+        import time
+
+        time.sleep(1.55)
+    finally:
+        m.stop()
+    assert 12 <= len(calls) <= 18
+    assert m.frames == len(calls)
