@@ -7,11 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -149,7 +144,9 @@ def test_bridge_posts_master_fixes_multilaterated_fixes_and_ranges() -> None:
         (0, 2.0, 4.1),
         (100_000_000, 3.0, 9.0),
     ]
-    assert body["fixes"][1]["x"] == pytest.approx(3.0, abs=0.01) and body["fixes"][1]["y"] == pytest.approx(9.0, abs=0.01)
+    assert body["fixes"][1]["x"] == pytest.approx(3.0, abs=0.01) and body["fixes"][1]["y"] == pytest.approx(
+        9.0, abs=0.01
+    )
     assert body["fixes"][0]["quality"] == 61.0
     assert len(body["ranges"]) == 8 and body["ranges"][0] == {
         "tag": "tag7",
