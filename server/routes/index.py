@@ -55,15 +55,16 @@ def page_context(store: Any, runtime: Any, map_url: str | None, token: str | Non
     for p in store.persons():
         v = views.get(p.id)
         snap = v.snapshot if v is not None else None
-        has_pos = snap is not None and snap.t_ns is not None
+        pose = v.last_pose if v is not None else None  # as GET /api/v1/persons reports it
+        has_pos = pose is not None
         persons.append(
             {
                 "id": p.id,
                 "name": p.name or p.id,
                 "device_id": p.device_id or "–",
                 "tag_id": p.tag_id or "–",
-                "x": _fmt(snap.x) if has_pos else "–",
-                "y": _fmt(snap.y) if has_pos else "–",
+                "x": _fmt(pose.x) if has_pos else "–",
+                "y": _fmt(pose.y) if has_pos else "–",
                 "activity": snap.activity if snap is not None else "–",
                 "speed": _fmt(snap.speed, 1) if snap is not None else "–",
                 "data_age": _fmt((now - v.last_received_ns) / NS, 0) + " s"
