@@ -927,7 +927,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help=f"one seed and a {QUICK_THROUGHPUT_WALK_S:.0f} s throughput walk (default: seeds "
+        help=f"one seed and a throughput walk of at least {QUICK_THROUGHPUT_WALK_S:.0f} s (default: seeds "
         f"{','.join(map(str, DEFAULT_SEEDS))}, {THROUGHPUT_WALK_S:.0f} s)",
     )
     parser.add_argument("--seeds", type=_int_list, help="comma-separated seeds (default 0,1,2; --quick: 0)")

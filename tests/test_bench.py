@@ -75,9 +75,10 @@ def test_position_table_has_every_scoring_and_source_with_finite_figures(smoke: 
             assert stats["n"] == n
             assert stats["mean"] == pytest.approx(mean, abs=1e-3)
             assert stats["p95"] == pytest.approx(p95, abs=1e-3)
-    # the paper's path distance can never exceed the distance to the truth at the same time
+    # the paper's path distance can never exceed the distance to the truth at the same time (per-step
+    # poses all lie inside the truth's time span; a UWB fix may not, so it is left out here)
     pos = res["scenarios"][SCENARIO]["position"]
-    for source in bench.SOURCES:
+    for source in ("pdr", "fused"):
         assert pos["path"][source]["mean"] <= pos["time"][source]["mean"] + 1e-9
         assert pos["path"][source]["n"] == pos["time"][source]["n"]
 
