@@ -674,7 +674,7 @@ def fmt(v: Any, digits: int = DIGITS) -> str:
 
 
 def pct(v: Any) -> str:
-    """A fraction as a signed-free percentage cell ('—' for NaN)."""
+    """A fraction as an unsigned percentage cell ('—' for NaN)."""
     if v is None or not math.isfinite(v):
         return "—"
     return f"{100.0 * v:.1f}%"
