@@ -27,8 +27,10 @@ I3 = np.eye(3)
 
 def wrap(a: float | NDArray[np.float64]) -> float | NDArray[np.float64]:
     """Angle(s) wrapped to [−π, π)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi if isinstance(a, np.ndarray) else (
-        (a + math.pi) % (2 * math.pi) - math.pi
+    return (
+        (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+        if isinstance(a, np.ndarray)
+        else ((a + math.pi) % (2 * math.pi) - math.pi)
     )
 
 
@@ -77,7 +79,9 @@ class Update:
     accepted: bool
 
 
-def mahalanobis2(residual: NDArray[np.float64], H: NDArray[np.float64], P: NDArray[np.float64], R: NDArray[np.float64]) -> float:
+def mahalanobis2(
+    residual: NDArray[np.float64], H: NDArray[np.float64], P: NDArray[np.float64], R: NDArray[np.float64]
+) -> float:
     """d² = νᵀ S⁻¹ ν with S = H P Hᵀ + R."""
     S = H @ P @ H.T + R
     return float(residual @ np.linalg.solve(S, residual))

@@ -74,9 +74,7 @@ def horizontal_basis(up: NDArray[np.float64], axis: int) -> tuple[NDArray[np.flo
     return e1, e2
 
 
-def project_horizontal(
-    mag: NDArray[np.float64], up: NDArray[np.float64], axis: int
-) -> NDArray[np.float64]:
+def project_horizontal(mag: NDArray[np.float64], up: NDArray[np.float64], axis: int) -> NDArray[np.float64]:
     """Magnetometer onto the horizontal plane (Section III.D uses the BF x, y plane).
 
     mag: (N, 3) µT phone frame; up: (N, 3) unit vertical, phone frame; axis: see reference_axis.

@@ -93,7 +93,7 @@ class PdrFrontEnd:
         self._n = 0  # samples processed (absolute index, for block boundaries)
         self.moving = False
         self.activity_label = UNKNOWN
-        self._last_step_end_ns: int | None = None
+        self.last_step_end_ns: int | None = None
         self._still_run_start: int | None = None
         self.counters = {"imu_samples": 0, "imu_gaps": 0, "mag_samples": 0, "mag_rejected": 0}
 
@@ -162,7 +162,7 @@ class PdrFrontEnd:
         self.bias.add(acc, gyro, ~moving)
         steps = self.steps.process(t, a_v, moving)
         for st in steps:
-            self._last_step_end_ns = st.t_end_ns
+            self.last_step_end_ns = st.t_end_ns
         out.steps.extend(steps)
         self._activity_events(t, moving, steps, out)
 
@@ -182,8 +182,8 @@ class PdrFrontEnd:
             else:
                 window_ns = int(self.k / self.rate_hz * 1e9)
                 label_t = t_i - window_ns
-                if self._last_step_end_ns is not None:
-                    label_t = max(label_t, self._last_step_end_ns)
+                if self.last_step_end_ns is not None:
+                    label_t = max(label_t, self.last_step_end_ns)
                 label_t = min(label_t, t_i)
                 self.activity_label = STILL
                 self.steps.restart_reference()
@@ -207,7 +207,9 @@ class PdrFrontEnd:
                     TrackerEvent(t_ns, "acc_bias", round(float(np.linalg.norm(self.bias.gravity)), 4))
                 )
             if not np.array_equal(old_gyro, self.bias.gyro):
-                out.events.append(TrackerEvent(t_ns, "gyro_bias", round(float(np.linalg.norm(self.bias.gyro)), 5)))
+                out.events.append(
+                    TrackerEvent(t_ns, "gyro_bias", round(float(np.linalg.norm(self.bias.gyro)), 5))
+                )
 
     # -- magnetometer ----------------------------------------------------------------------------
     def process_mag(self, t: NDArray[np.int64], mag: NDArray[np.float64]) -> list[TrackerEvent]:

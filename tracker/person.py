@@ -352,7 +352,11 @@ class PersonTracker:
             upto = np.iinfo(np.int64).max
         else:
             upto = min(streams[n].last_t for n in needed + active)
-        if self._front is None and not self._finished and int(np.searchsorted(streams[src].t, upto, side="right")) < _START_SAMPLES:
+        if (
+            self._front is None
+            and not self._finished
+            and int(np.searchsorted(streams[src].t, upto, side="right")) < _START_SAMPLES
+        ):
             return  # the first samples give the rate and the initial gravity
         t, acc = streams[src].take(upto)
         if src == "accelerometer" and len(t):
@@ -364,7 +368,7 @@ class PersonTracker:
         if len(t) == 0:
             return
         if self._front is None:
-            dt = np.diff(t)
+            dt = np.diff(t[:_START_SAMPLES])
             dt = dt[dt > 0]
             rate = 1e9 / float(np.median(dt)) if len(dt) else 80.0
             self._front = PdrFrontEnd(self.s, float(np.clip(rate, 10.0, 500.0)))
@@ -479,7 +483,13 @@ class PersonTracker:
             f.x[2] = ekf.wrap(float(f.x[2] + dtheta))
             f.P = ekf.diffuse(f.P, ds**2, sig_th**2)
         moving = self._front is not None and self._front.moving
+        last_step = self._front.last_step_end_ns if self._front is not None else None
+        stepless = last_step is None or t - last_step > self.s.stepless_motion_s * 1e9
         if not covered:
+            q = self.s.no_imu_position_noise**2 * dt
+        elif moving and (stepless or not f.heading_known):
+            # Moving, but no step says where (heading unknown) or no step is detected: the person
+            # may walk at any walking speed.
             q = self.s.no_imu_position_noise**2 * dt
         elif moving:
             q = self.s.motion_position_noise**2 * dt
@@ -511,7 +521,11 @@ class PersonTracker:
         self._mag_update(r.t_start_ns, r.t_end_ns)
         if not self._pdr_anchored:
             self.pdr.x, self.pdr.P = self.fused.x.copy(), self.fused.P.copy()
-            self.pdr.t, self.pdr.ready, self.pdr.heading_known = self.fused.t, self.fused.ready, self.fused.heading_known
+            self.pdr.t, self.pdr.ready, self.pdr.heading_known = (
+                self.fused.t,
+                self.fused.ready,
+                self.fused.heading_known,
+            )
         self._beta_steps.append((r, 0.5 * (th0 + th1)))
         self._emit(self.fused, "fused", "step", L)
         self._emit(self.pdr, "pdr", "step", L)
@@ -578,11 +592,22 @@ class PersonTracker:
     def _on_fix(self, t: int, x: float, y: float, q: float) -> None:
         self.counters["uwb_fixes"] += 1
         self._last_uwb_xy = (x, y)
-        self._out.poses.append(Pose(t_ns=t, x=x, y=y, heading=float("nan"), source="uwb",
-                                    activity=self._front.activity_label if self._front else UNKNOWN,
-                                    beta=self.beta, trigger="uwb"))
+        self._out.poses.append(
+            Pose(
+                t_ns=t,
+                x=x,
+                y=y,
+                heading=float("nan"),
+                source="uwb",
+                activity=self._front.activity_label if self._front else UNKNOWN,
+                beta=self.beta,
+                trigger="uwb",
+            )
+        )
         sigma = self._uwb_sigma * self._quality_factor(q)
-        use_ranges = self.s.uwb_mode == "auto" and self._ranges_seen_t is not None and t - self._ranges_seen_t < 2e9
+        use_ranges = (
+            self.s.uwb_mode == "auto" and self._ranges_seen_t is not None and t - self._ranges_seen_t < 2e9
+        )
         z = np.array([x, y])
         f = self.fused
         if self._relative:
@@ -625,6 +650,7 @@ class PersonTracker:
         R = np.eye(2) * sigma**2
         res = z - h
         u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
+        self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
         if not u.accepted:
             self.counters["uwb_gated"] += 1
             self._out.events.append(TrackerEvent(t, "uwb_gated", round(u.d2, 2)))
@@ -632,21 +658,27 @@ class PersonTracker:
             self._check_lockout(f, t)
             return False
         self._gated_run.clear()
-        # Learn the UWB noise from the innovations: E[ννᵀ] = H P Hᵀ + R.
-        S_prior = H @ f.P @ H.T
-        r2 = float(res @ res) / 2.0 - float(np.trace(S_prior)) / 2.0
-        lr = self.s.uwb_sigma_learn_rate
-        sig2 = (1 - lr) * self._uwb_sigma**2 + lr * max(r2, self.s.uwb_sigma_min**2)
-        self._uwb_sigma = float(np.clip(math.sqrt(sig2), self.s.uwb_sigma_min, self.s.uwb_sigma_max))
         # Clock offset: the fix is where the person was e seconds earlier: ν ≈ −v e.
         self._learn_clock(f, res)
         f.x, f.P = u.x, u.P
         return True
 
+    def _learn_uwb_sigma(self, res: NDArray[np.float64], HPH: NDArray[np.float64], sigma: float) -> None:
+        """Learn the UWB fix noise from the innovations, E[ννᵀ] = H P Hᵀ + R (covariance matching).
+        Every fix counts, gated ones too, each innovation clipped at 3 σ (Huber-like), so that the
+        gate cannot talk the estimate down."""
+        s_tot = math.sqrt(max(float(np.trace(HPH)) / 2.0 + sigma**2, 1e-6))
+        nu = float(np.hypot(res[0], res[1]))
+        nu = min(nu, 3.0 * math.sqrt(2.0) * s_tot)
+        r2 = nu**2 / 2.0 - float(np.trace(HPH)) / 2.0
+        lr = self.s.uwb_sigma_learn_rate
+        sig2 = (1 - lr) * self._uwb_sigma**2 + lr * max(r2, self.s.uwb_sigma_min**2)
+        self._uwb_sigma = float(np.clip(math.sqrt(sig2), self.s.uwb_sigma_min, self.s.uwb_sigma_max))
+
     def _learn_clock(self, f: _Filter, res: NDArray[np.float64]) -> None:
         if not f.heading_known or self._front is None or not self._front.moving:
             return
-        if len(self.beta_learner.samples) < 2:
+        if len(self.beta_learner.samples) < self.s.clock_min_beta_samples:
             return
         speed = self.snapshot_speed()
         if speed < self.s.clock_min_speed:
@@ -654,7 +686,9 @@ class PersonTracker:
         v = speed * np.array([math.cos(f.x[2]), math.sin(f.x[2])])
         e = -float(res @ v) / float(v @ v)
         lim = self.s.clock_offset_max_s * 1e9
-        self.clock_offset_ns = float(np.clip(self.clock_offset_ns + self.s.clock_learn_rate * e * 1e9, -lim, lim))
+        self.clock_offset_ns = float(
+            np.clip(self.clock_offset_ns + self.s.clock_learn_rate * e * 1e9, -lim, lim)
+        )
 
     def snapshot_speed(self) -> float:
         if not self._recent_steps or self.fused.t is None:
@@ -752,7 +786,9 @@ class PersonTracker:
                 self._pdr_anchored = True
             return
         H = np.array([[0.0, 0.0, 1.0]])
-        u = ekf.update(f.x, f.P, np.array([ekf.wrap(z - f.x[2])]), H, np.array([[2 * sig**2]]), s.gate_chi2_1d)
+        u = ekf.update(
+            f.x, f.P, np.array([ekf.wrap(z - f.x[2])]), H, np.array([[2 * sig**2]]), s.gate_chi2_1d
+        )
         if u.accepted:
             f.x, f.P = u.x, u.P
 
@@ -806,7 +842,9 @@ class PersonTracker:
         s = self.s
         for a, r in zip(ids, rng, strict=True):
             anc = self._anchors[a]
-            pred, J = range_model(f.x[:2], float(f.x[2]), anc, tag_z, s.lever_arm_m if f.heading_known else 0.0)
+            pred, J = range_model(
+                f.x[:2], float(f.x[2]), anc, tag_z, s.lever_arm_m if f.heading_known else 0.0
+            )
             if not f.heading_known:
                 J = J.copy()
                 J[2] = 0.0
@@ -824,12 +862,17 @@ class PersonTracker:
             lr = s.uwb_sigma_learn_rate
             prior = float(J @ f.P @ J)
             if shadowed:
-                self._shadow_bias = float(np.clip(self._shadow_bias + lr * float(res[0]), 0.0, s.shadow_bias_max))
+                self._shadow_bias = float(
+                    np.clip(self._shadow_bias + lr * float(res[0]), 0.0, s.shadow_bias_max)
+                )
             else:
                 r2 = float(res[0] ** 2) - prior
                 self._range_sigma = float(
-                    np.clip(math.sqrt((1 - lr) * self._range_sigma**2 + lr * max(r2, s.uwb_sigma_min**2)),
-                            s.uwb_sigma_min, s.uwb_sigma_max)
+                    np.clip(
+                        math.sqrt((1 - lr) * self._range_sigma**2 + lr * max(r2, s.uwb_sigma_min**2)),
+                        s.uwb_sigma_min,
+                        s.uwb_sigma_max,
+                    )
                 )
             f.x, f.P = u.x, u.P
         if not self._fixes and len(epoch) >= 3:
@@ -839,9 +882,18 @@ class PersonTracker:
                 x, y = float(res.xy[0]), float(res.xy[1])
                 self._last_uwb_xy = (x, y)
                 self.counters["uwb_fixes"] += 1
-                self._out.poses.append(Pose(t_ns=t, x=x, y=y, heading=float("nan"), source="uwb",
-                                            activity=self._front.activity_label if self._front else UNKNOWN,
-                                            beta=self.beta, trigger="uwb"))
+                self._out.poses.append(
+                    Pose(
+                        t_ns=t,
+                        x=x,
+                        y=y,
+                        heading=float("nan"),
+                        source="uwb",
+                        activity=self._front.activity_label if self._front else UNKNOWN,
+                        beta=self.beta,
+                        trigger="uwb",
+                    )
+                )
                 self._uwb_hist.append((t, x, y, max(self._range_sigma, 0.05)))
                 self._trim_hist(t)
                 self._uwb_heading(t)
@@ -854,7 +906,7 @@ class PersonTracker:
             return
         # A window must be one continuous walk: steps close to each other.
         for i in range(1, len(steps)):
-            if steps[i][0].t_start_ns - steps[i - 1][0].t_end_ns > 0.5 * 1e9:
+            if steps[i][0].t_start_ns - steps[i - 1][0].t_end_ns > self.s.beta_max_step_gap_s * 1e9:
                 del steps[:i]
                 return
         ta, tb = steps[0][0].t_start_ns, steps[-1][0].t_end_ns
@@ -913,7 +965,13 @@ def run_tracker(
         for hi in idx:
             if hi > lo:
                 sl = slice(lo, hi)
-                uwb_items.append((int(fixes.t_ns[hi - 1]), 1, UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl])))
+                uwb_items.append(
+                    (
+                        int(fixes.t_ns[hi - 1]),
+                        1,
+                        UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl]),
+                    )
+                )
                 lo = hi
     if ranges is not None and len(ranges):
         order = np.argsort(ranges.t_ns, kind="stable")

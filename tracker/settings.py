@@ -66,8 +66,8 @@ class TrackerSettings:
     #: Number of recent steps whose peaks and valleys set the reference a_M, a_m.
     threshold_memory: int = 4
     #: Floors under the adaptive thresholds (m/s²): below this a lobe is noise, never a step.
-    min_peak: float = 0.6
-    min_valley: float = -0.6
+    min_peak: float = 0.4
+    min_valley: float = -0.4
     #: If no step is accepted for this many step durations while moving, the reference relaxes.
     threshold_relax_steps: float = 1.5
     #: Factor applied to the reference at each relaxation.
@@ -92,6 +92,8 @@ class TrackerSettings:
     beta_outlier_sigmas: float = 3.0
     #: Relative floor of the robust sigma (a β_n within this fraction of the median is kept).
     beta_outlier_floor: float = 0.08
+    #: Consecutive steps of one β window are at most this far apart (s): a missed step breaks it.
+    beta_max_step_gap_s: float = 0.2
     #: Step-length noise as a fraction of the step (process noise Q).
     step_length_sigma_ratio: float = 0.08
 
@@ -141,13 +143,21 @@ class TrackerSettings:
     no_imu_position_noise: float = 1.0
     #: Position random walk while standing still (m/√s).
     still_position_noise: float = 0.02
+    #: Moving this long without a detected step: the position random walk is the walking one.
+    stepless_motion_s: float = 1.2
     #: Position random walk while moving, on top of the step noise (m/√s).
     motion_position_noise: float = 0.05
     #: Initial heading uncertainty once set from the UWB course (rad), floor.
     heading_init_sigma_min: float = 0.05
-    #: Clock offset (UWB master minus phone) learning rate and bound (s).
-    clock_learn_rate: float = 0.02
+    #: Clock offset (UWB master minus phone) learning from the innovations along the walking
+    #: direction: rate (0 = off) and bound (s). Off by default: with master fixes, body shadowing
+    #: shifts fixes backwards along the walk just as a clock offset does, and the two cannot be told
+    #: apart from the innovations. The offset prior (PersonTracker clock_offset_ns, which the server
+    #: estimates from receive times) is always applied.
+    clock_learn_rate: float = 0.0
     clock_offset_max_s: float = 0.5
+    #: β samples needed before the clock offset is learned (a wrong β also biases along-track).
+    clock_min_beta_samples: int = 5
     #: Minimum speed for clock-offset learning (m/s).
     clock_min_speed: float = 0.5
     #: Range epochs: ranges within this time form one multilateration epoch (s).

@@ -71,6 +71,8 @@ class StepDetector:
         self._cand_max = 0.0
         self._last_end_i = 0
         self._last_relax_i = 0
+        self._seen_max = 0.0  # largest peak / deepest valley since the last step (for relaxing)
+        self._seen_min = 0.0
         self._i = 0  # absolute index of the next sample
 
     def _reset_lobe(self) -> None:
@@ -179,9 +181,18 @@ class StepDetector:
             and (end_i - self._last_relax_i) > s.threshold_relax_steps * self.l
             and self._ref_max
         ):
-            self._ref_max = [v * s.threshold_relax_factor for v in self._ref_max]
-            self._ref_min = [v * s.threshold_relax_factor for v in self._ref_min]
+            # The walk changed: shrink the reference, at once down to the lobes seen since the
+            # last step if they are smaller.
+            f = s.threshold_relax_factor
+            self._ref_max = [min(v * f, max(self._seen_max, s.min_peak)) for v in self._ref_max]
+            self._ref_min = [max(v * f, min(self._seen_min, s.min_valley)) for v in self._ref_min]
             self._last_relax_i = end_i
+            self._seen_max, self._seen_min = 0.0, 0.0
+        ext = self._lobe_ext
+        if self._lobe_sign:
+            self._seen_max = max(self._seen_max, ext)
+        else:
+            self._seen_min = min(self._seen_min, ext)
         ext = self._lobe_ext
         if self._lobe_sign:  # a positive lobe ended
             if self._phase == "peak":
@@ -220,6 +231,7 @@ class StepDetector:
         w = s.l_update_weight
         self.l = float(np.clip((1 - w) * self.l + w * length, min_len, max_len))
         self._last_end_i = end_i
+        self._seen_max, self._seen_min = 0.0, 0.0
         return step
 
 
