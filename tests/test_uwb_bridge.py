@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
+import time
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -156,3 +160,50 @@ def test_bridge_posts_master_fixes_multilaterated_fixes_and_ranges() -> None:
     }
     assert bridge.counters.master_fixes == 1 and bridge.counters.multilaterated == 1
     assert bridge.parser.counters.garbled == 1
+
+
+def test_bridge_command_streams_a_shell_log_to_the_real_server(tmp_path: Path) -> None:
+    from test_replay import TOKEN, Server
+
+    t0 = time.time_ns()
+    lines = ["dwm> lec"]
+    for i in range(30):  # 3 s at 10 Hz, every 7th line garbled, every 5th without POS
+        x, y = 2.0 + 0.1 * i, 5.0
+        line = format_lec(_square_ranges(x, y, 1.0), None if i % 5 == 0 else (x, y, 1.0, 80))
+        lines.append(f"{t0 + i * 100_000_000} " + (line[:37] if i % 7 == 3 else line))
+    log = tmp_path / "shell.log"
+    log.write_text("\n".join(lines) + "\n")
+    server = Server(tmp_path)
+    server.start()
+    try:
+        cmd = [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "uwb-bridge",
+            "--server",
+            server.url,
+            "--token",
+            TOKEN,
+            "--input",
+            str(log),
+            "--speed",
+            "max",
+            "--tag",
+            "T9",
+            "--tag-height",
+            "1.0",
+            "--spool",
+            str(tmp_path / "spool.sqlite"),
+        ]
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        assert "parsed 26 garbled 4 ignored 1" in out.stderr
+        assert "fixes from master 21, multilaterated 5" in out.stderr and "pending 0" in out.stderr
+        metrics = httpx.get(server.url + "/metrics").text
+        assert 'humantrack_samples_total{kind="uwb_fix"} 26.0' in metrics
+        assert 'humantrack_samples_total{kind="uwb_range"} 104.0' in metrics
+        (tag,) = [p for p in server.get("/api/v1/persons") if p["tag_id"] == "T9"]  # auto-registered
+        assert tag["auto"] is True
+    finally:
+        server.stop()
