@@ -467,11 +467,11 @@ def learning(v: VariantData, rs: ReportSettings, t0: int) -> dict[str, Any]:
     }
     st = v.magcal_state
     if st is not None:
-        center = np.asarray(st.get("center", [np.nan, np.nan]), dtype=float)
-        matrix = np.asarray(st.get("matrix", np.eye(2)), dtype=float)
+        fit = _magcal_fit(st)
         mc["state"] = {
-            "center_uT": center,
-            "matrix": matrix,
+            "fitted": fit is not None,
+            "center_uT": None if fit is None else fit[0],
+            "matrix": None if fit is None else fit[1],
             "radius_uT": _float(st.get("radius")),
             "stable": bool(st.get("stable", False)),
             "samples": len(st.get("samples") or []),
@@ -656,14 +656,16 @@ def _figures(
     st = v.magcal_state
     if st is not None and st.get("samples"):
         raw = np.asarray(st["samples"], dtype=float).reshape(-1, 2)
-        center = np.asarray(st["center"], dtype=float)
-        matrix = np.asarray(st["matrix"], dtype=float)
-        radius = float(st["radius"])
-        corrected = (raw - center) @ matrix.T  # h_cal = C (h_raw − center)
-        ang = np.linspace(0, 2 * np.pi, 200)
-        circle = radius * np.column_stack([np.cos(ang), np.sin(ang)])
-        ellipse = center + circle @ np.linalg.inv(matrix).T  # h_raw = center + C⁻¹ h_cal
-        figs["magcal"] = _b64(figures.magcal_ellipse(raw, corrected, ellipse, circle, fs))
+        fit = _magcal_fit(st)
+        if fit is None:  # readings collected, no ellipse fitted yet: show the readings alone
+            figs["magcal"] = _b64(figures.magcal_ellipse(raw, None, None, None, fs))
+        else:
+            center, matrix, radius = fit
+            corrected = (raw - center) @ matrix.T  # h_cal = C (h_raw − center)
+            ang = np.linspace(0, 2 * np.pi, 200)
+            circle = radius * np.column_stack([np.cos(ang), np.sin(ang)])
+            ellipse = center + circle @ np.linalg.inv(matrix).T  # h_raw = center + C⁻¹ h_cal
+            figs["magcal"] = _b64(figures.magcal_ellipse(raw, corrected, ellipse, circle, fs))
     dq = sections["data_quality"]
     intervals = {s: np.diff(t) / NS for s, t in data.quality.imu_times.items() if len(t) > 1}
     if data.quality.uwb_fix_times is not None and len(data.quality.uwb_fix_times) > 1:
@@ -689,6 +691,20 @@ def _figures(
                 figures.error_cdf(cdf, fs, colours={n: f"C{i}" for i, n in enumerate(cdf)})
             )
     return figs
+
+
+def _magcal_fit(st: Mapping[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
+    """(center (2,), matrix (2, 2), radius) of a magcal state, or None when no usable fit is in it."""
+    try:
+        center = np.asarray(st.get("center"), dtype=float).reshape(2)
+        matrix = np.asarray(st.get("matrix"), dtype=float).reshape(2, 2)
+        radius = float(st.get("radius"))  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    ok = np.all(np.isfinite(center)) and np.all(np.isfinite(matrix)) and np.isfinite(radius) and radius > 0
+    if not ok or abs(np.linalg.det(matrix)) < np.finfo(float).eps:
+        return None
+    return center, matrix, radius
 
 
 def _variants_figure(

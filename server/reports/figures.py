@@ -230,27 +230,24 @@ def learning(
 
 def magcal_ellipse(
     raw: NDArray[np.float64],
-    corrected: NDArray[np.float64],
-    ellipse: NDArray[np.float64],
-    circle: NDArray[np.float64],
+    corrected: NDArray[np.float64] | None,
+    ellipse: NDArray[np.float64] | None,
+    circle: NDArray[np.float64] | None,
     fs: FigureSettings,
 ) -> bytes:
     """Magnetometer calibration (the paper's Fig. 3): raw horizontal readings and the fitted ellipse,
-    the corrected readings and the circle they should lie on. All (N, 2) µT."""
+    the corrected readings and the circle they should lie on. All (N, 2) µT; without a fit
+    (corrected, ellipse, circle None) the raw readings alone."""
     fig, ax = plt.subplots(figsize=fs.square, layout="constrained")
     s = _thin(len(raw), fs.max_scatter_points)
-    ax.plot(raw[s, 0], raw[s, 1], ".", color="tab:orange", ms=fs.point_size, alpha=0.5, label="raw readings")
-    ax.plot(ellipse[:, 0], ellipse[:, 1], "-", color="tab:red", lw=1.5, label="fitted ellipse")
-    ax.plot(
-        corrected[s, 0],
-        corrected[s, 1],
-        ".",
-        color="tab:blue",
-        ms=fs.point_size,
-        alpha=0.5,
-        label="corrected",
-    )
-    ax.plot(circle[:, 0], circle[:, 1], "-", color="navy", lw=1.5, label="calibrated circle")
+    dots = {"ms": fs.point_size, "alpha": 0.5}
+    ax.plot(raw[s, 0], raw[s, 1], ".", color="tab:orange", label="raw readings", **dots)
+    if ellipse is not None and corrected is not None and circle is not None:
+        ax.plot(ellipse[:, 0], ellipse[:, 1], "-", color="tab:red", lw=1.5, label="fitted ellipse")
+        ax.plot(corrected[s, 0], corrected[s, 1], ".", color="tab:blue", label="corrected", **dots)
+        ax.plot(circle[:, 0], circle[:, 1], "-", color="navy", lw=1.5, label="calibrated circle")
+    else:
+        ax.set_title("no calibration fitted yet", fontsize=10)
     ax.plot(0, 0, "+", color="black")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("h_x [µT]")

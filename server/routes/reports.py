@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from server.auth import ReadAuth, WriteAuth
 from server.deps import StoreDep
 from server.errors import BadInput
-from server.reports import Reference, build_report
+from server.reports import Reference, ReportInput, build_report, report_json
 from server.reports import from_store as fs
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["reports"])
@@ -70,18 +70,17 @@ class ReprocessBody(BaseModel):
     variant: str | None = Field(None, pattern=fs.VARIANT_NAME.pattern)
 
 
-def _report(store: Any, session_id: str) -> Any:
+def _input(store: Any, session_id: str) -> ReportInput:
     try:
-        data = fs.load_report_input(store, session_id)
+        return fs.load_report_input(store, session_id)
     except ValueError as e:  # a stored reference or labels document that no longer parses
         raise BadInput(f"stored data for this session cannot be reported: {e}") from e
-    return build_report(data)
 
 
 @router.get("/{session_id}/report.html", response_class=HTMLResponse, summary="Session report (HTML)")
-def report_html(session_id: SessionId, store: StoreDep, _auth: ReadAuth) -> HTMLResponse:
+def get_report_html(session_id: SessionId, store: StoreDep, _auth: ReadAuth) -> HTMLResponse:
     """One self-contained HTML page: figures inline, no external URL, prints well."""
-    rep = _report(store, session_id)
+    rep = build_report(_input(store, session_id))
     return HTMLResponse(
         rep.html,
         headers={"Content-Disposition": f'inline; filename="report-{_safe(session_id)}.html"'},
@@ -89,9 +88,9 @@ def report_html(session_id: SessionId, store: StoreDep, _auth: ReadAuth) -> HTML
 
 
 @router.get("/{session_id}/report.json", summary="Session report (JSON)")
-def report_json(session_id: SessionId, store: StoreDep, _auth: ReadAuth) -> JSONResponse:
+def get_report_json(session_id: SessionId, store: StoreDep, _auth: ReadAuth) -> JSONResponse:
     """Every number of the HTML report."""
-    return JSONResponse(_report(store, session_id).json)
+    return JSONResponse(report_json(_input(store, session_id)))
 
 
 @router.post("/{session_id}/reference", status_code=201, summary="Set the session's reference")
