@@ -54,13 +54,15 @@ def browser_page() -> Iterator[Any]:
             browser.close()
 
 
-def dismiss_viser_toasts(page: Any) -> None:
-    """Close viser's "software WebGL" notification, which covers the top-left of the scene."""
-    for btn in page.locator(
-        "button.mantine-Notification-closeButton, .mantine-Notification-root button"
-    ).all():
-        with contextlib.suppress(Exception):
-            btn.click(timeout=1000)
+def dismiss_viser_toasts(page: Any) -> int:
+    """Close viser's notifications (the "software WebGL" one covers the top-left of the scene);
+    returns how many close buttons were clicked."""
+    return int(
+        page.evaluate(
+            "() => { const b = document.querySelectorAll('.mantine-Notification-closeButton');"
+            " b.forEach((e) => e.click()); return b.length; }"
+        )
+    )
 
 
 def screenshot(page: Any, name: str) -> NDArray[np.uint8]:

@@ -162,7 +162,7 @@ class LiveMapSettings:
     anchor_size_m: float = 0.4
     anchor_height_m: float = 1.5
     fix_point_size_m: float = 0.18
-    view_margin_m: float = 2.0
+    view_margin_m: float = 3.0
     top_view_fov_rad: float = 30.0 * math.pi / 180.0
     aspect_fallback: float = 16.0 / 10.0
     follow_height_m: float = 18.0

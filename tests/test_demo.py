@@ -1,0 +1,216 @@
+"""``humantrack demo`` end to end in a real browser: the demo runs as its own process (real uvicorn,
+real SQLite file, simulated workers posting through HTTP); headless Chromium opens the live map and
+the overview page. Checks: anchors and persons are drawn where the API says they are (pixel colours
+at the projected positions), a walking person moves between two screenshots, the page lists the
+workers, and Ctrl-C stops everything with every message acknowledged.
+
+Screenshots are kept in ./artifacts/ (the live map one also as docs/img/livemap.png).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from browser import (
+    ARTIFACTS,
+    VIEWPORT,
+    blob_near,
+    browser_page,
+    color_mask,
+    dismiss_viser_toasts,
+    free_port,
+    have_chromium,
+    project,
+    screenshot,
+)
+
+from loggers.sim import warehouse_site
+from web.livemap import ANCHOR_COLOR, PERSON_PALETTE, LiveMapSettings, site_extent, top_view_camera
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.slow,
+    pytest.mark.skipif(not have_chromium(), reason="needs /usr/bin/chromium and playwright"),
+]
+ROOT = Path(__file__).resolve().parents[1]
+PERSONS = 3
+#: Rendered colours stay this close (per channel) to the palette on lit top faces.
+PERSON_TOL = 45
+ANCHOR_TOL = 70
+#: Search radius (px) around a projected position: rendering and API lag a frame or two behind.
+RADIUS_PX = 22
+
+
+def _wait_line(proc: subprocess.Popen[str], pattern: str, timeout: float, seen: list[str]) -> None:
+    end = time.monotonic() + timeout
+    assert proc.stdout is not None
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                raise AssertionError("demo exited early:\n" + "".join(seen))
+            continue
+        seen.append(line)
+        if re.search(pattern, line):
+            return
+    raise AssertionError(f"no line matching {pattern!r} in {timeout} s:\n" + "".join(seen))
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    data = tmp_path_factory.mktemp("demo")
+    port, map_port = free_port(), free_port()
+    cmd = [sys.executable, "-m", "server.cli", "demo", "--persons", str(PERSONS), "--port", str(port),
+           "--map-port", str(map_port), "--data", str(data), "--duration", "170"]  # fmt: skip
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    seen: list[str] = []
+    try:
+        _wait_line(proc, r"Ctrl-C stops it", 120.0, seen)
+        read = (data / "read_token").read_text().strip()
+        info = {"proc": proc, "port": port, "map_port": map_port, "read": read, "data": data, "out": seen}
+        api = httpx.Client(base_url=f"http://127.0.0.1:{port}", params={"token": read}, timeout=10.0)
+        info["api"] = api
+        # wait until every worker has a tracked position
+        end = time.monotonic() + 90.0
+        while time.monotonic() < end:
+            ps = api.get("/api/v1/persons").json()
+            if len(ps) == PERSONS and all(p["pose"] for p in ps):
+                break
+            time.sleep(0.5)
+        else:
+            raise AssertionError(f"workers not tracked in time: {ps}")
+        yield info
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _camera() -> tuple[Any, Any, float]:
+    s = LiveMapSettings()
+    w, h = VIEWPORT["width"], VIEWPORT["height"]
+    pos, look, _ = top_view_camera(
+        site_extent(warehouse_site()), s.top_view_fov_rad, w / h, s.view_margin_m, s.panel_width_px / w
+    )
+    return pos, look, s.top_view_fov_rad
+
+
+def _px(x: float, y: float, z: float) -> tuple[float, float]:
+    pos, look, fov = _camera()
+    return project((x, y, z), pos, look, fov, VIEWPORT["width"], VIEWPORT["height"])
+
+
+def _positions(api: httpx.Client) -> dict[str, tuple[float, float]]:
+    return {p["name"]: (p["pose"]["x"], p["pose"]["y"]) for p in api.get("/api/v1/persons").json()}
+
+
+def _anchors_drawn(img: np.ndarray) -> tuple[int, list[str]]:
+    """(anchors checked, ids of those not drawn): amber pillar tops where the site puts them."""
+    s = LiveMapSettings()
+    amber = color_mask(img, [ANCHOR_COLOR], ANCHOR_TOL)
+    checked, missing = 0, []
+    for a in warehouse_site().anchors:
+        u, v = _px(a.x, a.y, max(a.z, s.anchor_height_m))
+        if not (8 < u < VIEWPORT["width"] - s.panel_width_px - 10 and 8 < v < VIEWPORT["height"] - 8):
+            continue  # under the GUI panel or cut by the window edge
+        checked += 1
+        if blob_near(amber, u, v, 14)[0] < 4:
+            missing.append(f"{a.id} at ({u:.0f}, {v:.0f})")
+    return checked, missing
+
+
+def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, Any]) -> None:
+    s = LiveMapSettings()
+    with browser_page() as page:
+        page.goto(f"http://127.0.0.1:{demo['map_port']}/")
+        # the GUI's persons list is DOM: wait until it names every worker
+        page.get_by_text("Ada", exact=True).first.wait_for(timeout=60_000)
+        page.get_by_text("Chiara", exact=True).first.wait_for(timeout=30_000)
+        dismiss_viser_toasts(page)
+        end = time.monotonic() + 40.0  # software WebGL on a busy machine: wait for the framed scene
+        while True:
+            img1 = screenshot(page, "livemap_1")
+            pos1 = _positions(demo["api"])
+            checked, missing = _anchors_drawn(img1)
+            if not missing or time.monotonic() > end:
+                break
+            time.sleep(1.0)
+        time.sleep(4.0)
+        img2 = screenshot(page, "livemap_2")
+        pos2 = _positions(demo["api"])
+        time.sleep(12.0)  # labels stream in slowly with software WebGL; the README picture has them
+        dismiss_viser_toasts(page)
+        time.sleep(1.0)
+        screenshot(page, "livemap")
+
+    (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(ARTIFACTS / "livemap.png", ROOT / "docs" / "img" / "livemap.png")
+
+    assert checked >= 6 and not missing, f"anchors not drawn: {missing}"
+    assert color_mask(img1, [ANCHOR_COLOR], ANCHOR_TOL).sum() < 5000  # and nothing else is amber
+
+    # persons: a blob of a person colour at each worker's projected position, in both screenshots
+    people = color_mask(img1, list(PERSON_PALETTE), PERSON_TOL)
+    people2 = color_mask(img2, list(PERSON_PALETTE), PERSON_TOL)
+    moved = []
+    for name, (x, y) in pos1.items():
+        u, v = _px(x, y, s.body_height_m)
+        n, cu, cv = blob_near(people, u, v, RADIUS_PX)
+        assert n >= 25, f"{name} not drawn near ({u:.0f}, {v:.0f}) in the first screenshot ({n} px)"
+        x2, y2 = pos2[name]
+        u2, v2 = _px(x2, y2, s.body_height_m)
+        n2, cu2, cv2 = blob_near(people2, u2, v2, RADIUS_PX)
+        assert n2 >= 25, f"{name} not drawn near ({u2:.0f}, {v2:.0f}) in the second screenshot ({n2} px)"
+        api_px = math.hypot(u2 - u, v2 - v)
+        if api_px > 20:  # this worker walked: the drawn marker moved the same way
+            drawn = np.array([cu2 - cu, cv2 - cv])
+            expected = np.array([u2 - u, v2 - v])
+            assert float(drawn @ expected) > 0.5 * float(expected @ expected), (name, drawn, expected)
+            moved.append(name)
+    assert moved, f"nobody walked between the screenshots: {pos1} {pos2}"
+
+
+def test_overview_page_lists_the_workers_and_links_the_live_map(demo: dict[str, Any]) -> None:
+    with browser_page() as page:
+        page.goto(f"http://127.0.0.1:{demo['port']}/?token={demo['read']}")
+        rows = page.locator("#persons tr[data-person]")
+        assert rows.count() == PERSONS
+        names = sorted(rows.nth(i).locator("td").first.inner_text() for i in range(PERSONS))
+        assert names == ["Ada", "Bruno", "Chiara"]
+        assert page.locator("#sessions tr[data-session]").count() >= PERSONS
+        href = page.locator("#live-map").get_attribute("href")
+        assert href == f"http://127.0.0.1:{demo['map_port']}/"
+        first = page.locator("#sessions tr[data-session] a", has_text="fused csv").first
+        csv = demo["api"].get(first.get_attribute("href")).text
+        assert csv.startswith("time_ns,x,y") and len(csv.splitlines()) > 1
+        screenshot(page, "index_page")
+
+
+def test_ctrl_c_stops_the_demo_with_every_message_acknowledged(demo: dict[str, Any]) -> None:
+    proc = demo["proc"]
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    text = "".join(demo["out"]) + out
+    assert proc.returncode == 0, text
+    m = re.search(r"(\d+) messages sent, (\d+) acknowledged, (\d+) failed", text)
+    assert m is not None, text
+    sent, acked, failed = map(int, m.groups())
+    assert sent > 100 and acked == sent and failed == 0
