@@ -144,17 +144,6 @@ def test_report_numbers_equal_tracker_metrics_on_the_stored_tracks(server) -> No
     assert doc["session"]["person"] == "alice" and doc["session"]["tag"] == rec.tag_id
 
 
-def test_report_html_is_served_self_contained(server) -> None:
-    c, rec, _, tmp = server
-    c.post(f"/api/v1/sessions/{SID}/reference", json=_truth_body(rec))
-    r = c.get(f"/api/v1/sessions/{SID}/report.html", headers=READ_AUTH)
-    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
-    page = check_page(r.text)
-    assert page.tags.count("img") >= 7
-    assert "Timed error" in r.text and "simulator truth" in r.text
-    (tmp / "served.html").write_text(r.text)
-
-
 def test_labels_give_the_confusion_matrix(server) -> None:
     c, rec, store, _ = server
     lab = truth_labels(rec)
@@ -207,11 +196,22 @@ def test_reprocess_adds_a_variant_and_leaves_raw_data_alone(server) -> None:
     v = doc["variants"][names.index("beta-060")]
     assert v["summary"]["settings"] == {"beta_prior": 0.6}
     assert v["summary"]["counters"]["steps"] == len(expect.steps)
-    html = c.get(f"/api/v1/sessions/{SID}/report.html").text
-    assert 'id="variants"' in html and "beta_prior=0.6" in html
     # a second run without a name gets one
     r2 = c.post(f"/api/v1/sessions/{SID}/reprocess", json={"settings": {"magcal": {}}})
     assert r2.status_code == 201 and r2.json()["variant"] == "reprocess-1"
+
+
+def test_report_html_is_served_self_contained_with_variants_side_by_side(server) -> None:
+    c, rec, _, tmp = server
+    c.post(f"/api/v1/sessions/{SID}/reference", json=_truth_body(rec))
+    r = c.get(f"/api/v1/sessions/{SID}/report.html", headers=READ_AUTH)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    page = check_page(r.text)
+    assert page.tags.count("img") >= 7
+    assert "Timed error" in r.text and "simulator truth" in r.text
+    # the re-processed variant (previous test) is shown beside the live one
+    assert 'id="variants"' in r.text and "beta_prior=0.6" in r.text
+    (tmp / "served.html").write_text(r.text)
 
 
 @pytest.mark.parametrize(
@@ -284,7 +284,7 @@ def test_session_without_uwb_or_reference_gets_a_report_saying_so(server) -> Non
 def test_report_command_writes_the_same_report(server, tmp_path) -> None:
     from server.cli import main
 
-    c, rec, _, tmp = server
+    c, rec, store, tmp = server
     db = tmp / "data" / "h.db"
     ref = tmp_path / "truth.csv"
     ref.write_text(
@@ -298,11 +298,15 @@ def test_report_command_writes_the_same_report(server, tmp_path) -> None:
     )
     check_page(out.read_text())
     doc = json.loads(js.read_text())
-    served = c.get(f"/api/v1/sessions/{SID}/report.json").json()
+    live = store.session_output(SID, LIVE)
+    truth_xy = np.column_stack([rec.truth.x, rec.truth.y])
     for source in ("fused", "uwb", "pdr"):
-        assert (
-            doc["variants"][0]["accuracy"]["timed"][source]
-            == served["variants"][0]["accuracy"]["timed"][source]
+        poses = sorted(live.by_source(source), key=lambda p: p.t_ns)
+        t = np.array([p.t_ns for p in poses], dtype=np.int64)
+        xy = np.array([[p.x, p.y] for p in poses])
+        direct = metrics.error_stats(metrics.error_vs_time(t, xy, rec.truth.t_ns, truth_xy))
+        assert doc["variants"][0]["accuracy"]["timed"][source]["mean"] == pytest.approx(
+            direct.mean, rel=1e-12
         )
     assert main(["report", "nope", "--db", str(db), "-o", str(out)]) == 1
     assert main(["report", SID, "--db", str(tmp_path / "missing.db"), "-o", str(out)]) == 2
