@@ -40,13 +40,20 @@ def window_cov_trace(x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
     return np.maximum(tr, 0.0)
 
 
+#: (rad/s)²: a live gyroscope's window always has more variance than this (noise alone is ~1e-5).
+_DEAD_SENSOR_VAR = 1e-9
+
+
 class ActivityDetector:
     """Online Eq. 1 classifier over accelerometer and gyroscope windows of length k (Eq. 2).
 
     acc_var, gyro_var: thresholds t_m, (m/s²)² and (rad/s)²; rule: 'any' or 'all'.
     """
 
-    def __init__(self, acc_var: float, gyro_var: float, rule: str, k_max: int) -> None:
+    def __init__(
+        self, acc_var: float, gyro_var: float, rule: str, k_max: int, acc_walk_factor: float = 4.0
+    ) -> None:
+        self.acc_walk_factor = acc_walk_factor
         if rule not in ("any", "all"):
             raise ValueError("activity rule must be 'any' or 'all'")
         self.acc_var = acc_var
@@ -80,9 +87,17 @@ class ActivityDetector:
         hi = np.arange(m + 1, m + n + 1)
         lo = np.maximum(0, hi - k)
         gyro_window_ok = (okc[hi] - okc[lo]) == 0
+        # A gyroscope window without any noise is a dead or synthetic sensor (real ones always show
+        # noise), not a person standing still: it does not vote.
+        gyro_window_ok &= vg > _DEAD_SENSOR_VAR
         still_a = va <= self.acc_var
         still_g = np.where(gyro_window_ok, vg <= self.gyro_var, still_a)
-        still = (still_a | still_g) if self.rule == "any" else (still_a & still_g)
+        if self.rule == "any":
+            # The paper's rule, with one guard: a quiet gyroscope cannot call a window still whose
+            # accelerometer covariance is that of walking (a steadily held phone turns little).
+            still = still_a | (still_g & (va <= self.acc_walk_factor * self.acc_var))
+        else:
+            still = still_a & still_g
         keep = self.k_max
         self._tail_acc = a_all[-keep:]
         self._tail_gyro = g_all[-keep:]

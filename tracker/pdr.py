@@ -79,7 +79,9 @@ class PdrFrontEnd:
         self.rate_hz = rate_hz
         self.gravity = GravityLowPass(s.gravity_tau_s, rate_hz)
         self.k_max = int(np.ceil(s.window_steps * s.max_step_s * rate_hz)) + 1
-        self.activity = ActivityDetector(s.still_acc_var, s.still_gyro_var, s.activity_rule, self.k_max)
+        self.activity = ActivityDetector(
+            s.still_acc_var, s.still_gyro_var, s.activity_rule, self.k_max, s.still_acc_walk_factor
+        )
         self.bias = StandstillBias(int(s.bias_min_still_s * rate_hz), s.max_gyro_bias)
         self.steps = StepDetector(rate_hz, s)
         self.magcal = OnlineMagCal(s.magcal)

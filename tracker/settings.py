@@ -44,6 +44,9 @@ class TrackerSettings:
     still_gyro_var: float = 0.015
     #: Eq. 1 rule: 'any' (the paper: still if one covariance is below its threshold) or 'all'.
     activity_rule: str = "any"
+    #: With 'any', the gyroscope may call a window still only while the accelerometer covariance
+    #: is below this multiple of its threshold (walking shakes far more; a steady phone turns little).
+    still_acc_walk_factor: float = 4.0
     #: Window length k = window_steps · l (Eq. 2: k = 3 l).
     window_steps: float = 3.0
     #: Parameters (k, biases) change only at multiples of this many samples of the stream, so
