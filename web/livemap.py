@@ -136,7 +136,8 @@ class LiveMapSettings:
     trail_s: default trail length (GUI slider up to trail_max_s).  trail_max_points: decimation.
     ellipse_sigma: k of the k-sigma uncertainty ellipse.  ellipse_min_m: smallest drawn semi-axis.
     body_radius_m / body_height_m: the person marker (a pillar).  arrow_length_m: heading arrow.
-    label_height_m: label anchor above the floor.  view_margin_m: border around the site in top view.
+    label_height_m: label anchor above the floor.  label_min_move_m: smaller moves are not sent.
+    label_moves_per_frame: most labels moved per frame (the furthest-moved first).  view_margin_m: border around the site in top view.
     top_view_fov_rad: vertical field of view of the top view (narrow: nearly orthographic, so racks
     do not lean outwards).
     panel_width_px: canvas width the GUI panel covers (the top view frames the site beside it).
@@ -159,6 +160,8 @@ class LiveMapSettings:
     body_height_m: float = 1.6
     arrow_length_m: float = 0.9
     label_height_m: float = 2.1
+    label_min_move_m: float = 0.01
+    label_moves_per_frame: int = 150
     anchor_size_m: float = 0.4
     anchor_height_m: float = 1.5
     fix_point_size_m: float = 0.18
@@ -246,17 +249,24 @@ def ellipse_axes(cov: NDArray[np.float64] | None, sigma: float) -> tuple[float, 
     c = np.asarray(cov, dtype=float)
     if c.ndim != 2 or c.shape[0] < 2 or c.shape[1] < 2:
         return None
-    block = c[:2, :2]
-    if not np.all(np.isfinite(block)):
-        return None
-    block = 0.5 * (block + block.T)
-    vals, vecs = np.linalg.eigh(block)  # ascending
-    if vals[1] <= 0.0:
-        return None
-    major = sigma * math.sqrt(vals[1])
-    minor = sigma * math.sqrt(max(vals[0], 0.0))
-    angle = math.atan2(vecs[1, 1], vecs[0, 1])
-    return major, minor, angle
+    major, minor, angle, ok = ellipse_axes_batch(c[None, :2, :2], sigma)
+    return (float(major[0]), float(minor[0]), float(angle[0])) if ok[0] else None
+
+
+def ellipse_axes_batch(
+    blocks: NDArray[np.float64], sigma: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`ellipse_axes` for (N, 2, 2) position covariances at once: major, minor, angle, valid."""
+    b = np.asarray(blocks, dtype=float).reshape(-1, 2, 2)
+    ok = np.all(np.isfinite(b), axis=(1, 2))
+    b = np.where(ok[:, None, None], b, 0.0)
+    b = 0.5 * (b + np.swapaxes(b, 1, 2))
+    vals, vecs = np.linalg.eigh(b)  # ascending eigenvalues per matrix
+    ok &= vals[:, 1] > 0.0
+    major = sigma * np.sqrt(np.clip(vals[:, 1], 0.0, None))
+    minor = sigma * np.sqrt(np.clip(vals[:, 0], 0.0, None))
+    angle = np.arctan2(vecs[:, 1, 1], vecs[:, 0, 1])
+    return major, minor, angle, ok
 
 
 def site_extent(site: Site, floorplan_rect: tuple[float, float, float, float] | None = None) -> tuple:
@@ -485,6 +495,7 @@ class LiveMap:
         self._colors: dict[str, int] = {}
         self._labels: dict[str, Any] = {}
         self._label_text: dict[str, str] = {}
+        self._label_pos: dict[str, tuple[float, float, float]] = {}
         self._capacity = 0
         self._last_trail_t = -math.inf
         self._last_list_t = -math.inf
@@ -963,26 +974,29 @@ class LiveMap:
             arrow_scale = np.zeros((cap, 3), dtype=np.float32)
             ell_scale = np.zeros((cap, 3), dtype=np.float32)
             headings = np.zeros(cap)
-            ell_angle = np.zeros(cap)
             ell_pos = np.zeros((cap, 3), dtype=np.float32)
             arrow_pos = np.zeros((cap, 3), dtype=np.float32)
+            blocks = np.full((cap, 2, 2), np.nan)
             for i, v in enumerate(shown):
                 stale = v.data_age_s > s.stale_after_s
                 stats.stale += stale
-                col = STALE_COLOR if stale else self._color(v.person_id)
-                colors[i] = col
+                colors[i] = STALE_COLOR if stale else self._color(v.person_id)
                 pos[i] = (v.x, v.y, 0.0)
                 body_scale[i] = 1.0
                 if math.isfinite(v.heading):
                     headings[i] = v.heading
                     arrow_scale[i] = 1.0
                     arrow_pos[i] = (v.x, v.y, s.body_height_m + 0.01)
-                ax = ellipse_axes(v.cov, s.ellipse_sigma)
-                if ax is not None:
-                    major, minor, ang = ax
-                    ell_scale[i] = (max(major, s.ellipse_min_m), max(minor, s.ellipse_min_m), 1.0)
-                    ell_angle[i] = ang
-                    ell_pos[i] = (v.x, v.y, 0.04)
+                if v.cov is not None:
+                    c = np.asarray(v.cov, dtype=float)
+                    if c.ndim == 2 and c.shape[0] >= 2 and c.shape[1] >= 2:
+                        blocks[i] = c[:2, :2]
+            major, minor, ell_angle, ok = ellipse_axes_batch(blocks, s.ellipse_sigma)
+            ell_scale[ok, 0] = np.maximum(major[ok], s.ellipse_min_m)
+            ell_scale[ok, 1] = np.maximum(minor[ok], s.ellipse_min_m)
+            ell_scale[ok, 2] = 1.0
+            ell_pos[ok, :2] = pos[ok, :2]
+            ell_pos[ok, 2] = 0.04
             self._bodies.batched_positions = pos
             self._bodies.batched_scales = body_scale
             self._bodies.batched_colors = colors
@@ -1010,9 +1024,13 @@ class LiveMap:
         return stats
 
     def _update_labels(self, shown: Sequence[PersonView]) -> None:
+        """Create, move, re-text and remove labels. Moving a label costs a message each, so at most
+        ``label_moves_per_frame`` labels move per frame: those that moved furthest since they were
+        last sent (with 300 walking persons each label is then sent every other frame)."""
         assert self.server is not None
         s = self.settings
         seen = set()
+        moves: list[tuple[float, str, tuple[float, float, float]]] = []
         for v in shown:
             seen.add(v.person_id)
             text = person_label(v, v.data_age_s > s.stale_after_s)
@@ -1024,14 +1042,25 @@ class LiveMap:
                 )
                 self._labels[v.person_id] = lab
                 self._label_text[v.person_id] = text
-            else:
-                lab.position = p
-                if self._label_text[v.person_id] != text:
-                    lab.text = text
-                    self._label_text[v.person_id] = text
+                self._label_pos[v.person_id] = p
+                continue
+            if self._label_text[v.person_id] != text:
+                lab.text = text
+                self._label_text[v.person_id] = text
+            old = self._label_pos[v.person_id]
+            d = math.hypot(p[0] - old[0], p[1] - old[1])
+            if d > s.label_min_move_m:
+                moves.append((d, v.person_id, p))
+        if len(moves) > s.label_moves_per_frame:
+            moves.sort(reverse=True)
+            moves = moves[: s.label_moves_per_frame]
+        for _, pid, p in moves:
+            self._labels[pid].position = p
+            self._label_pos[pid] = p
         for pid in [p for p in self._labels if p not in seen]:
             self._labels.pop(pid).remove()
             self._label_text.pop(pid, None)
+            self._label_pos.pop(pid, None)
 
     def _send_trails_and_layers(self, shown: Sequence[PersonView]) -> None:
         s = self.settings
