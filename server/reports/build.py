@@ -285,24 +285,31 @@ def summary(v: VariantData, start: int | None, end: int | None, data: ReportInpu
     return out
 
 
-def _stops(data: ReportInput, rs: ReportSettings) -> tuple[NDArray[np.int64], NDArray[np.float64], str]:
-    """Instants and true positions at which the person stood still: (t_ns (K,), xy (K, 2), how found).
+def _stops(
+    data: ReportInput, rs: ReportSettings
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64], str]:
+    """Where the person stood still: (t_ns (K,), true xy (K, 2), window_ns (K,), how found).
 
-    A timed track: the middle of each stretch slower than stop_speed_mps lasting stop_min_s or more.
-    Timed points: every point (marks the person stood on).
+    A timed track: the middle of each stretch slower than stop_speed_mps lasting stop_min_s or more;
+    the window is half the stop plus point_max_dt_s, since any estimate made during the stop estimates
+    the same place (a tracker that emits poses at steps only has its last one at the stop's start).
+    Timed points: every point (marks the person stood on), window point_max_dt_s.
     """
     ref = data.reference
+    pad = int(rs.point_max_dt_s * NS)
+    none = (np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros(0, dtype=np.int64), "none")
     if ref is None or ref.t_ns is None:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, 2)), "none"
+        return none
     if ref.kind == "points":
-        return ref.t_ns, ref.xy, "reference points"
+        return ref.t_ns, ref.xy, np.full(len(ref.t_ns), pad, dtype=np.int64), "reference points"
     t, xy = ref.t_ns, ref.xy
     if len(t) < 2:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, 2)), "none"
+        return none
     speed = np.hypot(*np.diff(xy, axis=0).T) / (np.diff(t) / NS)
     slow = np.concatenate([speed < rs.stop_speed_mps, [False]])
     out_t: list[int] = []
     out_xy: list[NDArray[np.float64]] = []
+    out_w: list[int] = []
     i = 0
     while i < len(slow):
         if not slow[i]:
@@ -317,11 +324,14 @@ def _stops(data: ReportInput, rs: ReportSettings) -> tuple[NDArray[np.int64], ND
             mid = (i + j_end) // 2
             out_t.append(int(t[mid]))
             out_xy.append(xy[mid])
+            out_w.append(int(max(t[mid] - t[i], t[j_end] - t[mid])) + pad)
         i = j + 1
     return (
         np.array(out_t, dtype=np.int64),
         np.array(out_xy, dtype=float).reshape(-1, 2),
-        f"reference track slower than {rs.stop_speed_mps} m/s for {rs.stop_min_s} s or more",
+        np.array(out_w, dtype=np.int64),
+        f"reference track slower than {rs.stop_speed_mps} m/s for {rs.stop_min_s} s or more; "
+        f"the estimate nearest the middle of the stop, made during it (± {rs.point_max_dt_s} s)",
     )
 
 
@@ -339,7 +349,7 @@ def accuracy(v: VariantData, data: ReportInput, rs: ReportSettings, t0: int) -> 
         "missing_sources": [],
     }
     max_dt = int(rs.point_max_dt_s * NS)
-    stop_t, stop_xy, stops_how = _stops(data, rs)
+    stop_t, stop_xy, stop_w, stops_how = _stops(data, rs)
     out["stops_found_by"] = stops_how
     out["at_stops"] = {}
     out["at_end"] = {}
@@ -364,7 +374,15 @@ def accuracy(v: VariantData, data: ReportInput, rs: ReportSettings, t0: int) -> 
             out["timed"][source] = _stats(at)
             out["series"][source] = {"t_s": _secs(ref.t_ns, t0), "point_error_m": at}
         if len(stop_t):
-            e = np.asarray(metrics.errors_at_points(tr.t_ns, tr.xy, stop_t, stop_xy, max_dt), dtype=float)
+            e = np.array(
+                [
+                    metrics.errors_at_points(
+                        tr.t_ns, tr.xy, stop_t[k : k + 1], stop_xy[k : k + 1], int(stop_w[k])
+                    )[0]
+                    for k in range(len(stop_t))
+                ],
+                dtype=float,
+            )
             found = e[np.isfinite(e)]
             out["at_stops"][source] = {
                 "t_s": _secs(stop_t, t0),

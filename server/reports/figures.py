@@ -43,6 +43,8 @@ class FigureSettings:
     panel: tuple[float, float] = (9.0, 6.0)
     point_size: float = 4.0
     max_scatter_points: int = 4000
+    #: a track spanning less than this (m) is drawn with markers, or it would be invisible
+    min_line_extent_m: float = 0.05
 
 
 def _png(fig: Figure, fs: FigureSettings) -> bytes:
@@ -113,7 +115,10 @@ def trajectory(
             s = _thin(len(xy), fs.max_scatter_points)
             ax.plot(xy[s, 0], xy[s, 1], ".", color=colour, ms=fs.point_size, alpha=0.5, label=label)
         else:
-            ax.plot(xy[:, 0], xy[:, 1], ":" if source == "fused" else "-", color=colour, lw=1.6, label=label)
+            extent = float(np.ptp(xy, axis=0).max()) if len(xy) else 0.0
+            marker = "o" if extent < fs.min_line_extent_m else None  # a track that never moved: show it
+            style = ":" if source == "fused" else "-"
+            ax.plot(xy[:, 0], xy[:, 1], style, marker=marker, color=colour, lw=1.6, label=label)
     if start_xy is not None:
         ax.plot(*start_xy, "o", color="black", markerfacecolor="white", ms=9, zorder=6)
         ax.annotate("S", start_xy, textcoords="offset points", xytext=(-14, -14), fontweight="bold")
