@@ -315,3 +315,109 @@ def test_live_map_runs_its_own_thread_at_the_requested_rate() -> None:
         m.stop()
     assert 12 <= len(calls) <= 18
     assert m.frames == len(calls)
+
+
+def test_floor_plan_is_drawn_under_the_grid_with_its_top_row_at_the_top(tmp_path: Path) -> None:
+    from PIL import Image
+
+    px = np.full((100, 200, 3), 200, np.uint8)
+    px[:10] = (255, 0, 0)  # the plan's top rows are red
+    Image.fromarray(px).save(tmp_path / "plan.png")
+    site = Site(
+        anchors=SITE.anchors, floorplan={"image": "plan.png", "origin": [-5, -5], "metres_per_pixel": 0.25}
+    )
+    m = LiveMap(site, list, port=free_port(), floorplan_dir=tmp_path).start()
+    try:
+        plan = next(n for n in m._floor_nodes if n.name == "/floor/plan")
+        assert plan.render_width == pytest.approx(50.0) and plan.render_height == pytest.approx(25.0)
+        assert tuple(plan.position) == pytest.approx((20.0, 7.5, -0.02))
+        assert m._extent == pytest.approx((-5.0, -5.0, 45.0, 20.0))
+        assert tuple(plan.image[-1, 0]) == (255, 0, 0)  # sent flipped: viser's last row is +y
+    finally:
+        m.stop()
+
+
+class _Camera:
+    def __init__(self) -> None:
+        self.position = np.array([15.0, 9.99, 40.0])
+        self.look_at = np.array([15.0, 10.0, 0.0])
+        self.up_direction = np.array([0.0, 0.0, 1.0])
+        self.fov = 1.3
+        self.image_width, self.image_height = 1280, 800
+
+
+class _Client:
+    def __init__(self, cid: int) -> None:
+        self.client_id = cid
+        self.camera = _Camera()
+
+    def atomic(self) -> Any:
+        import contextlib
+
+        return contextlib.nullcontext()
+
+
+def test_centre_and_follow_move_the_clients_camera_over_the_person(live: LiveMap) -> None:
+    c = _Client(7)
+    live.update_once([view(0, 3.0, 4.0), view(1, 20.0, 12.0)])
+    live._person_dd.value = "worker 1"
+    live._centre(c, live._selected_person(), follow=False)
+    assert tuple(c.camera.look_at) == (20.0, 12.0, 0.0)
+    assert c.camera.position[2] == pytest.approx(40.0)  # same height and offset as before
+    live._centre(c, "p0", follow=True)
+    assert tuple(c.camera.look_at) == (3.0, 4.0, 0.0)
+    live.server.get_clients = lambda: {7: c}  # type: ignore[method-assign]
+    live.update_once([view(0, 5.0, 4.5), view(1, 20.0, 12.0)])
+    assert tuple(c.camera.look_at) == (5.0, 4.5, 0.0)
+    live.frame_client(c)  # "Top view" stops following and frames the site
+    assert 7 not in live._follow
+    assert c.camera.fov == pytest.approx(live.settings.top_view_fov_rad)
+    assert c.camera.position[2] > 30.0
+
+
+def test_serve_starts_the_live_map_on_its_own_port_and_stops_it(tmp_path: Path) -> None:
+    import httpx
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.config import Settings
+    from web.livemap import attach
+
+    settings = Settings(db=tmp_path / "h.db", auth=False, map_port=free_port())
+    app = create_app(settings)
+    attach(app, settings)
+    with TestClient(app):
+        live = app.state.livemap
+        assert live.port == settings.map_port and live.site.anchors == ()
+        page = httpx.get(f"http://127.0.0.1:{settings.map_port}/", timeout=10.0)
+        assert page.status_code == 200 and "<html" in page.text.lower()
+    assert app.state.livemap is None
+    with pytest.raises(httpx.ConnectError):
+        httpx.get(f"http://127.0.0.1:{settings.map_port}/", timeout=2.0)
+
+
+def test_adapter_lists_and_loads_stored_sessions_for_replay(tmp_path: Path) -> None:
+    from server_fixtures import client, fixes, messages, phone, wait_for
+
+    with client(tmp_path) as c:
+        p = phone(1, seconds_ago=20.0)
+        c.put("/api/v1/persons/bob", json={"name": "Bob", "device_id": p.device_id, "tag_id": p.tag_id})
+        for m in messages(p, 40):
+            assert c.post("/api/v1/ingest/sensorlogger", json=m).status_code == 200
+        assert c.post("/api/v1/ingest/uwb", json={"fixes": fixes(p, 10.0)}).status_code == 200
+        app = c.app
+        ad = RuntimeAdapter(app.state.runtime, app.state.store)
+        wait_for(lambda: ad.views(), timeout=20.0)
+        (live_view,) = ad.views()
+        assert live_view.name == "Bob" and live_view.data_age_s < 60
+        wait_for(lambda: len(app.state.store.session_output(p.session_id).poses) > 5, timeout=20.0)
+        ((sid, label),) = ad.sessions()
+        assert sid == p.session_id and label.startswith("Bob ")
+        session = ad.load_session(sid)
+        (track,) = session.tracks
+        assert track.name == "Bob" and len(track.t_ns) > 5
+        assert np.all(np.diff(track.t_ns) >= 0)
+        assert track.uwb_xy is not None and len(track.uwb_xy) > 0
+        t0, t1 = session.span_ns()
+        (v,) = replay_views(session, (t0 + t1) // 2, 60.0, 120.0)
+        assert v.person_id == "bob" and len(v.trail) >= 2

@@ -629,7 +629,8 @@ class LiveMap:
                 x0, y0, x1, y1 = rect
                 scene.add_image(
                     "/floor/plan",
-                    pixels,
+                    # viser maps the first image row to local -y; the plan's first row is its top (+y)
+                    np.ascontiguousarray(pixels[::-1]),
                     render_width=x1 - x0,
                     render_height=y1 - y0,
                     position=(0.5 * (x0 + x1), 0.5 * (y0 + y1), -0.02),
