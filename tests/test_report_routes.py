@@ -15,7 +15,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from server_fixtures import AUTH, READ_AUTH, settings, wait_for
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from server_fixtures import AUTH, READ_AUTH, wait_for
+from server_fixtures import settings as server_settings
 from test_reports import check_page
 
 from loggers.sim import paper_line, simulate
@@ -88,7 +91,7 @@ def _settled(store, session: str) -> bool:
 def server(tmp_path_factory):
     rec = simulate(paper_line(0), 0)
     tmp = tmp_path_factory.mktemp("reports")
-    app = create_app(settings(tmp, max_clock_skew_s=SKEW_S, map_port=0))
+    app = create_app(server_settings(tmp, max_clock_skew_s=SKEW_S, map_port=0))
     with TestClient(app, headers=AUTH) as c:
         assert c.put("/api/v1/site", json=rec.site.to_dict()).status_code == 200
         assert (
@@ -313,3 +316,43 @@ def test_report_command_writes_the_same_report(server, tmp_path) -> None:
     bad = tmp_path / "bad.csv"
     bad.write_text("time_ns,x,y\n1,2\n")
     assert main(["report", SID, "--db", str(db), "-o", str(out), "--reference", str(bad)]) == 2
+
+
+_json = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**70), 2**70)
+    | st.floats(allow_nan=False)
+    | st.text(max_size=5),
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.dictionaries(
+            st.sampled_from(["kind", "points", "t_ns", "x", "y", "labels", "label", "z"]), inner, max_size=5
+        )
+    ),
+    max_leaves=12,
+)
+_kinds = st.sampled_from(["polyline", "points", "track"])
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    body=_json,
+    kind=_kinds,
+    points=st.lists(st.lists(st.integers(-(2**70), 2**70) | st.floats(), max_size=3), max_size=4),
+)
+def test_any_reference_or_labels_body_gets_a_4xx_or_success_never_5xx(server, body, kind, points) -> None:
+    c, _, _, _ = server
+    for b in (
+        body,
+        {"kind": kind, "points": points},
+        {"kind": kind, "t_ns": points, "x": points, "y": points},
+    ):
+        for route in ("reference", "labels"):
+            # json.dumps writes NaN and Infinity as Python's json reader (the server's) accepts them
+            r = c.post(
+                f"/api/v1/sessions/{NO_UWB}/{route}",
+                content=json.dumps(b),
+                headers={"content-type": "application/json"},
+            )
+            assert r.status_code in (201, 400, 422), (route, b, r.text)

@@ -256,6 +256,7 @@ def summary(v: VariantData, start: int | None, end: int | None, data: ReportInpu
         "poses": {s: len(v.track(s)) for s in SOURCES},
         "counters": dict(v.counters),
         "settings": dict(v.settings),
+        "note": v.note,
     }
     time_by = {STILL: 0.0, MOTION: 0.0, UNKNOWN: 0.0}
     if start is not None and end is not None:

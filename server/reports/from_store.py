@@ -102,6 +102,10 @@ def settings_with(overrides: Mapping[str, Any]) -> TrackerSettings:
     return _replace(TrackerSettings(), overrides)
 
 
+class TrackerRunError(ValueError):
+    """The tracker raised while re-processing with the requested settings."""
+
+
 @dataclass
 class Processed:
     """One run of the tracker over a session's stored raw data."""
@@ -191,7 +195,13 @@ def reprocess(store: Any, session_id: str, variant: str, overrides: Mapping[str,
         raise ValueError(f"variant: 1-64 letters, digits, '_', '-' or '.', and not {LIVE!r}")
     settings = settings_with(overrides)
     inputs = store.session_inputs(session_id)
-    res = process_inputs(inputs, settings)
+    try:
+        res = process_inputs(inputs, settings)
+    except (ValueError, TypeError, ArithmeticError, IndexError, KeyError) as e:
+        # settings come from the network: a combination the tracker cannot run is the caller's error
+        raise TrackerRunError(
+            f"the tracker could not run with these settings: {type(e).__name__}: {e}"
+        ) from e
     store.put_variant(session_id, variant, res.output)
     meta = {"settings": _plain(dict(overrides)), "counters": res.counters, "magcal_state": res.magcal_state}
     store.put_reference(session_id, VARIANT_META_PREFIX + variant, meta)
@@ -256,9 +266,14 @@ def load_report_input(
     for name in names:
         out = store.session_output(session_id, name)
         meta = store.reference(session_id, VARIANT_META_PREFIX + name)
+        note = ""
         if meta is None and recompute_live_state and inputs.chunks:
             res = process_inputs(inputs, TrackerSettings())
             meta = {"settings": {}, "counters": res.counters, "magcal_state": res.magcal_state}
+            note = (
+                "Tracks and events as tracked live; counters and magnetometer calibration from "
+                "re-processing the stored raw data with default settings (the live tracker does not store them)."
+            )
         meta = meta or {}
         variants.append(
             VariantData(
@@ -269,6 +284,7 @@ def load_report_input(
                 settings=meta.get("settings") or {},
                 counters=meta.get("counters") or {},
                 magcal_state=meta.get("magcal_state"),
+                note=note,
             )
         )
     if reference is None:

@@ -230,6 +230,7 @@ class VariantData:
     tracks: source ('fused'|'pdr'|'uwb') -> Track (or list of Pose).
     counters: the tracker's counters (imu_samples, uwb_fixes, uwb_gated, mag_rejected, ...).
     magcal_state: the tracker's magcal_state() at the end (None if never calibrated).
+    note: where the numbers come from, when it is not obvious (shown in the report).
     """
 
     name: str
@@ -239,6 +240,7 @@ class VariantData:
     settings: Mapping[str, Any] = field(default_factory=dict)
     counters: Mapping[str, int] = field(default_factory=dict)
     magcal_state: Mapping[str, Any] | None = None
+    note: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tracks", {s: as_track(self.tracks.get(s)) for s in SOURCES})

@@ -143,8 +143,10 @@ def post_reprocess(
         return fs.reprocess(store, session_id, variant, body.settings)
     except fs.SettingsError as e:
         raise BadInput(str(e), field=f"settings.{e.field}") from e
-    except (ValueError, TypeError) as e:  # the tracker refused a combination of settings
-        raise BadInput(f"the tracker rejected these settings: {e}", field="settings") from e
+    except fs.TrackerRunError as e:
+        raise BadInput(str(e), field="settings") from e
+    except ValueError as e:  # the variant name
+        raise BadInput(str(e), field="variant") from e
 
 
 def _field_of(e: Exception) -> str:
