@@ -91,7 +91,7 @@ class ClockOffset:
 
 @dataclass(order=True)
 class _Item:
-    key_ns: int
+    key_ns: int  # newest sample time, source clock
     seq: int
     kind: str = field(compare=False)  # 'phone' | 'uwb'
     data: Any = field(compare=False)
@@ -114,7 +114,7 @@ class PersonView:
 class _Person:
     id: str
     tracker: TrackerLike
-    heap: list[_Item] = field(default_factory=list)
+    queues: dict[str, list[_Item]] = field(default_factory=dict)  # source -> heap by source time
     last_t: dict[str, int] = field(default_factory=dict)
     session_id: str | None = None
     pending: TrackerOutput = field(default_factory=TrackerOutput)
@@ -221,7 +221,7 @@ class Runtime:
 
     @property
     def held(self) -> int:
-        return sum(len(p.heap) for p in list(self._persons.values()))
+        return sum(len(h) for p in list(self._persons.values()) for h in list(p.queues.values()))
 
     # ------------------------------------------------------------------ worker
 
@@ -268,34 +268,40 @@ class Runtime:
             p = self._persons[person_id] = _Person(person_id, self.factory(self.site))
         return p
 
-    def _key(self, kind: str, data: Any, received_ns: int) -> int | None:
-        if kind == "phone":
-            _, t1 = data.t_range()
-            if t1 is None:
-                return None
-            clock = self._clock("phone:" + data.device_id)
-        else:
-            _, t1 = data.t_range()
-            clock = self._clock("uwb:" + data.source)
-        clock.update(received_ns, t1)
-        return clock.to_server(t1)
+    def _source(self, kind: str, data: Any) -> str:
+        return ("phone:" + data.device_id) if kind == "phone" else ("uwb:" + data.source)
 
     def _accept(self, kind: str, person_id: str, data: Any, received_ns: int) -> None:
         if kind == "forget":
             self._persons.pop(person_id, None)
             return
-        key = self._key(kind, data, received_ns)
-        if key is None:
+        _, t1 = data.t_range()
+        if t1 is None:
             return
+        source = self._source(kind, data)
+        self._clock(source).update(received_ns, t1)
         p = self._person(person_id)
-        heapq.heappush(p.heap, _Item(key, next(self._seq), kind, data, received_ns))
+        heapq.heappush(p.queues.setdefault(source, []), _Item(t1, next(self._seq), kind, data, received_ns))
+
+    def _next(self, p: _Person, watermark_ns: int) -> _Item | None:
+        """Pop the item with the smallest server-clock time <= watermark across the person's sources.
+
+        Each source's heap is ordered by its own clock; they are merged with the current offsets
+        (an offset may change while items wait, so keys are not frozen at arrival).
+        """
+        best: tuple[int, str] | None = None
+        for source, h in p.queues.items():
+            if h:
+                k = self._clocks[source].to_server(h[0].key_ns)
+                if k <= watermark_ns and (best is None or k < best[0]):
+                    best = (k, source)
+        return None if best is None else heapq.heappop(p.queues[best[1]])
 
     def _release(self, watermark_ns: int) -> None:
         published: list[tuple[str, Pose]] = []
         for p in list(self._persons.values()):
             fed: _Item | None = None
-            while p.heap and p.heap[0].key_ns <= watermark_ns:
-                item = heapq.heappop(p.heap)
+            while (item := self._next(p, watermark_ns)) is not None:
                 self._feed(p, item)
                 fed = item
             if fed is not None:
@@ -416,29 +422,39 @@ class Runtime:
         horizon = time.time_ns() - int(self.settings.replay_max_s * NS)
         margin = int(self.settings.session_margin_s * NS)
         for person in self.store.persons():
-            items: list[_Item] = []
+            items: list[tuple[str, _Item]] = []
             start: int | None = None
             if person.device_id is not None:
                 sessions = [s for s in self.store.sessions(person.id) if s.last_received_ns >= horizon]
                 if sessions:
-                    latest = sessions[0]
-                    start = latest.started_ns
-                    for b in self.store.phone_batches(latest.id):
-                        b.received_ns = b.received_ns
-                        key = self._key("phone", b, b.received_ns)
-                        if key is not None:
-                            items.append(_Item(key, next(self._seq), "phone", b, b.received_ns))
+                    start = sessions[0].started_ns
+                    for b in self.store.phone_batches(sessions[0].id):
+                        _, t1 = b.t_range()
+                        if t1 is not None:
+                            items.append(
+                                (
+                                    self._source("phone", b),
+                                    _Item(t1, next(self._seq), "phone", b, b.received_ns),
+                                )
+                            )
             if person.tag_id is not None:
                 t0 = horizon if start is None else start - margin
                 for u in self.store.uwb_batches(person.tag_id, t0, None):
-                    key = self._key("uwb", u, u.received_ns)
-                    items.append(_Item(key, next(self._seq), "uwb", u, u.received_ns))
+                    items.append(
+                        (
+                            self._source("uwb", u),
+                            _Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns),
+                        )
+                    )
             if not items:
                 continue
-            items.sort()
+            for source, item in sorted(items, key=lambda si: si[1].received_ns):
+                self._clock(source).update(item.received_ns, item.key_ns)
             p = self._person(person.id)
             p.write_after_ns = self.store.last_output_t(person.id)
-            for item in items:
+            for _, item in sorted(
+                items, key=lambda si: (self._clocks[si[0]].to_server(si[1].key_ns), si[1].seq)
+            ):
                 self._feed(p, item)
                 self._collect(p, item.received_ns)
                 self.counters["replayed_messages"] += 1

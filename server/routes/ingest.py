@@ -47,7 +47,7 @@ async def read_json(request: Request) -> Any:
     try:
         return json.loads(raw)
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
-        raise MalformedJson(f"malformed JSON body: {e}", for_phone=True) from e
+        raise MalformedJson(f"malformed JSON body: {e}") from e
 
 
 def _reply(res: IngestResult, stats: ParseStats, samples: int) -> dict[str, Any]:

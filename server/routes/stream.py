@@ -6,6 +6,7 @@ message is one JSON Location; a subscriber too slow to keep up loses the oldest 
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import json
 
@@ -24,19 +25,30 @@ SOURCES = {"fused", "pdr", "uwb"}
 async def positions(ws: WebSocket, source: str = "fused") -> None:
     settings = ws.app.state.settings
     if scope_of(settings, presented_token(ws)) not in (READ, "write"):
+        await ws.accept()  # then close with a reason every client can read
         await ws.close(code=WS_POLICY_VIOLATION, reason="missing or wrong token")
         return
     wanted = {s.strip() for s in source.split(",")} & SOURCES or {"fused"}
     runtime = ws.app.state.runtime
     await ws.accept()
     q = runtime.subscribe(wanted)
-    try:
+
+    async def send_poses() -> None:
         while True:
             for loc in await q.get():
                 await ws.send_text(json.dumps(loc))
-    except (WebSocketDisconnect, RuntimeError):
-        pass
+
+    async def until_closed() -> None:
+        while (await ws.receive())["type"] != "websocket.disconnect":
+            pass
+
+    tasks = [asyncio.ensure_future(send_poses()), asyncio.ensure_future(until_closed())]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
+        for t in tasks:
+            t.cancel()
         runtime.unsubscribe(q)
-        with contextlib.suppress(Exception):
-            await ws.close()
+        for t in tasks:
+            with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+                await t

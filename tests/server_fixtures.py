@@ -1,0 +1,65 @@
+"""Helpers shared by the server tests: an app on a temporary SQLite file, synthetic phone messages."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi.testclient import TestClient
+
+from loggers.load import LOAD_SITE, SyntheticPhone
+from server.app import create_app
+from server.config import Settings
+
+WRITE = "test-write-token"
+READ = "test-read-token"
+AUTH = {"authorization": f"Bearer {WRITE}"}
+READ_AUTH = {"authorization": f"Bearer {READ}"}
+
+
+def settings(tmp_path: Path, **kw: Any) -> Settings:
+    base: dict[str, Any] = dict(
+        db=tmp_path / "data" / "h.db", token=WRITE, read_token=READ, reorder_window_s=0.0
+    )
+    base.update(kw)
+    return Settings(**base)
+
+
+@contextmanager
+def client(tmp_path: Path, **kw: Any) -> Iterator[TestClient]:
+    """A TestClient with the lifespan running (store and runtime open), write token as default header."""
+    app = create_app(settings(tmp_path, **kw))
+    with TestClient(app, headers=AUTH) as c:
+        yield c
+
+
+def phone(index: int = 0, seconds_ago: float = 30.0) -> SyntheticPhone:
+    """A synthetic walking phone whose data starts ``seconds_ago`` before now."""
+    t0 = time.time_ns() - int(seconds_ago * 1e9)
+    return SyntheticPhone(index, t0 - t0 % 250_000_000)
+
+
+def messages(p: SyntheticPhone, n: int) -> list[dict[str, Any]]:
+    """n consecutive Sensor Logger messages (0.25 s each)."""
+    return [m for k in range(1, n + 1) if (m := p.message(p.t0_ns + k * 250_000_000)) is not None]
+
+
+def fixes(p: SyntheticPhone, seconds: float) -> list[dict[str, Any]]:
+    return p.fixes(p.t0_ns + int(seconds * 1e9))
+
+
+def wait_for(cond: Any, timeout: float = 10.0, period: float = 0.05) -> Any:
+    """Poll ``cond()`` until truthy; return its value (AssertionError on timeout)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = cond()
+        if v:
+            return v
+        time.sleep(period)
+    raise AssertionError("condition not met in time")
+
+
+SITE = LOAD_SITE
