@@ -410,7 +410,8 @@ def test_adapter_lists_and_loads_stored_sessions_for_replay(tmp_path: Path) -> N
         wait_for(lambda: ad.views(), timeout=20.0)
         (live_view,) = ad.views()
         assert live_view.name == "Bob" and live_view.data_age_s < 60
-        wait_for(lambda: len(app.state.store.session_output(p.session_id).poses) > 5, timeout=20.0)
+        stored = lambda: app.state.store.session_output(p.session_id).poses  # noqa: E731
+        wait_for(lambda: len(stored()) > 5 and any(q.source == "uwb" for q in stored()), timeout=20.0)
         ((sid, label),) = ad.sessions()
         assert sid == p.session_id and label.startswith("Bob ")
         session = ad.load_session(sid)

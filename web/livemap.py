@@ -136,13 +136,16 @@ class LiveMapSettings:
     trail_s: default trail length (GUI slider up to trail_max_s).  trail_max_points: decimation.
     ellipse_sigma: k of the k-sigma uncertainty ellipse.  ellipse_min_m: smallest drawn semi-axis.
     body_radius_m / body_height_m: the person marker (a pillar).  arrow_length_m: heading arrow.
-    label_height_m: label anchor above the floor.  label_min_move_m: smaller moves are not sent.
+    label_height_m: label anchor above the floor; label_offset_y_m: and toward +y, so that in the top
+    view the label sits above the marker instead of on it.  label_min_move_m: smaller moves are not sent.
     label_moves_per_frame: most labels moved per frame (the furthest-moved first).  view_margin_m: border around the site in top view.
     top_view_fov_rad: vertical field of view of the top view (narrow: nearly orthographic, so racks
     do not lean outwards).
     panel_width_px: canvas width the GUI panel covers (the top view frames the site beside it).
     list_rows: persons shown in the GUI list (the rest are counted).  list_hz: list refresh rate.
-    site_check_s: how often ``site_source`` is asked for a new site.  empty_extent_m: half-size of
+    site_check_s: how often ``site_source`` is asked for a new site.  sessions_refresh_s: how often
+    the replay panel's session list is re-read.  reframe_window_s: after a browser connects, how long
+    the top view follows changes of its canvas size.  empty_extent_m: half-size of
     the floor drawn for a site with no anchors or racks yet.
     """
 
@@ -159,7 +162,8 @@ class LiveMapSettings:
     body_radius_m: float = 0.3
     body_height_m: float = 1.6
     arrow_length_m: float = 0.9
-    label_height_m: float = 2.1
+    label_height_m: float = 1.7
+    label_offset_y_m: float = 0.6
     label_min_move_m: float = 0.01
     label_moves_per_frame: int = 150
     anchor_size_m: float = 0.4
@@ -173,6 +177,8 @@ class LiveMapSettings:
     list_rows: int = 25
     list_hz: float = 1.0
     site_check_s: float = 2.0
+    sessions_refresh_s: float = 10.0
+    reframe_window_s: float = 5.0
     empty_extent_m: float = 10.0
     replay_speeds: tuple[str, ...] = ("0.5x", "1x", "2x", "5x", "10x", "30x")
 
@@ -501,6 +507,8 @@ class LiveMap:
         self._last_list_t = -math.inf
         self._frame_views: list[PersonView] = []
         self._follow: dict[int, str | None] = {}
+        self._framed_size: dict[int, tuple[int, int]] = {}
+        self._last_sessions_t = time.monotonic()
         self._extent: tuple[float, float, float, float] = site_extent(site)
         self._floorplan_rect: tuple[float, float, float, float] | None = None
         self._trail_s = s.trail_s
@@ -547,7 +555,7 @@ class LiveMap:
         server.initial_camera.look_at = look
         server.initial_camera.up = up
         server.on_client_connect(self._on_connect)
-        server.on_client_disconnect(lambda c: self._follow.pop(c.client_id, None))
+        server.on_client_disconnect(self._on_disconnect)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="livemap", daemon=True)
         self._thread.start()
@@ -722,7 +730,7 @@ class LiveMap:
                 "/layers/uwb", nopts, (0, 0, 0), point_size=fx, precision="float32", visible=False
             )
             self._pdr_layer = scene.add_line_segments(
-                "/layers/pdr", empty, (0, 0, 0), thickness=0.05, visible=False
+                "/layers/pdr", empty, (0, 0, 0), thickness=0.1, visible=False
             )
             self._gated_layer = scene.add_point_cloud(
                 "/layers/gated",
@@ -799,6 +807,7 @@ class LiveMap:
         self._follow.pop(client.client_id, None)
         s = self.settings
         cam = client.camera
+        self._framed_size[client.client_id] = (cam.image_width, cam.image_height)
         inset = s.panel_width_px / cam.image_width if cam.image_width > 2 * s.panel_width_px else 0.0
         fov = s.top_view_fov_rad
         pos, look, up = top_view_camera(self._extent, fov, self._aspect(client), s.view_margin_m, inset)
@@ -809,7 +818,22 @@ class LiveMap:
             client.camera.look_at = look
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        """Frame the site for a new browser; while its canvas is still being laid out (the first camera
+        messages may carry a provisional size), frame again whenever the reported size changes."""
+        connected = time.monotonic()
         self.frame_client(client)
+
+        def on_camera(cam: Any) -> None:
+            if time.monotonic() - connected > self.settings.reframe_window_s:
+                return
+            if self._framed_size.get(client.client_id) != (cam.image_width, cam.image_height):
+                self.frame_client(client)
+
+        client.camera.on_update(on_camera)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        self._follow.pop(client.client_id, None)
+        self._framed_size.pop(client.client_id, None)
 
     def _centre(self, client: viser.ClientHandle | None, person_id: str | None, follow: bool) -> None:
         if client is None or person_id is None:
@@ -849,7 +873,7 @@ class LiveMap:
 
     def refresh_sessions(self) -> list[tuple[str, str]]:
         """Re-read the stored sessions into the replay dropdown."""
-        if self.sessions_source is None:
+        if self.sessions_source is None or self.load_session is None:
             return []
         try:
             items = list(self.sessions_source())
@@ -857,7 +881,12 @@ class LiveMap:
             log.exception("cannot list sessions")
             items = []
         self._session_items = {f"{label} [{sid}]" if label != sid else sid: sid for sid, label in items}
-        self._session_dd.options = (NO_SESSION, *self._session_items)
+        options = (NO_SESSION, *self._session_items)
+        if tuple(self._session_dd.options) != options:
+            current = self._session_dd.value
+            self._session_dd.options = options
+            if current in options and self._session_dd.value != current:
+                self._session_dd.value = current
         return items
 
     def choose_session(self, choice: str) -> None:
@@ -874,7 +903,7 @@ class LiveMap:
             self._replay = session
             self._replay_t_ns = t0
             self._replay_playing = False
-            self._scrub.max = max((t1 - t0) / 1e9, 0.1)
+            self._scrub.max = max(round((t1 - t0) / 1e9, 1), 0.1)
             self._scrub.value = 0.0
             self._scrub.disabled = False
             self._last_trail_t = -math.inf
@@ -918,6 +947,9 @@ class LiveMap:
         """What the next frame shows: the live source, or the replayed session at the replay time."""
         self._check_site()
         now = time.monotonic()
+        if now - self._last_sessions_t > self.settings.sessions_refresh_s:
+            self._last_sessions_t = now
+            self.refresh_sessions()
         dt, self._last_tick = now - self._last_tick, now
         with self._lock:
             if self._replay is not None:
@@ -1036,7 +1068,7 @@ class LiveMap:
             seen.add(v.person_id)
             text = person_label(v, v.data_age_s > s.stale_after_s)
             lab = self._labels.get(v.person_id)
-            p = (v.x, v.y, s.label_height_m)
+            p = (v.x, v.y + s.label_offset_y_m, s.label_height_m)
             if lab is None:
                 lab = self.server.scene.add_label(
                     f"/persons/labels/{_safe(v.person_id)}", text, position=p, anchor="bottom-center"
