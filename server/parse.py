@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -44,13 +44,16 @@ FRAME_ANDROID, FRAME_IOS_UNITS, FRAME_IOS_SIGN = "android", "ios_unstandardised"
 
 # ----------------------------------------------------------------------------- models
 
+#: An epoch-nanosecond time or a message counter: fits SQLite's and numpy's int64.
+Int64 = Annotated[int, Field(ge=0, lt=2**63)]
+
 
 class SensorLoggerReading(BaseModel):
     """One reading of a Sensor Logger HTTP Push message."""
 
     model_config = ConfigDict(extra="allow")
     name: str = Field(description="sensor name, e.g. accelerometer, gyroscope, location")
-    time: int = Field(description="epoch ns, phone clock")
+    time: Int64 = Field(description="epoch ns, phone clock")
     values: dict[str, Any] = Field(default_factory=dict, description="x, y, z for the motion sensors")
 
 
@@ -58,7 +61,7 @@ class SensorLoggerMessage(BaseModel):
     """Sensor Logger's HTTP Push body, unchanged."""
 
     model_config = ConfigDict(extra="allow")
-    messageId: int
+    messageId: Int64
     sessionId: str = Field(min_length=1, max_length=200)
     deviceId: str = Field(min_length=1, max_length=200)
     payload: list[SensorLoggerReading]
@@ -67,7 +70,7 @@ class SensorLoggerMessage(BaseModel):
 class ImuColumns(BaseModel):
     """One sensor's samples as columns of equal length."""
 
-    t_ns: list[int]
+    t_ns: list[Int64]
     x: list[Any]
     y: list[Any]
     z: list[Any]
@@ -78,13 +81,13 @@ class ImuMessage(BaseModel):
 
     deviceId: str = Field(min_length=1, max_length=200)
     sessionId: str = Field(min_length=1, max_length=200)
-    messageId: int
+    messageId: Int64
     sensors: dict[str, ImuColumns]
 
 
 class UwbFixIn(BaseModel):
     tag: str | int
-    time_ns: int
+    time_ns: Int64
     x: Any = None
     y: Any = None
     z: Any = None
@@ -93,7 +96,7 @@ class UwbFixIn(BaseModel):
 
 class UwbRangeIn(BaseModel):
     tag: str | int
-    time_ns: int
+    time_ns: Int64
     anchor: str | int
     range_m: Any = None
 
