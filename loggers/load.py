@@ -234,6 +234,7 @@ async def _run_worker(
                 await asyncio.sleep(max(0.0, nxt - time.monotonic()))
 
         async def master_task() -> None:
+            master = f"load-master-{seed}-{uuid.uuid4().hex[:8]}"  # message ids restart each run
             nxt = time.monotonic()
             mid = 0
             while time.monotonic() < end:
@@ -242,9 +243,7 @@ async def _run_worker(
                 fixes = [f for p in phones for f in p.fixes(now)]
                 if fixes:
                     mid += 1
-                    body = json.dumps(
-                        {"messageId": mid, "source": f"load-master-{seed}", "fixes": fixes}
-                    ).encode()
+                    body = json.dumps({"messageId": mid, "source": master, "fixes": fixes}).encode()
                     res.fixes_sent += len(fixes)
                     ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res)
                     if ack is not None:
@@ -324,10 +323,13 @@ def run_load(
         total.latencies_ms += r.latencies_ms
         total.sessions += r.sessions
         total.errors += r.errors
-    with httpx.Client(base_url=server, headers=headers, timeout=60.0) as c:
-        text = c.get("/metrics").text
-        sessions = {s["id"]: s for s in c.get("/api/v1/sessions").json()}
-    stored = sum(sessions[s]["n_samples"] for s in total.sessions if s in sessions)
+    try:
+        with httpx.Client(base_url=server, headers=headers, timeout=60.0) as c:
+            text = c.get("/metrics").text
+            sessions = {s["id"]: s for s in c.get("/api/v1/sessions").json()}
+        stored: int | None = sum(sessions[s]["n_samples"] for s in total.sessions if s in sessions)
+    except httpx.HTTPError:  # the server is gone (the crash script killed it)
+        text, stored = "", None
 
     def metric(name: str) -> float | None:
         for line in text.splitlines():
@@ -350,7 +352,7 @@ def run_load(
         "failed": total.failed,
         "samples_acknowledged": total.samples_acked,
         "samples_stored": stored,
-        "samples_lost_or_duplicated": stored - total.samples_acked,
+        "samples_lost_or_duplicated": None if stored is None else stored - total.samples_acked,
         "fixes_sent": total.fixes_sent,
         "fixes_acknowledged": total.fixes_acked,
         "ingest_p50_ms": _round(_quantile(total.latencies_ms, 0.5)),
