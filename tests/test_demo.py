@@ -50,7 +50,7 @@ PERSONS = 3
 PERSON_TOL = 45
 ANCHOR_TOL = 70
 #: Search radius (px) around a projected position: rendering and API lag a frame or two behind.
-RADIUS_PX = 22
+RADIUS_PX = 28
 
 
 def _wait_line(proc: subprocess.Popen[str], pattern: str, timeout: float, seen: list[str]) -> None:
@@ -118,6 +118,22 @@ def _px(x: float, y: float, z: float) -> tuple[float, float]:
     return project((x, y, z), pos, look, fov, VIEWPORT["width"], VIEWPORT["height"])
 
 
+def _drawn_between(
+    mask: np.ndarray, a: tuple[float, float], b: tuple[float, float]
+) -> tuple[int, float, float, tuple[float, float]]:
+    """The person-coloured blob best matching a position between ``a`` (API, just before the
+    screenshot) and ``b`` (just after): taking a screenshot with software WebGL takes a while.
+    Returns (pixels, centroid u, centroid v, the projected point it was found at)."""
+    h = LiveMapSettings().body_height_m
+    best = (0, float("nan"), float("nan"), _px(a[0], a[1], h))
+    for f in np.linspace(0.0, 1.0, 6):
+        uv = _px(a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), h)
+        n, cu, cv = blob_near(mask, uv[0], uv[1], RADIUS_PX)
+        if n > best[0]:
+            best = (n, cu, cv, uv)
+    return best
+
+
 def _positions(api: httpx.Client) -> dict[str, tuple[float, float]]:
     return {p["name"]: (p["pose"]["x"], p["pose"]["y"]) for p in api.get("/api/v1/persons").json()}
 
@@ -138,7 +154,6 @@ def _anchors_drawn(img: np.ndarray) -> tuple[int, list[str]]:
 
 
 def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, Any]) -> None:
-    s = LiveMapSettings()
     with browser_page() as page:
         page.goto(f"http://127.0.0.1:{demo['map_port']}/")
         # the GUI's persons list is DOM: wait until it names every worker
@@ -147,6 +162,7 @@ def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, A
         dismiss_viser_toasts(page)
         end = time.monotonic() + 40.0  # software WebGL on a busy machine: wait for the framed scene
         while True:
+            before1 = _positions(demo["api"])
             img1 = screenshot(page, "livemap_1")
             pos1 = _positions(demo["api"])
             checked, missing = _anchors_drawn(img1)
@@ -154,6 +170,7 @@ def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, A
                 break
             time.sleep(1.0)
         time.sleep(4.0)
+        before2 = _positions(demo["api"])
         img2 = screenshot(page, "livemap_2")
         pos2 = _positions(demo["api"])
         time.sleep(12.0)  # labels stream in slowly with software WebGL; the README picture has them
@@ -171,16 +188,12 @@ def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, A
     people = color_mask(img1, list(PERSON_PALETTE), PERSON_TOL)
     people2 = color_mask(img2, list(PERSON_PALETTE), PERSON_TOL)
     moved = []
-    for name, (x, y) in pos1.items():
-        u, v = _px(x, y, s.body_height_m)
-        n, cu, cv = blob_near(people, u, v, RADIUS_PX)
+    for name in pos1:
+        n, cu, cv, (u, v) = _drawn_between(people, before1[name], pos1[name])
         assert n >= 25, f"{name} not drawn near ({u:.0f}, {v:.0f}) in the first screenshot ({n} px)"
-        x2, y2 = pos2[name]
-        u2, v2 = _px(x2, y2, s.body_height_m)
-        n2, cu2, cv2 = blob_near(people2, u2, v2, RADIUS_PX)
+        n2, cu2, cv2, (u2, v2) = _drawn_between(people2, before2[name], pos2[name])
         assert n2 >= 25, f"{name} not drawn near ({u2:.0f}, {v2:.0f}) in the second screenshot ({n2} px)"
-        api_px = math.hypot(u2 - u, v2 - v)
-        if api_px > 20:  # this worker walked: the drawn marker moved the same way
+        if math.hypot(u2 - u, v2 - v) > 20:  # this worker walked: the drawn marker moved the same way
             drawn = np.array([cu2 - cu, cv2 - cv])
             expected = np.array([u2 - u, v2 - v])
             assert float(drawn @ expected) > 0.5 * float(expected @ expected), (name, drawn, expected)

@@ -159,7 +159,7 @@ class LiveMapSettings:
     ellipse_sigma: float = 2.0
     ellipse_min_m: float = 0.05
     ellipse_ring_width: float = 0.08
-    body_radius_m: float = 0.3
+    body_radius_m: float = 0.4
     body_height_m: float = 1.6
     arrow_length_m: float = 0.9
     label_height_m: float = 1.7
@@ -551,6 +551,7 @@ class LiveMap:
             self.settings.view_margin_m,
         )
         server.initial_camera.fov = self.settings.top_view_fov_rad
+        self._initial_position = np.asarray(pos, dtype=float)
         server.initial_camera.position = pos
         server.initial_camera.look_at = look
         server.initial_camera.up = up
@@ -709,12 +710,12 @@ class LiveMap:
         v, f = _cylinder_mesh(s.body_radius_m, s.body_height_m)
         self._bodies = scene.add_batched_meshes_simple(
             "/persons/bodies", v, f, ident, zeros3, batched_scales=hidden, batched_colors=grey,
-            lod="off", cast_shadow=False, receive_shadow=False,
+            lod="off", flat_shading=True, cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
         v, f = _arrow_mesh(s.arrow_length_m, 2.2 * s.body_radius_m)
         self._arrows = scene.add_batched_meshes_simple(
             "/persons/arrows", v, f, ident, zeros3, batched_scales=hidden, batched_colors=grey,
-            lod="off", side="double", cast_shadow=False, receive_shadow=False,
+            lod="off", side="double", flat_shading=True, cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
         v, f = _ring_mesh(s.ellipse_ring_width)
         self._ellipses = scene.add_batched_meshes_simple(
@@ -826,7 +827,11 @@ class LiveMap:
         def on_camera(cam: Any) -> None:
             if time.monotonic() - connected > self.settings.reframe_window_s:
                 return
-            if self._framed_size.get(client.client_id) != (cam.image_width, cam.image_height):
+            resized = self._framed_size.get(client.client_id) != (cam.image_width, cam.image_height)
+            # the browser may apply the server's initial camera after our framing (it has no inset
+            # for the GUI panel): take the view back while the page is still coming up
+            at_initial = np.allclose(cam.position, self._initial_position, atol=1e-3)
+            if resized or at_initial:
                 self.frame_client(client)
 
         client.camera.on_update(on_camera)
