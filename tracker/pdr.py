@@ -10,7 +10,9 @@ stream was cut into chunks.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,37 +35,69 @@ class FrontEndOutput:
 
 
 class History:
-    """A bounded time series (t_ns, values) for interpolation by the filter (Θ, up vector)."""
+    """A bounded time series (t_ns, values) for interpolation by the filter (Θ, up vector).
+
+    Amortised appends into a buffer that is compacted when full; keeps at least ``keep_ns``.
+    """
 
     def __init__(self, width: int, keep_ns: int) -> None:
-        self.t = np.zeros(0, dtype=np.int64)
-        self.v = np.zeros((0, width))
+        self._t = np.zeros(1024, dtype=np.int64)
+        self._v = np.zeros((1024, width))
+        self._n = 0
         self.keep_ns = keep_ns
 
+    @property
+    def t(self) -> NDArray[np.int64]:
+        return self._t[: self._n]
+
+    @property
+    def v(self) -> NDArray[np.float64]:
+        return self._v[: self._n]
+
     def append(self, t: NDArray[np.int64], v: NDArray[np.float64]) -> None:
-        if len(t) == 0:
+        m = len(t)
+        if m == 0:
             return
-        self.t = np.concatenate([self.t, t])
-        self.v = np.vstack([self.v, v.reshape(len(t), -1)])
-        cut = np.searchsorted(self.t, self.t[-1] - self.keep_ns)
-        if cut > 4096:
-            self.t = self.t[cut:]
-            self.v = self.v[cut:]
+        if self._n + m > len(self._t):
+            # Compact: drop what is older than keep_ns, then grow if still needed.
+            newest = int(t[-1])
+            cut = int(np.searchsorted(self._t[: self._n], newest - self.keep_ns))
+            keep = self._n - cut
+            size = max(len(self._t), 2 * (keep + m))
+            nt = np.zeros(size, dtype=np.int64)
+            nv = np.zeros((size, self._v.shape[1]))
+            nt[:keep] = self._t[cut : self._n]
+            nv[:keep] = self._v[cut : self._n]
+            self._t, self._v, self._n = nt, nv, keep
+        self._t[self._n : self._n + m] = t
+        self._v[self._n : self._n + m] = v.reshape(m, -1)
+        self._n += m
 
     @property
     def last_t(self) -> int | None:
-        return int(self.t[-1]) if len(self.t) else None
+        return int(self._t[self._n - 1]) if self._n else None
 
     def covers(self, t: int) -> bool:
-        return len(self.t) > 0 and self.t[0] <= t <= self.t[-1]
+        return self._n > 0 and self._t[0] <= t <= self._t[self._n - 1]
 
     def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
         """Linear interpolation of column ``col`` (held constant outside the span)."""
-        if len(self.t) == 0:
+        n = self._n
+        if n == 0:
             return np.zeros_like(np.asarray(t, dtype=float)) if np.ndim(t) else 0.0
-        tt = self.t - self.t[0]
-        r = np.interp(np.asarray(t, dtype=np.float64) - self.t[0], tt.astype(np.float64), self.v[:, col])
-        return r if np.ndim(t) else float(r)
+        tt, vv = self._t[:n], self._v[:n, col]
+        if np.ndim(t) == 0:
+            # Scalar: a binary search, no array conversion.
+            i = int(np.searchsorted(tt, t))
+            if i <= 0:
+                return float(vv[0])
+            if i >= n:
+                return float(vv[n - 1])
+            t0, t1 = int(tt[i - 1]), int(tt[i])
+            w = (float(t) - t0) / (t1 - t0) if t1 > t0 else 0.0
+            return float(vv[i - 1] + w * (vv[i] - vv[i - 1]))
+        base = tt[0]
+        return np.interp((np.asarray(t) - base).astype(np.float64), (tt - base).astype(np.float64), vv)
 
 
 class PdrFrontEnd:
@@ -96,6 +130,9 @@ class PdrFrontEnd:
         self.moving = False
         self.activity_label = UNKNOWN
         self.last_step_end_ns: int | None = None
+        self._act_t: list[int] = []  # times where the (causal) activity changed ...
+        self._act_v: list[bool] = []  # ... and the new state (True: moving)
+        self._step_ends: list[int] = []  # end times of the steps found
         self._still_run_start: int | None = None
         self.counters = {"imu_samples": 0, "imu_gaps": 0, "mag_samples": 0, "mag_rejected": 0}
 
@@ -162,39 +199,60 @@ class PdrFrontEnd:
         self.up.append(t, up)
         moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
         self.bias.add(acc, gyro, ~moving)
-        steps = self.steps.process(t, a_v, moving)
-        for st in steps:
-            self.last_step_end_ns = st.t_end_ns
-        out.steps.extend(steps)
-        self._activity_events(t, moving, steps, out)
+        if self.activity_label == UNKNOWN:
+            self.activity_label = MOTION if bool(moving[0]) else STILL
+            out.events.append(TrackerEvent(int(t[0]), "activity", self.activity_label))
+            self.moving = bool(moving[0])
+        # Steps in pieces between activity changes, so that the post-processing at a change
+        # happens at that sample whatever the chunking.
+        change = np.flatnonzero(moving != np.concatenate([[self.moving], moving[:-1]]))
+        bounds = np.unique(np.concatenate([[0], change, [n]]))
+        changes = set(change.tolist())
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            if lo in changes:
+                self._activity_change(int(t[lo]), bool(moving[lo]), out)
+            steps = self.steps.process(t[lo:hi], a_v[lo:hi], moving[lo:hi])
+            for st in steps:
+                self.last_step_end_ns = st.t_end_ns
+                self._step_ends.append(st.t_end_ns)
+            out.steps.extend(steps)
+        self.moving = bool(moving[-1])
 
-    def _activity_events(
-        self, t: NDArray[np.int64], moving: NDArray[np.bool_], steps: list[RawStep], out: FrontEndOutput
-    ) -> None:
-        """Activity changes, with the post-processing of Section III.C: a change to standing still
-        is dated back to the end of the last step (the window needed k samples to see it)."""
-        state = self.moving
-        change = np.flatnonzero(moving != np.concatenate([[state], moving[:-1]]))
-        for i in change:
-            now_moving = bool(moving[i])
-            t_i = int(t[i])
-            if now_moving:
-                label_t = t_i
-                self.activity_label = MOTION
-            else:
-                window_ns = int(self.k / self.rate_hz * 1e9)
-                label_t = t_i - window_ns
-                if self.last_step_end_ns is not None:
-                    label_t = max(label_t, self.last_step_end_ns)
-                label_t = min(label_t, t_i)
-                self.activity_label = STILL
-                self.steps.restart_reference()
-            out.events.append(TrackerEvent(label_t, "activity", MOTION if now_moving else STILL))
-        if len(moving):
-            self.moving = bool(moving[-1])
-            if self.activity_label == UNKNOWN:
-                self.activity_label = MOTION if self.moving else STILL
-                out.events.append(TrackerEvent(int(t[0]), "activity", self.activity_label))
+    def _activity_change(self, t_i: int, now_moving: bool, out: FrontEndOutput) -> None:
+        """An activity change at t_i, with the post-processing of Section III.C: a change to
+        standing still looks at the last lobes again and is dated back to the end of the last step
+        (the window needed k samples to see it)."""
+        self._act_t.append(t_i)
+        self._act_v.append(now_moving)
+        if now_moving:
+            label_t = t_i
+            self.activity_label = MOTION
+        else:
+            window_ns = int(self.k / self.rate_hz * 1e9)
+            label_t = t_i - window_ns
+            if self.last_step_end_ns is not None:
+                label_t = max(label_t, self.last_step_end_ns)
+            label_t = min(label_t, t_i)
+            self.activity_label = STILL
+            late = [dc_replace(st, found_ns=t_i) for st in self.steps.restart_reference()]
+            if late:
+                out.steps.extend(late)
+                # Known only from when they were found (t_i), whatever the chunking.
+                self._step_ends.extend(t_i for _ in late)
+                self.last_step_end_ns = late[-1].t_end_ns
+                label_t = max(label_t, late[-1].t_end_ns)
+        self.moving = now_moving
+        out.events.append(TrackerEvent(label_t, "activity", MOTION if now_moving else STILL))
+
+    def moving_at(self, t_ns: int) -> bool:
+        """The causal activity (Eq. 1) at time t_ns: True while moving."""
+        i = bisect.bisect_right(self._act_t, t_ns)
+        return self._act_v[i - 1] if i else False
+
+    def last_step_end_before(self, t_ns: int) -> int | None:
+        """End time of the last step that ended at or before t_ns."""
+        i = bisect.bisect_right(self._step_ends, t_ns)
+        return self._step_ends[i - 1] if i else None
 
     def _block_boundary(self, t_ns: int, out: FrontEndOutput) -> None:
         """Adapt k = 3 l (Eq. 2) and the biases (Eq. 3) at a fixed sample count."""

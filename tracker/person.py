@@ -131,6 +131,11 @@ class _PendingStep:
     done: float = 0.0  # fraction of the displacement already applied by the fused filter
     pdr_done: float = 0.0  # ... and by the PDR-only filter
 
+    @property
+    def apply_t(self) -> int:
+        """When the filter applies the step: its end, or when a late step was found."""
+        return self.raw.t_end_ns if self.raw.found_ns is None else max(self.raw.found_ns, self.raw.t_end_ns)
+
 
 @dataclass
 class _Filter:
@@ -213,6 +218,9 @@ class PersonTracker:
         self._last_uwb_xy: tuple[float, float] | None = None
         self._ranges_seen_t: int | None = None
         self._finished = False
+        self._dirty = False
+        self._uwb_first_t: int | None = None
+        self._imu_first_t: int | None = None
         self._relative = False  # tracks started at the origin because no UWB had been seen
         self._beta_window_sigma: dict[tuple[int, int], float] = {}
 
@@ -224,7 +232,7 @@ class PersonTracker:
         bad, back = self._streams[chunk.sensor].add(chunk.t_ns, chunk.xyz)
         self.counters["imu_dropped_nonfinite"] += bad
         self.counters["imu_dropped_backwards"] += back
-        self._advance()
+        self._dirty = True
 
     def feed_uwb_fixes(self, fixes: UwbFixes) -> None:
         """UWB master positions (GF, master clock). Non-finite and far-off-site fixes are refused."""
@@ -242,7 +250,7 @@ class PersonTracker:
                 continue
             self._fixes.append((int(t), float(x), float(y), float(qq)))
             self._note_uwb_time(int(t))
-        self._advance()
+        self._dirty = True
 
     def feed_uwb_ranges(self, ranges: UwbRanges) -> None:
         """Raw anchor ranges (master clock). Ranges to anchors the site does not know are counted."""
@@ -258,15 +266,21 @@ class PersonTracker:
                 continue
             self._ranges.append((int(t), str(a), float(r)))
             self._note_uwb_time(int(t))
-        self._advance()
+        self._dirty = True
 
     def finish(self) -> None:
         """End of data: process everything still held in the reorder buffers."""
         self._finished = True
+        self._dirty = True
         self._advance()
 
     def drain(self) -> TrackerOutput:
-        """Everything emitted since the last drain."""
+        """Process what has been fed, and return everything emitted since the last drain.
+
+        Feeding only buffers; the work happens here (and in finish and snapshot), so a message of
+        several sensors is processed in one pass. The result does not depend on when it happens.
+        """
+        self._advance()
         out, self._out = self._out, TrackerOutput()
         return out
 
@@ -274,6 +288,8 @@ class PersonTracker:
     # state for maps and reports
     # ------------------------------------------------------------------------------------------
     def snapshot(self) -> TrackerSnapshot:
+        """The latest state (processes what has been fed first)."""
+        self._advance()
         f = self.fused
         speed = 0.0
         if self._recent_steps and f.t is not None:
@@ -322,6 +338,8 @@ class PersonTracker:
     # ------------------------------------------------------------------------------------------
     def _note_uwb_time(self, t_uwb: int) -> None:
         t = int(t_uwb - self.clock_offset_ns)
+        if self._uwb_first_t is None:
+            self._uwb_first_t = t
         self._uwb_last_t = t if self._uwb_last_t is None else max(self._uwb_last_t, t)
 
     def _acc_source(self) -> str | None:
@@ -332,6 +350,9 @@ class PersonTracker:
         return None
 
     def _advance(self) -> None:
+        if not self._dirty:
+            return
+        self._dirty = False
         self._release_imu()
         self._run_filter()
 
@@ -342,16 +363,22 @@ class PersonTracker:
         streams = self._streams
         needed = [src] + (["gravity"] if src == "accelerometer" else [])
         latest = max(s.last_t for s in streams.values() if s.last_t is not None)
-        absent_ns = int(self.s.imu_absent_s * 1e9)
-        active = [
-            name
-            for name in ("gyroscope", "magnetometer")
-            if streams[name].last_t is not None and streams[name].last_t >= latest - absent_ns
-        ]
+        absent_ns = int(self.s.sensor_absent_s * 1e9)
+        if self._imu_first_t is None:
+            self._imu_first_t = min(s.t[0] for s in streams.values() if len(s.t))
         if self._finished:
             upto = np.iinfo(np.int64).max
         else:
-            upto = min(streams[n].last_t for n in needed + active)
+            upto = min(streams[n].last_t for n in needed)
+            for name in ("gyroscope", "magnetometer"):
+                last = streams[name].last_t
+                if last is None:
+                    # Not seen yet: it may still come (sensors arrive in separate messages);
+                    # wait for it up to sensor_absent_s of data from the first sample.
+                    if latest < self._imu_first_t + absent_ns:
+                        return
+                elif last >= latest - absent_ns:
+                    upto = min(upto, last)
         if (
             self._front is None
             and not self._finished
@@ -395,11 +422,19 @@ class PersonTracker:
             return np.iinfo(np.int64).max
         reorder = int(self.s.reorder_window_s * 1e9)
         absent = int(self.s.imu_absent_s * 1e9)
-        imu_t = self._released_t
+        never = np.iinfo(np.int64).min
         uwb_t = self._uwb_last_t
-        if imu_t is None or (uwb_t is not None and uwb_t - imu_t > absent):
+        seen = [st.last_t for st in self._streams.values() if st.last_t is not None]
+        imu_seen = max(seen) if seen else None
+        if uwb_t is not None and (
+            (imu_seen is None and self._uwb_first_t is not None and uwb_t - self._uwb_first_t > absent)
+            or (imu_seen is not None and uwb_t - imu_seen > absent)
+        ):
             # No phone (yet, or any more): UWB alone.
-            return (uwb_t - reorder) if uwb_t is not None else np.iinfo(np.int64).min
+            return uwb_t - reorder
+        imu_t = self._released_t
+        if imu_t is None:
+            return never
         h = imu_t - reorder
         if self._front is not None:
             open_since = self._front.steps.open_since_ns()
@@ -412,8 +447,8 @@ class PersonTracker:
         horizon = self._horizon()
         while True:
             cands = []
-            if self._steps and self._steps[0].raw.t_end_ns <= horizon:
-                cands.append((self._steps[0].raw.t_end_ns, 1, "step"))
+            if self._steps and self._steps[0].apply_t <= horizon:
+                cands.append((self._steps[0].apply_t, 1, "step"))
             if self._fixes:
                 tf = int(self._fixes[0][0] - self.clock_offset_ns)
                 if tf <= horizon:
@@ -464,8 +499,13 @@ class PersonTracker:
         if displacement and self._steps:
             ps = self._steps[0]
             r = ps.raw
-            if r.t_start_ns < t:
+            if r.found_ns is not None:
+                frac = 1.0 if t >= ps.apply_t else 0.0
+            elif r.t_start_ns < t:
                 frac = min(1.0, (t - r.t_start_ns) / max(r.t_end_ns - r.t_start_ns, 1))
+            else:
+                frac = None
+            if frac is not None:
                 share = max(frac - (ps.done if f is self.fused else ps.pdr_done), 0.0)
                 L = self._length(ps)
                 ds = L * share
@@ -482,8 +522,8 @@ class PersonTracker:
             f.x = f.x.copy()
             f.x[2] = ekf.wrap(float(f.x[2] + dtheta))
             f.P = ekf.diffuse(f.P, ds**2, sig_th**2)
-        moving = self._front is not None and self._front.moving
-        last_step = self._front.last_step_end_ns if self._front is not None else None
+        moving = self._front is not None and self._front.moving_at(t)
+        last_step = self._front.last_step_end_before(t) if self._front is not None else None
         stepless = last_step is None or t - last_step > self.s.stepless_motion_s * 1e9
         if not covered:
             q = self.s.no_imu_position_noise**2 * dt
@@ -505,8 +545,9 @@ class PersonTracker:
         self._steps.appendleft(ps)
         L = self._length(ps)
         self._ensure_started(r.t_start_ns)
-        self._advance_filter(self.fused, r.t_end_ns)
-        self._advance_filter(self.pdr, r.t_end_ns)
+        # A step found late (the post-processing at the end of a walk) moves the filter when found.
+        for f in (self.fused, self.pdr):
+            self._advance_filter(f, ps.apply_t if f.t is None else max(ps.apply_t, f.t + 1))
         self._steps.popleft()
         th0, th1 = self._theta(r.t_start_ns), self._theta(r.t_end_ns)
         dur = max((r.t_end_ns - r.t_start_ns) / 1e9, 1e-3)
@@ -546,7 +587,8 @@ class PersonTracker:
     def _emit(self, f: _Filter, source: str, trigger: str, L: float = float("nan")) -> None:
         if not f.ready or f.t is None:
             return
-        act = self._front.activity_label if self._front is not None else UNKNOWN
+        # A step is motion, also one found late, after the change to standing still.
+        act = MOTION if trigger == "step" else (self._front.activity_label if self._front else UNKNOWN)
         self._out.poses.append(
             Pose(
                 t_ns=int(f.t),
@@ -676,7 +718,7 @@ class PersonTracker:
         self._uwb_sigma = float(np.clip(math.sqrt(sig2), self.s.uwb_sigma_min, self.s.uwb_sigma_max))
 
     def _learn_clock(self, f: _Filter, res: NDArray[np.float64]) -> None:
-        if not f.heading_known or self._front is None or not self._front.moving:
+        if not f.heading_known or self._front is None or not self._front.moving_at(int(f.t or 0)):
             return
         if len(self.beta_learner.samples) < self.s.clock_min_beta_samples:
             return
@@ -743,7 +785,7 @@ class PersonTracker:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
         initialisation, Section IV)."""
         s = self.s
-        if self._front is None or not self._front.moving:
+        if self._front is None or not self._front.moving_at(t):
             return
         if self._last_heading_t is not None and t - self._last_heading_t < s.uwb_heading_window_s * 0.5e9:
             return

@@ -27,6 +27,10 @@ class TrackerSettings:
     #: A gap between accelerometer samples longer than this is an IMU gap: step detection restarts
     #: and the heading is not integrated across it.
     imu_gap_s: float = 0.5
+    #: A gyroscope or magnetometer stream this far (s) behind the accelerometer has stopped (or,
+    #: never seen, is absent): the accelerometer goes on without it. Sensors that arrive in
+    #: separate messages, up to this far apart, are still merged exactly.
+    sensor_absent_s: float = 5.0
     #: UWB data this far ahead of the newest IMU data is processed without waiting for the phone
     #: (a phone that stopped still gets UWB-only positions).
     imu_absent_s: float = 2.0
@@ -51,7 +55,7 @@ class TrackerSettings:
     window_steps: float = 3.0
     #: Parameters (k, biases) change only at multiples of this many samples of the stream, so
     #: results do not depend on how the stream was chunked.
-    block_samples: int = 128
+    block_samples: int = 512
 
     # --- adaptive bias, Eq. 3 ---------------------------------------------------------------------
     #: Minimum standstill before its average is used as the bias (s).
@@ -75,6 +79,15 @@ class TrackerSettings:
     threshold_relax_steps: float = 1.5
     #: Factor applied to the reference at each relaxation.
     threshold_relax_factor: float = 0.6
+    #: Walking rhythm: a lobe that starts within rhythm_slack·l of the last step's end, or a
+    #: candidate step at least rhythm_min_length·l long, needs only rhythm_threshold_ratio of the
+    #: reference (left/right and step-to-step variation is larger than 20 %).
+    rhythm_slack: float = 0.25
+    rhythm_min_length: float = 0.7
+    rhythm_threshold_ratio: float = 0.5
+    #: Post-processing when the walk ends: the lobes since the last step are looked at again with
+    #: thresholds of this fraction of the reference (the last steps of a walk are weaker).
+    post_threshold_ratio: float = 0.4
     #: Plausible step duration (s).
     min_step_s: float = 0.25
     max_step_s: float = 1.6
@@ -101,7 +114,9 @@ class TrackerSettings:
     step_length_sigma_ratio: float = 0.08
 
     # --- heading, magnetometer (Eq. 6-7, 9-10) ----------------------------------------------------
-    magcal: MagCalSettings = field(default_factory=MagCalSettings)
+    #: Online magnetometer calibration (refits every 60 accepted readings, ~5 s at 50 Hz: the
+    #: field changes slowly and each refit costs an eigen-solve).
+    magcal: MagCalSettings = field(default_factory=lambda: MagCalSettings(refit_every=60))
     #: Gyro heading random walk (rad/√s) in Q.
     gyro_heading_noise: float = 0.01
     #: Magnetometer heading noise r (rad) for Eq. 10.

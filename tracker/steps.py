@@ -44,6 +44,13 @@ class RawStep:
     a_max: float
     a_min: float
     samples: int
+    #: For a step found late by the post-processing: when it was found (its displacement is
+    #: applied then, at a time that does not depend on how the stream was chunked).
+    found_ns: int | None = None
+
+
+#: Lobes remembered since the last step, for the post-processing at a change to standing still.
+_RECENT_LOBES = 16
 
 
 class StepDetector:
@@ -73,6 +80,7 @@ class StepDetector:
         self._last_relax_i = 0
         self._seen_max = 0.0  # largest peak / deepest valley since the last step (for relaxing)
         self._seen_min = 0.0
+        self._recent: list[tuple[bool, int, int, int, int, float]] = []  # lobes since the last step
         self._i = 0  # absolute index of the next sample
 
     def _reset_lobe(self) -> None:
@@ -87,10 +95,13 @@ class StepDetector:
         self._reset_lobe()
         self._phase = "idle"
 
-    def restart_reference(self) -> None:
-        """Activity changed to standing still: thresholds go back to their floors."""
+    def restart_reference(self) -> list[RawStep]:
+        """Activity changed to standing still: the weak last steps of the walk are looked at again
+        (returned, in time order), and the thresholds go back to their floors."""
+        steps = self._revisit()
         self._ref_max.clear()
         self._ref_min.clear()
+        return steps
 
     @property
     def p_a(self) -> float:
@@ -193,7 +204,9 @@ class StepDetector:
             self._seen_max = max(self._seen_max, ext)
         else:
             self._seen_min = min(self._seen_min, ext)
-        ext = self._lobe_ext
+        self._recent.append((self._lobe_sign, self._lobe_start_i, self._lobe_start_t, end_i, end_t, ext))
+        if len(self._recent) > _RECENT_LOBES:
+            del self._recent[0]
         if self._lobe_sign:  # a positive lobe ended
             if self._phase == "peak":
                 if end_i - self._cand_start_i > max_len:
@@ -201,7 +214,11 @@ class StepDetector:
                 else:
                     self._cand_max = max(self._cand_max, ext)
                     return None
-            if ext >= self.p_a:
+            # In the walking rhythm (the lobe starts where the last step ended) a weaker peak is
+            # enough; the rhythm itself is the evidence.
+            rhythm = self._ref_max and (self._lobe_start_i - self._last_end_i) <= s.rhythm_slack * self.l
+            p_thr = max(s.min_peak, s.rhythm_threshold_ratio * min(self._ref_max)) if rhythm else self.p_a
+            if ext >= p_thr:
                 self._phase = "peak"
                 self._cand_start_i = self._lobe_start_i
                 self._cand_start_t = self._lobe_start_t
@@ -214,7 +231,11 @@ class StepDetector:
         if length > max_len:
             self._phase = "idle"
             return None
-        if ext > self.v_a:
+        v_thr = self.v_a
+        if self._ref_min and length >= s.rhythm_min_length * self.l:
+            # A step of the usual length: a weaker valley ends it (else two steps merge into one).
+            v_thr = min(s.min_valley, s.rhythm_threshold_ratio * max(self._ref_min))
+        if ext > v_thr:
             return None  # a shallow dip inside the peak phase: keep waiting for the valley
         self._phase = "idle"
         if length < min_len or not moving:
@@ -232,7 +253,44 @@ class StepDetector:
         self.l = float(np.clip((1 - w) * self.l + w * length, min_len, max_len))
         self._last_end_i = end_i
         self._seen_max, self._seen_min = 0.0, 0.0
+        self._recent.clear()
         return step
+
+    def _revisit(self) -> list[RawStep]:
+        """Post-processing at a change to standing still (Section III.C): the last steps of a walk
+        are weaker than the reference (the walker slows down) and were refused; look at the lobes
+        since the last step again with thresholds relaxed by ``post_threshold_ratio``."""
+        s = self.s
+        if not self._ref_max or not self._recent:
+            return []
+        p_a = max(s.min_peak, s.post_threshold_ratio * min(self._ref_max))
+        v_a = min(s.min_valley, s.post_threshold_ratio * max(self._ref_min))
+        min_len = s.min_step_s * self.rate_hz
+        max_len = s.max_step_s * self.rate_hz
+        out: list[RawStep] = []
+        lobes = self._recent
+        self._recent = []
+        i = 0
+        while i < len(lobes) - 1:
+            sign, i0, t0, _, _, ext = lobes[i]
+            if not sign or ext < p_a:
+                i += 1
+                continue
+            # The valley: the next negative lobe deep enough, small lobes in between merged.
+            peak = ext
+            j = i + 1
+            while j < len(lobes):
+                sg, _, _, e_i, e_t, ex = lobes[j]
+                if not sg and ex <= v_a:
+                    length = e_i - i0
+                    if min_len <= length <= max_len:
+                        out.append(RawStep(t0 - self.delay_ns, e_t - self.delay_ns, peak, ex, int(length)))
+                    break
+                if sg:
+                    peak = max(peak, ex)
+                j += 1
+            i = j + 1
+        return out
 
 
 class BetaLearner:

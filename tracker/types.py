@@ -180,9 +180,7 @@ class Site:
         anchors = []
         for i, a in enumerate(raw_anchors):
             try:
-                anchors.append(
-                    Anchor(str(a["id"]), float(a["x"]), float(a["y"]), float(a.get("z", 0.0)))
-                )
+                anchors.append(Anchor(str(a["id"]), float(a["x"]), float(a["y"]), float(a.get("z", 0.0))))
             except (KeyError, TypeError, ValueError) as e:
                 raise ValueError(f"site.anchors[{i}]: expected {{id, x, y, z}} numbers ({e})") from e
         racks = []
