@@ -63,6 +63,8 @@ class ActivityDetector:
         self._tail_acc = np.zeros((0, 3))
         self._tail_gyro = np.zeros((0, 3))
         self._tail_gyro_ok = np.zeros(0, dtype=bool)
+        self.hold: bool | None = None
+        self._filled = 0
 
     def classify(
         self, acc: NDArray[np.float64], gyro: NDArray[np.float64], k: int
@@ -76,10 +78,16 @@ class ActivityDetector:
         k = int(min(max(k, 4), self.k_max))
         ok = np.isfinite(gyro).all(axis=1)
         g = np.where(ok[:, None], gyro, 0.0)
-        a_all = np.vstack([self._tail_acc, acc])
-        g_all = np.vstack([self._tail_gyro, g])
-        ok_all = np.concatenate([self._tail_gyro_ok, ok])
-        m = len(self._tail_acc)
+        # Only the last k−1 samples of the tail matter for this call's windows.
+        tail = max(k - 1, 0)
+        a_all = np.vstack([self._tail_acc[len(self._tail_acc) - tail :] if tail else self._tail_acc[:0], acc])
+        g_all = np.vstack(
+            [self._tail_gyro[len(self._tail_gyro) - tail :] if tail else self._tail_gyro[:0], g]
+        )
+        ok_all = np.concatenate(
+            [self._tail_gyro_ok[len(self._tail_gyro_ok) - tail :] if tail else self._tail_gyro_ok[:0], ok]
+        )
+        m = len(a_all) - n
         va = window_cov_trace(a_all, k)[m:]
         vg = window_cov_trace(g_all, k)[m:]
         # The gyroscope only votes where its whole window had data.
@@ -98,14 +106,27 @@ class ActivityDetector:
             still = still_a | (still_g & (va <= self.acc_walk_factor * self.acc_var))
         else:
             still = still_a & still_g
+        if self.hold is not None:
+            # After a gap the window refills: until it holds k samples the activity stays as it
+            # was before the gap (short windows look still).
+            filled = self._filled + np.arange(1, n + 1)
+            moving_out = np.where(filled >= k, ~still, self.hold)
+            self._filled += n
+            if self._filled >= k:
+                self.hold = None
+        else:
+            moving_out = ~still
         keep = self.k_max
-        self._tail_acc = a_all[-keep:]
-        self._tail_gyro = g_all[-keep:]
-        self._tail_gyro_ok = ok_all[-keep:]
-        return ~still, va, vg
+        self._tail_acc = np.vstack([self._tail_acc, acc])[-keep:]
+        self._tail_gyro = np.vstack([self._tail_gyro, g])[-keep:]
+        self._tail_gyro_ok = np.concatenate([self._tail_gyro_ok, ok])[-keep:]
+        return moving_out, va, vg
 
-    def reset(self) -> None:
-        """Forget the window (after an IMU gap)."""
+    def reset(self, hold: bool | None = None) -> None:
+        """Forget the window (after an IMU gap); ``hold``: the activity to report until the window
+        has refilled (None: classify the short windows)."""
+        self.hold = hold
+        self._filled = 0
         self._tail_acc = np.zeros((0, 3))
         self._tail_gyro = np.zeros((0, 3))
         self._tail_gyro_ok = np.zeros(0, dtype=bool)

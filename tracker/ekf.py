@@ -48,16 +48,32 @@ def predict(
     sigma_ds, sigma_dtheta: their standard deviations (m, rad), which make Q = G diag(σ²) Gᵀ.
     θ_m = θ + Δθ/2 is the mid-interval heading. Returns (x, P).
     """
-    th = x[2] + 0.5 * dtheta
+    th = float(x[2]) + 0.5 * dtheta
     c, s = math.cos(th), math.sin(th)
-    xn = np.array([x[0] + ds * c, x[1] + ds * s, wrap(x[2] + dtheta)])
-    # J_x^f = ∂f/∂x
-    J = np.array([[1.0, 0.0, -ds * s], [0.0, 1.0, ds * c], [0.0, 0.0, 1.0]])
-    # G = ∂f/∂(Δs, Δθ); Q = G diag(σ_Δs², σ_Δθ²) Gᵀ
-    G = np.array([[c, -0.5 * ds * s], [s, 0.5 * ds * c], [0.0, 1.0]])
-    Q = G @ np.diag([sigma_ds**2, sigma_dtheta**2]) @ G.T
-    Pn = J @ P @ J.T + Q
-    return xn, 0.5 * (Pn + Pn.T)
+    xn = np.array([x[0] + ds * c, x[1] + ds * s, wrap(float(x[2]) + dtheta)])
+    # J_x^f = ∂f/∂x = [[1, 0, −Δs sin θ_m], [0, 1, Δs cos θ_m], [0, 0, 1]]
+    # G = ∂f/∂(Δs, Δθ) = [[c, −Δs s/2], [s, Δs c/2], [0, 1]]; Q = G diag(σ_Δs², σ_Δθ²) Gᵀ.
+    # Written out for the 3x3 case (the filter runs per step and per UWB fix: numpy's small-matrix
+    # overhead would dominate).
+    a, b = -ds * s, ds * c
+    (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
+    # J P Jᵀ
+    q00 = p00 + 2 * a * p02 + a * a * p22
+    q01 = p01 + a * p12 + b * p02 + a * b * p22
+    q02 = p02 + a * p22
+    q11 = p11 + 2 * b * p12 + b * b * p22
+    q12 = p12 + b * p22
+    q22 = p22
+    vs, vt = sigma_ds**2, sigma_dtheta**2
+    g01, g11 = -0.5 * ds * s, 0.5 * ds * c
+    q00 += c * c * vs + g01 * g01 * vt
+    q01 += c * s * vs + g01 * g11 * vt
+    q02 += g01 * vt
+    q11 += s * s * vs + g11 * g11 * vt
+    q12 += g11 * vt
+    q22 += vt
+    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    return xn, Pn
 
 
 def diffuse(P: NDArray[np.float64], q_pos: float, q_theta: float) -> NDArray[np.float64]:
@@ -103,8 +119,10 @@ def update(
     Jacobian) with the UWB position and heading.
     """
     residual = np.atleast_1d(np.asarray(residual, dtype=float))
-    H = np.atleast_2d(H)
-    R = np.atleast_2d(R)
+    H = np.atleast_2d(np.asarray(H, dtype=float))
+    R = np.atleast_2d(np.asarray(R, dtype=float))
+    if len(residual) == 1:
+        return _update_scalar(x, P, float(residual[0]), H[0], float(R[0, 0]), gate)
     # S = H P Hᵀ + R
     S = H @ P @ H.T + R
     d2 = float(residual @ np.linalg.solve(S, residual))
@@ -117,4 +135,26 @@ def update(
     # Joseph form P = (I−KH) P (I−KH)ᵀ + K R Kᵀ: stays symmetric positive definite in floating point.
     IKH = I3 - K @ H
     Pn = IKH @ P @ IKH.T + K @ R @ K.T
+    return Update(xn, 0.5 * (Pn + Pn.T), d2, True)
+
+
+def _update_scalar(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    nu: float,
+    h: NDArray[np.float64],
+    r: float,
+    gate: float | None,
+) -> Update:
+    """Eq. 10 for one scalar measurement (heading, or one UWB range), in the same Joseph form."""
+    ph = P @ h  # P Hᵀ
+    s = float(h @ ph) + r  # S = H P Hᵀ + r
+    d2 = nu * nu / s
+    if gate is not None and not d2 <= gate:
+        return Update(x, P, d2, False)
+    k = ph / s  # K = P Hᵀ S⁻¹
+    xn = x + k * nu
+    xn[2] = wrap(float(xn[2]))
+    # Joseph form with I − K H = I − k hᵀ: P' = P − k phᵀ − ph kᵀ + k (hᵀ P h) kᵀ + r k kᵀ
+    Pn = P - np.outer(k, ph) - np.outer(ph, k) + s * np.outer(k, k)
     return Update(xn, 0.5 * (Pn + Pn.T), d2, True)

@@ -83,10 +83,11 @@ class History:
     def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
         """Linear interpolation of column ``col`` (held constant outside the span)."""
         n = self._n
+        scalar = isinstance(t, (int, float, np.integer, np.floating))
         if n == 0:
-            return np.zeros_like(np.asarray(t, dtype=float)) if np.ndim(t) else 0.0
+            return 0.0 if scalar else np.zeros_like(np.asarray(t, dtype=float))
         tt, vv = self._t[:n], self._v[:n, col]
-        if np.ndim(t) == 0:
+        if scalar:
             # Scalar: a binary search, no array conversion.
             i = int(np.searchsorted(tt, t))
             if i <= 0:
@@ -133,6 +134,7 @@ class PdrFrontEnd:
         self._act_t: list[int] = []  # times where the (causal) activity changed ...
         self._act_v: list[bool] = []  # ... and the new state (True: moving)
         self._step_ends: list[int] = []  # end times of the steps found
+        self._gap_end_ns: int | None = None  # first sample after the last IMU gap
         self._still_run_start: int | None = None
         self.counters = {"imu_samples": 0, "imu_gaps": 0, "mag_samples": 0, "mag_rejected": 0}
 
@@ -167,9 +169,10 @@ class PdrFrontEnd:
 
     def _gap(self, t_ns: int, seconds: float, out: FrontEndOutput) -> None:
         self.counters["imu_gaps"] += 1
+        self._gap_end_ns = t_ns
         out.events.append(TrackerEvent(t_ns, "gap", round(seconds, 3)))
         self.steps.reset()
-        self.activity.reset()
+        self.activity.reset(hold=self.moving)
         self._t_last = None
 
     def _segment(
@@ -230,6 +233,8 @@ class PdrFrontEnd:
         else:
             window_ns = int(self.k / self.rate_hz * 1e9)
             label_t = t_i - window_ns
+            if self._gap_end_ns is not None:
+                label_t = max(label_t, self._gap_end_ns)  # not back across a gap
             if self.last_step_end_ns is not None:
                 label_t = max(label_t, self.last_step_end_ns)
             label_t = min(label_t, t_i)

@@ -74,16 +74,19 @@ class _Stream:
         ok = np.isfinite(v).all(axis=1)
         if self.zero_is_invalid:
             ok &= (v != 0.0).any(axis=1)
-        bad = int((~ok).sum())
-        t, v = t[ok], v[ok]
+        bad = len(ok) - int(np.count_nonzero(ok))
+        if bad:
+            t, v = t[ok], v[ok]
         if len(t) == 0:
             return bad, 0
-        # Keep only samples strictly after the last one (a stream going backwards is refused).
+        back = 0
         floor = self.last_t if self.last_t is not None else np.iinfo(np.int64).min
-        run_max = np.maximum.accumulate(np.concatenate([[floor], t]))[:-1]
-        fwd = t > run_max
-        back = int((~fwd).sum())
-        t, v = t[fwd], v[fwd]
+        if not (t[0] > floor and (len(t) == 1 or bool(np.all(t[1:] > t[:-1])))):
+            # Keep only samples strictly after the last one (a stream going backwards is refused).
+            run_max = np.maximum.accumulate(np.concatenate([[floor], t]))[:-1]
+            fwd = t > run_max
+            back = int((~fwd).sum())
+            t, v = t[fwd], v[fwd]
         if len(t):
             self.t = np.concatenate([self.t, t])
             self.v = np.vstack([self.v, v])
