@@ -224,6 +224,8 @@ class PersonTracker:
         self._dirty = False
         self._uwb_first_t: int | None = None
         self._imu_first_t: int | None = None
+        self._step_durs: list[int] = []  # durations of the last two steps (a stride)
+        self._stride_ns = 0
         self._relative = False  # tracks started at the origin because no UWB had been seen
         self._beta_window_sigma: dict[tuple[int, int], float] = {}
 
@@ -558,6 +560,9 @@ class PersonTracker:
         self.counters["steps"] += 1
         self._last_step_len = L
         self._recent_steps.append((r.t_end_ns, L))
+        if r.found_ns is None:
+            self._step_durs = (self._step_durs + [r.t_end_ns - r.t_start_ns])[-2:]
+            self._stride_ns = int(sum(self._step_durs)) if len(self._step_durs) == 2 else 0
         while self._recent_steps and self._recent_steps[0][0] < r.t_end_ns - 5e9:
             self._recent_steps.popleft()
         self._out.steps.append(step)
@@ -592,12 +597,26 @@ class PersonTracker:
             return
         # A step is motion, also one found late, after the change to standing still.
         act = MOTION if trigger == "step" else (self._front.activity_label if self._front else UNKNOWN)
+        heading = float("nan")
+        if f.heading_known:
+            # θ is the pelvis yaw, which sways at the stride frequency; the person's heading (the
+            # walking direction) is its average over the last stride (two steps).
+            heading = float(f.x[2])
+            if trigger == "step" and self._front is not None and self._stride_ns:
+                th = self._front.theta
+                i0, i1 = np.searchsorted(th.t, [int(f.t) - self._stride_ns, int(f.t)])
+                if i1 - i0 > 3:
+                    # A line through Θ over the stride: the sway (one period) averages out, a
+                    # turn (the trend) does not lag.
+                    tt = (th.t[i0:i1] - th.t[i1 - 1]).astype(np.float64) / 1e9
+                    slope, icpt = np.polyfit(tt, th.v[i0:i1, 0], 1)
+                    heading = float(ekf.wrap(heading - (self._theta(int(f.t)) - float(icpt))))
         self._out.poses.append(
             Pose(
                 t_ns=int(f.t),
                 x=float(f.x[0]),
                 y=float(f.x[1]),
-                heading=float(f.x[2]) if f.heading_known else float("nan"),
+                heading=heading,
                 source=source,
                 activity=act,
                 step_length=L,
