@@ -609,7 +609,11 @@ class PersonTracker:
                     # A line through Θ over the stride: the sway (one period) averages out, a
                     # turn (the trend) does not lag.
                     tt = (th.t[i0:i1] - th.t[i1 - 1]).astype(np.float64) / 1e9
-                    slope, icpt = np.polyfit(tt, th.v[i0:i1, 0], 1)
+                    vv = th.v[i0:i1, 0]
+                    tm, vm = tt.mean(), vv.mean()
+                    dt_ = tt - tm
+                    slope = float(dt_ @ (vv - vm)) / max(float(dt_ @ dt_), 1e-12)
+                    icpt = vm - slope * tm  # the line at t_end (tt = 0)
                     heading = float(ekf.wrap(heading - (self._theta(int(f.t)) - float(icpt))))
         self._out.poses.append(
             Pose(
