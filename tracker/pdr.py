@@ -135,6 +135,8 @@ class PdrFrontEnd:
         self._act_v: list[bool] = []  # ... and the new state (True: moving)
         self._step_ends: list[int] = []  # end times of the steps found
         self._gap_end_ns: int | None = None  # first sample after the last IMU gap
+        self._bridge: tuple[int | None, int] | None = None  # (last step end, gap end) to bridge
+        self._recent_steps: list[RawStep] = []
         self._still_run_start: int | None = None
         self.counters = {"imu_samples": 0, "imu_gaps": 0, "mag_samples": 0, "mag_rejected": 0}
 
@@ -170,6 +172,8 @@ class PdrFrontEnd:
     def _gap(self, t_ns: int, seconds: float, out: FrontEndOutput) -> None:
         self.counters["imu_gaps"] += 1
         self._gap_end_ns = t_ns
+        # Walking into a gap: if walking goes on after it, the steps inside are bridged.
+        self._bridge = (self.last_step_end_ns, t_ns) if self.moving and self._recent_steps else None
         out.events.append(TrackerEvent(t_ns, "gap", round(seconds, 3)))
         self.steps.reset()
         self.activity.reset(hold=self.moving)
@@ -215,9 +219,14 @@ class PdrFrontEnd:
             if lo in changes:
                 self._activity_change(int(t[lo]), bool(moving[lo]), out)
             steps = self.steps.process(t[lo:hi], a_v[lo:hi], moving[lo:hi])
+            if steps and self._bridge is not None:
+                steps = self._bridge_gap(steps[0]) + steps
             for st in steps:
+                if st.found_ns is None:
+                    self._recent_steps = (self._recent_steps + [st])[-4:]
                 self.last_step_end_ns = st.t_end_ns
-                self._step_ends.append(st.t_end_ns)
+                # Known from their end, or (estimated ones) from when they were found.
+                self._step_ends.append(st.t_end_ns if st.found_ns is None else st.found_ns)
             out.steps.extend(steps)
         self.moving = bool(moving[-1])
 
@@ -248,6 +257,39 @@ class PdrFrontEnd:
                 label_t = max(label_t, late[-1].t_end_ns)
         self.moving = now_moving
         out.events.append(TrackerEvent(label_t, "activity", MOTION if now_moving else STILL))
+
+    def _bridge_gap(self, first: RawStep) -> list[RawStep]:
+        """Steps inside an IMU gap the person walked through: the walk before the gap and the first
+        step after it are known; the span between them is filled with steps of the recent cadence
+        and amplitude (an estimate: found when the first step after the gap is)."""
+        last_end, gap_end = self._bridge  # type: ignore[misc]
+        self._bridge = None
+        recent = self._recent_steps
+        if last_end is None or not recent:
+            return []
+        dur = float(np.mean([r.t_end_ns - r.t_start_ns for r in recent]))
+        span = first.t_start_ns - last_end
+        if first.t_start_ns - gap_end > 2 * dur or span < 0.5 * dur:
+            return []  # walking did not simply go on through the gap
+        n = int(round(span / dur))
+        if n < 1:
+            return []
+        a_max = float(np.mean([r.a_max for r in recent]))
+        a_min = float(np.mean([r.a_min for r in recent]))
+        edges = np.linspace(last_end, first.t_start_ns, n + 1).astype(np.int64)
+        self.counters["gap_steps"] = self.counters.get("gap_steps", 0) + n
+        return [
+            RawStep(
+                int(a),
+                int(b),
+                a_max,
+                a_min,
+                int(round((b - a) / 1e9 * self.rate_hz)),
+                found_ns=first.t_end_ns,
+                bridged=True,
+            )
+            for a, b in zip(edges[:-1], edges[1:], strict=True)
+        ]
 
     def moving_at(self, t_ns: int) -> bool:
         """The causal activity (Eq. 1) at time t_ns: True while moving."""

@@ -501,8 +501,15 @@ class PersonTracker:
         dtheta = self._theta(t) - self._theta(f.t) if covered else 0.0
         ds = 0.0
         sigma_ds = 0.0
-        if displacement and self._steps:
-            ps = self._steps[0]
+        # The pending step whose share moves this filter: estimated (bridged) steps move only the
+        # PDR-only track.
+        ps = None
+        if displacement:
+            for cand in self._steps:
+                if not (cand.raw.bridged and f is self.fused):
+                    ps = cand
+                    break
+        if ps is not None:
             r = ps.raw
             if r.found_ns is not None:
                 frac = 1.0 if t >= ps.apply_t else 0.0
@@ -575,9 +582,11 @@ class PersonTracker:
                 self.fused.ready,
                 self.fused.heading_known,
             )
-        self._beta_steps.append((r, 0.5 * (th0 + th1)))
-        self._emit(self.fused, "fused", "step", L)
-        self._emit(self.pdr, "pdr", "step", L)
+        if not r.bridged:
+            self._beta_steps.append((r, 0.5 * (th0 + th1)))
+        if not r.bridged:  # an estimated step in an IMU gap is counted, not drawn
+            self._emit(self.fused, "fused", "step", L)
+            self._emit(self.pdr, "pdr", "step", L)
         self._maybe_close_beta_window()
 
     def _ensure_started(self, t: int) -> None:

@@ -47,6 +47,9 @@ class RawStep:
     #: For a step found late by the post-processing: when it was found (its displacement is
     #: applied then, at a time that does not depend on how the stream was chunked).
     found_ns: int | None = None
+    #: An estimated step inside an IMU gap (not measured): counted, moves the PDR-only track, but
+    #: not the fused one (UWB knows better where the person went during the gap).
+    bridged: bool = False
 
 
 #: Lobes remembered since the last step, for the post-processing at a change to standing still.
