@@ -8,6 +8,9 @@ acknowledged sample is stored exactly once (from ``/api/v1/sessions``).
 The phone signal is a cheap synthetic walk (:class:`SyntheticPhone`: a person walking a circle
 at 1.2 m/s, 1.8 steps/s; phone flat on the belt, device x forward), computed with numpy, so that
 300 phones cost the load generator little; its UWB fixes are the true position plus noise.
+Requests go over a minimal keep-alive HTTP/1.1 client on asyncio streams (:class:`RawHttp`, one
+connection per phone): a general client such as httpx costs ~1-2 ms of CPU per request, which at
+300 phones (1200 requests/s) would take more than the machine's two cores from the server.
 """
 
 from __future__ import annotations
@@ -168,34 +171,93 @@ class WorkerResult:
     errors: list[str] = field(default_factory=list)
 
 
-async def _post(client: Any, url: str, body: bytes, res: WorkerResult) -> dict[str, Any] | None:
+class RawHttp:
+    """One keep-alive HTTP/1.1 connection for POSTing JSON (Content-Length replies only).
+
+    Reconnects on the next request after any error; a request that failed is not retried here
+    (the caller counts it as failed: its data may or may not have been committed).
+    """
+
+    def __init__(self, base_url: str, timeout_s: float) -> None:
+        hostport = base_url.split("://", 1)[-1].split("/", 1)[0]
+        host, _, port = hostport.rpartition(":")
+        self.host, self.port = (host, int(port)) if host else (hostport, 80)
+        self.timeout_s = timeout_s
+        self._rw: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+
+    async def _request(self, path: str, body: bytes) -> tuple[int, bytes]:
+        if self._rw is None:
+            self._rw = await asyncio.open_connection(self.host, self.port)
+        reader, writer = self._rw
+        writer.write(
+            f"POST {path} HTTP/1.1\r\nhost: {self.host}\r\ncontent-type: application/json\r\n"
+            f"content-length: {len(body)}\r\n\r\n".encode()
+            + body
+        )
+        await writer.drain()
+        head = await reader.readuntil(b"\r\n\r\n")
+        lines = head.decode("latin-1").split("\r\n")
+        status = int(lines[0].split(" ", 2)[1])
+        length = 0
+        close = False
+        for line in lines[1:]:
+            name, _, value = line.partition(":")
+            name = name.strip().lower()
+            if name == "content-length":
+                length = int(value)
+            elif name == "transfer-encoding":
+                raise ValueError("chunked replies are not supported by the load client")
+            elif name == "connection" and value.strip().lower() == "close":
+                close = True
+        data = await reader.readexactly(length)
+        if close:
+            self.close()
+        return status, data
+
+    async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
+        """POST ``body`` (JSON bytes) to ``path``: (status, reply body)."""
+        try:
+            return await asyncio.wait_for(self._request(path, body), self.timeout_s)
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        if self._rw is not None:
+            self._rw[1].close()
+            self._rw = None
+
+
+#: Client-side request timeout (s).
+REQUEST_TIMEOUT_S = 30.0
+
+
+async def _post(client: RawHttp, url: str, body: bytes, res: WorkerResult) -> dict[str, Any] | None:
     t0 = time.perf_counter()
     res.sent += 1
     try:
-        r = await client.post(url, content=body, headers={"content-type": "application/json"})
+        status, data = await client.post(url, body)
     except Exception as e:  # noqa: BLE001 - counted and reported
         res.failed += 1
         if len(res.errors) < 5:
             res.errors.append(repr(e))
         return None
     res.latencies_ms.append((time.perf_counter() - t0) * 1e3)
-    if r.status_code == 200:
+    if status == 200:
         res.acked += 1
-        return r.json()
-    if r.status_code >= 500:
+        return json.loads(data)
+    if status >= 500:
         res.failed += 1
     else:
         res.rejected += 1
     if len(res.errors) < 5:
-        res.errors.append(f"{r.status_code} {r.text[:200]}")
+        res.errors.append(f"{status} {data[:200]!r}")
     return None
 
 
 async def _run_worker(
     server: str, token: str | None, first: int, count: int, duration_s: float, seed: int
 ) -> WorkerResult:
-    import httpx
-
     res = WorkerResult()
     q = f"?token={token}" if token else ""
     rng = np.random.default_rng(seed)
@@ -212,46 +274,46 @@ async def _run_worker(
     ]
     res.sessions = [p.session_id for p in phones]
     end = time.monotonic() + duration_s
-    limits = httpx.Limits(max_connections=count + 8, max_keepalive_connections=count + 8)
-    async with httpx.AsyncClient(base_url=server, timeout=30.0, limits=limits) as client:
 
-        async def phone_task(p: SyntheticPhone, delay: float) -> None:
-            await asyncio.sleep(delay)
-            nxt = time.monotonic()
-            while time.monotonic() < end:
-                nxt += BATCH_PERIOD_S
-                msg = p.message(time.time_ns())
-                if msg is not None:
-                    n = len(msg["payload"])
-                    ack = await _post(
-                        client, "/api/v1/ingest/sensorlogger" + q, json.dumps(msg).encode(), res
-                    )
-                    if ack is not None:
-                        res.samples_acked += ack.get("samples", 0)
-                        if ack.get("duplicate"):
-                            res.duplicates += 1
-                    del n
-                await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+    async def phone_task(p: SyntheticPhone, delay: float) -> None:
+        client = RawHttp(server, REQUEST_TIMEOUT_S)
+        await asyncio.sleep(delay)
+        nxt = time.monotonic()
+        while time.monotonic() < end:
+            nxt += BATCH_PERIOD_S
+            msg = p.message(time.time_ns())
+            if msg is not None:
+                n = len(msg["payload"])
+                ack = await _post(client, "/api/v1/ingest/sensorlogger" + q, json.dumps(msg).encode(), res)
+                if ack is not None:
+                    res.samples_acked += ack.get("samples", 0)
+                    if ack.get("duplicate"):
+                        res.duplicates += 1
+                del n
+            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+        client.close()
 
-        async def master_task() -> None:
-            master = f"load-master-{seed}-{uuid.uuid4().hex[:8]}"  # message ids restart each run
-            nxt = time.monotonic()
-            mid = 0
-            while time.monotonic() < end:
-                nxt += MASTER_PERIOD_S
-                now = time.time_ns()
-                fixes = [f for p in phones for f in p.fixes(now)]
-                if fixes:
-                    mid += 1
-                    body = json.dumps({"messageId": mid, "source": master, "fixes": fixes}).encode()
-                    res.fixes_sent += len(fixes)
-                    ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res)
-                    if ack is not None:
-                        res.fixes_acked += ack.get("fixes", 0)
-                await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+    async def master_task() -> None:
+        client = RawHttp(server, REQUEST_TIMEOUT_S)
+        master = f"load-master-{seed}-{uuid.uuid4().hex[:8]}"  # message ids restart each run
+        nxt = time.monotonic()
+        mid = 0
+        while time.monotonic() < end:
+            nxt += MASTER_PERIOD_S
+            now = time.time_ns()
+            fixes = [f for p in phones for f in p.fixes(now)]
+            if fixes:
+                mid += 1
+                body = json.dumps({"messageId": mid, "source": master, "fixes": fixes}).encode()
+                res.fixes_sent += len(fixes)
+                ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res)
+                if ack is not None:
+                    res.fixes_acked += ack.get("fixes", 0)
+            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+        client.close()
 
-        tasks = [phone_task(p, float(rng.uniform(0, BATCH_PERIOD_S))) for p in phones] + [master_task()]
-        await asyncio.gather(*tasks)
+    tasks = [phone_task(p, float(rng.uniform(0, BATCH_PERIOD_S))) for p in phones] + [master_task()]
+    await asyncio.gather(*tasks)
     return res
 
 
@@ -339,6 +401,8 @@ def run_load(
 
     lag50 = histogram_quantile(text, "humantrack_sample_to_pose_seconds", 0.5)
     lag99 = histogram_quantile(text, "humantrack_sample_to_pose_seconds", 0.99)
+    srv50 = histogram_quantile(text, "humantrack_ingest_latency_seconds", 0.5)
+    srv99 = histogram_quantile(text, "humantrack_ingest_latency_seconds", 0.99)
     del metrics_before
     return {
         "phones": phones,
@@ -357,6 +421,8 @@ def run_load(
         "fixes_acknowledged": total.fixes_acked,
         "ingest_p50_ms": _round(_quantile(total.latencies_ms, 0.5)),
         "ingest_p99_ms": _round(_quantile(total.latencies_ms, 0.99)),
+        "server_ingest_p50_ms": _round(None if srv50 is None else srv50 * 1e3),
+        "server_ingest_p99_ms": _round(None if srv99 is None else srv99 * 1e3),
         "sample_to_pose_p50_ms": _round(None if lag50 is None else lag50 * 1e3),
         "sample_to_pose_p99_ms": _round(None if lag99 is None else lag99 * 1e3),
         "server_rss_mib": _round((metric("process_resident_memory_bytes") or 0) / 2**20),

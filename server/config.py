@@ -64,6 +64,11 @@ class Settings(BaseModel):
     )
     replay_max_s: float = Field(6 * 3600.0, description="on restart, replay at most this much recent data")
     track_flush_s: float = Field(0.5, description="how often live tracks are written to the store")
+    tracker_workers: int = Field(
+        1,
+        ge=0,
+        description="tracker processes (persons sharded over them); 0: trackers in the runtime thread",
+    )
     ws_queue_max: int = Field(
         10000, description="per-subscriber WebSocket queue; older poses dropped past it"
     )

@@ -1,7 +1,12 @@
-"""The runtime: one ``tracker.person.PersonTracker`` per person, fed in time order in a worker thread.
+"""The runtime: one ``tracker.person.PersonTracker`` per person, fed in time order.
 
 Ingest routes hand over data only after it is committed (:meth:`Runtime.submit_phone`,
-:meth:`Runtime.submit_uwb`); the worker thread does the rest:
+:meth:`Runtime.submit_uwb`); the runtime thread does the rest. The trackers themselves run in
+``Settings.tracker_workers`` worker processes, each person always on the same one (sharded by a
+hash of the person id), so that tracking uses the other cores and does not hold the GIL that
+ingest needs; with ``tracker_workers=0`` (or a custom tracker factory) they run in the runtime
+thread. Either way the runtime thread sends each worker one list of commands per step (feed
+chunks, drain) and gets back each drained person's output and snapshot:
 
 1. Each source's clock (a phone, a UWB master) is mapped onto the server clock by a running
    minimum of ``receive time - newest sample time`` over the last ``clock_window`` messages (the
@@ -30,13 +35,16 @@ import heapq
 import itertools
 import logging
 import math
+import multiprocessing as mp
+import os
 import queue
 import threading
 import time
+import zlib
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -48,6 +56,12 @@ from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, 
 log = logging.getLogger("humantrack.runtime")
 
 NS = 1_000_000_000
+#: During a rebuild, drain a replayed person's tracker after this many messages (bounds memory).
+REPLAY_DRAIN_EVERY = 200
+#: A worker process checks this often (s) whether the server process that started it is gone.
+WORKER_PARENT_CHECK_S = 1.0
+#: How long (s) start-up waits for the worker processes and stop() for outstanding results.
+WORKER_WAIT_S = 120.0
 
 
 class TrackerLike(Protocol):
@@ -69,6 +83,185 @@ def default_tracker_factory(site: Site | None) -> TrackerLike:
     from tracker.settings import TrackerSettings
 
     return PersonTracker(settings=TrackerSettings(), site=site)
+
+
+class DrainTag(NamedTuple):
+    """What the runtime needs back with a drained output to file it.
+
+    received_ns: server receive time of the newest message fed (for the sample-to-pose lag);
+    session_id: the phone session the output belongs to; cut_ns: only outputs newer than this are
+    kept (replay after a restart: the previous process already wrote the rest); replay: not live
+    (not published, no lag observed).
+    """
+
+    received_ns: int
+    session_id: str | None
+    cut_ns: int | None
+    replay: bool
+
+
+#: One tracker command: (person id, op, argument). op: 'new' (argument: site), 'forget', 'imu'
+#: (ImuChunk), 'fixes' (UwbFixes), 'ranges' (UwbRanges), 'drain' (DrainTag).
+Command = tuple[str, str, Any]
+#: One result: (person id, tag, output, snapshot, error). tag is None for a failed non-drain op.
+Result = tuple[str, DrainTag | None, TrackerOutput | None, TrackerSnapshot | None, str | None]
+
+
+def run_commands(
+    trackers: dict[str, TrackerLike], factory: TrackerFactory, cmds: list[Command]
+) -> list[Result]:
+    """Apply ``cmds`` in order to ``trackers`` (person id -> tracker); a result per 'drain' (or failure)."""
+    results: list[Result] = []
+    for pid, op, arg in cmds:
+        try:
+            if op == "new":
+                trackers[pid] = factory(arg)
+            elif op == "forget":
+                trackers.pop(pid, None)
+            elif op == "imu":
+                trackers[pid].feed_imu(arg)
+            elif op == "fixes":
+                trackers[pid].feed_uwb_fixes(arg)
+            elif op == "ranges":
+                trackers[pid].feed_uwb_ranges(arg)
+            elif op == "drain":
+                tr = trackers[pid]
+                results.append((pid, arg, tr.drain(), tr.snapshot(), None))
+            else:
+                raise ValueError(f"unknown tracker command {op!r}")
+        except Exception as e:  # noqa: BLE001 - one person's failure must not stop the others
+            log.exception("tracker command %s for %s failed", op, pid)
+            results.append((pid, arg if op == "drain" else None, None, None, f"{type(e).__name__}: {e}"))
+    return results
+
+
+class LocalTrackers:
+    """The trackers in the calling thread (``tracker_workers=0``, or a custom tracker factory)."""
+
+    def __init__(self, factory: TrackerFactory) -> None:
+        self.factory = factory
+        self.trackers: dict[str, TrackerLike] = {}
+        self._results: list[Result] = []
+
+    def start(self) -> None:
+        """Import the tracker now (seconds of scipy import), not on the first person's data."""
+        if self.factory is default_tracker_factory:
+            import tracker.person  # noqa: F401
+
+    def shard(self, person_id: str) -> int:
+        return 0
+
+    def send(self, cmds: dict[int, list[Command]]) -> None:
+        for batch in cmds.values():
+            self._results.extend(run_commands(self.trackers, self.factory, batch))
+
+    def poll(self, timeout: float | None = None) -> list[Result]:
+        out, self._results = self._results, []
+        return out
+
+    def dead(self) -> list[int]:
+        return []
+
+    def close(self) -> None:
+        """Nothing to stop."""
+
+
+def _worker_main(inbox: Any, results: Any, parent_pid: int) -> None:
+    """A tracker worker process: run command lists from ``inbox``, put result lists on ``results``.
+
+    Exits on ``None`` or when the server process that started it is gone (also after ``kill -9``).
+    """
+    import tracker.person  # noqa: F401 - import before saying ready, not on the first person
+
+    results.put("ready")
+    trackers: dict[str, TrackerLike] = {}
+    while True:
+        try:
+            cmds = inbox.get(timeout=WORKER_PARENT_CHECK_S)
+        except queue.Empty:
+            if os.getppid() != parent_pid:
+                return
+            continue
+        if cmds is None:
+            return
+        out = run_commands(trackers, default_tracker_factory, cmds)
+        if out:
+            results.put(out)
+
+
+class WorkerTrackers:
+    """The trackers in ``n`` worker processes; person -> worker by a CRC32 of the person id."""
+
+    def __init__(self, n: int) -> None:
+        ctx = mp.get_context("spawn")
+        self.n = n
+        self.results: Any = ctx.Queue()
+        self.inboxes: list[Any] = [ctx.Queue() for _ in range(n)]
+        self.procs = [
+            ctx.Process(
+                target=_worker_main, args=(q, self.results, os.getpid()), name=f"tracker-{i}", daemon=True
+            )
+            for i, q in enumerate(self.inboxes)
+        ]
+        self._backlog: list[Result] = []
+
+    def start(self) -> None:
+        """Start the processes and wait until each has imported the tracker."""
+        for p in self.procs:
+            p.start()
+        ready = 0
+        deadline = time.monotonic() + WORKER_WAIT_S
+        while ready < self.n:
+            item = self.results.get(timeout=max(0.1, deadline - time.monotonic()))
+            if item == "ready":
+                ready += 1
+            else:
+                self._backlog.extend(item)
+
+    def shard(self, person_id: str) -> int:
+        return zlib.crc32(person_id.encode()) % self.n
+
+    def send(self, cmds: dict[int, list[Command]]) -> None:
+        for i, batch in cmds.items():
+            self.inboxes[i].put(batch)
+
+    def poll(self, timeout: float | None = None) -> list[Result]:
+        """Results that have arrived; with ``timeout``, wait that long for the first."""
+        out, self._backlog = self._backlog, []
+        try:
+            item = self.results.get(timeout=timeout) if timeout and not out else self.results.get_nowait()
+            while True:
+                if item != "ready":
+                    out.extend(item)
+                item = self.results.get_nowait()
+        except queue.Empty:
+            pass
+        return out
+
+    def dead(self) -> list[int]:
+        """Workers that died (their persons' trackers are gone)."""
+        return [i for i, p in enumerate(self.procs) if not p.is_alive()]
+
+    def restart(self, i: int) -> None:
+        """Replace a dead worker (its trackers start from nothing)."""
+        ctx = mp.get_context("spawn")
+        self.inboxes[i] = ctx.Queue()
+        self.procs[i] = ctx.Process(
+            target=_worker_main,
+            args=(self.inboxes[i], self.results, os.getpid()),
+            name=f"tracker-{i}",
+            daemon=True,
+        )
+        self.procs[i].start()
+
+    def close(self) -> None:
+        for q in self.inboxes:
+            with contextlib.suppress(Exception):
+                q.put(None)
+        for p in self.procs:
+            p.join(timeout=5.0)
+            if p.is_alive():
+                p.kill()
 
 
 class ClockOffset:
@@ -113,7 +306,7 @@ class PersonView:
 @dataclass
 class _Person:
     id: str
-    tracker: TrackerLike
+    shard: int
     queues: dict[str, list[_Item]] = field(default_factory=dict)  # source -> heap by source time
     last_t: dict[str, int] = field(default_factory=dict)
     session_id: str | None = None
@@ -123,10 +316,28 @@ class _Person:
     last_pose: Pose | None = None
     lag_s: float | None = None
     write_after_ns: int | None = None  # during replay: only poses newer than this are written
+    snapshot: TrackerSnapshot | None = None  # the latest one back from the tracker
+    local: TrackerLike | None = None  # the tracker object when it runs in this process
+
+    @property
+    def tracker(self) -> TrackerLike | LastSeenTracker:
+        """The tracker (in this process) or what was last seen of it (it lives in a worker process)."""
+        return self.local if self.local is not None else LastSeenTracker(self.snapshot)
+
+
+class LastSeenTracker:
+    """Read-only stand-in for a tracker in a worker process: its latest snapshot and counters."""
+
+    def __init__(self, snap: TrackerSnapshot | None) -> None:
+        self._snap = snap
+        self.counters: dict[str, int] = dict(snap.counters) if snap is not None else {}
+
+    def snapshot(self) -> TrackerSnapshot | None:
+        return self._snap
 
 
 class Runtime:
-    """Per-person trackers in one worker thread. ``start()``, ``submit_*()``, ``stop()``."""
+    """Per-person trackers fed by one runtime thread. ``start()``, ``submit_*()``, ``stop()``."""
 
     def __init__(
         self,
@@ -139,6 +350,14 @@ class Runtime:
         self.settings = settings
         self.metrics = metrics
         self.factory = tracker_factory or default_tracker_factory
+        self.backend: LocalTrackers | WorkerTrackers = (
+            WorkerTrackers(settings.tracker_workers)
+            if settings.tracker_workers > 0 and tracker_factory is None
+            else LocalTrackers(self.factory)
+        )
+        self._cmds: dict[int, list[Command]] = {}
+        self._outstanding = 0  # drains sent, results not yet back
+        self._replaying = False
         self.site: Site | None = None
         self._inbox: queue.SimpleQueue[tuple[str, str, Any, int] | None] = queue.SimpleQueue()
         self._persons: dict[str, _Person] = {}
@@ -152,7 +371,10 @@ class Runtime:
         ] = []
         self._sub_lock = threading.Lock()
         self._last_flush = 0.0
-        self.counters: dict[str, int] = {"late": 0, "fed_messages": 0, "poses": 0, "replayed_messages": 0}
+        self.counters: dict[str, int] = {
+            "late": 0, "fed_messages": 0, "poses": 0, "replayed_messages": 0, "tracker_errors": 0,
+            "worker_restarts": 0,
+        }  # fmt: skip
         self.ready = threading.Event()
         self.error: BaseException | None = None
         if metrics is not None:
@@ -163,6 +385,7 @@ class Runtime:
     def start(self, rebuild: bool = True) -> None:
         """Start the worker; it first rebuilds every person's tracker from the store (``ready`` is set then)."""
         self.site = self.store.site()
+        self.backend.start()
         self._running = True
         self._thread = threading.Thread(target=self._loop, args=(rebuild,), name="runtime", daemon=True)
         self._thread.start()
@@ -176,6 +399,7 @@ class Runtime:
         if self._thread is not None:
             self._thread.join()
         self._flush(force=True, wait=True)
+        self.backend.close()
 
     def set_site(self, site: Site | None) -> None:
         """New site: trackers created from now on use it (existing ones keep theirs until restart)."""
@@ -251,10 +475,51 @@ class Runtime:
                 stop = True
             try:
                 self._release(time.time_ns() - (0 if stop else int(self.settings.reorder_window_s * NS)))
+                self._send()
+                self._handle(self.backend.poll())
+                if stop:
+                    self._wait_results()
+                self._check_workers()
                 self._flush()
             except Exception as e:  # noqa: BLE001 - one bad batch must not stop every person's tracking
                 log.exception("runtime step failed")
                 self.error = e
+
+    def _cmd(self, p: _Person, op: str, arg: Any) -> None:
+        self._cmds.setdefault(p.shard, []).append((p.id, op, arg))
+
+    def _drain(self, p: _Person, received_ns: int, replay: bool = False) -> None:
+        self._cmd(
+            p, "drain", DrainTag(received_ns, p.session_id, p.write_after_ns, replay or self._replaying)
+        )
+        self._outstanding += 1
+
+    def _send(self) -> None:
+        if self._cmds:
+            cmds, self._cmds = self._cmds, {}
+            self.backend.send(cmds)
+
+    def _wait_results(self) -> None:
+        """Wait until every drain sent has come back (start-up replay, stop)."""
+        deadline = time.monotonic() + WORKER_WAIT_S
+        while self._outstanding > 0 and time.monotonic() < deadline:
+            if self.backend.dead():
+                break
+            self._handle(self.backend.poll(timeout=0.5))
+
+    def _check_workers(self) -> None:
+        """A dead worker is replaced; its persons get new trackers on their next data."""
+        dead = self.backend.dead()
+        if not dead or not isinstance(self.backend, WorkerTrackers):
+            return
+        for i in dead:
+            log.error("tracker worker %d died; restarting it (its persons' trackers start again)", i)
+            self.error = RuntimeError(f"tracker worker {i} died")
+            self.counters["worker_restarts"] += 1
+            self.backend.restart(i)
+            for pid in [pid for pid, p in self._persons.items() if p.shard == i]:
+                del self._persons[pid]
+        self._outstanding = 0  # results of the dead worker never come; the rest are handled as they come
 
     def _clock(self, source: str) -> ClockOffset:
         c = self._clocks.get(source)
@@ -265,7 +530,8 @@ class Runtime:
     def _person(self, person_id: str) -> _Person:
         p = self._persons.get(person_id)
         if p is None:
-            p = self._persons[person_id] = _Person(person_id, self.factory(self.site))
+            p = self._persons[person_id] = _Person(person_id, self.backend.shard(person_id))
+            self._cmd(p, "new", self.site)
         return p
 
     def _source(self, kind: str, data: Any) -> str:
@@ -273,7 +539,9 @@ class Runtime:
 
     def _accept(self, kind: str, person_id: str, data: Any, received_ns: int) -> None:
         if kind == "forget":
-            self._persons.pop(person_id, None)
+            p = self._persons.pop(person_id, None)
+            if p is not None:
+                self._cmd(p, "forget", None)
             return
         _, t1 = data.t_range()
         if t1 is None:
@@ -298,14 +566,29 @@ class Runtime:
         return None if best is None else heapq.heappop(p.queues[best[1]])
 
     def _release(self, watermark_ns: int) -> None:
-        published: list[tuple[str, Pose]] = []
+        """Feed every held item older than the watermark; one drain per person that got data."""
         for p in list(self._persons.values()):
             fed: _Item | None = None
             while (item := self._next(p, watermark_ns)) is not None:
                 self._feed(p, item)
                 fed = item
             if fed is not None:
-                published.extend(self._collect(p, fed.received_ns))
+                self._drain(p, fed.received_ns)
+
+    def _handle(self, results: list[Result]) -> None:
+        """File drained outputs (pending store writes, views, lag) and publish the live poses."""
+        published: list[tuple[str, Pose]] = []
+        for pid, tag, out, snap, err in results:
+            if tag is not None:
+                self._outstanding = max(0, self._outstanding - 1)
+            if err is not None:
+                self.counters["tracker_errors"] += 1
+                self.error = RuntimeError(f"tracker for {pid}: {err}")
+                continue
+            p = self._persons.get(pid)
+            if p is None or tag is None or out is None:
+                continue  # forgotten while in flight
+            published.extend(self._collect(p, tag, out, snap))
         if published:
             self._publish(published)
 
@@ -325,58 +608,62 @@ class Runtime:
     def _feed(self, p: _Person, item: _Item) -> None:
         self.counters["fed_messages"] += 1
         p.last_received_ns = max(p.last_received_ns or 0, item.received_ns)
-        tr = p.tracker
         if item.kind == "phone":
             b: PhoneBatch = item.data
             if b.session_id != p.session_id:
-                self._flush_person(p)
+                if p.session_id is not None:
+                    self._drain(p, item.received_ns)  # the old session's outputs
                 p.session_id = b.session_id
             for sensor, (t, xyz) in b.sensors.items():
                 m = self._fresh(p, sensor, t)
-                if m.any():
-                    tr.feed_imu(ImuChunk(sensor, t[m], xyz[m]))
+                if m.all():
+                    self._cmd(p, "imu", ImuChunk(sensor, t, xyz))
+                elif m.any():
+                    self._cmd(p, "imu", ImuChunk(sensor, t[m], xyz[m]))
         else:
             u: UwbBatch = item.data
             if u.fixes is not None and len(u.fixes):
                 f = u.fixes
                 m = self._fresh(p, "uwb_fixes", f.t_ns)
                 if m.any():
-                    tr.feed_uwb_fixes(UwbFixes(f.t_ns[m], f.x[m], f.y[m], f.z[m], f.quality[m]))
+                    self._cmd(p, "fixes", UwbFixes(f.t_ns[m], f.x[m], f.y[m], f.z[m], f.quality[m]))
             if u.ranges is not None and len(u.ranges):
                 r = u.ranges
                 m = self._fresh(p, "uwb_ranges", r.t_ns)
                 if m.any():
                     anchors = tuple(a for a, k in zip(r.anchor, m, strict=True) if k)
-                    tr.feed_uwb_ranges(UwbRanges(r.t_ns[m], anchors, r.range_m[m]))
+                    self._cmd(p, "ranges", UwbRanges(r.t_ns[m], anchors, r.range_m[m]))
 
-    def _collect(self, p: _Person, received_ns: int) -> list[tuple[str, Pose]]:
-        out = p.tracker.drain()
+    def _collect(
+        self, p: _Person, tag: DrainTag, out: TrackerOutput, snap: TrackerSnapshot | None
+    ) -> list[tuple[str, Pose]]:
         now = time.time_ns()
-        if p.write_after_ns is not None:
-            cut = p.write_after_ns
+        if tag.cut_ns is not None:
+            cut = tag.cut_ns
             out = TrackerOutput(
                 [x for x in out.poses if x.t_ns > cut],
                 [s for s in out.steps if s.t_end_ns > cut],
                 [e for e in out.events if e.t_ns > cut],
             )
-        if p.pending_session != p.session_id and (p.pending.poses or p.pending.steps or p.pending.events):
+        if p.pending_session != tag.session_id and (p.pending.poses or p.pending.steps or p.pending.events):
             self._flush_person(p)
-        p.pending_session = p.session_id
+        p.pending_session = tag.session_id
         p.pending.extend(out)
         if out.poses:
-            lag = (now - received_ns) / NS
+            lag = (now - tag.received_ns) / NS
             p.lag_s = lag
             p.last_pose = next(
                 (x for x in reversed(out.poses) if x.source == "fused"), p.last_pose or out.poses[-1]
             )
             self.counters["poses"] += len(out.poses)
-            if self.metrics is not None and p.write_after_ns is None:
+            if self.metrics is not None and not tag.replay:
                 for _ in out.poses:
                     self.metrics.pose_lag.observe(lag)
-        self._views[p.id] = PersonView(
-            p.id, p.session_id, p.tracker.snapshot(), p.last_pose, p.last_received_ns, p.lag_s
-        )
-        return [(p.id, x) for x in out.poses] if p.write_after_ns is None else []
+        p.snapshot = snap
+        if isinstance(self.backend, LocalTrackers):
+            p.local = self.backend.trackers.get(p.id)
+        self._views[p.id] = PersonView(p.id, tag.session_id, snap, p.last_pose, p.last_received_ns, p.lag_s)
+        return [] if tag.replay else [(p.id, x) for x in out.poses]
 
     # ------------------------------------------------------------------ outputs
 
@@ -419,6 +706,7 @@ class Runtime:
 
     def _rebuild(self) -> None:
         """Replay each person's recent stored data through a fresh tracker (see the module docstring)."""
+        self._replaying = True
         horizon = time.time_ns() - int(self.settings.replay_max_s * NS)
         margin = int(self.settings.session_margin_s * NS)
         for person in self.store.persons():
@@ -452,13 +740,17 @@ class Runtime:
                 self._clock(source).update(item.received_ns, item.key_ns)
             p = self._person(person.id)
             p.write_after_ns = self.store.last_output_t(person.id)
-            for _, item in sorted(
-                items, key=lambda si: (self._clocks[si[0]].to_server(si[1].key_ns), si[1].seq)
-            ):
+            ordered = sorted(items, key=lambda si: (self._clocks[si[0]].to_server(si[1].key_ns), si[1].seq))
+            for k, (_, item) in enumerate(ordered, 1):
                 self._feed(p, item)
-                self._collect(p, item.received_ns)
                 self.counters["replayed_messages"] += 1
+                if k % REPLAY_DRAIN_EVERY == 0 or k == len(ordered):
+                    self._drain(p, item.received_ns, replay=True)
+                    self._send()
             p.write_after_ns = None
+        self._replaying = False
+        self._send()
+        self._wait_results()
         self._flush(force=True)
 
     # ------------------------------------------------------------------ metrics
