@@ -173,7 +173,7 @@ class PersonTracker:
             "gyroscope": _Stream(),
             "magnetometer": _Stream(),
         }
-        self.counters: dict[str, int] = {
+        self._counts: dict[str, int] = {
             "imu_samples": 0,
             "imu_dropped_nonfinite": 0,
             "imu_dropped_backwards": 0,
@@ -235,23 +235,23 @@ class PersonTracker:
     def feed_imu(self, chunk: ImuChunk) -> None:
         """Phone samples of one sensor (any chunk size; each sensor's stream in time order)."""
         bad, back = self._streams[chunk.sensor].add(chunk.t_ns, chunk.xyz)
-        self.counters["imu_dropped_nonfinite"] += bad
-        self.counters["imu_dropped_backwards"] += back
+        self._counts["imu_dropped_nonfinite"] += bad
+        self._counts["imu_dropped_backwards"] += back
         self._dirty = True
 
     def feed_uwb_fixes(self, fixes: UwbFixes) -> None:
         """UWB master positions (GF, master clock). Non-finite and far-off-site fixes are refused."""
         ok = np.isfinite(fixes.x) & np.isfinite(fixes.y)
-        self.counters["uwb_dropped_nonfinite"] += int((~ok).sum())
+        self._counts["uwb_dropped_nonfinite"] += int((~ok).sum())
         q = np.where(np.isfinite(fixes.quality), fixes.quality, np.nan)
         for t, x, y, qq in zip(fixes.t_ns[ok], fixes.x[ok], fixes.y[ok], q[ok], strict=True):
             if self._bounds is not None:
                 x0, y0, x1, y1 = self._bounds
                 if not (x0 <= x <= x1 and y0 <= y <= y1):
-                    self.counters["uwb_outside_site"] += 1
+                    self._counts["uwb_outside_site"] += 1
                     continue
             if self._fixes and t < self._fixes[-1][0]:
-                self.counters["uwb_late"] += 1
+                self._counts["uwb_late"] += 1
                 continue
             self._fixes.append((int(t), float(x), float(y), float(qq)))
             self._note_uwb_time(int(t))
@@ -261,13 +261,13 @@ class PersonTracker:
         """Raw anchor ranges (master clock). Ranges to anchors the site does not know are counted."""
         for t, a, r in zip(ranges.t_ns, ranges.anchor, ranges.range_m, strict=True):
             if not np.isfinite(r) or r < 0:
-                self.counters["uwb_dropped_nonfinite"] += 1
+                self._counts["uwb_dropped_nonfinite"] += 1
                 continue
             if a not in self._anchors:
-                self.counters["ranges_unknown_anchor"] += 1
+                self._counts["ranges_unknown_anchor"] += 1
                 continue
             if self._ranges and t < self._ranges[-1][0]:
-                self.counters["uwb_late"] += 1
+                self._counts["uwb_late"] += 1
                 continue
             self._ranges.append((int(t), str(a), float(r)))
             self._note_uwb_time(int(t))
@@ -313,7 +313,7 @@ class PersonTracker:
             speed=speed if act == MOTION else 0.0,
             beta=self.beta,
             step_length=self._last_step_len,
-            steps=self.counters["steps"],
+            steps=self._counts["steps"],
             heading_known=f.heading_known,
             data_t_ns=data_t,
             counters=self._all_counters(),
@@ -329,11 +329,17 @@ class PersonTracker:
         st["shift"] = self.mag_shift
         return st
 
+    @property
+    def counters(self) -> dict[str, int]:
+        """What was fed, used, dropped and decided: samples, gaps, steps, UWB fixes and gating,
+        magnetometer readings refused, β samples (a copy)."""
+        return self._all_counters()
+
     def _all_counters(self) -> dict[str, int]:
-        c = dict(self.counters)
+        c = dict(self._counts)
         if self._front is not None:
             for k, v in self._front.counters.items():
-                c[k] = v
+                c[k] = c.get(k, 0) + v
         c["beta_rejected"] = self.beta_learner.rejected
         c["beta_samples"] = len(self.beta_learner.samples)
         return c
@@ -564,7 +570,7 @@ class PersonTracker:
         th0, th1 = self._theta(r.t_start_ns), self._theta(r.t_end_ns)
         dur = max((r.t_end_ns - r.t_start_ns) / 1e9, 1e-3)
         step = StepEvent(r.t_start_ns, r.t_end_ns, r.a_max, r.a_min, (th1 - th0) / dur, L, r.samples)
-        self.counters["steps"] += 1
+        self._counts["steps"] += 1
         self._last_step_len = L
         self._recent_steps.append((r.t_end_ns, L))
         if r.found_ns is None:
@@ -648,7 +654,7 @@ class PersonTracker:
             return
         yaw, spread = m
         if spread > self.s.mag_gyro_consistency:
-            self.counters["mag_rejected"] += 1
+            self._counts["mag_rejected"] += 1
             return
         z = ekf.wrap(yaw + self.mag_shift)
         H = np.array([[0.0, 0.0, 1.0]])  # Eq. 9: C = [0 0 1]
@@ -661,14 +667,16 @@ class PersonTracker:
             if u.accepted:
                 f.x, f.P = u.x, u.P
                 if f is self.fused:
-                    self.counters["mag_updates"] += 1
+                    self._counts["mag_updates"] += 1
             elif f is self.fused:
-                self.counters["mag_gated"] += 1
+                self._counts["mag_gated"] += 1
 
     # -- UWB fixes (Eq. 11-12) ---------------------------------------------------------------------
-    def _on_fix(self, t: int, x: float, y: float, q: float) -> None:
-        self.counters["uwb_fixes"] += 1
+    def _emit_uwb(self, t: int, x: float, y: float) -> None:
+        """A point of the UWB-only track (a master fix, or our multilateration of raw ranges)."""
+        self._counts["uwb_fixes"] += 1
         self._last_uwb_xy = (x, y)
+        act = self._front.activity_label if self._front else UNKNOWN
         self._out.poses.append(
             Pose(
                 t_ns=t,
@@ -676,11 +684,14 @@ class PersonTracker:
                 y=y,
                 heading=float("nan"),
                 source="uwb",
-                activity=self._front.activity_label if self._front else UNKNOWN,
+                activity=act,
                 beta=self.beta,
                 trigger="uwb",
             )
         )
+
+    def _on_fix(self, t: int, x: float, y: float, q: float) -> None:
+        self._emit_uwb(t, x, y)
         sigma = self._uwb_sigma * self._quality_factor(q)
         use_ranges = (
             self.s.uwb_mode == "auto" and self._ranges_seen_t is not None and t - self._ranges_seen_t < 2e9
@@ -729,7 +740,7 @@ class PersonTracker:
         u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
         self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
         if not u.accepted:
-            self.counters["uwb_gated"] += 1
+            self._counts["uwb_gated"] += 1
             self._out.events.append(TrackerEvent(t, "uwb_gated", round(u.d2, 2)))
             self._gated_run.append((t, res, z))
             self._check_lockout(f, t)
@@ -794,7 +805,7 @@ class PersonTracker:
         s2 = max(self._uwb_sigma, 0.3) ** 2
         f.P = np.diag([s2, s2, max(f.P[2, 2], 0.3**2)])
         run.clear()
-        self.counters["reinit"] += 1
+        self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
 
     def _trim_hist(self, t: int) -> None:
@@ -895,7 +906,7 @@ class PersonTracker:
             epoch.append(self._ranges.popleft())
         t = int(t0u - self.clock_offset_ns)
         self._ranges_seen_t = t
-        self.counters["ranges"] += len(epoch)
+        self._counts["ranges"] += len(epoch)
         tag_z = self.site.tag_height_m if self.site is not None else 1.0
         ids = [a for _, a, _ in epoch]
         anchors = np.array([self._anchors[a] for a in ids])
@@ -934,7 +945,7 @@ class PersonTracker:
             res = np.array([r - bias - pred])
             u = ekf.update(f.x, f.P, res, J[None, :], np.array([[var]]), s.gate_chi2_1d)
             if not u.accepted:
-                self.counters["ranges_gated"] += 1
+                self._counts["ranges_gated"] += 1
                 continue
             lr = s.uwb_sigma_learn_rate
             prior = float(J @ f.P @ J)
@@ -957,20 +968,7 @@ class PersonTracker:
             res = multilaterate(anchors, rng, tag_z, x0=f.x[:2])
             if res is not None and res.ok:
                 x, y = float(res.xy[0]), float(res.xy[1])
-                self._last_uwb_xy = (x, y)
-                self.counters["uwb_fixes"] += 1
-                self._out.poses.append(
-                    Pose(
-                        t_ns=t,
-                        x=x,
-                        y=y,
-                        heading=float("nan"),
-                        source="uwb",
-                        activity=self._front.activity_label if self._front else UNKNOWN,
-                        beta=self.beta,
-                        trigger="uwb",
-                    )
-                )
+                self._emit_uwb(t, x, y)
                 self._uwb_hist.append((t, x, y, max(self._range_sigma, 0.05)))
                 self._trim_hist(t)
                 self._uwb_heading(t)
