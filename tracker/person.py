@@ -816,7 +816,7 @@ class PersonTracker:
         """Average accepted UWB position around time t: (xy, sigma of the mean, n)."""
         if not self._uwb_hist:
             return None
-        hw = int(self.s.chord_end_halfwidth_s * 1e9)
+        hw = int(max(self.s.chord_end_halfwidth_s, 1.0 / self._uwb_rate()) * 1e9)
         pts = [(x, y, s) for (tt, x, y, s) in self._uwb_hist if abs(tt - t) <= hw]
         if not pts:
             # Low-rate UWB: the nearest fix within one second.
@@ -826,6 +826,14 @@ class PersonTracker:
             pts = [(best[1], best[2], best[3])]
         a = np.array(pts)
         return a[:, :2].mean(axis=0), float(np.sqrt(np.mean(a[:, 2] ** 2) / len(a))), len(a)
+
+    def _uwb_rate(self) -> float:
+        """UWB fixes per second, from the accepted history (10 Hz until there is one)."""
+        h = self._uwb_hist
+        if len(h) < 5:
+            return 10.0
+        span = (h[-1][0] - h[0][0]) / 1e9
+        return max((len(h) - 1) / span, 0.2) if span > 0 else 10.0
 
     def _uwb_heading(self, t: int) -> None:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
@@ -842,7 +850,8 @@ class PersonTracker:
             return
         pa = self._uwb_pos(ta)
         pb = self._uwb_pos(t)
-        if pa is None or pb is None or pa[2] < 2 or pb[2] < 2:
+        need = 2 if self._uwb_rate() >= 3.0 else 1  # at 1-2 Hz one fix per end is all there is
+        if pa is None or pb is None or pa[2] < need or pb[2] < need:
             return
         d = pb[0] - pa[0]
         chord = float(np.hypot(*d))
