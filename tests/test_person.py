@@ -215,3 +215,12 @@ def test_oxford_accelerometer_only_trace_yields_its_steps():
     truth = int(d[-1, 5] - d[0, 5])
     assert abs(len(out.steps) - truth) / truth < 0.05
     assert len(out.by_source("pdr")) == len(out.steps)
+
+
+def test_one_hertz_uwb_still_gives_the_heading_and_a_fused_track():
+    sc = sim.paper_loop(1, mount="hand").with_uwb(rate_hz=1.0)
+    rec = sim.simulate(sc, 1)
+    tr, poses, _, events = _run(rec)
+    assert any(e.event == "heading_init" for e in events)
+    assert _mean_error(rec, poses, "fused") < 0.5
+    assert _mean_error(rec, poses, "fused") < _mean_error(rec, poses, "pdr")
