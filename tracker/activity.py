@@ -90,6 +90,11 @@ class ActivityDetector:
         m = len(a_all) - n
         va = window_cov_trace(a_all, k)[m:]
         vg = window_cov_trace(g_all, k)[m:]
+        # Norm of the window mean angular rate: a sustained turn, not noise or wobble.
+        c1 = np.vstack([np.zeros((1, 3)), np.cumsum(g_all, axis=0)])
+        hi_ = np.arange(m + 1, m + n + 1)
+        lo_ = np.maximum(0, hi_ - k)
+        self.last_turn_rate = np.linalg.norm((c1[hi_] - c1[lo_]) / (hi_ - lo_)[:, None], axis=1)
         # The gyroscope only votes where its whole window had data.
         okc = np.concatenate([[0], np.cumsum(~ok_all)])
         hi = np.arange(m + 1, m + n + 1)

@@ -205,7 +205,10 @@ class PdrFrontEnd:
         self.theta.append(t, theta)
         self.up.append(t, up)
         moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
-        self.bias.add(acc, gyro, ~moving)
+        # Eq. 3 only where the phone is at rest: standing still and not turning (a turn in place
+        # is "still" for the activity, but its rate is no bias; a hand's wobble averages out).
+        quiet = ~moving & ~(self.activity.last_turn_rate > self.s.max_gyro_bias)
+        self.bias.add(acc, gyro, quiet)
         if self.activity_label == UNKNOWN:
             self.activity_label = MOTION if bool(moving[0]) else STILL
             out.events.append(TrackerEvent(int(t[0]), "activity", self.activity_label))

@@ -43,7 +43,7 @@ class TrackerSettings:
 
     # --- activity detection, Eq. 1-2 --------------------------------------------------------------
     #: t_m for the accelerometer: trace of the window covariance, (m/s²)².
-    still_acc_var: float = 0.12
+    still_acc_var: float = 0.5
     #: t_m for the gyroscope: trace of the window covariance, (rad/s)².
     still_gyro_var: float = 0.015
     #: Eq. 1 rule: 'any' (the paper: still if one covariance is below its threshold) or 'all'.
