@@ -61,13 +61,13 @@ def _check(conn: HTTPConnection, need: str) -> str:
     return scope
 
 
-def require_read(conn: HTTPConnection) -> str:
-    """Dependency: any valid token."""
+async def require_read(conn: HTTPConnection) -> str:
+    """Dependency: any valid token (async: no I/O, so no thread-pool hand-off)."""
     return _check(conn, READ)
 
 
-def require_write(conn: HTTPConnection) -> str:
-    """Dependency: the write token."""
+async def require_write(conn: HTTPConnection) -> str:
+    """Dependency: the write token (async: no I/O, so no thread-pool hand-off)."""
     return _check(conn, WRITE)
 
 

@@ -1,6 +1,8 @@
 """FastAPI dependencies as ``Annotated`` aliases: the app's store, runtime, settings and metrics.
 
 Everything lives on ``app.state`` (set by the lifespan in :mod:`server.app`); nothing module-level.
+They are ``async`` because they do no I/O: FastAPI runs a plain ``def`` dependency in its thread
+pool, and five thread hand-offs per request cost more than the request under load.
 """
 
 from __future__ import annotations
@@ -16,19 +18,19 @@ from server.runtime import Runtime
 from server.store import Store
 
 
-def get_store(conn: HTTPConnection) -> Store:
+async def get_store(conn: HTTPConnection) -> Store:
     return conn.app.state.store
 
 
-def get_runtime(conn: HTTPConnection) -> Runtime:
+async def get_runtime(conn: HTTPConnection) -> Runtime:
     return conn.app.state.runtime
 
 
-def get_settings(conn: HTTPConnection) -> Settings:
+async def get_settings(conn: HTTPConnection) -> Settings:
     return conn.app.state.settings
 
 
-def get_metrics(conn: HTTPConnection) -> Metrics:
+async def get_metrics(conn: HTTPConnection) -> Metrics:
     return conn.app.state.metrics
 
 
