@@ -358,6 +358,7 @@ class Runtime:
         self._cmds: dict[int, list[Command]] = {}
         self._outstanding = 0  # drains sent, results not yet back
         self._replaying = False
+        self._last_worker_check = 0.0
         self.site: Site | None = None
         self._inbox: queue.SimpleQueue[tuple[str, str, Any, int] | None] = queue.SimpleQueue()
         self._persons: dict[str, _Person] = {}
@@ -508,7 +509,11 @@ class Runtime:
             self._handle(self.backend.poll(timeout=0.5))
 
     def _check_workers(self) -> None:
-        """A dead worker is replaced; its persons get new trackers on their next data."""
+        """A dead worker is replaced; its persons get new trackers on their next data (checked once a second)."""
+        now = time.monotonic()
+        if now - self._last_worker_check < WORKER_PARENT_CHECK_S:
+            return
+        self._last_worker_check = now
         dead = self.backend.dead()
         if not dead or not isinstance(self.backend, WorkerTrackers):
             return
