@@ -56,6 +56,8 @@ from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, 
 log = logging.getLogger("humantrack.runtime")
 
 NS = 1_000_000_000
+#: The phone-to-UWB clock offset is sent to a tracker again when it moved by more than this.
+CLOCK_RESEND_NS = 5_000_000
 #: During a rebuild, drain a replayed person's tracker after this many messages (bounds memory).
 REPLAY_DRAIN_EVERY = 200
 #: A worker process checks this often (s) whether the server process that started it is gone.
@@ -124,6 +126,9 @@ def run_commands(
                 trackers[pid].feed_uwb_fixes(arg)
             elif op == "ranges":
                 trackers[pid].feed_uwb_ranges(arg)
+            elif op == "clock":
+                # UWB master clock minus phone clock, from both clocks against the server's.
+                trackers[pid].clock_offset_ns = float(arg)
             elif op == "drain":
                 tr = trackers[pid]
                 results.append((pid, arg, tr.drain(), tr.snapshot(), None))
@@ -318,6 +323,8 @@ class _Person:
     write_after_ns: int | None = None  # during replay: only poses newer than this are written
     snapshot: TrackerSnapshot | None = None  # the latest one back from the tracker
     local: TrackerLike | None = None  # the tracker object when it runs in this process
+    phone_source: str | None = None  # the clock source of the person's phone
+    clock_sent_ns: float | None = None  # the last phone-to-UWB clock offset given to the tracker
 
     @property
     def tracker(self) -> TrackerLike | LastSeenTracker:
@@ -615,6 +622,7 @@ class Runtime:
         p.last_received_ns = max(p.last_received_ns or 0, item.received_ns)
         if item.kind == "phone":
             b: PhoneBatch = item.data
+            p.phone_source = self._source("phone", b)
             if b.session_id != p.session_id:
                 if p.session_id is not None:
                     self._drain(p, item.received_ns)  # the old session's outputs
@@ -627,6 +635,7 @@ class Runtime:
                     self._cmd(p, "imu", ImuChunk(sensor, t[m], xyz[m]))
         else:
             u: UwbBatch = item.data
+            self._send_clock(p, self._source("uwb", u))
             if u.fixes is not None and len(u.fixes):
                 f = u.fixes
                 m = self._fresh(p, "uwb_fixes", f.t_ns)
@@ -638,6 +647,18 @@ class Runtime:
                 if m.any():
                     anchors = tuple(a for a, k in zip(r.anchor, m, strict=True) if k)
                     self._cmd(p, "ranges", UwbRanges(r.t_ns[m], anchors, r.range_m[m]))
+
+    def _send_clock(self, p: _Person, uwb_source: str) -> None:
+        """Tell the tracker the UWB master's clock minus the phone's: each is known against the
+        server's receive times (server = source + offset), so master − phone = off_phone − off_uwb."""
+        cp = self._clocks.get(p.phone_source) if p.phone_source else None
+        cu = self._clocks.get(uwb_source)
+        if cp is None or cu is None or cp.offset_ns is None or cu.offset_ns is None:
+            return
+        off = float(cp.offset_ns - cu.offset_ns)
+        if p.clock_sent_ns is None or abs(off - p.clock_sent_ns) > CLOCK_RESEND_NS:
+            self._cmd(p, "clock", off)
+            p.clock_sent_ns = off
 
     def _collect(
         self, p: _Person, tag: DrainTag, out: TrackerOutput, snap: TrackerSnapshot | None
