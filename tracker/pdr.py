@@ -77,9 +77,6 @@ class History:
     def last_t(self) -> int | None:
         return int(self._t[self._n - 1]) if self._n else None
 
-    def covers(self, t: int) -> bool:
-        return self._n > 0 and self._t[0] <= t <= self._t[self._n - 1]
-
     def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
         """Linear interpolation of column ``col`` (held constant outside the span)."""
         n = self._n

@@ -296,11 +296,7 @@ class PersonTracker:
         """The latest state (processes what has been fed first)."""
         self._advance()
         f = self.fused
-        speed = 0.0
-        if self._recent_steps and f.t is not None:
-            span = 3e9
-            dist = sum(length for t, length in self._recent_steps if t >= f.t - span)
-            speed = dist / 3.0
+        speed = self.snapshot_speed()
         data_t = max([t for t in (self._imu_last_t, self._uwb_last_t) if t is not None], default=None)
         act = self._front.activity_label if self._front is not None else UNKNOWN
         return TrackerSnapshot(
@@ -779,6 +775,7 @@ class PersonTracker:
         )
 
     def snapshot_speed(self) -> float:
+        """Walking speed (m/s): the step lengths of the last 3 s."""
         if not self._recent_steps or self.fused.t is None:
             return 0.0
         dist = sum(length for t, length in self._recent_steps if t >= self.fused.t - 3e9)
