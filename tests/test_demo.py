@@ -135,7 +135,8 @@ def _drawn_between(
 
 
 def _positions(api: httpx.Client) -> dict[str, tuple[float, float]]:
-    return {p["name"]: (p["pose"]["x"], p["pose"]["y"]) for p in api.get("/api/v1/persons").json()}
+    """Where the map draws each worker: the filter's latest position (not the last step's pose)."""
+    return {p["name"]: (p["position"]["x"], p["position"]["y"]) for p in api.get("/api/v1/persons").json()}
 
 
 def _anchors_drawn(img: np.ndarray) -> tuple[int, list[str]]:
@@ -188,11 +189,15 @@ def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, A
     people = color_mask(img1, list(PERSON_PALETTE), PERSON_TOL)
     people2 = color_mask(img2, list(PERSON_PALETTE), PERSON_TOL)
     moved = []
+    # A marker is ~40 px across, but its shaded half falls outside the colour tolerance in software
+    # WebGL (24 px of the lit half seen at times): 15 px of a person colour, where nothing else on
+    # the floor has that colour, is a marker.
+    min_px = 15
     for name in pos1:
         n, cu, cv, (u, v) = _drawn_between(people, before1[name], pos1[name])
-        assert n >= 25, f"{name} not drawn near ({u:.0f}, {v:.0f}) in the first screenshot ({n} px)"
+        assert n >= min_px, f"{name} not drawn near ({u:.0f}, {v:.0f}) in the first screenshot ({n} px)"
         n2, cu2, cv2, (u2, v2) = _drawn_between(people2, before2[name], pos2[name])
-        assert n2 >= 25, f"{name} not drawn near ({u2:.0f}, {v2:.0f}) in the second screenshot ({n2} px)"
+        assert n2 >= min_px, f"{name} not drawn near ({u2:.0f}, {v2:.0f}) in the second screenshot ({n2} px)"
         if math.hypot(u2 - u, v2 - v) > 20:  # this worker walked: the drawn marker moved the same way
             drawn = np.array([cu2 - cu, cv2 - cv])
             expected = np.array([u2 - u, v2 - v])

@@ -42,7 +42,7 @@ def person_json(p: Person, view: PersonView | None) -> dict[str, Any]:
         "auto": p.auto,
     }
     if view is None:
-        out.update(pose=None, activity=None, speed_m_s=None, data_age_s=None, session_id=None)
+        out.update(pose=None, position=None, activity=None, speed_m_s=None, data_age_s=None, session_id=None)
         return out
     pose = view.last_pose
     snap = view.snapshot
@@ -53,6 +53,12 @@ def person_json(p: Person, view: PersonView | None) -> dict[str, Any]:
         else {"t_ns": pose.t_ns, "x": _num(pose.x), "y": _num(pose.y), "heading_rad": _num(pose.heading),
               "source": pose.source}
     )  # fmt: skip
+    # The filter's latest state (moved by every UWB fix, not only at steps): what the map draws.
+    out["position"] = (
+        None
+        if snap is None or snap.t_ns is None
+        else {"t_ns": snap.t_ns, "x": _num(snap.x), "y": _num(snap.y), "heading_rad": _num(snap.heading)}
+    )
     out["activity"] = snap.activity if snap is not None else None
     out["speed_m_s"] = _num(snap.speed) if snap is not None else None
     out["steps"] = snap.steps if snap is not None else None
