@@ -1021,6 +1021,18 @@ class PersonTracker:
                 self._out.events.append(TrackerEvent(tb, "beta", round(self.beta, 4)))
 
 
+def _time_slices(t: NDArray[np.int64], step_ns: int = 250_000_000) -> list[slice]:
+    """Non-empty slices of the sorted times ``t`` in windows of ``step_ns`` (a live delivery's
+    batches)."""
+    edges = np.arange(int(t[0]), int(t[-1]) + step_ns, step_ns)
+    out, lo = [], 0
+    for hi in np.searchsorted(t, edges[1:], side="right"):
+        if hi > lo:
+            out.append(slice(lo, int(hi)))
+            lo = int(hi)
+    return out
+
+
 def run_tracker(
     chunks: Iterable[ImuChunk],
     fixes: UwbFixes | None = None,
@@ -1038,34 +1050,17 @@ def run_tracker(
         if len(c):
             items.append((int(c.t_ns[-1]), 0, i))
     uwb_items: list[tuple[int, int, object]] = []
-    step = int(0.25e9)
     if fixes is not None and len(fixes):
-        edges = np.arange(int(fixes.t_ns[0]), int(fixes.t_ns[-1]) + step, step)
-        idx = np.searchsorted(fixes.t_ns, edges[1:], side="right")
-        lo = 0
-        for hi in idx:
-            if hi > lo:
-                sl = slice(lo, hi)
-                uwb_items.append(
-                    (
-                        int(fixes.t_ns[hi - 1]),
-                        1,
-                        UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl]),
-                    )
-                )
-                lo = hi
+        for sl in _time_slices(fixes.t_ns):
+            f = UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl])
+            uwb_items.append((int(f.t_ns[-1]), 1, f))
     if ranges is not None and len(ranges):
         order = np.argsort(ranges.t_ns, kind="stable")
         t = ranges.t_ns[order]
         a = tuple(ranges.anchor[i] for i in order)
         r = ranges.range_m[order]
-        edges = np.arange(int(t[0]), int(t[-1]) + step, step)
-        idx = np.searchsorted(t, edges[1:], side="right")
-        lo = 0
-        for hi in idx:
-            if hi > lo:
-                uwb_items.append((int(t[hi - 1]), 2, UwbRanges(t[lo:hi], a[lo:hi], r[lo:hi])))
-                lo = hi
+        for sl in _time_slices(t):
+            uwb_items.append((int(t[sl.stop - 1]), 2, UwbRanges(t[sl], a[sl], r[sl])))
     allitems = sorted(items + uwb_items, key=lambda it: (it[0], it[1]))
     out = TrackerOutput()
     for _, kind, obj in allitems:
