@@ -90,11 +90,7 @@ def input_from_recording(
         )
         for name, overrides, p in runs
     ]
-    quality = DataQualityInput(
-        imu_times={c.sensor: c.t_ns for c in inputs.chunks},
-        uwb_fix_times=None if inputs.fixes is None else inputs.fixes.t_ns,
-        ranges=inputs.ranges,
-    )
+    quality = DataQualityInput.from_inputs(inputs)
     return ReportInput(
         meta=SessionMeta(
             session_id=f"sim-{rec.scenario.name}-{rec.seed}",

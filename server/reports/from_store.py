@@ -303,11 +303,7 @@ def load_report_input(
     duration = None
     if info.started_ns is not None and info.ended_ns is not None:
         duration = (info.ended_ns - info.started_ns) / NS
-    quality = DataQualityInput(
-        imu_times={c.sensor: c.t_ns for c in inputs.chunks},
-        uwb_fix_times=None if inputs.fixes is None else inputs.fixes.t_ns,
-        ranges=inputs.ranges,
-    )
+    quality = DataQualityInput.from_inputs(inputs)
     return ReportInput(
         meta=SessionMeta(
             session_id=info.id,

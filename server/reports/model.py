@@ -266,6 +266,16 @@ class DataQualityInput:
     uwb_fix_times: NDArray[np.int64] | None = None
     ranges: UwbRanges | None = None
 
+    @classmethod
+    def from_inputs(cls, inputs: Any) -> DataQualityInput:
+        """From a session's tracker inputs (``server.store.SessionInputs`` or the like: ``chunks``,
+        ``fixes``, ``ranges``)."""
+        return cls(
+            imu_times={c.sensor: c.t_ns for c in inputs.chunks},
+            uwb_fix_times=None if inputs.fixes is None else inputs.fixes.t_ns,
+            ranges=inputs.ranges,
+        )
+
     def __post_init__(self) -> None:
         object.__setattr__(
             self,
