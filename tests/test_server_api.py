@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import time
 
 from server_fixtures import SITE, client, phone
 
@@ -122,7 +123,13 @@ def test_position_stream_sends_omlox_locations(tmp_path):
 
 def test_healthz_and_metrics(tmp_path):
     with client(tmp_path) as c:
-        h = c.get("/healthz", headers={"authorization": ""}).json()
+        # ready turns true once the runtime (and its tracker workers) has started: wait for it
+        deadline = time.monotonic() + 30.0
+        while True:
+            h = c.get("/healthz", headers={"authorization": ""}).json()
+            if h["ready"] or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
         assert h["status"] == "ok" and h["ready"] is True and h["schema_version"] == 1
         text = c.get("/metrics").text
         for name in ("humantrack_queue_depth", "process_resident_memory_bytes", "humantrack_persons"):
