@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
-import socket
 import sys
 import threading
 import time
@@ -24,6 +23,9 @@ import numpy as np
 import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # helpers.free_port
+
+from helpers import free_port  # noqa: E402
 
 from loggers.sim import warehouse_site  # noqa: E402
 from web.livemap import LiveMap, LiveMapSettings, PersonView  # noqa: E402
@@ -72,12 +74,6 @@ class Crowd:
             )  # fmt: skip
             for i in range(self.n)
         ]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def drain_client(port: int, stop: threading.Event, counter: list[int]) -> None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -23,13 +22,10 @@ import httpx
 
 from loggers.load import run_load
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from helpers import free_port  # noqa: E402  (tests/helpers.py: the one free-port helper)
+
 TOKEN = "crash-test-token"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _start(db: Path, port: int) -> subprocess.Popen:
@@ -52,7 +48,7 @@ def main() -> int:
     ap.add_argument("--after", type=float, default=10.0, help="seconds streamed after the restart")
     a = ap.parse_args()
     db = Path(tempfile.mkdtemp()) / "data" / "h.db"
-    port = _free_port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     proc = _start(db, port)
     import threading

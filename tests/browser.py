@@ -1,4 +1,4 @@
-"""Helpers for tests in a real browser: headless Chromium through Playwright, free ports, and
+"""Helpers for tests in a real browser: headless Chromium through Playwright, and
 reading a live-map screenshot (where a GF point lands on screen, which pixels have which colour).
 
 Chromium is Debian's (/usr/bin/chromium), run headless with software WebGL; Playwright drives it
@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import math
 import shutil
-import socket
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -31,13 +30,6 @@ def have_chromium() -> bool:
     except ImportError:
         return False
     return Path(CHROMIUM).exists() or shutil.which("chromium") is not None
-
-
-def free_port() -> int:
-    """A TCP port nobody listens on right now (127.0.0.1)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextlib.contextmanager

@@ -63,3 +63,25 @@ def wait_for(cond: Any, timeout: float = 10.0, period: float = 0.05) -> Any:
 
 
 SITE = LOAD_SITE
+
+
+def stored_counts(c: TestClient) -> dict[str, int]:
+    """Rows in the store per kind (phone_messages, phone_samples, uwb_batches, uwb_fixes, uwb_ranges)."""
+    return c.app.state.store.counts()
+
+
+def imu_body(n: int = 40, message_id: int = 1, **overrides: Any) -> dict[str, Any]:
+    """A POST /api/v1/ingest/imu body: n accelerometer and gyroscope samples at 80 Hz from 1 s ago."""
+    t0 = time.time_ns() - 10**9
+    t = [t0 + i * 12_500_000 for i in range(n)]
+    body = {
+        "deviceId": "logger-1",
+        "sessionId": "sess-imu",
+        "messageId": message_id,
+        "sensors": {
+            "totalacceleration": {"t_ns": t, "x": [0.1] * n, "y": [0.2] * n, "z": [9.8] * n},
+            "gyroscope": {"t_ns": list(t), "x": [0.0] * n, "y": [0.0] * n, "z": [0.01] * n},
+        },
+    }
+    body.update(overrides)
+    return body

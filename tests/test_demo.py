@@ -30,11 +30,11 @@ from browser import (
     browser_page,
     color_mask,
     dismiss_viser_toasts,
-    free_port,
     have_chromium,
     project,
     screenshot,
 )
+from helpers import free_port
 
 from loggers.sim import warehouse_site
 from web.livemap import ANCHOR_COLOR, PERSON_PALETTE, LiveMapSettings, site_extent, top_view_camera

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tracker.bias import StandstillBias
 from tracker.frames import (
     GravityLowPass,
     horizontal_basis,
@@ -63,16 +62,3 @@ def test_split_streams_add_up_to_the_total():
     lin = np.random.default_rng(0).normal(0, 1, (10, 3))
     grav = np.tile([0.0, 9.81, 0.0], (10, 1))
     assert np.allclose(total_from_split(t, lin, t, grav), lin + grav)
-
-
-def test_standstill_average_is_the_bias():
-    rng = np.random.default_rng(1)
-    b = StandstillBias(min_samples=50, max_gyro_bias=0.1)
-    gyro = np.array([0.01, -0.02, 0.005]) + rng.normal(0, 0.003, (200, 3))
-    acc = np.array([0.0, 0.0, 9.8]) + rng.normal(0, 0.05, (200, 3))
-    still = np.ones(200, dtype=bool)
-    still[:20] = False  # walking first: only the standstill after it counts
-    b.add(acc, gyro, still)
-    assert b.update()
-    assert np.allclose(b.gyro, [0.01, -0.02, 0.005], atol=0.002)
-    assert abs(np.linalg.norm(b.gravity) - 9.8) < 0.02

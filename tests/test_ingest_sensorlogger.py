@@ -1,18 +1,14 @@
-"""POST /api/v1/ingest/sensorlogger: Sensor Logger's body unchanged, every bad input a clear 4xx."""
+"""POST /api/v1/ingest/sensorlogger: Sensor Logger's body unchanged: storing, duplicates, order, size
+limit, registration, metrics. Body parsing and validation (bad numbers, fields, clocks): test_parse.py."""
 
 from __future__ import annotations
 
 import json
 import random
 
-import numpy as np
-from server_fixtures import client, messages, phone, wait_for
+from server_fixtures import client, messages, phone, stored_counts, wait_for
 
 URL = "/api/v1/ingest/sensorlogger"
-
-
-def _stored(c) -> dict:
-    return c.app.state.store.counts()
 
 
 def test_message_is_stored_and_acknowledged_with_its_sample_count(tmp_path):
@@ -24,7 +20,7 @@ def test_message_is_stored_and_acknowledged_with_its_sample_count(tmp_path):
         body = r.json()
         assert body["stored"] is True and body["duplicate"] is False
         assert body["samples"] == len(m["payload"]) == 60
-        assert _stored(c) == {
+        assert stored_counts(c) == {
             "phone_messages": 1,
             "phone_samples": 60,
             "uwb_batches": 0,
@@ -33,34 +29,13 @@ def test_message_is_stored_and_acknowledged_with_its_sample_count(tmp_path):
         }
 
 
-def test_test_push_gets_200_and_stores_nothing(tmp_path):
-    body = {"messageId": 0, "sessionId": "s", "deviceId": "d", "payload": [{"name": "test", "values": {}}]}
-    with client(tmp_path) as c:
-        r = c.post(URL, json=body)
-        assert r.status_code == 200 and r.json()["test"] is True
-        assert _stored(c)["phone_messages"] == 0
-
-
-def test_unknown_readings_are_ignored_and_counted(tmp_path):
-    p = phone()
-    (m,) = messages(p, 1)
-    m["payload"] += [
-        {"name": "location", "time": m["payload"][0]["time"], "values": {"latitude": 1.0, "longitude": 2.0}},
-        {"name": "battery", "time": m["payload"][0]["time"], "values": {"batteryLevel": 0.5}},
-    ]
-    with client(tmp_path) as c:
-        r = c.post(URL, json=m)
-        assert r.status_code == 200
-        assert r.json()["ignored_readings"] == 2 and r.json()["samples"] == 60
-
-
 def test_duplicate_message_is_stored_once(tmp_path):
     p = phone()
     (m,) = messages(p, 1)
     with client(tmp_path) as c:
         replies = [c.post(URL, json=m).json() for _ in range(3)]
         assert [r["duplicate"] for r in replies] == [False, True, True]
-        assert _stored(c)["phone_samples"] == 60
+        assert stored_counts(c)["phone_samples"] == 60
         (s,) = c.get("/api/v1/sessions").json()
         assert s["n_messages"] == 1 and s["n_samples"] == 60
 
@@ -90,58 +65,7 @@ def test_malformed_json_is_400_and_nothing_is_stored(tmp_path):
         )
         assert r.status_code == 400
         assert "malformed JSON" in r.text
-        assert _stored(c)["phone_messages"] == 0
-
-
-def test_missing_field_is_422_naming_it(tmp_path):
-    (m,) = messages(phone(), 1)
-    del m["sessionId"]
-    with client(tmp_path) as c:
-        r = c.post(URL, json=m)
-        assert r.status_code == 422 and r.json()["field"] == "sessionId"
-        m2 = dict(messages(phone(1), 1)[0], messageId="seven")
-        r = c.post(URL, json=m2)
-        assert r.status_code == 422 and r.json()["field"] == "messageId"
-        m3 = messages(phone(2), 1)[0]
-        del m3["payload"][5]["time"]
-        r = c.post(URL, json=m3)
-        assert r.status_code == 422 and r.json()["field"] == "payload[5].time"
-        assert _stored(c)["phone_messages"] == 0
-
-
-def test_nan_infinite_and_non_numeric_readings_are_dropped_counted_and_the_rest_kept(tmp_path):
-    (m,) = messages(phone(), 1)
-    m["payload"][0]["values"]["x"] = float("nan")
-    m["payload"][1]["values"]["y"] = float("inf")
-    m["payload"][2]["values"]["z"] = "abc"
-    m["payload"][3]["values"]["x"] = None
-    body = json.dumps(m).encode()  # Python's json writes NaN / Infinity literals
-    with client(tmp_path) as c:
-        r = c.post(URL, content=body, headers={"content-type": "application/json"})
-        assert r.status_code == 200
-        assert r.json()["dropped"] == {"nonfinite": 4} and r.json()["samples"] == 56
-        assert _stored(c)["phone_samples"] == 56
-        assert 'humantrack_samples_dropped_total{reason="nonfinite"} 4.0' in c.get("/metrics").text
-
-
-def test_timestamp_a_day_away_from_server_clock_is_refused_for_the_phone_user(tmp_path):
-    (m,) = messages(phone(), 1)
-    m["payload"][7]["time"] += 2 * 86400 * 10**9
-    with client(tmp_path) as c:
-        r = c.post(URL, json=m)
-        assert r.status_code == 499  # Sensor Logger shows this text to its user
-        assert "payload[7].time" in r.text and "clock" in r.text
-        assert _stored(c)["phone_messages"] == 0
-
-
-def test_time_going_backwards_within_a_sensor_is_refused(tmp_path):
-    (m,) = messages(phone(), 1)
-    accs = [i for i, r in enumerate(m["payload"]) if r["name"] == "totalacceleration"]
-    m["payload"][accs[4]]["time"] = m["payload"][accs[2]]["time"] - 1
-    with client(tmp_path) as c:
-        r = c.post(URL, json=m)
-        assert r.status_code == 499 and "backwards" in r.text and f"payload[{accs[4]}]" in r.text
-        assert _stored(c)["phone_messages"] == 0
+        assert stored_counts(c)["phone_messages"] == 0
 
 
 def test_body_over_the_size_limit_is_413_by_header_and_by_actual_size(tmp_path):
@@ -157,7 +81,7 @@ def test_body_over_the_size_limit_is_413_by_header_and_by_actual_size(tmp_path):
 
         r = c.post(URL, content=chunks(), headers={"content-type": "application/json"})
         assert r.status_code == 413
-        assert _stored(c)["phone_messages"] == 0
+        assert stored_counts(c)["phone_messages"] == 0
 
 
 def test_unknown_phone_without_auto_registration_gets_a_499_telling_what_to_do(tmp_path):
@@ -166,7 +90,7 @@ def test_unknown_phone_without_auto_registration_gets_a_499_telling_what_to_do(t
         r = c.post(URL, json=m)
         assert r.status_code == 499
         assert m["deviceId"] in r.text and "PUT /api/v1/persons" in r.text
-        assert _stored(c)["phone_messages"] == 0
+        assert stored_counts(c)["phone_messages"] == 0
         assert c.put("/api/v1/persons/alice", json={"device_id": m["deviceId"]}).status_code == 200
         r = c.post(URL, json=m)
         assert r.status_code == 200 and r.json()["person_id"] == "alice"
@@ -178,24 +102,6 @@ def test_unknown_phone_is_registered_automatically(tmp_path):
         assert c.post(URL, json=m).json()["person_id"] == f"device-{m['deviceId']}"
         (person,) = c.get("/api/v1/persons").json()
         assert person["auto"] is True and person["device_id"] == m["deviceId"]
-
-
-def test_ios_unstandardised_acceleration_is_converted_to_android_convention(tmp_path):
-    (m,) = messages(phone(), 1)
-    t = m["payload"][0]["time"]
-    g = [{"name": "gravity", "time": t + i, "values": {"x": 0.0, "y": 0.0, "z": -1.0}} for i in range(3)]
-    m["payload"] = [r for r in m["payload"] if r["name"] != "totalacceleration"] + g
-    m["payload"] += [
-        {"name": "accelerometer", "time": t + i, "values": {"x": 0.1, "y": 0.0, "z": 0.0}} for i in range(3)
-    ]
-    with client(tmp_path) as c:
-        assert c.post(URL, json=m).status_code == 200
-        store = c.app.state.store
-        (s,) = store.sessions()
-        assert s.frame == "ios_unstandardised"
-        (b,) = store.phone_batches(s.id)
-        np.testing.assert_allclose(b.sensors["gravity"][1][:, 2], 9.80665)
-        np.testing.assert_allclose(b.sensors["accelerometer"][1][:, 0], -0.980665)
 
 
 def test_stored_samples_match_the_message_bit_for_bit(tmp_path):

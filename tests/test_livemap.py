@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from browser import free_port, project
+from browser import project
+from helpers import free_port
 
 from tracker.types import Anchor, Rack, Site, TrackerSnapshot
 from web.adapter import RuntimeAdapter
@@ -146,28 +147,28 @@ def test_each_person_gets_their_own_colour_and_a_stale_one_turns_grey(live: Live
     views = [view(i, 2.0 + i, 3.0) for i in range(12)] + [view(12, 20.0, 10.0, age=7.0)]
     st = live.update_once(views)
     assert st.persons == 13 and st.stale == 1
-    colors = live._bodies.batched_colors[:13]
+    colors = live.scene.bodies.batched_colors[:13]
     assert len({tuple(c) for c in colors[:12]}) == 12
     assert {tuple(c) for c in colors[:12]} == set(PERSON_PALETTE)
     assert tuple(colors[12]) == STALE_COLOR
-    assert np.allclose(live._bodies.batched_positions[12], (20.0, 10.0, 0.0))
-    assert live._labels["p12"].text.startswith("worker 12 · no data")
-    assert "worker 3 · motion · 1.2 m/s · 0 s" == live._labels["p3"].text
+    assert np.allclose(live.scene.bodies.batched_positions[12], (20.0, 10.0, 0.0))
+    assert live.scene.labels["p12"].text.startswith("worker 12 · no data")
+    assert "worker 3 · motion · 1.2 m/s · 0 s" == live.scene.labels["p3"].text
 
 
 def test_a_person_without_data_for_too_long_leaves_the_map(live: LiveMap) -> None:
     live.update_once([view(0, 1, 1), view(1, 2, 2)])
-    assert set(live._labels) == {"p0", "p1"}
+    assert set(live.scene.labels) == {"p0", "p1"}
     st = live.update_once([view(0, 1, 1), view(1, 2, 2, age=live.settings.remove_after_s + 1)])
-    assert st.removed == 1 and set(live._labels) == {"p0"}
-    assert np.all(live._bodies.batched_scales[1] == 0)  # the freed slot draws nothing
+    assert st.removed == 1 and set(live.scene.labels) == {"p0"}
+    assert np.all(live.scene.bodies.batched_scales[1] == 0)  # the freed slot draws nothing
 
 
 def test_ellipse_and_heading_follow_the_snapshot(live: LiveMap) -> None:
     live.update_once([view(0, 5, 6)])
-    s = live._ellipses.batched_scales[0]
+    s = live.scene.ellipses.batched_scales[0]
     assert s[0] == pytest.approx(1.0) and s[1] == pytest.approx(0.4)  # 2·√0.25, 2·√0.04
-    w, _, _, z = live._arrows.batched_wxyzs[0]
+    w, _, _, z = live.scene.arrows.batched_wxyzs[0]
     assert 2 * math.atan2(z, w) == pytest.approx(0.3, abs=1e-6)
 
 
@@ -175,8 +176,8 @@ def test_three_hundred_persons_grow_the_batched_nodes(live: LiveMap) -> None:
     rng = np.random.default_rng(4)
     views = [view(i, *rng.uniform(0, 30, 2)) for i in range(300)]
     st = live.update_once(views)
-    assert st.persons == 300 and live._capacity >= 300
-    assert len(live._labels) == 300
+    assert st.persons == 300 and live.scene.capacity >= 300
+    assert len(live.scene.labels) == 300
     assert st.seconds < 1.0
 
 
@@ -185,26 +186,26 @@ def test_layers_switch_on_and_carry_the_fixes(live: LiveMap) -> None:
     gated = np.array([[9.0, 9.0]])
     v = view(0, 1, 1, uwb_fixes=fixes, gated_fixes=gated, pdr_trail=np.array([[0, 0], [1, 0], [2, 0.5]]))
     live.update_once([v])
-    assert not live._uwb_layer.visible
+    assert not live.scene.uwb_layer.visible
     for layer in ("uwb", "gated", "pdr"):
         live.set_layer(layer, True)
     live.update_once([v])
-    assert live._uwb_layer.visible and live._gated_layer.visible and live._pdr_layer.visible
-    assert np.allclose(live._uwb_layer.points[:, :2], fixes)
-    assert np.allclose(live._gated_layer.points[:, :2], gated)
-    assert live._pdr_layer.points.shape == (2, 2, 3)
+    assert live.scene.uwb_layer.visible and live.scene.gated_layer.visible and live.scene.pdr_layer.visible
+    assert np.allclose(live.scene.uwb_layer.points[:, :2], fixes)
+    assert np.allclose(live.scene.gated_layer.points[:, :2], gated)
+    assert live.scene.pdr_layer.points.shape == (2, 2, 3)
     live.set_layer("uwb", False)
-    assert not live._uwb_layer.visible
+    assert not live.scene.uwb_layer.visible
 
 
 def test_trail_length_setting_shortens_the_drawn_trail(live: LiveMap) -> None:
     xy = np.column_stack([np.linspace(0, 59, 60), np.zeros(60)])
     v = view(0, 59, 0, trail=xy, trail_age_s=np.linspace(59, 0, 60))
     live.update_once([v])
-    assert len(live._trails.points) == 59
+    assert len(live.scene.trails.points) == 59
     live.set_trail_length(10.0)
     live.update_once([v])
-    assert len(live._trails.points) == 10
+    assert len(live.scene.trails.points) == 10
 
 
 def test_replay_of_a_stored_session_replaces_the_live_persons(tmp_path: Path) -> None:
@@ -215,31 +216,31 @@ def test_replay_of_a_stored_session_replaces_the_live_persons(tmp_path: Path) ->
     m._stop.set()
     m._thread.join()
     try:
-        assert "Ada 10:00 [s1]" in m._session_dd.options
+        assert "Ada 10:00 [s1]" in m.panel.session_dd.options
         m.choose_session("Ada 10:00 [s1]")
-        assert m.replaying and m._scrub.max == pytest.approx(60.0)
+        assert m.replaying and m.panel.scrub.max == pytest.approx(60.0)
         m.replay_seek(20.0)
         m.update_once()
-        assert set(m._labels) == {"p1"}
-        assert m._bodies.batched_positions[0][0] == pytest.approx(20.0)
+        assert set(m.scene.labels) == {"p1"}
+        assert m.scene.bodies.batched_positions[0][0] == pytest.approx(20.0)
         m.set_replay_speed("10x")
         m.replay_play(True)
         m._last_tick -= 1.0  # one second of wall time passes
         m.update_once()
-        assert m._bodies.batched_positions[0][0] == pytest.approx(30.0, abs=0.5)
+        assert m.scene.bodies.batched_positions[0][0] == pytest.approx(30.0, abs=0.5)
         m.choose_session("(live)")
         m.update_once()
-        assert set(m._labels) == {"p9"}
+        assert set(m.scene.labels) == {"p9"}
     finally:
         m.stop()
 
 
 def test_a_new_site_redraws_the_floor(live: LiveMap) -> None:
-    assert len(live._floor_nodes) == 13  # grid, 2 racks, zone outline + name, 4 anchors + ids
+    assert len(live.scene.floor_nodes) == 13  # grid, 2 racks, zone outline + name, 4 anchors + ids
     bigger = Site(anchors=SITE.anchors + (Anchor("5", 60, 0, 3),), racks=SITE.racks)
     live.set_site(bigger)
-    assert live._extent[2] == 60
-    assert len(live._floor_nodes) == 13  # grid, 2 racks, 5 anchors + ids
+    assert live.scene.extent[2] == 60
+    assert len(live.scene.floor_nodes) == 13  # grid, 2 racks, 5 anchors + ids
     assert live.site is bigger
 
 
@@ -328,10 +329,10 @@ def test_floor_plan_is_drawn_under_the_grid_with_its_top_row_at_the_top(tmp_path
     )
     m = LiveMap(site, list, port=free_port(), floorplan_dir=tmp_path).start()
     try:
-        plan = next(n for n in m._floor_nodes if n.name == "/floor/plan")
+        plan = next(n for n in m.scene.floor_nodes if n.name == "/floor/plan")
         assert plan.render_width == pytest.approx(50.0) and plan.render_height == pytest.approx(25.0)
         assert tuple(plan.position) == pytest.approx((20.0, 7.5, -0.02))
-        assert m._extent == pytest.approx((-5.0, -5.0, 45.0, 20.0))
+        assert m.scene.extent == pytest.approx((-5.0, -5.0, 45.0, 20.0))
         assert tuple(plan.image[-1, 0]) == (255, 0, 0)  # sent flipped: viser's last row is +y
     finally:
         m.stop()
@@ -360,17 +361,17 @@ class _Client:
 def test_centre_and_follow_move_the_clients_camera_over_the_person(live: LiveMap) -> None:
     c = _Client(7)
     live.update_once([view(0, 3.0, 4.0), view(1, 20.0, 12.0)])
-    live._person_dd.value = "worker 1"
-    live._centre(c, live._selected_person(), follow=False)
+    live.panel.person_dd.value = "worker 1"
+    live.panel.centre(c, live.panel.selected_person(), follow=False)
     assert tuple(c.camera.look_at) == (20.0, 12.0, 0.0)
     assert c.camera.position[2] == pytest.approx(40.0)  # same height and offset as before
-    live._centre(c, "p0", follow=True)
+    live.panel.centre(c, "p0", follow=True)
     assert tuple(c.camera.look_at) == (3.0, 4.0, 0.0)
     live.server.get_clients = lambda: {7: c}  # type: ignore[method-assign]
     live.update_once([view(0, 5.0, 4.5), view(1, 20.0, 12.0)])
     assert tuple(c.camera.look_at) == (5.0, 4.5, 0.0)
-    live.frame_client(c)  # "Top view" stops following and frames the site
-    assert 7 not in live._follow
+    live.panel.frame_client(c)  # "Top view" stops following and frames the site
+    assert 7 not in live.panel.follow
     assert c.camera.fov == pytest.approx(live.settings.top_view_fov_rad)
     assert c.camera.position[2] > 30.0
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
@@ -25,6 +24,7 @@ import pytest
 import uvicorn
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, PlainTextResponse
+from helpers import free_port
 
 from loggers.phone_logger import (
     SENSORLOGGER_ROUTE,
@@ -37,12 +37,6 @@ from loggers.phone_logger import (
 )
 
 FAST = UploaderSettings(batch_period_s=0.05, timeout_s=1.0, backoff_initial_s=0.02, backoff_max_s=0.2)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class FakeIngest:

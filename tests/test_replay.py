@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,6 +17,7 @@ from typing import Any
 
 import httpx
 import pytest
+from helpers import free_port
 
 from loggers.formats import read_phone, read_uwb
 from loggers.replay import choose_offset, phone_outgoing, uwb_outgoing
@@ -25,12 +25,6 @@ from loggers.replay import choose_offset, phone_outgoing, uwb_outgoing
 FIX = Path(__file__).parent / "fixtures"
 OXFORD = FIX / "oxford_user1_hand_excerpt.csv"
 TOKEN, READ = "write-tok", "read-tok"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Server:

@@ -7,7 +7,6 @@ import csv
 import io
 import os
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -16,15 +15,10 @@ import time
 from pathlib import Path
 
 import httpx
+from helpers import free_port
 from server_fixtures import READ, SITE, WRITE, phone
 
 HEADERS = {"authorization": f"Bearer {WRITE}"}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_server(db: Path, port: int) -> subprocess.Popen:

@@ -8,8 +8,8 @@ fixes the filter rejected. Rejected fixes are recognised by the tracker's ``uwb_
 going up while its latest fix changed; when several fixes arrive between two samples only the
 newest is seen, so the layers are a sampled view, not a complete record (the store has that).
 
-It also reads stored sessions for the map's replay panel, and :func:`attach` hooks the map onto
-the app's startup and shutdown callbacks (``server/app.py``).
+It also reads stored sessions for the map's replay panel. It builds the values of ``web/views.py``
+and does not import the map; :func:`web.livemap.hook.attach` puts the two together.
 """
 
 from __future__ import annotations
@@ -20,13 +20,12 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tracker.types import Site
-from web.livemap import LiveMap, PersonView, ReplaySession, ReplayTrack
+from web.views import PersonView, ReplaySession, ReplayTrack
 
 log = logging.getLogger(__name__)
 
@@ -202,41 +201,3 @@ class RuntimeAdapter:
     def site(self) -> Site | None:
         """The site the runtime currently uses (changes after ``PUT /api/v1/site``)."""
         return getattr(self.runtime, "site", None) or self.store.site()
-
-
-#: Drawn when no site is stored yet: one anchor at the origin, so the map has a floor to show.
-EMPTY_SITE = Site(anchors=(), name="no site yet")
-
-
-def attach(app: Any, settings: Any) -> None:
-    """Start the live map when the app starts and stop it when it stops (``app.state`` hooks).
-
-    settings: ``server.config.Settings`` (``host``, ``map_port``; ``site`` for a floor-plan base path).
-    The running map is ``app.state.livemap``.
-    """
-
-    def started(app: Any) -> None:
-        adapter = RuntimeAdapter(app.state.runtime, app.state.store)
-        site = adapter.site() or EMPTY_SITE
-        base = Path(settings.site).parent if getattr(settings, "site", None) else None
-        live = LiveMap(
-            site,
-            adapter.views,
-            host=settings.host,
-            port=settings.map_port,
-            sessions=adapter.sessions,
-            load_session=adapter.load_session,
-            site_source=adapter.site,
-            floorplan_dir=base,
-        ).start()
-        app.state.livemap = live
-        print(f"humantrack: live map on http://{settings.host}:{live.port}/", flush=True)
-
-    def stopping(app: Any) -> None:
-        live = getattr(app.state, "livemap", None)
-        if live is not None:
-            live.stop()
-            app.state.livemap = None
-
-    app.state.on_started.append(started)
-    app.state.on_stopping.append(stopping)
