@@ -171,6 +171,7 @@ class MapPanel:
         self.framed_size.pop(client.client_id, None)
 
     def centre(self, client: viser.ClientHandle | None, person_id: str | None, follow: bool) -> None:
+        """Move ``client``'s view over a person (same height and offset); ``follow`` keeps it there."""
         if client is None or person_id is None:
             return
         if follow:
