@@ -10,12 +10,10 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
-from test_replay import READ, TOKEN, Server
+from served import READ, TOKEN, Server
 
 pytestmark = pytest.mark.browser
 CHROMIUM = "/usr/bin/chromium"
@@ -39,14 +37,6 @@ MOTION = """
   }, 12.5);
 })
 """
-
-
-@pytest.fixture
-def server(tmp_path: Path) -> Any:
-    s = Server(tmp_path)
-    s.start()
-    yield s
-    s.stop()
 
 
 @pytest.mark.skipif(shutil.which(CHROMIUM) is None, reason="needs /usr/bin/chromium")

@@ -15,11 +15,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from html_check import check_page
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from server_fixtures import AUTH, READ_AUTH, wait_for
 from server_fixtures import settings as server_settings
-from test_reports import check_page
 
 from loggers.sim import paper_line, simulate
 from server.app import create_app

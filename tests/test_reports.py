@@ -7,10 +7,10 @@ track, an NLOS-biased anchor, a 3 s UWB gap) so that every figure has a known an
 from __future__ import annotations
 
 import json
-from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+from html_check import check_page
 
 from server.reports import (
     ActivityLabels,
@@ -140,51 +140,6 @@ def session(
         )
     meta = SessionMeta("s1", "alice", "phone-1", "tag-7", T0, float(ts[-1]))
     return ReportInput(meta, vs, SITE, quality, ref, lab)
-
-
-class _Checker(HTMLParser):
-    """Checks that tags nest and collects every src/href value."""
-
-    VOID = {"meta", "img", "br", "hr", "link", "input", "source", "col", "area", "base", "wbr"}
-
-    def __init__(self) -> None:
-        super().__init__(convert_charrefs=True)
-        self.stack: list[str] = []
-        self.errors: list[str] = []
-        self.urls: list[str] = []
-        self.tags: list[str] = []
-
-    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
-        self.tags.append(tag)
-        for k, v in attrs:
-            if k in ("src", "href", "action", "poster", "data") and v is not None:
-                self.urls.append(v)
-        if tag not in self.VOID:
-            self.stack.append(tag)
-
-    def handle_endtag(self, tag: str) -> None:
-        if tag in self.VOID:
-            return
-        if not self.stack or self.stack[-1] != tag:
-            self.errors.append(f"</{tag}> closes <{self.stack[-1] if self.stack else None}>")
-            return
-        self.stack.pop()
-
-
-def check_page(html: str) -> _Checker:
-    """Well-formed and self-contained, or an assertion error saying why."""
-    assert html.startswith("<!DOCTYPE html>")
-    c = _Checker()
-    c.feed(html)
-    c.close()
-    assert not c.errors, c.errors[:5]
-    assert not c.stack, f"unclosed tags: {c.stack}"
-    assert "http://" not in html and "https://" not in html
-    assert "//" not in "".join(u for u in c.urls if not u.startswith("data:"))
-    for u in c.urls:
-        assert u.startswith("data:image/png;base64,") or u.startswith("#"), u[:80]
-    assert "<script" not in html and "<link" not in html and "@import" not in html
-    return c
 
 
 @pytest.fixture(scope="module")

@@ -163,7 +163,7 @@ def test_bridge_posts_master_fixes_multilaterated_fixes_and_ranges() -> None:
 
 
 def test_bridge_command_streams_a_shell_log_to_the_real_server(tmp_path: Path) -> None:
-    from test_replay import TOKEN, Server
+    from served import TOKEN, Server
 
     t0 = time.time_ns()
     lines = ["dwm> lec"]
