@@ -154,8 +154,6 @@ def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None
     #: startup / shutdown callbacks (the live map attaches here; see the module docstring)
     app.state.on_started = []
     app.state.on_stopping = []
-    #: session id -> acceleration frame detected for it (iOS unstandardised ...)
-    app.state.session_frames = {}
     install_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, metrics=metrics)
     for module in (health, ingest, persons, site, sessions, stream, reports, phone, index):

@@ -24,8 +24,8 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from server.batches import PhoneBatch, UwbBatch
 from server.errors import BadInput
-from server.store import PhoneBatch, UwbBatch
 from tracker.types import SENSORS, Site, UwbFixes, UwbRanges
 
 #: Standard gravity (m/s²): iOS unstandardised acceleration is in units of g.

@@ -48,9 +48,10 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from server.batches import PhoneBatch, UwbBatch
 from server.config import Settings
 from server.metrics import Metrics
-from server.store import LIVE, PhoneBatch, Store, UwbBatch
+from server.store import Store
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, UwbFixes, UwbRanges
 
 log = logging.getLogger("humantrack.runtime")
@@ -698,12 +699,7 @@ class Runtime:
         if not (out.poses or out.steps or out.events):
             return
         p.pending = TrackerOutput()
-        pid = p.id
-
-        def job(conn: Any) -> None:
-            self.store.append_output(conn, pid, sid, LIVE, out)
-
-        self.store.submit(job)
+        self.store.append_live(p.id, sid, out)
 
     def _flush(self, force: bool = False, wait: bool = False) -> None:
         now = time.monotonic()
@@ -714,7 +710,7 @@ class Runtime:
             self._flush_person(p)
         if wait:
             with contextlib.suppress(Exception):
-                self.store.write(lambda conn: None)
+                self.store.wait_written()
 
     def _publish(self, poses: list[tuple[str, Pose]]) -> None:
         with self._sub_lock:

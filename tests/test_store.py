@@ -2,22 +2,28 @@
 
 from __future__ import annotations
 
+import asyncio
 import sqlite3
 
 import numpy as np
-import pytest
 
 from server import codec
-from server.store import Person, PhoneBatch, Store, UwbBatch
+from server.batches import PhoneBatch, UwbBatch
+from server.errors import Conflict
+from server.store import Person, Store
 from tracker.types import Pose, Site, StepEvent, TrackerEvent, TrackerOutput, UwbFixes
 
 T0 = 1_700_000_000_000_000_000
 
 
-def _batch(mid: int, n: int = 20, session: str = "s1") -> PhoneBatch:
+def _batch(mid: int, n: int = 20, session: str = "s1", device: str = "d1") -> PhoneBatch:
     rng = np.random.default_rng(mid)
     t = T0 + (mid * n + np.arange(n, dtype=np.int64)) * 12_500_000
-    return PhoneBatch("d1", session, mid, T0 + mid, {"gyroscope": (t, rng.normal(size=(n, 3)))})
+    return PhoneBatch(device, session, mid, T0 + mid, {"gyroscope": (t, rng.normal(size=(n, 3)))})
+
+
+def _ingest(s: Store, batch: PhoneBatch):
+    return asyncio.run(s.ingest_phone(batch, auto_register=True))
 
 
 def test_codec_round_trips_bit_for_bit_and_is_compact():
@@ -35,7 +41,7 @@ def test_migrations_are_recorded_and_reopening_keeps_data(tmp_path):
     path = tmp_path / "h.db"
     with Store(path) as s:
         assert s.schema_version() == 1
-        s.write(lambda c: s.insert_phone_batch(c, _batch(1), True))
+        _ingest(s, _batch(1))
     with Store(path) as s:
         assert s.schema_version() == 1
         assert s.counts()["phone_samples"] == 20
@@ -47,30 +53,32 @@ def test_migrations_are_recorded_and_reopening_keeps_data(tmp_path):
 def test_one_row_per_message_not_per_sample(tmp_path):
     with Store(tmp_path / "h.db") as s:
         for mid in range(1, 6):
-            s.write(lambda c, mid=mid: s.insert_phone_batch(c, _batch(mid, n=200), True))
-        (rows,) = s._reader().execute("SELECT COUNT(*) FROM phone_batches").fetchone()
+            _ingest(s, _batch(mid, n=200))
+        (rows,) = sqlite3.connect(tmp_path / "h.db").execute("SELECT COUNT(*) FROM phone_batches").fetchone()
         assert rows == 5 and s.counts()["phone_samples"] == 1000
 
 
 def test_a_failing_request_does_not_spoil_the_others_in_its_transaction(tmp_path):
+    async def three(s: Store) -> list:
+        # the middle one claims the first one's session from another phone: Conflict, rolled back
+        batches = [_batch(1), _batch(1, device="d2"), _batch(2)]
+        return await asyncio.gather(*(s.ingest_phone(b, True) for b in batches), return_exceptions=True)
+
     with Store(tmp_path / "h.db") as s:
-        futs = [s.submit(lambda c: s.insert_phone_batch(c, _batch(1), True))]
-        futs.append(s.submit(lambda c: (_ for _ in ()).throw(ValueError("bad"))))
-        futs.append(s.submit(lambda c: s.insert_phone_batch(c, _batch(2), True)))
-        assert futs[0].result().stored and futs[2].result().stored
-        with pytest.raises(ValueError):
-            futs[1].result()
-        assert s.counts()["phone_messages"] == 2
+        first, bad, third = asyncio.run(three(s))
+        assert first.stored and third.stored
+        assert isinstance(bad, Conflict)
+        assert s.counts()["phone_messages"] == 2 and [p.id for p in s.persons()] == ["device-d1"]
 
 
 def test_session_inputs_give_time_ordered_chunks_and_the_tags_fixes(tmp_path):
     with Store(tmp_path / "h.db") as s:
         s.put_person(Person("p", device_id="d1", tag_id="t1"))
         for mid in (3, 1, 2):
-            s.write(lambda c, mid=mid: s.insert_phone_batch(c, _batch(mid), True))
+            _ingest(s, _batch(mid))
         t = T0 + np.arange(20, 80, 10, dtype=np.int64) * 12_500_000
         fx = UwbFixes(t, np.ones(len(t)), np.ones(len(t)))
-        s.write(lambda c: s.insert_uwb_batch(c, UwbBatch("t1", T0, fixes=fx), True))
+        asyncio.run(s.ingest_uwb([UwbBatch("t1", T0, fixes=fx)], auto_register=True))
         s.put_site(Site.from_dict({"anchors": [{"id": "1", "x": 0, "y": 0}]}))
         inp = s.session_inputs("s1")
         (chunk,) = inp.chunks
@@ -85,7 +93,7 @@ def test_variants_and_references_round_trip(tmp_path):
         [pose], [StepEvent(T0, T0 + 5, 2.0, -1.0, 0.1, 0.7, 40)], [TrackerEvent(T0, "beta", 0.41)]
     )
     with Store(tmp_path / "h.db") as s:
-        s.write(lambda c: s.insert_phone_batch(c, _batch(1), True))
+        _ingest(s, _batch(1))
         s.put_variant("s1", "pdr_only", out)
         s.put_variant("s1", "pdr_only", out)  # replaces
         back = s.session_output("s1", "pdr_only")

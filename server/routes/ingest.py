@@ -9,13 +9,13 @@ with ``"duplicate": true`` and stored once.
 from __future__ import annotations
 
 import json
-import sqlite3
 import time
 from typing import Any
 
 from fastapi import APIRouter, Request
 
 from server.auth import WriteAuth
+from server.batches import PhoneBatch
 from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
 from server.errors import BadInput, HumantrackError
 from server.parse import (
@@ -30,7 +30,7 @@ from server.parse import (
     uwb_batches,
     validate,
 )
-from server.store import IngestResult, PhoneBatch
+from server.store import IngestResult
 
 router = APIRouter(prefix="/api/v1/ingest", tags=["ingest"])
 
@@ -66,12 +66,7 @@ async def _ingest_phone(
     route: str, batch: PhoneBatch, stats: ParseStats, store: StoreDep, runtime: RuntimeDep, settings: SettingsDep,
     metrics: MetricsDep,
 ) -> dict[str, Any]:  # fmt: skip
-    auto = settings.auto_register
-
-    def job(conn: sqlite3.Connection) -> IngestResult:
-        return store.insert_phone_batch(conn, batch, auto)
-
-    res = await store.write_async(job)
+    res = await store.ingest_phone(batch, settings.auto_register)
     metrics.messages.labels(route, "stored" if res.stored else "duplicate").inc()
     if res.stored:
         metrics.samples.labels("phone").inc(batch.n_samples)
@@ -107,12 +102,9 @@ async def ingest_sensorlogger(
             metrics.messages.labels("sensorlogger", "test").inc()
             return {"status": "ok", "test": True}
         msg: SensorLoggerMessage = validate(SensorLoggerMessage, obj)
-        frames: dict[str, str] = request.app.state.session_frames
         batch, stats = sensorlogger_batch(
-            msg, received_ns, settings.max_clock_skew_s, frames.get(msg.sessionId)
+            msg, received_ns, settings.max_clock_skew_s, store.session_frame(msg.sessionId)
         )
-        if batch.frame is not None:
-            frames[msg.sessionId] = batch.frame
         return await _ingest_phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
     except HumantrackError:
         _rejected(metrics, "sensorlogger")
@@ -166,12 +158,7 @@ async def ingest_uwb(
             settings.uwb_site_margin_m,
             settings.max_range_m,
         )
-        auto = settings.auto_register
-
-        def job(conn: sqlite3.Connection) -> list[IngestResult]:
-            return [store.insert_uwb_batch(conn, b, auto) for b in batches]
-
-        results = await store.write_async(job) if batches else []
+        results = await store.ingest_uwb(batches, settings.auto_register) if batches else []
     except HumantrackError:
         _rejected(metrics, "uwb")
         raise

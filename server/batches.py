@@ -1,0 +1,115 @@
+"""The ingest batch types: one validated phone message, one tag's part of a UWB message.
+
+:mod:`server.parse` makes them from request bodies, :mod:`server.store` packs them into rows and
+back, :mod:`server.runtime` feeds them to the trackers. Times are int64 ns; positions in metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from server import codec
+from tracker.types import ImuChunk, UwbFixes, UwbRanges
+
+
+@dataclass
+class PhoneBatch:
+    """One phone message, validated: per sensor (t_ns (N,) int64, xyz (N, 3) float64), time-ordered."""
+
+    device_id: str
+    session_id: str
+    message_id: int
+    received_ns: int
+    sensors: dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]
+    frame: str | None = None
+    dropped: int = 0
+
+    @property
+    def n_samples(self) -> int:
+        return sum(len(t) for t, _ in self.sensors.values())
+
+    def t_range(self) -> tuple[int | None, int | None]:
+        ts = [t for t, _ in self.sensors.values() if len(t)]
+        if not ts:
+            return None, None
+        return int(min(t[0] for t in ts)), int(max(t[-1] for t in ts))
+
+    def chunks(self) -> list[ImuChunk]:
+        """The batch as tracker input, one chunk per sensor."""
+        return [ImuChunk(s, t, xyz) for s, (t, xyz) in self.sensors.items() if len(t)]
+
+    def pack(self) -> bytes:
+        arrays: dict[str, Any] = {}
+        for s, (t, xyz) in self.sensors.items():
+            arrays[f"t:{s}"] = np.asarray(t, dtype=np.int64)
+            arrays[f"v:{s}"] = np.asarray(xyz, dtype=np.float64)
+        return codec.pack(arrays)
+
+    @staticmethod
+    def unpack_sensors(blob: bytes) -> dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]:
+        arrays = codec.unpack(blob)
+        return {k[2:]: (arrays[k], arrays["v:" + k[2:]]) for k in arrays if k.startswith("t:")}
+
+
+@dataclass
+class UwbBatch:
+    """One tag's part of one UWB master message, validated and time-ordered."""
+
+    tag_id: str
+    received_ns: int
+    source: str = "master"
+    message_id: str | None = None
+    fixes: UwbFixes | None = None
+    ranges: UwbRanges | None = None
+
+    @property
+    def n_fixes(self) -> int:
+        return 0 if self.fixes is None else len(self.fixes)
+
+    @property
+    def n_ranges(self) -> int:
+        return 0 if self.ranges is None else len(self.ranges)
+
+    def t_range(self) -> tuple[int, int]:
+        ts = [a.t_ns for a in (self.fixes, self.ranges) if a is not None and len(a)]
+        return int(min(t.min() for t in ts)), int(max(t.max() for t in ts))
+
+    def pack(self) -> bytes:
+        arrays: dict[str, Any] = {}
+        if self.fixes is not None and len(self.fixes):
+            f = self.fixes
+            arrays.update({"tf": f.t_ns, "fx": f.x, "fy": f.y, "fz": f.z, "fq": f.quality})
+        if self.ranges is not None and len(self.ranges):
+            r = self.ranges
+            arrays.update({"tr": r.t_ns, "ra": list(r.anchor), "rm": r.range_m})
+        return codec.pack(arrays)
+
+    @classmethod
+    def unpack(cls, tag_id: str, received_ns: int, blob: bytes) -> UwbBatch:
+        a = codec.unpack(blob)
+        fixes = UwbFixes(a["tf"], a["fx"], a["fy"], a["fz"], a["fq"]) if "tf" in a else None
+        ranges = UwbRanges(a["tr"], tuple(a["ra"]), a["rm"]) if "tr" in a else None
+        return cls(tag_id=tag_id, received_ns=received_ns, fixes=fixes, ranges=ranges)
+
+
+def merge_uwb(batches: list[UwbBatch]) -> tuple[UwbFixes | None, UwbRanges | None]:
+    """Concatenate UWB batches into one time-ordered UwbFixes and one UwbRanges (None when empty)."""
+    fx = [b.fixes for b in batches if b.fixes is not None and len(b.fixes)]
+    rg = [b.ranges for b in batches if b.ranges is not None and len(b.ranges)]
+    fixes = ranges = None
+    if fx:
+        t = np.concatenate([f.t_ns for f in fx])
+        o = np.argsort(t, kind="stable")
+        fixes = UwbFixes(
+            t[o], *(np.concatenate([getattr(f, k) for f in fx])[o] for k in ("x", "y", "z", "quality"))
+        )
+    if rg:
+        t = np.concatenate([r.t_ns for r in rg])
+        o = np.argsort(t, kind="stable")
+        anchors = [a for r in rg for a in r.anchor]
+        ranges = UwbRanges(t[o], tuple(anchors[i] for i in o), np.concatenate([r.range_m for r in rg])[o])
+    return fixes, ranges

@@ -1,0 +1,165 @@
+"""Writer-side transactions: the SQL each write request runs on the writer's connection.
+
+Every function here takes the writer's ``sqlite3.Connection`` and runs inside the transaction
+(and SAVEPOINT) that :class:`server.store.writer.Writer` opened; none commits. Only
+:class:`server.store.Store` calls them.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+
+from server.batches import PhoneBatch, UwbBatch
+from server.errors import Conflict, NotRegistered
+from server.store.outputs import pack_events, pack_poses, pack_steps
+from server.store.records import EVENTS, POSES, STEPS, IngestResult, Person
+from tracker.types import TrackerOutput
+
+
+def person_for(conn: sqlite3.Connection, column: str, value: str, auto_register: bool) -> str:
+    row = conn.execute(f"SELECT id FROM persons WHERE {column} = ?", (value,)).fetchone()
+    if row is not None:
+        return str(row[0])
+    what = "phone" if column == "device_id" else "UWB tag"
+    if not auto_register:
+        raise NotRegistered(
+            f"This {what} ({value}) is not registered on the humantrack server. Ask your supervisor "
+            f"to add it to a person: PUT /api/v1/persons/<person> with {column}={value}.",
+            field=column,
+            for_phone=True,
+        )
+    prefix = "device" if column == "device_id" else "tag"
+    pid = f"{prefix}-{value}"
+    now = time.time_ns()
+    conn.execute(
+        f"INSERT INTO persons (id, name, {column}, auto, created_ns, updated_ns) VALUES (?, ?, ?, 1, ?, ?)",
+        (pid, None, value, now, now),
+    )
+    return pid
+
+
+def insert_phone_batch(conn: sqlite3.Connection, b: PhoneBatch, auto_register: bool) -> IngestResult:
+    """Writer-side: store one phone message (idempotent) and update its session."""
+    person = person_for(conn, "device_id", b.device_id, auto_register)
+    t0, t1 = b.t_range()
+    cur = conn.execute(
+        "INSERT OR IGNORE INTO phone_batches (device_id, session_id, message_id, received_ns, "
+        "t_min_ns, t_max_ns, n_samples, data) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        (b.device_id, b.session_id, b.message_id, b.received_ns, t0, t1, b.n_samples, b.pack()),
+    )
+    row = conn.execute("SELECT device_id, frame FROM sessions WHERE id = ?", (b.session_id,)).fetchone()
+    if row is not None and row[0] != b.device_id:
+        raise Conflict(
+            f"session {b.session_id} belongs to another phone; start a new recording",
+            field="sessionId",
+            for_phone=True,
+        )
+    if cur.rowcount == 0:
+        return IngestResult(stored=False, person_id=person, frame=row[1] if row else None)
+    frame = b.frame or (row[1] if row else None)
+    if row is None:
+        conn.execute(
+            "INSERT INTO sessions (id, device_id, person_id, frame, started_ns, ended_ns, "
+            "first_received_ns, last_received_ns, n_messages, n_samples, n_dropped) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, 1, ?, ?)",
+            (b.session_id, b.device_id, person, frame, t0, t1, b.received_ns, b.received_ns,
+             b.n_samples, b.dropped),
+        )  # fmt: skip
+    else:
+        conn.execute(
+            "UPDATE sessions SET frame = COALESCE(frame, ?), "
+            "started_ns = CASE WHEN started_ns IS NULL OR ? < started_ns THEN ? ELSE started_ns END, "
+            "ended_ns = CASE WHEN ended_ns IS NULL OR ? > ended_ns THEN ? ELSE ended_ns END, "
+            "last_received_ns = MAX(last_received_ns, ?), n_messages = n_messages + 1, "
+            "n_samples = n_samples + ?, n_dropped = n_dropped + ? WHERE id = ?",
+            (frame, t0, t0, t1, t1, b.received_ns, b.n_samples, b.dropped, b.session_id),
+        )
+    return IngestResult(stored=True, person_id=person, session_new=row is None, frame=frame)
+
+
+def insert_uwb_batch(conn: sqlite3.Connection, b: UwbBatch, auto_register: bool) -> IngestResult:
+    """Writer-side: store one tag's part of a UWB message (idempotent when it has a message id)."""
+    person = person_for(conn, "tag_id", b.tag_id, auto_register)
+    t0, t1 = b.t_range()
+    cur = conn.execute(
+        "INSERT OR IGNORE INTO uwb_batches (source, message_id, tag_id, received_ns, t_min_ns, "
+        "t_max_ns, n_fixes, n_ranges, data) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        (b.source, b.message_id, b.tag_id, b.received_ns, t0, t1, b.n_fixes, b.n_ranges, b.pack()),
+    )
+    return IngestResult(stored=cur.rowcount > 0, person_id=person)
+
+
+def put_person(conn: sqlite3.Connection, person: Person) -> Person:
+    """Create or update a person; a device or tag given to it is taken from whoever had it.
+
+    An auto-registered person left with neither phone nor tag is deleted.
+    """
+    now = time.time_ns()
+    for column, value in (("device_id", person.device_id), ("tag_id", person.tag_id)):
+        if value is None:
+            continue
+        conn.execute(
+            f"UPDATE persons SET {column} = NULL, updated_ns = ? WHERE {column} = ? AND id != ?",
+            (now, value, person.id),
+        )
+    conn.execute(
+        "DELETE FROM persons WHERE auto = 1 AND device_id IS NULL AND tag_id IS NULL AND id != ?",
+        (person.id,),
+    )
+    conn.execute(
+        "INSERT INTO persons (id, name, device_id, tag_id, auto, created_ns, updated_ns) "
+        "VALUES (?, ?, ?, ?, 0, ?, ?) ON CONFLICT(id) DO UPDATE SET name = excluded.name, "
+        "device_id = excluded.device_id, tag_id = excluded.tag_id, auto = 0, updated_ns = ?",
+        (person.id, person.name, person.device_id, person.tag_id, now, now, now),
+    )
+    return person
+
+
+def put_site(conn: sqlite3.Connection, site_json: str) -> None:
+    """Store the site (its JSON text, replacing the previous one)."""
+    conn.execute(
+        "INSERT INTO site (id, json, updated_ns) VALUES (1, ?, ?) "
+        "ON CONFLICT(id) DO UPDATE SET json = excluded.json, updated_ns = excluded.updated_ns",
+        (site_json, time.time_ns()),
+    )
+
+
+def append_output(
+    conn: sqlite3.Connection,
+    person_id: str,
+    session_id: str | None,
+    variant: str,
+    out: TrackerOutput,
+) -> None:
+    """Append a tracker output as chunks (poses, steps, events)."""
+    for kind, items, packer, tkey in (
+        (POSES, out.poses, pack_poses, lambda p: p.t_ns),
+        (STEPS, out.steps, pack_steps, lambda s: s.t_end_ns),
+        (EVENTS, out.events, pack_events, lambda e: e.t_ns),
+    ):
+        if not items:
+            continue
+        ts = [tkey(i) for i in items]
+        conn.execute(
+            "INSERT INTO outputs (person_id, session_id, variant, kind, t_min_ns, t_max_ns, n, data) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (person_id, session_id, variant, kind, min(ts), max(ts), len(items), packer(items)),
+        )
+
+
+def replace_variant(
+    conn: sqlite3.Connection, person_id: str, session_id: str, variant: str, out: TrackerOutput
+) -> None:
+    """Replace a session's output stored under ``variant`` with ``out``."""
+    conn.execute("DELETE FROM outputs WHERE session_id = ? AND variant = ?", (session_id, variant))
+    append_output(conn, person_id, session_id, variant, out)
+
+
+def put_reference(conn: sqlite3.Connection, session_id: str, name: str, text: str) -> None:
+    """Store a reference for a session (its JSON text, replacing one of the same name)."""
+    conn.execute(
+        "INSERT INTO references_ (session_id, name, json, updated_ns) VALUES (?, ?, ?, ?) "
+        "ON CONFLICT(session_id, name) DO UPDATE SET json = excluded.json, updated_ns = excluded.updated_ns",
+        (session_id, name, text, time.time_ns()),
+    )
