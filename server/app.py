@@ -26,7 +26,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.config import Settings
 from server.errors import error_body, install_handlers
-from server.metrics import Metrics
+from server.prometheus import Metrics
 from server.routes import health, index, ingest, persons, phone, reports, sessions, site, stream
 from server.runtime import Runtime, TrackerFactory
 from server.store import Store

@@ -13,7 +13,7 @@ from fastapi import Depends
 from starlette.requests import HTTPConnection
 
 from server.config import Settings
-from server.metrics import Metrics
+from server.prometheus import Metrics
 from server.runtime import Runtime
 from server.store import Store
 

@@ -24,7 +24,7 @@ from server.reports import (
     build_report,
     report_json,
 )
-from server.reports.build import simplify_path, stable_since
+from server.reports.common import simplify_path, stable_since
 from tracker import metrics
 from tracker.types import Anchor, Rack, Site, StepEvent, TrackerEvent, UwbRanges
 

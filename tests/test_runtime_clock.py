@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from server.runtime import ClockOffset, Runtime, _Person, run_commands
+from server.runtime import ClockOffset, Runtime, run_commands
+from server.runtime.scheduler import _Person
 from tracker.person import PersonTracker
 
 

@@ -8,8 +8,10 @@ with ``"duplicate": true`` and stored once.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
+from collections.abc import Iterator
 from typing import Any
 
 from fastapi import APIRouter, Request
@@ -76,8 +78,14 @@ async def _ingest_phone(
     return _reply(res, stats, batch.n_samples)
 
 
-def _rejected(metrics: MetricsDep, route: str) -> None:
-    metrics.messages.labels(route, "rejected").inc()
+@contextlib.contextmanager
+def _counting_rejects(metrics: MetricsDep, route: str) -> Iterator[None]:
+    """Count a refused message (any HumantrackError inside) as ``rejected`` for ``route``, then re-raise."""
+    try:
+        yield
+    except HumantrackError:
+        metrics.messages.labels(route, "rejected").inc()
+        raise
 
 
 @router.post(
@@ -96,7 +104,7 @@ async def ingest_sensorlogger(
 ) -> dict[str, Any]:
     """Store one Sensor Logger message; 'test' pushes get 200 and are not stored."""
     received_ns = time.time_ns()
-    try:
+    with _counting_rejects(metrics, "sensorlogger"):
         obj = await read_json(request)
         if is_test_push(obj):
             metrics.messages.labels("sensorlogger", "test").inc()
@@ -106,9 +114,6 @@ async def ingest_sensorlogger(
             msg, received_ns, settings.max_clock_skew_s, store.session_frame(msg.sessionId)
         )
         return await _ingest_phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
-    except HumantrackError:
-        _rejected(metrics, "sensorlogger")
-        raise
 
 
 @router.post("/imu", openapi_extra=body_schema(ImuMessage), summary="columnar IMU batch (our loggers)")
@@ -122,13 +127,10 @@ async def ingest_imu(
 ) -> dict[str, Any]:
     """Store one columnar batch ``{deviceId, sessionId, messageId, sensors: {name: {t_ns, x, y, z}}}``."""
     received_ns = time.time_ns()
-    try:
+    with _counting_rejects(metrics, "imu"):
         msg: ImuMessage = validate(ImuMessage, await read_json(request))
         batch, stats = imu_batch(msg, received_ns, settings.max_clock_skew_s)
         return await _ingest_phone("imu", batch, stats, store, runtime, settings, metrics)
-    except HumantrackError:
-        _rejected(metrics, "imu")
-        raise
 
 
 @router.post("/uwb", openapi_extra=body_schema(UwbMessage), summary="UWB master fixes and/or ranges")
@@ -146,7 +148,7 @@ async def ingest_uwb(
     (``dropped.outside_site``). With a ``messageId`` a repeat is stored once.
     """
     received_ns = time.time_ns()
-    try:
+    with _counting_rejects(metrics, "uwb"):
         msg: UwbMessage = validate(UwbMessage, await read_json(request))
         if not msg.fixes and not msg.ranges:
             raise BadInput("fixes, ranges: a UWB message needs at least one fix or range", field="fixes")
@@ -159,9 +161,6 @@ async def ingest_uwb(
             settings.max_range_m,
         )
         results = await store.ingest_uwb(batches, settings.auto_register) if batches else []
-    except HumantrackError:
-        _rejected(metrics, "uwb")
-        raise
     new = [(b, r) for b, r in zip(batches, results, strict=True) if r.stored]
     metrics.messages.labels("uwb", "stored" if new or not batches else "duplicate").inc()
     metrics.drop(stats.dropped)

@@ -8,7 +8,6 @@ transaction itself fails, nobody is acknowledged.
 
 from __future__ import annotations
 
-import asyncio
 import concurrent.futures
 import contextlib
 import queue
@@ -109,14 +108,6 @@ class Writer:
         fut: concurrent.futures.Future[T] = concurrent.futures.Future()
         self._queue.put((fn, fut))
         return fut
-
-    def write(self, fn: Callable[[sqlite3.Connection], T]) -> T:
-        """Blocking form of :meth:`submit`."""
-        return self.submit(fn).result()
-
-    async def write_async(self, fn: Callable[[sqlite3.Connection], T]) -> T:
-        """Awaitable form of :meth:`submit` (for async routes)."""
-        return await asyncio.wrap_future(self.submit(fn))
 
     @property
     def queue_depth(self) -> int:

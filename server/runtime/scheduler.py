@@ -1,30 +1,7 @@
-"""The runtime: one ``tracker.person.PersonTracker`` per person, fed in time order.
+"""The scheduler: the runtime thread that holds, orders and feeds each person's data, and files outputs.
 
-Ingest routes hand over data only after it is committed (:meth:`Runtime.submit_phone`,
-:meth:`Runtime.submit_uwb`); the runtime thread does the rest. The trackers themselves run in
-``Settings.tracker_workers`` worker processes, each person always on the same one (sharded by a
-hash of the person id), so that tracking uses the other cores and does not hold the GIL that
-ingest needs; with ``tracker_workers=0`` (or a custom tracker factory) they run in the runtime
-thread. Either way the runtime thread sends each worker one list of commands per step (feed
-chunks, drain) and gets back each drained person's output and snapshot:
-
-1. Each source's clock (a phone, a UWB master) is mapped onto the server clock by a running
-   minimum of ``receive time - newest sample time`` over the last ``clock_window`` messages (the
-   minimum-delay estimate: the offset plus the smallest network delay seen).
-2. Every message waits in its person's heap, keyed by its newest sample time on the server clock,
-   until ``reorder_window_s`` has passed, then is fed in key order: phone and UWB data interleaved
-   in time, messages that arrived out of order put back in order. Samples older than what a
-   sensor stream already got (a message later than the window, a replayed duplicate) are dropped
-   from the live feed and counted ``late``; they stay in the store for re-processing.
-3. New poses, steps and events are written to the store in chunks every ``track_flush_s``,
-   published to WebSocket subscribers, and each person's snapshot is replaced (readers such as the
-   API and the live map get a consistent copy, never a tracker half-way through an update).
-
-On start, each person's tracker is rebuilt by replaying their stored raw data (their latest
-session and their tag's data since), and any poses the previous process computed but had not yet
-written are written then, so the stored track continues without a gap.
-
-The tracker is the only thing that does signal processing; this module only moves data.
+See :mod:`server.runtime` for the steps (clock mapping, reorder window, flush and publish, rebuild
+after a restart). It only moves data; the trackers do the signal processing.
 """
 
 from __future__ import annotations
@@ -34,258 +11,41 @@ import contextlib
 import heapq
 import itertools
 import logging
-import math
-import multiprocessing as mp
-import os
 import queue
 import threading
 import time
-import zlib
-from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Protocol
+from typing import Any
 
 import numpy as np
 
 from server.batches import PhoneBatch, UwbBatch
 from server.config import Settings
-from server.metrics import Metrics
+from server.prometheus import Metrics
+from server.runtime.backends import (
+    WORKER_PARENT_CHECK_S,
+    WORKER_WAIT_S,
+    Command,
+    DrainTag,
+    LocalTrackers,
+    Result,
+    TrackerFactory,
+    TrackerLike,
+    WorkerTrackers,
+    default_tracker_factory,
+)
+from server.runtime.clocks import CLOCK_RESEND_NS, NS, ClockOffset
+from server.runtime.gauges import runtime_gauges
+from server.runtime.omlox import location
+from server.runtime.views import LastSeenTracker, PersonView
 from server.store import Store
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, UwbFixes, UwbRanges
 
 log = logging.getLogger("humantrack.runtime")
 
-NS = 1_000_000_000
-#: The phone-to-UWB clock offset is sent to a tracker again when it moved by more than this.
-CLOCK_RESEND_NS = 5_000_000
+
 #: During a rebuild, drain a replayed person's tracker after this many messages (bounds memory).
 REPLAY_DRAIN_EVERY = 200
-#: A worker process checks this often (s) whether the server process that started it is gone.
-WORKER_PARENT_CHECK_S = 1.0
-#: How long (s) start-up waits for the worker processes and stop() for outstanding results.
-WORKER_WAIT_S = 120.0
-
-
-class TrackerLike(Protocol):
-    """What the runtime needs of a tracker (``tracker.person.PersonTracker``)."""
-
-    def feed_imu(self, chunk: ImuChunk) -> None: ...
-    def feed_uwb_fixes(self, fixes: UwbFixes) -> None: ...
-    def feed_uwb_ranges(self, ranges: UwbRanges) -> None: ...
-    def drain(self) -> TrackerOutput: ...
-    def snapshot(self) -> TrackerSnapshot: ...
-
-
-TrackerFactory = Callable[[Site | None], TrackerLike]
-
-
-def default_tracker_factory(site: Site | None) -> TrackerLike:
-    """A ``PersonTracker`` with default settings."""
-    from tracker.person import PersonTracker
-    from tracker.settings import TrackerSettings
-
-    return PersonTracker(settings=TrackerSettings(), site=site)
-
-
-class DrainTag(NamedTuple):
-    """What the runtime needs back with a drained output to file it.
-
-    received_ns: server receive time of the newest message fed (for the sample-to-pose lag);
-    session_id: the phone session the output belongs to; cut_ns: only outputs newer than this are
-    kept (replay after a restart: the previous process already wrote the rest); replay: not live
-    (not published, no lag observed).
-    """
-
-    received_ns: int
-    session_id: str | None
-    cut_ns: int | None
-    replay: bool
-
-
-#: One tracker command: (person id, op, argument). op: 'new' (argument: site), 'forget', 'imu'
-#: (ImuChunk), 'fixes' (UwbFixes), 'ranges' (UwbRanges), 'drain' (DrainTag).
-Command = tuple[str, str, Any]
-#: One result: (person id, tag, output, snapshot, error). tag is None for a failed non-drain op.
-Result = tuple[str, DrainTag | None, TrackerOutput | None, TrackerSnapshot | None, str | None]
-
-
-def run_commands(
-    trackers: dict[str, TrackerLike], factory: TrackerFactory, cmds: list[Command]
-) -> list[Result]:
-    """Apply ``cmds`` in order to ``trackers`` (person id -> tracker); a result per 'drain' (or failure)."""
-    results: list[Result] = []
-    for pid, op, arg in cmds:
-        try:
-            if op == "new":
-                trackers[pid] = factory(arg)
-            elif op == "forget":
-                trackers.pop(pid, None)
-            elif op == "imu":
-                trackers[pid].feed_imu(arg)
-            elif op == "fixes":
-                trackers[pid].feed_uwb_fixes(arg)
-            elif op == "ranges":
-                trackers[pid].feed_uwb_ranges(arg)
-            elif op == "clock":
-                # UWB master clock minus phone clock, from both clocks against the server's.
-                trackers[pid].clock_offset_ns = float(arg)
-            elif op == "drain":
-                tr = trackers[pid]
-                results.append((pid, arg, tr.drain(), tr.snapshot(), None))
-            else:
-                raise ValueError(f"unknown tracker command {op!r}")
-        except Exception as e:  # noqa: BLE001 - one person's failure must not stop the others
-            log.exception("tracker command %s for %s failed", op, pid)
-            results.append((pid, arg if op == "drain" else None, None, None, f"{type(e).__name__}: {e}"))
-    return results
-
-
-class LocalTrackers:
-    """The trackers in the calling thread (``tracker_workers=0``, or a custom tracker factory)."""
-
-    def __init__(self, factory: TrackerFactory) -> None:
-        self.factory = factory
-        self.trackers: dict[str, TrackerLike] = {}
-        self._results: list[Result] = []
-
-    def start(self) -> None:
-        """Import the tracker now (seconds of scipy import), not on the first person's data."""
-        if self.factory is default_tracker_factory:
-            import tracker.person  # noqa: F401
-
-    def shard(self, person_id: str) -> int:
-        return 0
-
-    def send(self, cmds: dict[int, list[Command]]) -> None:
-        for batch in cmds.values():
-            self._results.extend(run_commands(self.trackers, self.factory, batch))
-
-    def poll(self, timeout: float | None = None) -> list[Result]:
-        out, self._results = self._results, []
-        return out
-
-    def dead(self) -> list[int]:
-        return []
-
-    def close(self) -> None:
-        """Nothing to stop."""
-
-
-def _worker_main(inbox: Any, results: Any, parent_pid: int) -> None:
-    """A tracker worker process: run command lists from ``inbox``, put result lists on ``results``.
-
-    Exits on ``None`` or when the server process that started it is gone (also after ``kill -9``).
-    """
-    import tracker.person  # noqa: F401 - import before saying ready, not on the first person
-
-    results.put("ready")
-    trackers: dict[str, TrackerLike] = {}
-    while True:
-        try:
-            cmds = inbox.get(timeout=WORKER_PARENT_CHECK_S)
-        except queue.Empty:
-            if os.getppid() != parent_pid:
-                return
-            continue
-        if cmds is None:
-            return
-        out = run_commands(trackers, default_tracker_factory, cmds)
-        if out:
-            results.put(out)
-
-
-class WorkerTrackers:
-    """The trackers in ``n`` worker processes; person -> worker by a CRC32 of the person id."""
-
-    def __init__(self, n: int) -> None:
-        ctx = mp.get_context("spawn")
-        self.n = n
-        self.results: Any = ctx.Queue()
-        self.inboxes: list[Any] = [ctx.Queue() for _ in range(n)]
-        self.procs = [
-            ctx.Process(
-                target=_worker_main, args=(q, self.results, os.getpid()), name=f"tracker-{i}", daemon=True
-            )
-            for i, q in enumerate(self.inboxes)
-        ]
-        self._backlog: list[Result] = []
-
-    def start(self) -> None:
-        """Start the processes and wait until each has imported the tracker."""
-        for p in self.procs:
-            p.start()
-        ready = 0
-        deadline = time.monotonic() + WORKER_WAIT_S
-        while ready < self.n:
-            item = self.results.get(timeout=max(0.1, deadline - time.monotonic()))
-            if item == "ready":
-                ready += 1
-            else:
-                self._backlog.extend(item)
-
-    def shard(self, person_id: str) -> int:
-        return zlib.crc32(person_id.encode()) % self.n
-
-    def send(self, cmds: dict[int, list[Command]]) -> None:
-        for i, batch in cmds.items():
-            self.inboxes[i].put(batch)
-
-    def poll(self, timeout: float | None = None) -> list[Result]:
-        """Results that have arrived; with ``timeout``, wait that long for the first."""
-        out, self._backlog = self._backlog, []
-        try:
-            item = self.results.get(timeout=timeout) if timeout and not out else self.results.get_nowait()
-            while True:
-                if item != "ready":
-                    out.extend(item)
-                item = self.results.get_nowait()
-        except queue.Empty:
-            pass
-        return out
-
-    def dead(self) -> list[int]:
-        """Workers that died (their persons' trackers are gone)."""
-        return [i for i, p in enumerate(self.procs) if not p.is_alive()]
-
-    def restart(self, i: int) -> None:
-        """Replace a dead worker (its trackers start from nothing)."""
-        ctx = mp.get_context("spawn")
-        self.inboxes[i] = ctx.Queue()
-        self.procs[i] = ctx.Process(
-            target=_worker_main,
-            args=(self.inboxes[i], self.results, os.getpid()),
-            name=f"tracker-{i}",
-            daemon=True,
-        )
-        self.procs[i].start()
-
-    def close(self) -> None:
-        for q in self.inboxes:
-            with contextlib.suppress(Exception):
-                q.put(None)
-        for p in self.procs:
-            p.join(timeout=5.0)
-            if p.is_alive():
-                p.kill()
-
-
-class ClockOffset:
-    """Source clock -> server clock, by the minimum of (receive time - data time) over a window."""
-
-    def __init__(self, window: int) -> None:
-        self._obs: deque[int] = deque(maxlen=window)
-        self.offset_ns: int | None = None
-
-    def update(self, received_ns: int, data_t_ns: int) -> int:
-        d = received_ns - data_t_ns
-        self._obs.append(d)
-        if self.offset_ns is None or d < self.offset_ns or len(self._obs) == self._obs.maxlen:
-            self.offset_ns = min(self._obs)
-        return self.offset_ns
-
-    def to_server(self, t_ns: int) -> int:
-        return t_ns + (self.offset_ns or 0)
 
 
 @dataclass(order=True)
@@ -295,18 +55,6 @@ class _Item:
     kind: str = field(compare=False)  # 'phone' | 'uwb'
     data: Any = field(compare=False)
     received_ns: int = field(compare=False)
-
-
-@dataclass
-class PersonView:
-    """What the API and the map read about one person (replaced whole, never mutated)."""
-
-    person_id: str
-    session_id: str | None
-    snapshot: TrackerSnapshot | None
-    last_pose: Pose | None
-    last_received_ns: int | None
-    lag_s: float | None
 
 
 @dataclass
@@ -331,17 +79,6 @@ class _Person:
     def tracker(self) -> TrackerLike | LastSeenTracker:
         """The tracker (in this process) or what was last seen of it (it lives in a worker process)."""
         return self.local if self.local is not None else LastSeenTracker(self.snapshot)
-
-
-class LastSeenTracker:
-    """Read-only stand-in for a tracker in a worker process: its latest snapshot and counters."""
-
-    def __init__(self, snap: TrackerSnapshot | None) -> None:
-        self._snap = snap
-        self.counters: dict[str, int] = dict(snap.counters) if snap is not None else {}
-
-    def snapshot(self) -> TrackerSnapshot | None:
-        return self._snap
 
 
 class Runtime:
@@ -387,7 +124,7 @@ class Runtime:
         self.ready = threading.Event()
         self.error: BaseException | None = None
         if metrics is not None:
-            metrics.add_gauges(self._gauges)
+            metrics.add_gauges(lambda: runtime_gauges(self))
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -775,38 +512,6 @@ class Runtime:
         self._wait_results()
         self._flush(force=True)
 
-    # ------------------------------------------------------------------ metrics
-
-    def _gauges(self) -> dict[str, tuple[str, list[str], list[tuple[list[str], float]]]]:
-        now = time.time_ns()
-        views = self.views()
-        return {
-            "humantrack_queue_depth": (
-                "items waiting",
-                ["queue"],
-                [
-                    (["store"], float(self.store.queue_depth)),
-                    (["runtime_inbox"], float(self.inbox_depth)),
-                    (["runtime_held"], float(self.held)),
-                ],
-            ),  # fmt: skip
-            "humantrack_persons": ("persons with a tracker", [], [([], float(len(self._persons)))]),
-            "humantrack_tracker_lag_seconds": (
-                "latest sample-to-pose lag per person",
-                ["person"],
-                [([v.person_id], v.lag_s) for v in views.values() if v.lag_s is not None],
-            ),
-            "humantrack_data_age_seconds": (
-                "time since the person's newest data arrived",
-                ["person"],
-                [
-                    ([v.person_id], (now - v.last_received_ns) / NS)
-                    for v in views.values()
-                    if v.last_received_ns
-                ],
-            ),
-        }
-
 
 def _offer(q: asyncio.Queue[list[dict[str, Any]]], msgs: list[dict[str, Any]]) -> None:
     """Put without blocking; a full queue (slow subscriber) loses its oldest entry."""
@@ -814,41 +519,3 @@ def _offer(q: asyncio.Queue[list[dict[str, Any]]], msgs: list[dict[str, Any]]) -
         with contextlib.suppress(asyncio.QueueEmpty):
             q.get_nowait()
     q.put_nowait(msgs)
-
-
-def _iso(t_ns: int) -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t_ns // NS)) + f".{(t_ns % NS) // 1_000_000:03d}Z"
-
-
-def location(
-    person_id: str, pose: Pose, sent_ns: int | None = None, provider_id: str | None = None
-) -> dict[str, Any]:
-    """An omlox-style Location object for a pose (DESIGN.md).
-
-    position: GeoJSON Point [x, y] in the site's local frame (crs "local", metres); accuracy: m,
-    sqrt of the larger eigenvalue of the xy covariance (omitted when unknown); true_heading:
-    degrees, counter-clockwise from the site's +x axis (our GF convention, not compass degrees).
-    """
-    loc: dict[str, Any] = {
-        "position": {"type": "Point", "coordinates": [round(pose.x, 4), round(pose.y, 4)]},
-        "source": "humantrack",
-        "provider_type": "uwb",
-        "provider_id": provider_id or person_id,
-        "timestamp_generated": _iso(pose.t_ns),
-        "crs": "local",
-        "properties": {
-            "person_id": person_id,
-            "source": pose.source,
-            "activity": pose.activity,
-            "trigger": pose.trigger,
-            "time_ns": pose.t_ns,
-        },
-    }
-    if sent_ns is not None:
-        loc["timestamp_sent"] = _iso(sent_ns)
-    cov = np.asarray(pose.cov, dtype=float)
-    if cov.shape == (3, 3) and np.isfinite(cov[:2, :2]).all():
-        loc["accuracy"] = round(float(math.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0))), 4)
-    if math.isfinite(pose.heading):
-        loc["true_heading"] = round(math.degrees(pose.heading) % 360.0, 2)
-    return loc
