@@ -198,6 +198,29 @@ def test_ios_unstandardised_acceleration_is_converted_to_android_convention(tmp_
         np.testing.assert_allclose(b.sensors["accelerometer"][1][:, 0], -0.980665)
 
 
+def test_a_later_ios_message_without_gravity_is_converted_by_the_frame_stored_for_its_session(tmp_path):
+    m1, m2 = messages(phone(), 2)
+    assert m1["sessionId"] == m2["sessionId"]
+    t1, t2 = m1["payload"][0]["time"], m2["payload"][-1]["time"] + 1
+    g = [{"name": "gravity", "time": t1 + i, "values": {"x": 0.0, "y": 0.0, "z": -1.0}} for i in range(3)]
+    m1["payload"] = [r for r in m1["payload"] if r["name"] not in ("totalacceleration", "gravity")] + g
+    m2["payload"] = [
+        r for r in m2["payload"] if r["name"] not in ("totalacceleration", "gravity", "accelerometer")
+    ]
+    m2["payload"] += [
+        {"name": "accelerometer", "time": t2 + i, "values": {"x": 0.1, "y": 0.0, "z": 0.0}} for i in range(3)
+    ]
+    with client(tmp_path) as c:
+        assert c.post(URL, json=m1).status_code == 200
+        assert c.post(URL, json=m2).status_code == 200
+        store = c.app.state.store
+        (s,) = store.sessions()
+        assert s.frame == "ios_unstandardised"
+        second = next(b for b in store.phone_batches(s.id) if b.message_id == m2["messageId"])
+        assert "gravity" not in second.sensors
+        np.testing.assert_allclose(second.sensors["accelerometer"][1][:, 0], -0.980665)
+
+
 def test_stored_samples_match_the_message_bit_for_bit(tmp_path):
     (m,) = messages(phone(), 1)
     with client(tmp_path) as c:
