@@ -26,7 +26,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.config import Settings
 from server.errors import error_body, install_handlers
-from server.metrics import Metrics
+from server.prometheus import Metrics
 from server.routes import health, index, ingest, persons, phone, reports, sessions, site, stream
 from server.runtime import Runtime, TrackerFactory
 from server.store import Store
@@ -154,8 +154,6 @@ def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None
     #: startup / shutdown callbacks (the live map attaches here; see the module docstring)
     app.state.on_started = []
     app.state.on_stopping = []
-    #: session id -> acceleration frame detected for it (iOS unstandardised ...)
-    app.state.session_frames = {}
     install_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, metrics=metrics)
     for module in (health, ingest, persons, site, sessions, stream, reports, phone, index):

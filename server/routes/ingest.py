@@ -8,14 +8,16 @@ with ``"duplicate": true`` and stored once.
 
 from __future__ import annotations
 
+import contextlib
 import json
-import sqlite3
 import time
+from collections.abc import Iterator
 from typing import Any
 
 from fastapi import APIRouter, Request
 
 from server.auth import WriteAuth
+from server.batches import PhoneBatch
 from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
 from server.errors import BadInput, HumantrackError
 from server.parse import (
@@ -30,7 +32,7 @@ from server.parse import (
     uwb_batches,
     validate,
 )
-from server.store import IngestResult, PhoneBatch
+from server.store import IngestResult
 
 router = APIRouter(prefix="/api/v1/ingest", tags=["ingest"])
 
@@ -66,12 +68,7 @@ async def _ingest_phone(
     route: str, batch: PhoneBatch, stats: ParseStats, store: StoreDep, runtime: RuntimeDep, settings: SettingsDep,
     metrics: MetricsDep,
 ) -> dict[str, Any]:  # fmt: skip
-    auto = settings.auto_register
-
-    def job(conn: sqlite3.Connection) -> IngestResult:
-        return store.insert_phone_batch(conn, batch, auto)
-
-    res = await store.write_async(job)
+    res = await store.ingest_phone(batch, settings.auto_register)
     metrics.messages.labels(route, "stored" if res.stored else "duplicate").inc()
     if res.stored:
         metrics.samples.labels("phone").inc(batch.n_samples)
@@ -81,8 +78,14 @@ async def _ingest_phone(
     return _reply(res, stats, batch.n_samples)
 
 
-def _rejected(metrics: MetricsDep, route: str) -> None:
-    metrics.messages.labels(route, "rejected").inc()
+@contextlib.contextmanager
+def _counting_rejects(metrics: MetricsDep, route: str) -> Iterator[None]:
+    """Count a refused message (any HumantrackError inside) as ``rejected`` for ``route``, then re-raise."""
+    try:
+        yield
+    except HumantrackError:
+        metrics.messages.labels(route, "rejected").inc()
+        raise
 
 
 @router.post(
@@ -101,22 +104,16 @@ async def ingest_sensorlogger(
 ) -> dict[str, Any]:
     """Store one Sensor Logger message; 'test' pushes get 200 and are not stored."""
     received_ns = time.time_ns()
-    try:
+    with _counting_rejects(metrics, "sensorlogger"):
         obj = await read_json(request)
         if is_test_push(obj):
             metrics.messages.labels("sensorlogger", "test").inc()
             return {"status": "ok", "test": True}
         msg: SensorLoggerMessage = validate(SensorLoggerMessage, obj)
-        frames: dict[str, str] = request.app.state.session_frames
         batch, stats = sensorlogger_batch(
-            msg, received_ns, settings.max_clock_skew_s, frames.get(msg.sessionId)
+            msg, received_ns, settings.max_clock_skew_s, store.session_frame(msg.sessionId)
         )
-        if batch.frame is not None:
-            frames[msg.sessionId] = batch.frame
         return await _ingest_phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
-    except HumantrackError:
-        _rejected(metrics, "sensorlogger")
-        raise
 
 
 @router.post("/imu", openapi_extra=body_schema(ImuMessage), summary="columnar IMU batch (our loggers)")
@@ -130,13 +127,10 @@ async def ingest_imu(
 ) -> dict[str, Any]:
     """Store one columnar batch ``{deviceId, sessionId, messageId, sensors: {name: {t_ns, x, y, z}}}``."""
     received_ns = time.time_ns()
-    try:
+    with _counting_rejects(metrics, "imu"):
         msg: ImuMessage = validate(ImuMessage, await read_json(request))
         batch, stats = imu_batch(msg, received_ns, settings.max_clock_skew_s)
         return await _ingest_phone("imu", batch, stats, store, runtime, settings, metrics)
-    except HumantrackError:
-        _rejected(metrics, "imu")
-        raise
 
 
 @router.post("/uwb", openapi_extra=body_schema(UwbMessage), summary="UWB master fixes and/or ranges")
@@ -154,7 +148,7 @@ async def ingest_uwb(
     (``dropped.outside_site``). With a ``messageId`` a repeat is stored once.
     """
     received_ns = time.time_ns()
-    try:
+    with _counting_rejects(metrics, "uwb"):
         msg: UwbMessage = validate(UwbMessage, await read_json(request))
         if not msg.fixes and not msg.ranges:
             raise BadInput("fixes, ranges: a UWB message needs at least one fix or range", field="fixes")
@@ -166,15 +160,7 @@ async def ingest_uwb(
             settings.uwb_site_margin_m,
             settings.max_range_m,
         )
-        auto = settings.auto_register
-
-        def job(conn: sqlite3.Connection) -> list[IngestResult]:
-            return [store.insert_uwb_batch(conn, b, auto) for b in batches]
-
-        results = await store.write_async(job) if batches else []
-    except HumantrackError:
-        _rejected(metrics, "uwb")
-        raise
+        results = await store.ingest_uwb(batches, settings.auto_register) if batches else []
     new = [(b, r) for b, r in zip(batches, results, strict=True) if r.stored]
     metrics.messages.labels("uwb", "stored" if new or not batches else "duplicate").inc()
     metrics.drop(stats.dropped)
