@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 from loggers import sim
 from tracker import metrics
 from tracker.types import MOTION, ImuChunk, TrackerOutput, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S
 
 # --------------------------------------------------------------------------------------------
 # Settings of the benchmark (every figure below is one of these, named)
@@ -79,7 +80,6 @@ POLYLINE_SPACING_M = 0.05
 POLYLINE_BATCH = 256
 #: A detected step matches the true step whose midpoint is nearest, within this (s).
 STEP_MATCH_TOL_S = 0.3
-NS_PER_S = 1_000_000_000
 #: Targets (issue 2).
 TARGET_FUSED_OVER_UWB = 0.75
 TARGET_ACCURACY = 0.97

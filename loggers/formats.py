@@ -52,6 +52,7 @@ from tracker.types import (
     UwbFixes,
     UwbRanges,
 )
+from tracker.units import NS_PER_S
 
 #: Seconds of data in one push message (Sensor Logger's default batch period is 0.25 s).
 DEFAULT_BATCH_S = 0.25
@@ -63,7 +64,6 @@ G_UNIT_BAND = (0.5, 1.5)
 GSD_MAX_CLOCK_SPREAD_S = 1.0
 #: Characters of an offending line quoted in an error message.
 QUOTE_CHARS = 80
-NS_PER_S = 1_000_000_000
 
 #: Sensor Logger reading name -> (our sensor name, uncalibrated?).
 SENSOR_LOGGER_NAMES: dict[str, tuple[str, bool]] = {

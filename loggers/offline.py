@@ -32,6 +32,7 @@ from loggers.formats import (
     write_track_csv,
 )
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S
 
 #: Seconds of data handed to the tracker at a time: small enough to interleave sensors and UWB
 #: closely (the tracker's reorder window is short), large enough to keep per-call overhead low.
@@ -40,7 +41,6 @@ SOURCES = ("fused", "pdr", "uwb", "all")
 #: Pose triggers that count as "a detected step" for the fused and pdr rows.
 STEP_TRIGGER = "step"
 EXIT_USAGE = 2
-NS_PER_S = 1_000_000_000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -49,8 +49,8 @@ from loggers.phone_logger import (
     message_key,
 )
 from tracker.types import ImuChunk, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S
 
-NS_PER_S = 1_000_000_000
 #: --time auto shifts a recording whose first sample is further than this from now (s).
 AUTO_SHIFT_S = 12 * 3600.0
 #: After the replay, the server's step count is read once it has been steady this long (s).

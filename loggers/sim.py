@@ -62,10 +62,10 @@ from tracker.types import (
     UwbFixes,
     UwbRanges,
 )
+from tracker.units import NS_PER_S
 
 #: Standard gravity, m/s².
 GRAVITY = 9.80665
-NS_PER_S = 1_000_000_000
 #: Internal simulation grid rate (Hz); sensors are interpolated from it (error < 1e-2 m/s²).
 GRID_HZ = 500.0
 #: Truth output rate (Hz).

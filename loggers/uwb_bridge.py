@@ -42,6 +42,7 @@ import numpy as np
 
 from loggers.phone_logger import UWB_ROUTE, Uploader, UploaderSettings
 from tracker.types import Site, UwbRanges
+from tracker.units import NS_PER_S
 
 #: Fields of one anchor in a ``lec`` line: ANi, id, x, y, z, range.
 LEC_FIELDS_PER_ANCHOR = 6
@@ -69,7 +70,6 @@ SIM_ROUND_WINDOW_NS = 20_000_000
 SIM_DEFAULT_QF = 50.0
 #: A timestamp prefix with at least this many digits is epoch ns, otherwise epoch seconds.
 NS_DIGITS = 16
-NS_PER_S = 1_000_000_000
 
 _HEX_ID = r"[0-9A-Fa-f]{1,8}"
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)"

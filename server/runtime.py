@@ -52,10 +52,10 @@ from server.config import Settings
 from server.metrics import Metrics
 from server.store import LIVE, PhoneBatch, Store, UwbBatch
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S as NS
 
 log = logging.getLogger("humantrack.runtime")
 
-NS = 1_000_000_000
 #: The phone-to-UWB clock offset is sent to a tracker again when it moved by more than this.
 CLOCK_RESEND_NS = 5_000_000
 #: During a rebuild, drain a replayed person's tracker after this many messages (bounds memory).

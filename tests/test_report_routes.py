@@ -29,10 +29,10 @@ from server.store import LIVE
 from tracker import metrics
 from tracker.person import run_tracker
 from tracker.settings import TrackerSettings
+from tracker.units import NS_PER_S as NS
 
 IMU, UWB = "/api/v1/ingest/imu", "/api/v1/ingest/uwb"
 SID, NO_UWB = "sim-line", "imu-only"
-NS = 1_000_000_000
 #: the simulator's sessions start in 2023: let the server take old timestamps
 SKEW_S = 10 * 365 * 86400.0
 

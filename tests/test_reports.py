@@ -27,9 +27,9 @@ from server.reports import (
 from server.reports.build import simplify_path, stable_since
 from tracker import metrics
 from tracker.types import Anchor, Rack, Site, StepEvent, TrackerEvent, UwbRanges
+from tracker.units import NS_PER_S as NS
 
 T0 = 1_700_000_000_000_000_000
-NS = 1_000_000_000
 NLOS_ANCHOR = "3"
 NLOS_BIAS_M = 0.6
 UWB_GAP = (30.0, 33.0)  # s: no UWB fixes in this span

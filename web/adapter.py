@@ -26,11 +26,10 @@ from typing import Any
 import numpy as np
 
 from tracker.types import Site
+from tracker.units import NS_PER_S as NS
 from web.livemap import LiveMap, PersonView, ReplaySession, ReplayTrack
 
 log = logging.getLogger(__name__)
-
-NS = 1_000_000_000
 
 
 @dataclass(frozen=True)

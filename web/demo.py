@@ -25,7 +25,8 @@ from typing import Any
 import httpx
 import numpy as np
 
-NS = 1_000_000_000
+from tracker.units import NS_PER_S
+
 #: Seconds of samples per phone message (Sensor Logger's default push period is similar).
 PHONE_BATCH_S = 0.25
 #: Seconds of UWB fixes per master message.
@@ -138,7 +139,7 @@ def lap_events(w: Worker, offset_ns: int, session_id: str) -> list[tuple[int, st
     f = w.recording.fixes
     if len(f):
         due = w.recording.uwb_to_phone_ns(f.t_ns) + offset_ns
-        win = (due - due[0]) // int(UWB_BATCH_S * NS)
+        win = (due - due[0]) // int(UWB_BATCH_S * NS_PER_S)
         for k in np.unique(win):
             idx = np.nonzero(win == k)[0]
             fixes = []
@@ -174,16 +175,16 @@ class WorkerStream(threading.Thread):
     def run(self) -> None:
         w = self.worker
         rec = w.recording
-        lap_ns = rec.t_end_ns - rec.t_start_ns + int(LAP_GAP_S * NS)
+        lap_ns = rec.t_end_ns - rec.t_start_ns + int(LAP_GAP_S * NS_PER_S)
         offset0 = time.time_ns() - rec.t_start_ns
         headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
         with httpx.Client(base_url=self.base_url, headers=headers, timeout=HTTP_TIMEOUT_S) as client:
             lap = 0
             while not self.stop_event.is_set():
                 offset = offset0 + lap * lap_ns
-                session = f"demo-{w.person_id}-{(rec.t_start_ns + offset) // NS}"
+                session = f"demo-{w.person_id}-{(rec.t_start_ns + offset) // NS_PER_S}"
                 for due_ns, route, body in lap_events(w, offset, session):
-                    delay = (due_ns - time.time_ns()) / NS
+                    delay = (due_ns - time.time_ns()) / NS_PER_S
                     if delay > 0 and self.stop_event.wait(delay):
                         return
                     self._post(client, route, body)

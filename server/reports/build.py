@@ -32,8 +32,8 @@ from server.reports.figures import FigureSettings
 from server.reports.model import SOURCES, ReportInput, Track, VariantData
 from tracker import metrics
 from tracker.types import MOTION, STILL, UNKNOWN, TrackerEvent
+from tracker.units import NS_PER_S as NS
 
-NS = 1_000_000_000
 TEMPLATES = Path(__file__).parent / "templates"
 #: Version of the JSON layout; bump when a key changes meaning.
 REPORT_VERSION = 1

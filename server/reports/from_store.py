@@ -33,6 +33,7 @@ from server.reports.model import (
 )
 from tracker.settings import TrackerSettings
 from tracker.types import TrackerOutput, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S as NS
 
 #: Reference name under which the session's ground truth is stored.
 REFERENCE_NAME = "reference"
@@ -44,7 +45,6 @@ VARIANT_META_PREFIX = "variant-meta:"
 LIVE = "live"
 #: Allowed variant names: short, URL- and file-safe.
 VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
-NS = 1_000_000_000
 
 
 class SettingsError(ValueError):

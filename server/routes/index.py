@@ -20,6 +20,7 @@ from fastapi.responses import HTMLResponse
 
 from server.auth import presented_token, scope_of
 from server.deps import RuntimeDep, SettingsDep, StoreDep
+from tracker.units import NS_PER_S as NS
 
 router = APIRouter(tags=["pages"])
 
@@ -27,7 +28,6 @@ router = APIRouter(tags=["pages"])
 TEMPLATES = Path(__file__).resolve().parents[2] / "web" / "templates"
 #: Sessions listed on the page (newest first).
 MAX_SESSIONS = 200
-NS = 1_000_000_000
 
 
 @lru_cache(maxsize=1)
