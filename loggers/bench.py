@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from loggers import sim
-from tracker import metrics
+from tracker import accuracy
 from tracker.types import MOTION, ImuChunk, TrackerOutput, UwbFixes, UwbRanges
 from tracker.units import NS_PER_S
 
@@ -76,8 +76,9 @@ QUICK_THROUGHPUT_WALK_S = 60.0
 THROUGHPUT_SCENARIO = "paper_loop"
 #: Vertex spacing of the true track used as the reference polyline (m of path).
 POLYLINE_SPACING_M = 0.05
-#: Estimates scored against the polyline per batch (bounds memory: batch × segments × 2 floats).
-POLYLINE_BATCH = 256
+#: Estimates × polyline segments scored per call of the path error (bounds memory: ~16 MB per
+#: (estimates, segments, 2) array of floats).
+POLYLINE_BUDGET = 1_000_000
 #: A detected step matches the true step whose midpoint is nearest, within this (s).
 STEP_MATCH_TOL_S = 0.3
 #: Targets (issue 2).
@@ -136,17 +137,6 @@ def reference_polyline(truth: sim.Truth, spacing_m: float = POLYLINE_SPACING_M) 
     return xy[keep]
 
 
-def path_errors(xy: NDArray[np.float64], polyline: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The paper's error: distance of each estimate (N, 2) to the polyline (M, 2), in batches. (N,) m."""
-    if len(xy) == 0:
-        return np.zeros(0)
-    parts = [
-        metrics.distance_to_polyline(xy[i : i + POLYLINE_BATCH], polyline)
-        for i in range(0, len(xy), POLYLINE_BATCH)
-    ]
-    return np.concatenate(parts)
-
-
 def poses_of(
     out: TrackerOutput, source: str
 ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -171,8 +161,8 @@ def position_errors(rec: sim.Recording, out: TrackerOutput) -> dict[str, dict[st
     errs: dict[str, dict[str, NDArray[np.float64]]] = {s: {} for s in SCORINGS}
     for source in SOURCES:
         t, xy, _ = poses_of(out, source)
-        e_path = path_errors(xy, poly)
-        e_time = metrics.error_vs_time(t, xy, truth.t_ns, truth_xy)
+        e_path = accuracy.path_errors(xy, poly, None, POLYLINE_BUDGET)
+        e_time = accuracy.error_vs_time(t, xy, truth.t_ns, truth_xy)
         errs["path"][source] = e_path[np.isfinite(e_path)]
         errs["time"][source] = e_time[np.isfinite(e_time)]
     return errs
@@ -181,12 +171,14 @@ def position_errors(rec: sim.Recording, out: TrackerOutput) -> dict[str, dict[st
 def activity_labels(rec: sim.Recording, out: TrackerOutput) -> NDArray[np.object_]:
     """The tracker's 'activity' events as labels at the truth's time base ('unknown' before the first)."""
     ev = sorted(((e.t_ns, str(e.value)) for e in out.events if e.event == "activity"), key=lambda x: x[0])
-    return metrics.labels_at(rec.truth.t_ns, np.array([t for t, _ in ev], dtype=np.int64), [v for _, v in ev])
+    return accuracy.labels_at(
+        rec.truth.t_ns, np.array([t for t, _ in ev], dtype=np.int64), [v for _, v in ev]
+    )
 
 
-def activity_confusion(rec: sim.Recording, out: TrackerOutput) -> metrics.Confusion:
+def activity_confusion(rec: sim.Recording, out: TrackerOutput) -> accuracy.Confusion:
     """Tables I–II: sample-wise confusion of the tracker's activity against the truth (motion positive)."""
-    return metrics.activity_confusion(activity_labels(rec, out), rec.truth.activity, positive=MOTION)
+    return accuracy.activity_confusion(activity_labels(rec, out), rec.truth.activity, positive=MOTION)
 
 
 def match_steps(
@@ -229,7 +221,7 @@ def step_figures(rec: sim.Recording, out: TrackerOutput) -> dict[str, Any]:
     return {
         "truth": n_true,
         "detected": n_det,
-        "error": metrics.step_count_error(n_det, n_true),
+        "error": accuracy.step_count_error(n_det, n_true),
         "matched": int(len(di)),
         "length_mae_m": float(np.mean(dl)) if len(dl) else math.nan,
         "length_ratio": float(np.nansum(det_len)) / true_sum if true_sum > 0 else math.nan,
@@ -254,7 +246,7 @@ def magcal_stable_mask(out: TrackerOutput, t_ns: NDArray[np.int64]) -> NDArray[n
     ev = sorted(((e.t_ns, str(e.value)) for e in out.events if e.event == "magcal"), key=lambda x: x[0])
     if not ev:
         return np.zeros(len(t_ns), dtype=bool)
-    lab = metrics.labels_at(t_ns, np.array([t for t, _ in ev], dtype=np.int64), [v for _, v in ev])
+    lab = accuracy.labels_at(t_ns, np.array([t for t, _ in ev], dtype=np.int64), [v for _, v in ev])
     return np.array([v == "stable" for v in lab], dtype=bool)
 
 
@@ -273,9 +265,9 @@ def heading_figures(rec: sim.Recording, out: TrackerOutput) -> dict[str, Any]:
     }
     if res["n"]:
         _, _, th = rec.truth_at(t[use])
-        err = np.degrees(np.abs(metrics.heading_error(h[use], np.asarray(th))))
+        err = np.degrees(np.abs(accuracy.heading_error(h[use], np.asarray(th))))
         res["mean_abs_deg"] = float(np.mean(err))
-        res["p95_abs_deg"] = float(np.percentile(err, metrics.P95))
+        res["p95_abs_deg"] = float(np.percentile(err, accuracy.P95))
     return res
 
 
@@ -289,7 +281,7 @@ class RecordingEval:
     scenario: str
     seed: int
     errors: dict[str, dict[str, NDArray[np.float64]]]
-    confusion: metrics.Confusion
+    confusion: accuracy.Confusion
     figures: dict[str, Any] = field(default_factory=dict)
 
 
@@ -304,7 +296,7 @@ def evaluate_recording(rec: sim.Recording, chunk_s: float = LIVE_CHUNK_S) -> Rec
         "duration_s": rec.duration_s,
         "track_wall_s": elapsed,
         "position": {
-            sc: {src: metrics.error_stats(errors[sc][src]).as_dict() for src in SOURCES} for sc in SCORINGS
+            sc: {src: accuracy.error_stats(errors[sc][src]).as_dict() for src in SOURCES} for sc in SCORINGS
         },
         "activity": conf.as_dict(),
         "steps": step_figures(rec, out),
@@ -353,12 +345,12 @@ def summarize_scenario(evals: Sequence[RecordingEval]) -> dict[str, Any]:
     name = evals[0].scenario
     pooled = {
         sc: {
-            src: metrics.error_stats(np.concatenate([ev.errors[sc][src] for ev in evals])).as_dict()
+            src: accuracy.error_stats(np.concatenate([ev.errors[sc][src] for ev in evals])).as_dict()
             for src in SOURCES
         }
         for sc in SCORINGS
     }
-    conf = metrics.Confusion(
+    conf = accuracy.Confusion(
         tp=sum(ev.confusion.tp for ev in evals),
         fp=sum(ev.confusion.fp for ev in evals),
         tn=sum(ev.confusion.tn for ev in evals),
@@ -385,7 +377,7 @@ def summarize_scenario(evals: Sequence[RecordingEval]) -> dict[str, Any]:
         "steps": {
             "truth": true,
             "detected": det,
-            "error": metrics.step_count_error(det, true),
+            "error": accuracy.step_count_error(det, true),
             "mean_abs_error": float(np.mean([abs(ev.figures["steps"]["error"]) for ev in evals])),
         },
         "per_seed": [{"seed": ev.seed, **ev.figures} for ev in evals],
@@ -418,9 +410,9 @@ def oxford_file(path: Path) -> dict[str, Any]:
         "samples": rec.n_samples,
         "truth": truth,
         "app": app,
-        "app_error": metrics.step_count_error(app, truth),
+        "app_error": accuracy.step_count_error(app, truth),
         "detected": len(out.steps),
-        "error": metrics.step_count_error(len(out.steps), truth),
+        "error": accuracy.step_count_error(len(out.steps), truth),
     }
 
 
@@ -436,10 +428,10 @@ def oxford_figures(folder: Path) -> dict[str, Any]:
     return {
         "folder": str(folder),
         "files": rows,
-        "mean_abs_error": metrics.mean_abs_step_count_error(
+        "mean_abs_error": accuracy.mean_abs_step_count_error(
             [r["detected"] for r in rows], [r["truth"] for r in rows]
         ),
-        "app_mean_abs_error": metrics.mean_abs_step_count_error(
+        "app_mean_abs_error": accuracy.mean_abs_step_count_error(
             [r["app"] for r in rows], [r["truth"] for r in rows]
         ),
     }

@@ -20,6 +20,7 @@ import pytest
 
 from loggers import bench
 from server.cli import main
+from tracker import accuracy
 
 OXFORD_FILE = "user1_armband_1506423438471.csv"
 NUMBER = r"[-+]?\d[\d,]*\.?\d*%?"
@@ -155,7 +156,7 @@ def test_reference_polyline_thins_the_truth_and_keeps_its_ends() -> None:
     assert poly[0].tolist() == [0.0, 0.0] and poly[-1].tolist() == [15.0, 0.0]
     assert 30 <= len(poly) <= 32
     pts = np.array([[3.0, 0.3], [7.7, -1.2], [20.0, 0.0]])
-    assert bench.path_errors(pts, poly) == pytest.approx([0.3, 1.2, 5.0])
+    assert accuracy.path_errors(pts, poly, None, bench.POLYLINE_BUDGET) == pytest.approx([0.3, 1.2, 5.0])
 
 
 def test_match_steps_pairs_each_true_step_once_within_tolerance() -> None:

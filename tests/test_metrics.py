@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tracker.metrics import (
+from tracker.accuracy import (
     Confusion,
     activity_confusion,
     distance_to_polyline,

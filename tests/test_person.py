@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from loggers import sim
-from tracker import metrics
+from tracker import accuracy
 from tracker.person import PersonTracker, run_tracker
 from tracker.types import ImuChunk, UwbFixes
 
@@ -43,7 +43,7 @@ def _mean_error(rec, poses, source):
     P = [p for p in poses if p.source == source]
     t = np.array([p.t_ns for p in P])
     xy = np.array([[p.x, p.y] for p in P])
-    e = metrics.error_vs_time(t, xy, rec.truth.t_ns, np.stack([rec.truth.x, rec.truth.y], 1))
+    e = accuracy.error_vs_time(t, xy, rec.truth.t_ns, np.stack([rec.truth.x, rec.truth.y], 1))
     return float(np.nanmean(e))
 
 

@@ -2,7 +2,7 @@
 
 A simulated walk (the paper's first experiment) goes in through the ingest routes, is tracked live
 by the runtime, and its true track is posted as the reference: the report's numbers then equal
-tracker.metrics computed directly on the stored tracks. Re-processing adds a variant without
+tracker.accuracy computed directly on the stored tracks. Re-processing adds a variant without
 touching the raw data; bad settings, references and tokens are refused with a clear 4xx.
 """
 
@@ -26,7 +26,7 @@ from server.app import create_app
 from server.reports.build import ReportSettings
 from server.reports.from_recording import truth_labels
 from server.store import LIVE
-from tracker import metrics
+from tracker import accuracy
 from tracker.person import run_tracker
 from tracker.settings import TrackerSettings
 from tracker.units import NS_PER_S as NS
@@ -133,8 +133,8 @@ def test_report_numbers_equal_tracker_metrics_on_the_stored_tracks(server) -> No
         assert poses, source
         t = np.array([p.t_ns for p in poses], dtype=np.int64)
         xy = np.array([[p.x, p.y] for p in poses])
-        timed = metrics.error_stats(metrics.error_vs_time(t, xy, ref_t, ref_xy)).as_dict()
-        path = metrics.error_stats(metrics.distance_to_polyline(xy, ref_xy)).as_dict()
+        timed = accuracy.error_stats(accuracy.error_vs_time(t, xy, ref_t, ref_xy)).as_dict()
+        path = accuracy.error_stats(accuracy.distance_to_polyline(xy, ref_xy)).as_dict()
         for key in ("n", "mean", "cov", "min", "max", "p75", "p95", "rmse"):
             assert acc["timed"][source][key] == pytest.approx(timed[key], rel=1e-12, abs=1e-15), (source, key)
         for key in ("mean", "max", "p95", "rmse"):
@@ -157,9 +157,9 @@ def test_labels_give_the_confusion_matrix(server) -> None:
     info = store.session(SID)
     grid = np.arange(info.started_ns, info.ended_ns, NS // 2, dtype=np.int64)
     ev = [(e.t_ns, e.value) for e in store.session_output(SID).events if e.event == "activity"]
-    direct = metrics.activity_confusion(
-        metrics.labels_at(grid, np.array([t for t, _ in ev]), [v for _, v in ev]),
-        metrics.labels_at(grid, lab.t_ns, lab.labels),
+    direct = accuracy.activity_confusion(
+        accuracy.labels_at(grid, np.array([t for t, _ in ev]), [v for _, v in ev]),
+        accuracy.labels_at(grid, lab.t_ns, lab.labels),
     ).as_dict()
     assert conf == pytest.approx(direct, nan_ok=True)
     assert conf["accuracy"] > 0.8
@@ -307,7 +307,7 @@ def test_report_command_writes_the_same_report(server, tmp_path) -> None:
         poses = sorted(live.by_source(source), key=lambda p: p.t_ns)
         t = np.array([p.t_ns for p in poses], dtype=np.int64)
         xy = np.array([[p.x, p.y] for p in poses])
-        direct = metrics.error_stats(metrics.error_vs_time(t, xy, rec.truth.t_ns, truth_xy))
+        direct = accuracy.error_stats(accuracy.error_vs_time(t, xy, rec.truth.t_ns, truth_xy))
         assert doc["variants"][0]["accuracy"]["timed"][source]["mean"] == pytest.approx(
             direct.mean, rel=1e-12
         )

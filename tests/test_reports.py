@@ -1,4 +1,4 @@
-"""Session reports from plain values: the numbers are tracker.metrics', the page stands alone.
+"""Session reports from plain values: the numbers are tracker.accuracy', the page stands alone.
 
 The session is hand-made (a walk along a line with stops, noisy fused / UWB tracks, a drifting PDR
 track, an NLOS-biased anchor, a 3 s UWB gap) so that every figure has a known answer.
@@ -24,8 +24,9 @@ from server.reports import (
     build_report,
     report_json,
 )
-from server.reports.build import simplify_path, stable_since
-from tracker import metrics
+from server.reports.build import stable_since
+from tracker import accuracy
+from tracker.accuracy import simplify_path
 from tracker.types import Anchor, Rack, Site, StepEvent, TrackerEvent, UwbRanges
 from tracker.units import NS_PER_S as NS
 
@@ -199,9 +200,9 @@ def test_path_and_timed_errors_equal_tracker_metrics(full) -> None:
     v = data.variants[0]
     for source in ("fused", "uwb", "pdr"):
         tr = v.track(source)
-        path = metrics.error_stats(metrics.distance_to_polyline(tr.xy, data.reference.xy)).as_dict()
-        timed = metrics.error_stats(
-            metrics.error_vs_time(tr.t_ns, tr.xy, data.reference.t_ns, data.reference.xy)
+        path = accuracy.error_stats(accuracy.distance_to_polyline(tr.xy, data.reference.xy)).as_dict()
+        timed = accuracy.error_stats(
+            accuracy.error_vs_time(tr.t_ns, tr.xy, data.reference.t_ns, data.reference.xy)
         ).as_dict()
         tol = ReportSettings().path_tolerance_m  # the path is simplified to within this
         for key in ("n", "mean", "min", "max", "p75", "p95", "rmse"):
@@ -345,7 +346,7 @@ def test_polyline_reference_scores_distance_to_the_path() -> None:
     assert acc["at_end"]["fused"]["against"].startswith("distance of the last estimate")
     data = session(reference="polyline")
     fused = data.variants[0].track("fused")
-    direct = metrics.distance_to_polyline(fused.xy, data.reference.xy)
+    direct = accuracy.distance_to_polyline(fused.xy, data.reference.xy)
     assert acc["path"]["fused"]["mean"] == pytest.approx(float(np.mean(direct)), rel=1e-12)
 
 
@@ -354,7 +355,7 @@ def test_timed_points_reference_scores_the_points() -> None:
     rep = build_report(data)
     acc = rep.json["variants"][0]["accuracy"]
     uwb = data.variants[0].track("uwb")
-    direct = metrics.errors_at_points(uwb.t_ns, uwb.xy, data.reference.t_ns, data.reference.xy, NS)
+    direct = accuracy.errors_at_points(uwb.t_ns, uwb.xy, data.reference.t_ns, data.reference.xy, NS)
     assert acc["timed"]["uwb"]["n"] == 3
     assert acc["timed"]["uwb"]["mean"] == pytest.approx(float(np.mean(direct)), rel=1e-12)
     assert acc["stops_found_by"] == "reference points"
@@ -413,10 +414,10 @@ def test_path_simplification_keeps_turning_points_and_stays_within_tolerance() -
     assert len(simple) < len(path) / 5
     assert any(np.allclose(p, [10, 0]) for p in simple)
     probes = rng.uniform(-3, 13, (400, 2))
-    exact = metrics.distance_to_polyline(probes, path)
-    approx = metrics.distance_to_polyline(probes, simple)
+    exact = accuracy.distance_to_polyline(probes, path)
+    approx = accuracy.distance_to_polyline(probes, simple)
     assert np.max(np.abs(exact - approx)) <= 1e-4
-    assert np.max(metrics.distance_to_polyline(path, simple)) <= 1e-4
+    assert np.max(accuracy.distance_to_polyline(path, simple)) <= 1e-4
 
 
 @pytest.fixture(scope="module")
@@ -429,7 +430,7 @@ def simulated():
 
 
 def test_simulated_session_report_equals_tracker_metrics(simulated) -> None:
-    """The paper's first experiment, simulated: the report's numbers are run_tracker's + tracker.metrics'."""
+    """The paper's first experiment, simulated: the report's numbers are run_tracker's + tracker.accuracy'."""
     from tracker.person import run_tracker
 
     rec, data = simulated
@@ -443,8 +444,8 @@ def test_simulated_session_report_equals_tracker_metrics(simulated) -> None:
         poses = sorted(out.by_source(source), key=lambda p: p.t_ns)
         t = np.array([p.t_ns for p in poses], dtype=np.int64)
         xy = np.array([[p.x, p.y] for p in poses])
-        timed = metrics.error_stats(metrics.error_vs_time(t, xy, truth.t_ns, ref_xy)).as_dict()
-        path = metrics.error_stats(metrics.distance_to_polyline(xy, ref_xy)).as_dict()
+        timed = accuracy.error_stats(accuracy.error_vs_time(t, xy, truth.t_ns, ref_xy)).as_dict()
+        path = accuracy.error_stats(accuracy.distance_to_polyline(xy, ref_xy)).as_dict()
         assert acc["timed"][source]["n"] == timed["n"] == len(poses)
         for key in ("mean", "cov", "min", "max", "p75", "p95", "rmse"):
             assert acc["timed"][source][key] == pytest.approx(timed[key], rel=1e-12, abs=1e-15), (source, key)
@@ -453,10 +454,10 @@ def test_simulated_session_report_equals_tracker_metrics(simulated) -> None:
     start = rec.t_start_ns
     grid = np.arange(start, start + int(rec.duration_s * NS), int(0.5 * NS), dtype=np.int64)
     act = [(e.t_ns, e.value) for e in out.events if e.event == "activity"]
-    detected = metrics.labels_at(grid, np.array([a for a, _ in act]), [b for _, b in act])
-    true = metrics.labels_at(grid, data.labels.t_ns, data.labels.labels)
+    detected = accuracy.labels_at(grid, np.array([a for a, _ in act]), [b for _, b in act])
+    true = accuracy.labels_at(grid, data.labels.t_ns, data.labels.labels)
     assert doc["variants"][0]["activity"]["confusion"] == pytest.approx(
-        metrics.activity_confusion(detected, true).as_dict(), nan_ok=True
+        accuracy.activity_confusion(detected, true).as_dict(), nan_ok=True
     )
     s = doc["variants"][0]["summary"]
     assert s["steps"] == len(out.steps)

@@ -4,7 +4,7 @@
 ``Report.json`` holds every number; ``Report.html`` is one self-contained page (figures inline as
 base64 PNG, CSS inline, no external URL) rendered from the same numbers.
 
-The error numbers come from :mod:`tracker.metrics` and are not recomputed here; this module decides
+The error numbers come from :mod:`tracker.accuracy` and are not recomputed here; this module decides
 *what* is compared with what (which source, which reference, which instants) and lays it out.
 
 Two ways of scoring a track (issue 2): the paper's *path error* (distance from each estimate to the
@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from server.reports import figures
 from server.reports.figures import FigureSettings
 from server.reports.model import SOURCES, ReportInput, Track, VariantData
-from tracker import metrics
+from tracker import accuracy as metrics
+from tracker.accuracy import path_errors
 from tracker.types import MOTION, STILL, UNKNOWN, TrackerEvent
 from tracker.units import NS_PER_S as NS
 
@@ -120,52 +121,8 @@ def _b64(png: bytes) -> str:
 
 
 def _stats(errors: NDArray[np.float64]) -> dict[str, Any]:
-    """tracker.metrics.error_stats as a plain dict."""
+    """tracker.accuracy.error_stats as a plain dict."""
     return metrics.error_stats(np.asarray(errors, dtype=float)).as_dict()
-
-
-def simplify_path(v: NDArray[np.float64], tol_m: float) -> NDArray[np.float64]:
-    """Douglas–Peucker: the fewest vertices of ``v`` (M, 2) such that every dropped vertex lies within
-    ``tol_m`` of the kept segment that replaces it.
-
-    Distances are to the segment (clamped), not its line, so a path that turns back on itself keeps
-    its turning point. As the distance to a segment is convex, the whole original path then lies within
-    ``tol_m`` of the simplified one, and any point's distance to the path changes by at most ``tol_m``.
-    """
-    v = np.asarray(v, dtype=float).reshape(-1, 2)
-    if len(v) < 3:
-        return v
-    keep = np.zeros(len(v), dtype=bool)
-    keep[0] = keep[-1] = True
-    stack = [(0, len(v) - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j <= i + 1:
-            continue
-        a, ab = v[i], v[j] - v[i]
-        pts = v[i + 1 : j] - a
-        len2 = float(ab @ ab)
-        s = np.clip(pts @ ab / len2, 0.0, 1.0) if len2 > 0 else np.zeros(len(pts))
-        d = np.hypot(*(pts - s[:, None] * ab).T)
-        k = int(np.argmax(d))
-        if d[k] > tol_m:
-            keep[i + 1 + k] = True
-            stack += [(i, i + 1 + k), (i + 1 + k, j)]
-    return v[keep]
-
-
-def path_errors(
-    xy: NDArray[np.float64], path: NDArray[np.float64], tol_m: float, budget: int
-) -> NDArray[np.float64]:
-    """tracker.metrics.distance_to_polyline against the path simplified to ``tol_m`` (a 100 Hz
-    reference track has a vertex every centimetre), in chunks of estimates so that memory stays
-    bounded (budget: estimates × segments per call). Each distance is within ``tol_m`` of the exact one.
-    """
-    v = simplify_path(path, tol_m)
-    p = np.asarray(xy, dtype=float).reshape(-1, 2)
-    step = max(1, budget // max(1, len(v)))
-    parts = [metrics.distance_to_polyline(p[i : i + step], v) for i in range(0, len(p), step)]
-    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _span(data: ReportInput) -> tuple[int | None, int | None]:

@@ -3,7 +3,8 @@
 - :func:`error_stats`: Table III/IV columns (mean, "Cov" = variance, min, max) plus EvAAL's 75th
   percentile, the 95th, median and RMSE.
 - :func:`distance_to_polyline`: the paper's error, distance of each estimate to the reference path
-  ("a line from anchor 2 to anchor 5"), regardless of time.
+  ("a line from anchor 2 to anchor 5"), regardless of time; :func:`path_errors` computes it in
+  bounded memory, optionally against the path simplified by :func:`simplify_path`.
 - :func:`error_vs_time`: the error a live map has, distance to where the person truly was at the
   estimate's timestamp.
 - :func:`errors_at_points`: ISO/IEC 18305-style errors at timed reference points (stops, the end).
@@ -101,6 +102,54 @@ def distance_to_polyline(xy: NDArray[np.float64], polyline: NDArray[np.float64])
     out = np.min(d, axis=1) if d.shape[1] else np.full(len(p), np.nan)
     out[~np.all(np.isfinite(p), axis=1)] = np.nan
     return out
+
+
+def simplify_path(v: NDArray[np.float64], tol_m: float) -> NDArray[np.float64]:
+    """Douglas–Peucker: the fewest vertices of ``v`` (M, 2) m such that every dropped vertex lies
+    within ``tol_m`` (m) of the kept segment that replaces it.
+
+    Distances are to the segment (clamped), not its line, so a path that turns back on itself keeps
+    its turning point. As the distance to a segment is convex, the whole original path then lies within
+    ``tol_m`` of the simplified one, and any point's distance to the path changes by at most ``tol_m``.
+    """
+    v = np.asarray(v, dtype=float).reshape(-1, 2)
+    if len(v) < 3:
+        return v
+    keep = np.zeros(len(v), dtype=bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, len(v) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j <= i + 1:
+            continue
+        a, ab = v[i], v[j] - v[i]
+        pts = v[i + 1 : j] - a
+        len2 = float(ab @ ab)
+        s = np.clip(pts @ ab / len2, 0.0, 1.0) if len2 > 0 else np.zeros(len(pts))
+        d = np.hypot(*(pts - s[:, None] * ab).T)
+        k = int(np.argmax(d))
+        if d[k] > tol_m:
+            keep[i + 1 + k] = True
+            stack += [(i, i + 1 + k), (i + 1 + k, j)]
+    return v[keep]
+
+
+def path_errors(
+    xy: NDArray[np.float64], path: NDArray[np.float64], tol_m: float | None, budget: int
+) -> NDArray[np.float64]:
+    """Section V, the paper's error in bounded memory: :func:`distance_to_polyline` of each estimate.
+
+    xy: (N, 2) m, GF estimates.  path: (M, 2) m, GF reference path.  tol_m: if not None the path is
+    first simplified to this tolerance (m) by :func:`simplify_path` (a 100 Hz reference track has a
+    vertex every centimetre), so each distance is within ``tol_m`` of the exact one; None keeps every
+    vertex.  budget: estimates × path segments per call (bounds memory), at least one estimate per
+    call. Returns (N,) m; chunking does not change any value.
+    """
+    v = np.asarray(path, dtype=float).reshape(-1, 2) if tol_m is None else simplify_path(path, tol_m)
+    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    step = max(1, budget // max(1, len(v)))
+    parts = [distance_to_polyline(p[i : i + step], v) for i in range(0, len(p), step)]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def truth_at(
