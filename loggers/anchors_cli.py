@@ -13,7 +13,7 @@ import math
 import sys
 from pathlib import Path
 
-from loggers.formats import FormatError, read_anchor_ranges, write_site
+from tracker.formats import FormatError, read_anchor_ranges, write_site
 from tracker.uwb import calibrate_anchors
 
 #: Exit status for bad input (as argparse uses).

@@ -397,8 +397,8 @@ def oxford_files(folder: Path) -> list[Path]:
 def oxford_file(path: Path) -> dict[str, Any]:
     """Steps the tracker finds in one Oxford trace (fed as ``humantrack track`` feeds it), next to the
     Oxford app's own count (column 5) and the ground truth (column 6)."""
-    from loggers.formats import read_phone
     from loggers.offline import track
+    from tracker.formats import read_phone
 
     rec = read_phone(path)
     out = track(rec.chunks)

@@ -3,7 +3,7 @@
     humantrack track --phone PHONE [--uwb UWB.csv] [--site SITE.json] [--source fused|pdr|uwb|all]
                      [--tag TAG] [--events EVENTS.csv] -o TRACK.csv
 
-PHONE is any recording :func:`loggers.formats.read_phone` reads (Sensor Logger push JSON Lines, a
+PHONE is any recording :func:`tracker.formats.read_phone` reads (Sensor Logger push JSON Lines, a
 Sensor Logger zipped-CSV export folder or .zip, a GetSensorData/IPIN logfile, an Oxford step-counter
 CSV). The track has one ``pdr`` and one ``fused`` row per detected step and one ``uwb`` row per UWB
 fix; ``--source`` keeps one kind. ``--uwb`` and ``--site`` are optional (PDR only); UWB ranges need
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from loggers.formats import (
+from tracker.formats import (
     FormatError,
     PhoneRecording,
     UwbData,

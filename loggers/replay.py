@@ -2,11 +2,11 @@
 
 ``humantrack replay FILE --server URL [--token T] [--speed 1|N|max] [--person NAME] [--uwb UWB.csv]``
 
-FILE is any phone recording :func:`loggers.formats.read_phone` reads: Sensor Logger push JSON Lines,
+FILE is any phone recording :func:`tracker.formats.read_phone` reads: Sensor Logger push JSON Lines,
 a Sensor Logger zipped-CSV export (folder or .zip), a GetSensorData/IPIN logfile, or an Oxford
 step-counter CSV (accelerometer only). It goes out as Sensor Logger push messages, one per batch
 period of sample time, through the phone logger's spool and retrying uploader
-(:mod:`loggers.phone_logger`); a UWB CSV (fixes or ranges, :func:`loggers.formats.read_uwb`) is
+(:mod:`loggers.phone_logger`); a UWB CSV (fixes or ranges, :func:`tracker.formats.read_uwb`) is
 replayed alongside on the same timeline, to ``/api/v1/ingest/uwb``.
 
 Pacing: real time by default (a message leaves when the last sample in it would have been taken),
@@ -40,7 +40,6 @@ from typing import Any
 
 import numpy as np
 
-from loggers.formats import FormatError, PhoneRecording, UwbData, push_messages, read_phone, read_uwb
 from loggers.phone_logger import (
     SENSORLOGGER_ROUTE,
     UWB_ROUTE,
@@ -48,6 +47,7 @@ from loggers.phone_logger import (
     UploaderSettings,
     message_key,
 )
+from tracker.formats import FormatError, PhoneRecording, UwbData, push_messages, read_phone, read_uwb
 from tracker.types import ImuChunk, UwbFixes, UwbRanges
 from tracker.units import NS_PER_S
 

@@ -654,8 +654,8 @@ class Recording:
         return np.interp(tf, tt, tr.tag_x), np.interp(tf, tt, tr.tag_y)
 
     def push_messages(self, batch_s: float = 0.25) -> Iterator[dict[str, Any]]:
-        """The phone's samples as Sensor Logger HTTP push messages (see loggers.formats)."""
-        from loggers.formats import push_messages
+        """The phone's samples as Sensor Logger HTTP push messages (see tracker.formats)."""
+        from tracker.formats import push_messages
 
         return push_messages(self.imu, self.device_id, self.session_id, batch_s)
 
@@ -1835,7 +1835,7 @@ def write_recording(rec: Recording, folder: str | Path) -> dict[str, Path]:
     the scenario delivers them), site.json, anchor_ranges.csv, truth.csv
     (``time_ns,x,y,heading_rad,activity``), truth_steps.csv and meta.json (hidden parameters).
     """
-    from loggers import formats
+    from tracker import formats
 
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)

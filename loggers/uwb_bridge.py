@@ -431,7 +431,7 @@ class Bridge:
 def ranges_rounds(
     ranges: UwbRanges, site: Site, window_ns: int
 ) -> Iterator[tuple[int, tuple[AnchorRange, ...]]]:
-    """Rounds (time_ns, ranges) of one tag's ranges (as :func:`loggers.formats.read_uwb` gives them).
+    """Rounds (time_ns, ranges) of one tag's ranges (as :func:`tracker.formats.read_uwb` gives them).
 
     Ranges within ``window_ns`` of a round's first range, from distinct anchors, form one round.
     Anchor positions come from ``site``; a range from an anchor the site does not have raises ValueError.
@@ -456,7 +456,7 @@ def ranges_rounds(
 def csv_rounds(path: Path, site: Site | None, window_ns: int) -> list[tuple[int, str, Any]]:
     """Time-ordered (time_ns, tag, round) of a UWB CSV: ('fix', (x, y, z, q)) rows of a fixes file,
     ('ranges', (AnchorRange, ...)) rounds of a ranges file (which needs the ``site``)."""
-    from loggers.formats import read_uwb
+    from tracker.formats import read_uwb
 
     data = read_uwb(path)
     out: list[tuple[int, str, Any]] = []
@@ -614,7 +614,7 @@ def run(args: argparse.Namespace) -> int:
     console = Console(stderr=True, soft_wrap=True)
     site = None
     if args.site:
-        from loggers.formats import read_site
+        from tracker.formats import read_site
 
         site = read_site(args.site)
     tag_height = args.tag_height if args.tag_height is not None else (site.tag_height_m if site else None)

@@ -1,4 +1,4 @@
-"""Readers and writers of every file format (loggers/formats.py) against hand-written fixtures.
+"""Readers and writers of every file format (tracker/formats/) against hand-written fixtures.
 
 Fixtures (tests/fixtures/, see its README):
 - sensorlogger_push.jsonl: a test push, then messages 1, 3, 2, 2 (out of order, 2 resent); 6 samples
@@ -25,7 +25,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from loggers.formats import (
+from tracker.formats import (
     STANDARD_GRAVITY,
     FormatError,
     detect_ios_unstandardised,

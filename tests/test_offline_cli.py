@@ -2,7 +2,7 @@
 
 The walk below is synthetic but physical: a phone upright on the belt (Android axes, y up) records a
 still start, a straight walk at 1.8 steps/s along +x, and a still end; a UWB master sees the tag at
-10 Hz with 10 cm noise. It is written with loggers.formats' writers, so the command reads exactly
+10 Hz with 10 cm noise. It is written with tracker.formats' writers, so the command reads exactly
 what the simulator and the phone logger write.
 """
 
@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from loggers.formats import (
+from loggers.offline import main
+from tracker.formats import (
     STANDARD_GRAVITY,
     read_events,
     read_track,
@@ -24,7 +25,6 @@ from loggers.formats import (
     write_uwb_fixes_csv,
     write_uwb_ranges_csv,
 )
-from loggers.offline import main
 from tracker.types import Anchor, ImuChunk, Site, UwbFixes, UwbRanges
 
 FIX = Path(__file__).parent / "fixtures"

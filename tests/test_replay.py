@@ -19,8 +19,8 @@ from typing import Any
 import httpx
 import pytest
 
-from loggers.formats import read_phone, read_uwb
 from loggers.replay import choose_offset, phone_outgoing, uwb_outgoing
+from tracker.formats import read_phone, read_uwb
 
 FIX = Path(__file__).parent / "fixtures"
 OXFORD = FIX / "oxford_user1_hand_excerpt.csv"

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from scipy.signal import butter, filtfilt, find_peaks
 
-from loggers import formats
 from loggers.sim import (
     GRAVITY,
     MOUNTS,
@@ -27,6 +26,7 @@ from loggers.sim import (
     warehouse_aisles,
     write_recording,
 )
+from tracker import formats
 from tracker.types import SENSORS, ImuChunk, UwbFixes, UwbRanges
 
 

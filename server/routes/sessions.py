@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 from enum import StrEnum
@@ -14,12 +13,10 @@ from fastapi.responses import Response
 from server.auth import ReadAuth
 from server.deps import StoreDep
 from server.store import LIVE
+from tracker.formats.track import write_track_csv
 from tracker.types import Pose
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
-
-#: DESIGN.md's track CSV header.
-TRACK_COLUMNS = ("time_ns", "x", "y", "heading_rad", "source", "activity", "step_length_m")
 
 
 class Source(StrEnum):
@@ -28,17 +25,10 @@ class Source(StrEnum):
     uwb = "uwb"
 
 
-def _f(v: float, digits: int = 4) -> str:
-    return "" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
-
-
 def track_csv(poses: list[Pose]) -> str:
-    """Poses as DESIGN.md's track CSV text."""
+    """Poses as DESIGN.md's track CSV text (:func:`tracker.formats.track.write_track_csv`)."""
     buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(TRACK_COLUMNS)
-    for p in poses:
-        w.writerow([p.t_ns, _f(p.x), _f(p.y), _f(p.heading), p.source, p.activity, _f(p.step_length, 3)])
+    write_track_csv(buf, poses)
     return buf.getvalue()
 
 
