@@ -1,7 +1,7 @@
 """``create_app(settings)``: the FastAPI app. Its lifespan opens the store, then the runtime, then runs
 the startup callbacks (the live map attaches here); it closes them in reverse order.
 
-Hooks for other parts (e.g. ``web/demo.py`` attaching the viser live map)::
+Hooks for other parts (e.g. ``server/cli/demo.py`` attaching the viser live map)::
 
     app = create_app(settings)
     app.state.on_started.append(lambda app: start_map(app.state.runtime, app.state.store))

@@ -18,8 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from loggers import bench
-from server.cli import main
+from server.cli import bench, bench_scenarios, bench_settings, main
 from tracker import accuracy
 
 OXFORD_FILE = "user1_armband_1506423438471.csv"
@@ -49,7 +48,7 @@ def _num(cell: str) -> float:
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict]:
     """Run ``humantrack bench --quick`` once on paper_line and one Oxford file; (stdout, JSON)."""
-    src = bench.DEFAULT_OXFORD_DIR / OXFORD_FILE
+    src = bench_settings.DEFAULT_OXFORD_DIR / OXFORD_FILE
     if not src.exists():
         pytest.skip(f"Oxford data not found at {src}")
     tmp = tmp_path_factory.mktemp("bench")
@@ -66,8 +65,8 @@ def smoke(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict]:
 
 def test_position_table_has_every_scoring_and_source_with_finite_figures(smoke: tuple[str, dict]) -> None:
     text, res = smoke
-    for scoring in bench.SCORINGS:
-        for source in bench.SOURCES:
+    for scoring in bench_settings.SCORINGS:
+        for source in bench_settings.SOURCES:
             cells = _row(text, f"{SCENARIO} {scoring} {source}")
             n, mean, cov, lo, hi, p75, p95 = (_num(c) for c in cells)
             assert n > 0 and all(math.isfinite(v) for v in (mean, cov, lo, hi, p75, p95))
@@ -145,31 +144,33 @@ def test_throughput_rows_count_every_imu_sample(smoke: tuple[str, dict]) -> None
     assert len({r["samples"] for r in runs}) == 1
     assert runs[0]["uwb_fixes"] == 0 < runs[1]["uwb_fixes"] == runs[2]["uwb_fixes"]
     assert set(runs[0]["sensors"]) >= {"gyroscope"}
-    assert res["throughput"]["walk"]["duration_s"] >= bench.QUICK_THROUGHPUT_WALK_S
+    assert res["throughput"]["walk"]["duration_s"] >= bench_settings.QUICK_THROUGHPUT_WALK_S
 
 
 def test_reference_polyline_thins_the_truth_and_keeps_its_ends() -> None:
     t = np.arange(0, 2000)
     x = np.concatenate([np.zeros(500), np.linspace(0.0, 15.0, 1500)])  # 5 s still, then 15 m
     truth = SimpleNamespace(x=x, y=np.zeros_like(x), t_ns=t)
-    poly = bench.reference_polyline(truth, spacing_m=0.5)  # type: ignore[arg-type]
+    poly = bench_scenarios.reference_polyline(truth, spacing_m=0.5)  # type: ignore[arg-type]
     assert poly[0].tolist() == [0.0, 0.0] and poly[-1].tolist() == [15.0, 0.0]
     assert 30 <= len(poly) <= 32
     pts = np.array([[3.0, 0.3], [7.7, -1.2], [20.0, 0.0]])
-    assert accuracy.path_errors(pts, poly, None, bench.POLYLINE_BUDGET) == pytest.approx([0.3, 1.2, 5.0])
+    assert accuracy.path_errors(pts, poly, None, bench_settings.POLYLINE_BUDGET) == pytest.approx(
+        [0.3, 1.2, 5.0]
+    )
 
 
 def test_match_steps_pairs_each_true_step_once_within_tolerance() -> None:
     det = np.array([100, 190, 205, 600], dtype=np.int64)
     true = np.array([0, 200, 400], dtype=np.int64)
-    di, ti = bench.match_steps(det, true, tol_ns=50)
+    di, ti = bench_scenarios.match_steps(det, true, tol_ns=50)
     assert di.tolist() == [1] and ti.tolist() == [1]  # 205 is nearer but 190 comes first
-    di, ti = bench.match_steps(det, true, tol_ns=100)
+    di, ti = bench_scenarios.match_steps(det, true, tol_ns=100)
     assert di.tolist() == [0, 1] and ti.tolist() == [0, 1]
 
 
 def test_missing_oxford_folder_is_reported_not_raised(tmp_path: Path) -> None:
-    res = bench.oxford_figures(tmp_path / "absent")
+    res = bench_scenarios.oxford_figures(tmp_path / "absent")
     assert "missing" in res and "absent" in res["missing"]
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from loggers.offline import main
+from server.cli.track import main
 from tracker.formats import (
     STANDARD_GRAVITY,
     read_events,

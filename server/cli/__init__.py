@@ -1,7 +1,10 @@
-"""The ``humantrack`` command: one dispatcher, each subcommand in the module that owns it.
+"""The ``humantrack`` command line: one module per command, and the only place that composes
+tracker, loggers, server and web.
 
-A subcommand module defines ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
-``run(args: argparse.Namespace) -> int``. Modules are imported only when their command runs, so
+Commands that consume recordings or run the system live here (``track``, ``anchors``, ``bench``,
+``simulate``, ``report``, ``serve``, ``demo``); the data producers (``load``, ``replay``,
+``uwb-bridge``) are in :mod:`loggers`, which this dispatcher also runs. A command module defines
+``add_arguments(parser: argparse.ArgumentParser) -> None`` and ``run(args: argparse.Namespace) -> int``. Modules are imported only when their command runs, so
 ``humantrack track`` does not pay for FastAPI or viser.
 """
 
@@ -13,13 +16,13 @@ import sys
 
 #: command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("web.demo", "server, live map and simulated workers on an embedded SQLite"),
-    "serve": ("server.serve", "run the HTTP server (ingest, API, live map)"),
-    "track": ("loggers.offline", "track a recording offline and write the track CSV"),
-    "anchors": ("loggers.anchors_cli", "anchor self-calibration from inter-anchor ranges"),
-    "bench": ("loggers.bench", "accuracy and throughput benchmark on simulated and real data"),
-    "simulate": ("loggers.sim_cli", "write a simulated recording (phone JSONL, UWB CSV, site, truth)"),
-    "report": ("server.report_cli", "write a session's HTML report from the store"),
+    "demo": ("server.cli.demo", "server, live map and simulated workers on an embedded SQLite"),
+    "serve": ("server.cli.serve", "run the HTTP server (ingest, API, live map)"),
+    "track": ("server.cli.track", "track a recording offline and write the track CSV"),
+    "anchors": ("server.cli.anchors", "anchor self-calibration from inter-anchor ranges"),
+    "bench": ("server.cli.bench", "accuracy and throughput benchmark on simulated and real data"),
+    "simulate": ("server.cli.simulate", "write a simulated recording (phone JSONL, UWB CSV, site, truth)"),
+    "report": ("server.cli.report", "write a session's HTML report from the store"),
     "load": ("loggers.load", "load generator: N simulated phones and tags against a server"),
     "replay": ("loggers.replay", "stream a recording to a server"),
     "uwb-bridge": (
@@ -60,7 +63,3 @@ def main(argv: list[str] | None = None) -> int:
         return int(module.run(args) or 0)
     except KeyboardInterrupt:
         return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -186,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``humantrack track`` with ``argv`` (for tests and ``python -m loggers.offline``)."""
+    """Run ``humantrack track`` with ``argv`` (for tests and ``python -m server.cli.track``)."""
     parser = argparse.ArgumentParser(prog="humantrack track", description=__doc__.splitlines()[0])
     add_arguments(parser)
     return run(parser.parse_args(argv))
