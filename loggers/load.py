@@ -328,6 +328,33 @@ def _quantile(values: list[float], q: float) -> float | None:
     return float(np.quantile(values, q)) if values else None
 
 
+def histogram_quantile(text: str, name: str, q: float, labels: str = "") -> float | None:
+    """Quantile ``q`` of a histogram in a Prometheus ``/metrics`` scrape (linear within a bucket; s for
+    the latency histograms), or None if empty.
+
+    labels: a substring the bucket lines must contain (e.g. ``route="sensorlogger"``).
+    """
+    buckets: list[tuple[float, float]] = []
+    for line in text.splitlines():
+        if not line.startswith(name + "_bucket{") or labels not in line:
+            continue
+        le = line.split('le="', 1)[1].split('"', 1)[0]
+        buckets.append((float("inf") if le == "+Inf" else float(le), float(line.rsplit(" ", 1)[1])))
+    if not buckets or buckets[-1][1] <= 0:
+        return None
+    buckets.sort()
+    total = buckets[-1][1]
+    rank = q * total
+    prev_le, prev_c = 0.0, 0.0
+    for le, c in buckets:
+        if c >= rank:
+            if le == float("inf"):
+                return prev_le
+            return prev_le + (le - prev_le) * ((rank - prev_c) / max(c - prev_c, 1e-12))
+        prev_le, prev_c = le, c
+    return prev_le
+
+
 def run_load(
     server: str,
     phones: int,
@@ -338,8 +365,6 @@ def run_load(
 ) -> dict[str, Any]:
     """Run the load and return the figures (see the module docstring)."""
     import httpx
-
-    from server.metrics import histogram_quantile
 
     headers = {"authorization": f"Bearer {token}"} if token else {}
     with httpx.Client(base_url=server, headers=headers, timeout=30.0) as c:

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from loggers._cli import parse_speed
 from loggers.phone_logger import (
     SENSORLOGGER_ROUTE,
     UWB_ROUTE,
@@ -320,19 +321,6 @@ def register_person(server: str, token: str | None, person: str, device_id: str,
     except httpx.HTTPError as e:
         return f"{type(e).__name__}: {e}"
     return "" if reply.status_code < 300 else f"HTTP {reply.status_code}: {reply.text[:200]}"
-
-
-def parse_speed(s: str) -> float | None:
-    """``--speed``: a positive factor or 'max' (None: no pacing)."""
-    if s == "max":
-        return None
-    try:
-        v = float(s)
-    except ValueError:
-        v = 0.0
-    if not v > 0:
-        raise argparse.ArgumentTypeError("--speed must be a positive number or 'max'")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -40,6 +40,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from loggers._cli import parse_speed
 from loggers.phone_logger import UWB_ROUTE, Uploader, UploaderSettings
 from tracker.types import Site, UwbRanges
 from tracker.units import NS_PER_S
@@ -527,16 +528,6 @@ def simulated_lines(
                 pos = (q[0], q[1], q[2], q[3] if np.isfinite(q[3]) else SIM_DEFAULT_QF)
         lines.append((t - t_first + start_ns, format_lec(rs, pos)))
     return rec.site, rec.tag_id, lines
-
-
-def parse_speed(s: str) -> float | None:
-    """``--speed`` value: a positive factor, or 'max' (None: no pacing)."""
-    if s == "max":
-        return None
-    v = float(s)
-    if not v > 0:
-        raise argparse.ArgumentTypeError("--speed must be a positive number or 'max'")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -77,29 +77,3 @@ class Metrics:
 
     def render(self) -> bytes:
         return generate_latest(self.registry)
-
-
-def histogram_quantile(text: str, name: str, q: float, labels: str = "") -> float | None:
-    """Quantile ``q`` of a Prometheus text-format histogram (linear within a bucket), or None if empty.
-
-    labels: a substring the bucket lines must contain (e.g. ``route="sensorlogger"``).
-    """
-    buckets: list[tuple[float, float]] = []
-    for line in text.splitlines():
-        if not line.startswith(name + "_bucket{") or labels not in line:
-            continue
-        le = line.split('le="', 1)[1].split('"', 1)[0]
-        buckets.append((float("inf") if le == "+Inf" else float(le), float(line.rsplit(" ", 1)[1])))
-    if not buckets or buckets[-1][1] <= 0:
-        return None
-    buckets.sort()
-    total = buckets[-1][1]
-    rank = q * total
-    prev_le, prev_c = 0.0, 0.0
-    for le, c in buckets:
-        if c >= rank:
-            if le == float("inf"):
-                return prev_le
-            return prev_le + (le - prev_le) * ((rank - prev_c) / max(c - prev_c, 1e-12))
-        prev_le, prev_c = le, c
-    return prev_le
