@@ -2,11 +2,11 @@
 
 ``humantrack replay FILE --server URL [--token T] [--speed 1|N|max] [--person NAME] [--uwb UWB.csv]``
 
-FILE is any phone recording :func:`loggers.formats.read_phone` reads: Sensor Logger push JSON Lines,
+FILE is any phone recording :func:`tracker.formats.read_phone` reads: Sensor Logger push JSON Lines,
 a Sensor Logger zipped-CSV export (folder or .zip), a GetSensorData/IPIN logfile, or an Oxford
 step-counter CSV (accelerometer only). It goes out as Sensor Logger push messages, one per batch
 period of sample time, through the phone logger's spool and retrying uploader
-(:mod:`loggers.phone_logger`); a UWB CSV (fixes or ranges, :func:`loggers.formats.read_uwb`) is
+(:mod:`loggers.phone_logger`); a UWB CSV (fixes or ranges, :func:`tracker.formats.read_uwb`) is
 replayed alongside on the same timeline, to ``/api/v1/ingest/uwb``.
 
 Pacing: real time by default (a message leaves when the last sample in it would have been taken),
@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from loggers.formats import FormatError, PhoneRecording, UwbData, push_messages, read_phone, read_uwb
+from loggers._cli import parse_speed
 from loggers.phone_logger import (
     SENSORLOGGER_ROUTE,
     UWB_ROUTE,
@@ -48,9 +48,10 @@ from loggers.phone_logger import (
     UploaderSettings,
     message_key,
 )
+from tracker.formats import FormatError, PhoneRecording, UwbData, push_messages, read_phone, read_uwb
 from tracker.types import ImuChunk, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S
 
-NS_PER_S = 1_000_000_000
 #: --time auto shifts a recording whose first sample is further than this from now (s).
 AUTO_SHIFT_S = 12 * 3600.0
 #: After the replay, the server's step count is read once it has been steady this long (s).
@@ -320,19 +321,6 @@ def register_person(server: str, token: str | None, person: str, device_id: str,
     except httpx.HTTPError as e:
         return f"{type(e).__name__}: {e}"
     return "" if reply.status_code < 300 else f"HTTP {reply.status_code}: {reply.text[:200]}"
-
-
-def parse_speed(s: str) -> float | None:
-    """``--speed``: a positive factor or 'max' (None: no pacing)."""
-    if s == "max":
-        return None
-    try:
-        v = float(s)
-    except ValueError:
-        v = 0.0
-    if not v > 0:
-        raise argparse.ArgumentTypeError("--speed must be a positive number or 'max'")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

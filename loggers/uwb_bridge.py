@@ -40,8 +40,10 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from loggers._cli import parse_speed
 from loggers.phone_logger import UWB_ROUTE, Uploader, UploaderSettings
 from tracker.types import Site, UwbRanges
+from tracker.units import NS_PER_S
 
 #: Fields of one anchor in a ``lec`` line: ANi, id, x, y, z, range.
 LEC_FIELDS_PER_ANCHOR = 6
@@ -69,7 +71,6 @@ SIM_ROUND_WINDOW_NS = 20_000_000
 SIM_DEFAULT_QF = 50.0
 #: A timestamp prefix with at least this many digits is epoch ns, otherwise epoch seconds.
 NS_DIGITS = 16
-NS_PER_S = 1_000_000_000
 
 _HEX_ID = r"[0-9A-Fa-f]{1,8}"
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)"
@@ -431,7 +432,7 @@ class Bridge:
 def ranges_rounds(
     ranges: UwbRanges, site: Site, window_ns: int
 ) -> Iterator[tuple[int, tuple[AnchorRange, ...]]]:
-    """Rounds (time_ns, ranges) of one tag's ranges (as :func:`loggers.formats.read_uwb` gives them).
+    """Rounds (time_ns, ranges) of one tag's ranges (as :func:`tracker.formats.read_uwb` gives them).
 
     Ranges within ``window_ns`` of a round's first range, from distinct anchors, form one round.
     Anchor positions come from ``site``; a range from an anchor the site does not have raises ValueError.
@@ -456,7 +457,7 @@ def ranges_rounds(
 def csv_rounds(path: Path, site: Site | None, window_ns: int) -> list[tuple[int, str, Any]]:
     """Time-ordered (time_ns, tag, round) of a UWB CSV: ('fix', (x, y, z, q)) rows of a fixes file,
     ('ranges', (AnchorRange, ...)) rounds of a ranges file (which needs the ``site``)."""
-    from loggers.formats import read_uwb
+    from tracker.formats import read_uwb
 
     data = read_uwb(path)
     out: list[tuple[int, str, Any]] = []
@@ -527,16 +528,6 @@ def simulated_lines(
                 pos = (q[0], q[1], q[2], q[3] if np.isfinite(q[3]) else SIM_DEFAULT_QF)
         lines.append((t - t_first + start_ns, format_lec(rs, pos)))
     return rec.site, rec.tag_id, lines
-
-
-def parse_speed(s: str) -> float | None:
-    """``--speed`` value: a positive factor, or 'max' (None: no pacing)."""
-    if s == "max":
-        return None
-    v = float(s)
-    if not v > 0:
-        raise argparse.ArgumentTypeError("--speed must be a positive number or 'max'")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -614,7 +605,7 @@ def run(args: argparse.Namespace) -> int:
     console = Console(stderr=True, soft_wrap=True)
     site = None
     if args.site:
-        from loggers.formats import read_site
+        from tracker.formats import read_site
 
         site = read_site(args.site)
     tag_height = args.tag_height if args.tag_height is not None else (site.tag_height_m if site else None)

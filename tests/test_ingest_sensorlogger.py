@@ -7,7 +7,6 @@ import json
 import random
 
 import numpy as np
-
 from server_fixtures import client, messages, phone, stored_counts, wait_for
 
 URL = "/api/v1/ingest/sensorlogger"

@@ -4,7 +4,7 @@
 ``Report.json`` holds every number; ``Report.html`` is one self-contained page (figures inline as
 base64 PNG, CSS inline, no external URL) rendered from the same numbers.
 
-The error numbers come from :mod:`tracker.metrics` and are not recomputed here; this module decides
+The error numbers come from :mod:`tracker.accuracy` and are not recomputed here; this module decides
 *what* is compared with what (which source, which reference, which instants) and lays it out:
 the sections in :mod:`server.reports.sections`, the figures in :mod:`server.reports.report_figures`,
 the page in :mod:`server.reports.render`.

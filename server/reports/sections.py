@@ -20,12 +20,12 @@ from server.reports.common import (
     _secs,
     _stats,
     activity_intervals,
-    path_errors,
     stable_since,
 )
 from server.reports.model import SOURCES, ReportInput, Track, VariantData
 from server.reports.settings import ReportSettings
-from tracker import metrics
+from tracker import accuracy as scoring
+from tracker.accuracy import path_errors
 from tracker.types import MOTION, STILL, UNKNOWN
 
 
@@ -151,17 +151,17 @@ def accuracy(v: VariantData, data: ReportInput, rs: ReportSettings, t0: int) -> 
                 "path_error_m": np.asarray(path_err, dtype=float),
             }
         if ref.kind == "track":
-            timed = metrics.error_vs_time(tr.t_ns, tr.xy, ref.t_ns, ref.xy)
+            timed = scoring.error_vs_time(tr.t_ns, tr.xy, ref.t_ns, ref.xy)
             out["timed"][source] = _stats(timed)
             out["series"][source]["timed_error_m"] = np.asarray(timed, dtype=float)
         if ref.kind == "points":
-            at = np.asarray(metrics.errors_at_points(tr.t_ns, tr.xy, ref.t_ns, ref.xy, max_dt), dtype=float)
+            at = np.asarray(scoring.errors_at_points(tr.t_ns, tr.xy, ref.t_ns, ref.xy, max_dt), dtype=float)
             out["timed"][source] = _stats(at)
             out["series"][source] = {"t_s": _secs(ref.t_ns, t0), "point_error_m": at}
         if len(stop_t):
             e = np.array(
                 [
-                    metrics.errors_at_points(
+                    scoring.errors_at_points(
                         tr.t_ns, tr.xy, stop_t[k : k + 1], stop_xy[k : k + 1], int(stop_w[k])
                     )[0]
                     for k in range(len(stop_t))
@@ -184,12 +184,12 @@ def _end_error(tr: Track, ref: Any, max_dt: int) -> dict[str, Any]:
     against the path (a polyline)."""
     last_xy = tr.xy[-1:]
     if ref.kind == "polyline":
-        e = float(np.asarray(metrics.distance_to_polyline(last_xy, ref.xy))[0])
+        e = float(np.asarray(scoring.distance_to_polyline(last_xy, ref.xy))[0])
         return {"error_m": e, "against": "distance of the last estimate to the reference path"}
     if ref.kind == "track":
-        e = float(np.asarray(metrics.error_vs_time(tr.t_ns[-1:], last_xy, ref.t_ns, ref.xy))[0])
+        e = float(np.asarray(scoring.error_vs_time(tr.t_ns[-1:], last_xy, ref.t_ns, ref.xy))[0])
         return {"error_m": e, "against": "true position at the time of the last estimate"}
-    e = float(np.asarray(metrics.errors_at_points(tr.t_ns, tr.xy, ref.t_ns[-1:], ref.xy[-1:], max_dt))[0])
+    e = float(np.asarray(scoring.errors_at_points(tr.t_ns, tr.xy, ref.t_ns[-1:], ref.xy[-1:], max_dt))[0])
     return {"error_m": e, "against": "the last reference point, at its time"}
 
 
@@ -208,9 +208,9 @@ def activity(v: VariantData, data: ReportInput, rs: ReportSettings, start: int, 
     t = np.arange(start, end, step, dtype=np.int64)
     det_t = np.array([a for a, _, _ in intervals], dtype=np.int64)
     det_l = tuple(lab for _, _, lab in intervals)
-    detected = metrics.labels_at(t, det_t, det_l)
-    truth = metrics.labels_at(t, data.labels.t_ns, data.labels.labels)
-    conf = metrics.activity_confusion(detected, truth, positive=MOTION, ignore=(UNKNOWN,))
+    detected = scoring.labels_at(t, det_t, det_l)
+    truth = scoring.labels_at(t, data.labels.t_ns, data.labels.labels)
+    conf = scoring.activity_confusion(detected, truth, positive=MOTION, ignore=(UNKNOWN,))
     out["confusion"] = conf.as_dict()
     out["evaluated_every_s"] = rs.activity_eval_s
     out["instants_evaluated"] = conf.n

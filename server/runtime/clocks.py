@@ -9,7 +9,6 @@ from __future__ import annotations
 from collections import deque
 
 #: Nanoseconds per second.
-NS = 1_000_000_000
 
 #: The phone-to-UWB clock offset is sent to a tracker again when it moved by more than this.
 CLOCK_RESEND_NS = 5_000_000

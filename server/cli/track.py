@@ -3,7 +3,7 @@
     humantrack track --phone PHONE [--uwb UWB.csv] [--site SITE.json] [--source fused|pdr|uwb|all]
                      [--tag TAG] [--events EVENTS.csv] -o TRACK.csv
 
-PHONE is any recording :func:`loggers.formats.read_phone` reads (Sensor Logger push JSON Lines, a
+PHONE is any recording :func:`tracker.formats.read_phone` reads (Sensor Logger push JSON Lines, a
 Sensor Logger zipped-CSV export folder or .zip, a GetSensorData/IPIN logfile, an Oxford step-counter
 CSV). The track has one ``pdr`` and one ``fused`` row per detected step and one ``uwb`` row per UWB
 fix; ``--source`` keeps one kind. ``--uwb`` and ``--site`` are optional (PDR only); UWB ranges need
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from loggers.formats import (
+from tracker.formats import (
     FormatError,
     PhoneRecording,
     UwbData,
@@ -32,6 +32,7 @@ from loggers.formats import (
     write_track_csv,
 )
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S
 
 #: Seconds of data handed to the tracker at a time: small enough to interleave sensors and UWB
 #: closely (the tracker's reorder window is short), large enough to keep per-call overhead low.
@@ -40,7 +41,6 @@ SOURCES = ("fused", "pdr", "uwb", "all")
 #: Pose triggers that count as "a detected step" for the fused and pdr rows.
 STEP_TRIGGER = "step"
 EXIT_USAGE = 2
-NS_PER_S = 1_000_000_000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -186,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``humantrack track`` with ``argv`` (for tests and ``python -m loggers.offline``)."""
+    """Run ``humantrack track`` with ``argv`` (for tests and ``python -m server.cli.track``)."""
     parser = argparse.ArgumentParser(prog="humantrack track", description=__doc__.splitlines()[0])
     add_arguments(parser)
     return run(parser.parse_args(argv))
