@@ -184,7 +184,9 @@ def test_end_error_and_stops_follow_the_reference(full) -> None:
     # UWB fixes go on during stops; the PDR track (poses at steps only) has its last pose of each
     # walk at the stop's start, within the stop's window (half the stop + 1 s)
     assert acc["at_stops"]["uwb"]["with_estimate"] == 3
-    assert acc["at_stops"]["pdr"]["with_estimate"] == 3  # the first step after the first stop is within its 1 s pad
+    assert (
+        acc["at_stops"]["pdr"]["with_estimate"] == 3
+    )  # the first step after the first stop is within its 1 s pad
     # at 32.5 s the nearest PDR pose is the last step of the walk out, ~2.5 s earlier, 2 m drifted
     t_last = pdr.t_ns[pdr.t_ns <= T0 + 32.5 * NS][-1]
     assert (T0 + 32.5 * NS - t_last) / NS == pytest.approx(2.5, abs=0.6)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING
 
-from server.runtime.clocks import NS
+from tracker.units import NS_PER_S as NS
 
 if TYPE_CHECKING:
     from server.runtime.scheduler import Runtime

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from server.runtime.clocks import NS
 from tracker.types import Pose
+from tracker.units import NS_PER_S as NS
 
 
 def _iso(t_ns: int) -> str:

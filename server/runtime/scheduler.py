@@ -34,12 +34,13 @@ from server.runtime.backends import (
     WorkerTrackers,
     default_tracker_factory,
 )
-from server.runtime.clocks import CLOCK_RESEND_NS, NS, ClockOffset
+from server.runtime.clocks import CLOCK_RESEND_NS, ClockOffset
 from server.runtime.gauges import runtime_gauges
 from server.runtime.omlox import location
 from server.runtime.views import LastSeenTracker, PersonView
 from server.store import Store
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, UwbFixes, UwbRanges
+from tracker.units import NS_PER_S as NS
 
 log = logging.getLogger("humantrack.runtime")
 
