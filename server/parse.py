@@ -8,38 +8,46 @@ message is stored. Structure errors (missing or mistyped envelope fields, a read
 than ``max_clock_skew_s`` from the server clock, or going backwards inside one sensor's (one tag's)
 stream within a message, are 422 too.
 
-iOS without "Standardise Units & Frames": Sensor Logger then sends CoreMotion's acceleration in g
-with the opposite sign convention. Detected per message from the gravity reading (magnitude near
-1 instead of 9.81, or pointing against ``totalacceleration``), remembered per session, and
-converted to Android's convention (m/s², gravity pointing up) before storing. (loggers/formats.py
-did not exist when this was written; if it grows the same function, one of the two should go.)
+Sensor Logger's body is parsed by :mod:`tracker.formats.sensorlogger_push` (msgspec straight into
+numpy columns, checked with numpy; no model object per reading). Its units and frames (iOS
+without "Standardise Units & Frames": every acceleration negated, the uncalibrated accelerometer in
+g) are converted there to Android's convention before storing; the frame is remembered per
+session for messages that carry no evidence. The pydantic models below still describe that body
+in the OpenAPI schema; they are not used to parse it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from server.errors import BadInput
+from server.errors import BadInput, HumantrackError
 from server.store import PhoneBatch, UwbBatch
+from tracker.formats.sensorlogger_push import (
+    FRAME_ANDROID,
+    FRAME_IOS_SIGN,
+    FRAME_IOS_UNITS,
+    ID_MAX_CHARS,
+    PushError,
+    detect_frame,
+    is_test_push,
+    parse_push,
+    to_android,
+)
 from tracker.types import SENSORS, Site, UwbFixes, UwbRanges
 
-#: Standard gravity (m/s²): iOS unstandardised acceleration is in units of g.
-G = 9.80665
-#: |gravity| below this (in the sensor's unit) means the reading is in g, not m/s².
-G_UNIT_THRESHOLD = 3.0
-#: Acceleration-type sensors (converted together for iOS).
-ACC_SENSORS = ("accelerometer", "gravity", "totalacceleration")
-#: Sensor Logger names we use -> (our sensor, is the uncalibrated form).
-READING_NAMES: dict[str, tuple[str, bool]] = {s: (s, False) for s in SENSORS} | {
-    s + "uncalibrated": (s, True) for s in SENSORS
-}
-#: Frame labels stored with a session.
-FRAME_ANDROID, FRAME_IOS_UNITS, FRAME_IOS_SIGN = "android", "ios_unstandardised", "ios_gravity_flipped"
+__all__ = ["FRAME_ANDROID", "FRAME_IOS_SIGN", "FRAME_IOS_UNITS", "is_test_push"]
+
+
+class MalformedJson(HumantrackError):
+    """The body is not JSON."""
+
+    status = 400
 
 
 # ----------------------------------------------------------------------------- models
@@ -58,12 +66,12 @@ class SensorLoggerReading(BaseModel):
 
 
 class SensorLoggerMessage(BaseModel):
-    """Sensor Logger's HTTP Push body, unchanged."""
+    """Sensor Logger's HTTP Push body, unchanged (the schema only: parsed by sensorlogger_push)."""
 
     model_config = ConfigDict(extra="allow")
     messageId: Int64
-    sessionId: str = Field(min_length=1, max_length=200)
-    deviceId: str = Field(min_length=1, max_length=200)
+    sessionId: str = Field(min_length=1, max_length=ID_MAX_CHARS)
+    deviceId: str = Field(min_length=1, max_length=ID_MAX_CHARS)
     payload: list[SensorLoggerReading]
 
 
@@ -183,93 +191,36 @@ def _check_time(t: int, now_ns: int, skew_ns: int, where: str) -> None:
         )
 
 
-def is_test_push(obj: Any) -> bool:
-    """Sensor Logger's "Tap to Test Pushing": the first reading is named ``test``."""
-    if not isinstance(obj, dict):
-        return False
-    payload = obj.get("payload")
-    return (
-        isinstance(payload, list)
-        and len(payload) > 0
-        and isinstance(payload[0], dict)
-        and payload[0].get("name") == "test"
-    )
-
-
-def detect_frame(sensors: dict[str, tuple[np.ndarray, np.ndarray]]) -> str | None:
-    """Which acceleration convention a message uses (None when it carries no gravity reading)."""
-    g = sensors.get("gravity")
-    if g is None or not len(g[0]):
-        return None
-    gm = np.median(g[1], axis=0)
-    if float(np.linalg.norm(gm)) < G_UNIT_THRESHOLD:
-        return FRAME_IOS_UNITS
-    tot = sensors.get("totalacceleration")
-    if tot is not None and len(tot[0]) and float(np.dot(gm, np.median(tot[1], axis=0))) < 0:
-        return FRAME_IOS_SIGN
-    return FRAME_ANDROID
-
-
-def standardise(sensors: dict[str, tuple[np.ndarray, np.ndarray]], frame: str | None) -> None:
-    """Convert acceleration sensors in place to Android's convention (m/s², gravity pointing up)."""
-    if frame == FRAME_IOS_UNITS:
-        for s in ACC_SENSORS:
-            if s in sensors:
-                t, v = sensors[s]
-                sensors[s] = (t, v * -G)
-    elif frame == FRAME_IOS_SIGN:
-        for s in ("accelerometer", "gravity"):
-            if s in sensors:
-                t, v = sensors[s]
-                sensors[s] = (t, -v)
-
-
-def _to_arrays(rows: list[tuple[int, float, float, float]]) -> tuple[np.ndarray, np.ndarray]:
-    a = np.array(rows, dtype=np.float64).reshape(-1, 4) if rows else np.zeros((0, 4))
-    t = np.array([r[0] for r in rows], dtype=np.int64)
-    return t, np.ascontiguousarray(a[:, 1:])
-
-
 def sensorlogger_batch(
-    msg: SensorLoggerMessage, received_ns: int, skew_s: float, frame_hint: str | None
-) -> tuple[PhoneBatch, ParseStats]:
-    """Convert a Sensor Logger message. frame_hint: the session's frame when the message has no gravity."""
-    stats = ParseStats()
-    skew_ns = int(skew_s * 1e9)
-    rows: dict[tuple[str, bool], list[tuple[int, float, float, float]]] = {}
-    for i, r in enumerate(msg.payload):
-        key = READING_NAMES.get(r.name.lower())
-        if key is None:
-            stats.ignored_readings += 1
-            continue
-        _check_time(r.time, received_ns, skew_ns, f"payload[{i}].time")
-        xyz = [finite(r.values.get(c)) for c in ("x", "y", "z")]
-        if any(v is None for v in xyz):
-            stats.drop("nonfinite")
-            continue
-        lst = rows.setdefault(key, [])
-        if lst and r.time < lst[-1][0]:
-            raise BadInput(
-                f"payload[{i}].time: {r.name} time goes backwards within the message",
-                field=f"payload[{i}].time",
-                for_phone=True,
-            )
-        lst.append((r.time, xyz[0], xyz[1], xyz[2]))  # type: ignore[arg-type]
-    sensors: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for s in SENSORS:
-        chosen = rows.get((s, False)) or rows.get((s, True))
-        if chosen:
-            sensors[s] = _to_arrays(chosen)
-    frame = detect_frame(sensors) or frame_hint
-    standardise(sensors, frame)
+    body: bytes, received_ns: int, skew_s: float, frame_of: Callable[[str], str | None]
+) -> tuple[PhoneBatch, ParseStats] | None:
+    """Parse and convert one Sensor Logger HTTP Push body; None for the app's test push.
+
+    body: the raw request body. received_ns: the server clock (epoch ns). skew_s: the largest
+    allowed distance of a reading's time from it (s). frame_of: session id -> the frame remembered
+    for it (used when this message carries no gravity evidence). The batch's ``frame`` is the one
+    applied (None: unknown, stored as received). Raises :class:`MalformedJson` or
+    :class:`BadInput` naming the field (``for_phone`` for time errors)."""
+    try:
+        msg = parse_push(body, received_ns, int(skew_s * 1e9))
+    except PushError as e:
+        if e.kind == "json":
+            raise MalformedJson(str(e)) from None
+        raise BadInput(str(e), field=e.field, for_phone=e.kind == "time") from None
+    if msg.test:
+        return None
+    frame = detect_frame(msg.sensors) or frame_of(msg.session_id)
+    stats = ParseStats(ignored_readings=msg.n_ignored)
+    if msg.dropped:
+        stats.drop("nonfinite", msg.dropped)
     batch = PhoneBatch(
-        device_id=msg.deviceId,
-        session_id=msg.sessionId,
-        message_id=msg.messageId,
+        device_id=msg.device_id,
+        session_id=msg.session_id,
+        message_id=msg.message_id,
         received_ns=received_ns,
-        sensors=sensors,
+        sensors=to_android(msg.sensors, frame),
         frame=frame,
-        dropped=stats.n_dropped,
+        dropped=msg.dropped,
     )
     return batch, stats
 

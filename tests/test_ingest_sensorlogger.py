@@ -181,21 +181,43 @@ def test_unknown_phone_is_registered_automatically(tmp_path):
 
 
 def test_ios_unstandardised_acceleration_is_converted_to_android_convention(tmp_path):
+    # iOS with "Standardise Units & Frames" off (Sensor Logger's UNITS.md / CROSSPLATFORM.md): every
+    # acceleration negated; the uncalibrated accelerometer (gravity included) in g, the calibrated
+    # accelerometer and gravity in m/s². Phone lying face up.
     (m,) = messages(phone(), 1)
     t = m["payload"][0]["time"]
-    g = [{"name": "gravity", "time": t + i, "values": {"x": 0.0, "y": 0.0, "z": -1.0}} for i in range(3)]
-    m["payload"] = [r for r in m["payload"] if r["name"] != "totalacceleration"] + g
-    m["payload"] += [
-        {"name": "accelerometer", "time": t + i, "values": {"x": 0.1, "y": 0.0, "z": 0.0}} for i in range(3)
-    ]
+
+    def readings(name, x, y, z):
+        return [{"name": name, "time": t + i, "values": {"x": x, "y": y, "z": z}} for i in range(3)]
+
+    m["payload"] = [r for r in m["payload"] if r["name"] != "totalacceleration"]
+    m["payload"] += readings("accelerometeruncalibrated", 0.0, 0.0, -1.0)
+    m["payload"] += readings("gravity", 0.0, 0.0, -9.80665) + readings("accelerometer", 0.1, 0.0, 0.0)
     with client(tmp_path) as c:
         assert c.post(URL, json=m).status_code == 200
         store = c.app.state.store
         (s,) = store.sessions()
         assert s.frame == "ios_unstandardised"
         (b,) = store.phone_batches(s.id)
-        np.testing.assert_allclose(b.sensors["gravity"][1][:, 2], 9.80665)
-        np.testing.assert_allclose(b.sensors["accelerometer"][1][:, 0], -0.980665)
+        np.testing.assert_allclose(b.sensors["totalacceleration"][1], [[0.0, 0.0, 9.80665]] * 3)
+        np.testing.assert_allclose(b.sensors["gravity"][1], [[0.0, 0.0, 9.80665]] * 3)
+        np.testing.assert_allclose(b.sensors["accelerometer"][1], [[-0.1, 0.0, 0.0]] * 3)
+
+
+def test_android_uncalibrated_accelerometer_is_the_total_acceleration_with_gravity(tmp_path):
+    (m,) = messages(phone(), 1)
+    for r in m["payload"]:
+        if r["name"] == "totalacceleration":
+            r["name"] = "accelerometerUncalibrated"
+    with client(tmp_path) as c:
+        assert c.post(URL, json=m).status_code == 200
+        (s,) = c.app.state.store.sessions()
+        (b,) = c.app.state.store.phone_batches(m["sessionId"])
+        assert "accelerometer" not in b.sensors and s.frame == "android"
+        total = [
+            [r["values"][k] for k in "xyz"] for r in m["payload"] if r["name"] == "accelerometerUncalibrated"
+        ]
+        assert b.sensors["totalacceleration"][1].tolist() == total
 
 
 def test_stored_samples_match_the_message_bit_for_bit(tmp_path):

@@ -20,12 +20,12 @@ from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
 from server.errors import BadInput, HumantrackError
 from server.parse import (
     ImuMessage,
+    MalformedJson,
     ParseStats,
     SensorLoggerMessage,
     UwbMessage,
     body_schema,
     imu_batch,
-    is_test_push,
     sensorlogger_batch,
     uwb_batches,
     validate,
@@ -33,12 +33,6 @@ from server.parse import (
 from server.store import IngestResult, PhoneBatch
 
 router = APIRouter(prefix="/api/v1/ingest", tags=["ingest"])
-
-
-class MalformedJson(HumantrackError):
-    """The body is not JSON."""
-
-    status = 400
 
 
 async def read_json(request: Request) -> Any:
@@ -102,17 +96,14 @@ async def ingest_sensorlogger(
     """Store one Sensor Logger message; 'test' pushes get 200 and are not stored."""
     received_ns = time.time_ns()
     try:
-        obj = await read_json(request)
-        if is_test_push(obj):
+        frames: dict[str, str] = request.app.state.session_frames
+        parsed = sensorlogger_batch(await request.body(), received_ns, settings.max_clock_skew_s, frames.get)
+        if parsed is None:
             metrics.messages.labels("sensorlogger", "test").inc()
             return {"status": "ok", "test": True}
-        msg: SensorLoggerMessage = validate(SensorLoggerMessage, obj)
-        frames: dict[str, str] = request.app.state.session_frames
-        batch, stats = sensorlogger_batch(
-            msg, received_ns, settings.max_clock_skew_s, frames.get(msg.sessionId)
-        )
+        batch, stats = parsed
         if batch.frame is not None:
-            frames[msg.sessionId] = batch.frame
+            frames[batch.session_id] = batch.frame
         return await _ingest_phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
     except HumantrackError:
         _rejected(metrics, "sensorlogger")

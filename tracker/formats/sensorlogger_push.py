@@ -267,7 +267,7 @@ def _columns_in_runs(
     else:
         boundaries = set(starts)
         if any(int(k) + 1 not in boundaries for k in np.flatnonzero(t[1:] < t[:-1])):
-            return None  # backwards inside a run (of a known or an unknown sensor: let the general path judge)
+            return None  # backwards inside a run: the general path judges (and names it)
     sensors: Sensors = {}
     uncal: list[str] = []
     for k, s in enumerate(SENSORS):
@@ -369,14 +369,20 @@ def _int64(v: Any, where: str) -> int:
         if not math.isfinite(v):
             raise PushError(where, "Input should be a finite number", "structure")
         if not -INT64_LIMIT <= v < INT64_LIMIT:
-            raise PushError(where, "Unable to parse input string as an integer, exceeded maximum size", "structure")
+            raise PushError(
+                where, "Unable to parse input string as an integer, exceeded maximum size", "structure"
+            )
         if v != int(v):
-            raise PushError(where, "Input should be a valid integer, got a number with a fractional part", "structure")
+            raise PushError(
+                where, "Input should be a valid integer, got a number with a fractional part", "structure"
+            )
         v = int(v)
     elif isinstance(v, str):
         s = v.strip()
         if not _INT_STRING.fullmatch(s):
-            raise PushError(where, "Input should be a valid integer, unable to parse string as an integer", "structure")
+            raise PushError(
+                where, "Input should be a valid integer, unable to parse string as an integer", "structure"
+            )
         v = int(s.split(".", 1)[0])
     elif not isinstance(v, int):
         raise PushError(where, "Input should be a valid integer", "structure")
@@ -435,7 +441,9 @@ def parse_push_object(obj: Any, now_ns: int | None = None, max_skew_ns: int | No
             test=True,
         )
     if not isinstance(obj, dict):
-        raise PushError("body", "Input should be a valid dictionary or instance of SensorLoggerMessage", "structure")
+        raise PushError(
+            "body", "Input should be a valid dictionary or instance of SensorLoggerMessage", "structure"
+        )
     mid = obj.get("messageId", _MISSING)
     if mid is _MISSING:
         raise PushError("messageId", "Field required", "structure")
@@ -454,7 +462,9 @@ def parse_push_object(obj: Any, now_ns: int | None = None, max_skew_ns: int | No
     for i, r in enumerate(payload):
         where = f"payload[{i}]"
         if not isinstance(r, dict):
-            raise PushError(where, "Input should be a valid dictionary or instance of SensorLoggerReading", "structure")
+            raise PushError(
+                where, "Input should be a valid dictionary or instance of SensorLoggerReading", "structure"
+            )
         name = r.get("name", _MISSING)
         if name is _MISSING:
             raise PushError(f"{where}.name", "Field required", "structure")
