@@ -990,6 +990,10 @@ def run(args: argparse.Namespace) -> int:
     )
     results["meta"]["command"] = command_line(args, seeds)
     render(results, console)
+    if not args.no_throughput:  # the Sensor Logger push parser's cost per message (issue 10)
+        from tracker.formats.sensorlogger_push import bench as bench_push_parse
+
+        results["push_parse_us_per_message"] = bench_push_parse(emit=console.print)
     if args.json:
         try:
             args.json.write_text(
