@@ -61,6 +61,9 @@ class SyntheticPhone:
     """One walking person: Sensor Logger messages (phone clock) and UWB fixes (master clock).
 
     index: which phone (sets the circle and the seed). clock_offset_ns: phone clock minus true time.
+    lap_s: if given, the walk repeats exactly every ``lap_s`` seconds (one lap of the circle, a whole
+    number of steps; the speed and the step rate move a little from the defaults) so that one lap of
+    messages can be encoded once and replayed with shifted times (:class:`EncodedPhone`).
     """
 
     index: int
@@ -71,6 +74,7 @@ class SyntheticPhone:
     session_id: str = ""
     tag_id: str = ""
     message_id: int = 0
+    lap_s: float | None = None
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
 
     def __post_init__(self) -> None:
@@ -82,7 +86,11 @@ class SyntheticPhone:
         self.radius = 3.0 + (k % 5)
         self.cx = 10.0 + (k * 7.3) % 20.0
         self.cy = 8.0 + (k * 3.1) % 14.0
-        self.omega = SPEED_M_S / self.radius
+        self.omega = SPEED_M_S / self.radius if self.lap_s is None else 2 * math.pi / self.lap_s
+        # an even number of steps per lap: the hips sway once per stride
+        self.step_hz = (
+            STEP_HZ if self.lap_s is None else 2 * max(1, round(STEP_HZ * self.lap_s / 2)) / self.lap_s
+        )
         self.phase = (k * 0.7) % (2 * math.pi)
         self._next_sample_ns = self.t0_ns - self.t0_ns % SAMPLE_PERIOD_NS
         self._next_fix_ns = self.t0_ns - self.t0_ns % FIX_PERIOD_NS
@@ -107,9 +115,9 @@ class SyntheticPhone:
         n = len(t)
         s = (t - self.t0_ns) / 1e9
         _, _, head = self.truth(t)
-        up = GRAVITY + STEP_ACC_AMPL * np.sin(2 * math.pi * STEP_HZ * s) + self.rng.normal(0, 0.05, n)
-        sway = np.sin(math.pi * STEP_HZ * s)  # hips sway once per stride (two steps)
-        step = np.sin(2 * math.pi * STEP_HZ * s)
+        up = GRAVITY + STEP_ACC_AMPL * np.sin(2 * math.pi * self.step_hz * s) + self.rng.normal(0, 0.05, n)
+        sway = np.sin(math.pi * self.step_hz * s)  # hips sway once per stride (two steps)
+        step = np.sin(2 * math.pi * self.step_hz * s)
         acc = np.stack(
             [0.8 * step + self.rng.normal(0, 0.05, n), 0.6 * sway + self.rng.normal(0, 0.05, n), up], axis=1
         )
@@ -153,6 +161,108 @@ class SyntheticPhone:
         ]  # fmt: skip
 
 
+# ----------------------------------------------------------------------------- pre-encoded bodies
+
+#: Epoch-ns times in these bodies have this many digits (true from 2001 to 2286).
+TIME_DIGITS = 19
+_POW10 = 10 ** np.arange(TIME_DIGITS - 1, -1, -1, dtype=np.int64)
+_DIGIT_OFFSETS = np.arange(TIME_DIGITS)
+#: The encoded walk starts at this (phone-clock) time; bodies are shifted to the run's clock.
+TEMPLATE_BASE_NS = 1_700_000_000_000_000_000
+
+
+@dataclass
+class Template:
+    """One Sensor Logger body with its times as fixed-width digits patched in place.
+
+    text: the body up to ``"messageId":`` (uint8, patched in place). at: (N,) byte offset of each
+    time. t_ns: (N,) the times as encoded."""
+
+    text: np.ndarray
+    at: np.ndarray
+    t_ns: np.ndarray
+
+    def render(self, shift_ns: int, message_id: int) -> bytes:
+        """The body with every time moved by ``shift_ns`` and this messageId (~10 µs, 240 readings)."""
+        digits = ((self.t_ns + shift_ns)[:, None] // _POW10) % 10 + 48
+        self.text[self.at[:, None] + _DIGIT_OFFSETS] = digits
+        return self.text.tobytes() + b"%d}" % message_id
+
+
+def encode_template(msg: dict[str, Any]) -> Template:
+    """A :meth:`SyntheticPhone.message` as a :class:`Template` (JSON, Sensor Logger's schema)."""
+    parts = [
+        b'{"sessionId":%s,"deviceId":%s,"payload":['
+        % (json.dumps(msg["sessionId"]).encode(), json.dumps(msg["deviceId"]).encode())
+    ]
+    off = len(parts[0])
+    at: list[int] = []
+    times: list[int] = []
+    for i, r in enumerate(msg["payload"]):
+        v = r["values"]
+        pre = b'%s{"name":"%s","time":' % (b"," if i else b"", r["name"].encode())
+        t = b"%d" % r["time"]
+        if len(t) != TIME_DIGITS:
+            raise ValueError(f"time {r['time']} does not have {TIME_DIGITS} digits")
+        post = b',"values":{"x":%r,"y":%r,"z":%r}}' % (v["x"], v["y"], v["z"])
+        at.append(off + len(pre))
+        times.append(r["time"])
+        off += len(pre) + len(t) + len(post)
+        parts += [pre, t, post]
+    parts.append(b'],"messageId":')
+    text = np.frombuffer(b"".join(parts), dtype=np.uint8).copy()
+    return Template(text, np.array(at, dtype=np.intp), np.array(times, dtype=np.int64))
+
+
+def lap_seconds(p: SyntheticPhone, push_period_s: float) -> float:
+    """One lap of the phone's circle at about walking speed, a whole number of push periods, of
+    UWB fix periods and of sample periods (so that laps join without a seam)."""
+    period_ns = int(round(push_period_s * 1e9))
+    unit_ns = math.lcm(period_ns, FIX_PERIOD_NS, SAMPLE_PERIOD_NS)
+    return max(1, round(2 * math.pi * p.radius / SPEED_M_S / (unit_ns / 1e9))) * unit_ns / 1e9
+
+
+@dataclass
+class EncodedPhone:
+    """One phone's lap of Sensor Logger bodies and UWB fix fragments, encoded once before the run.
+
+    Message k (from 0) holds the samples of true time [k, k+1) × push period after the start; it
+    is the lap's template k mod C with times shifted by whole laps."""
+
+    phone: SyntheticPhone
+    push_period_s: float
+    templates: list[Template]
+    fix_prefix: bytes
+    fix_suffixes: list[bytes]
+    lap_ns: int
+
+    @classmethod
+    def build(cls, index: int, push_period_s: float, clock_offset_ns: int) -> EncodedPhone:
+        probe = SyntheticPhone(index, TEMPLATE_BASE_NS)
+        lap_s = lap_seconds(probe, push_period_s)
+        p = SyntheticPhone(index, TEMPLATE_BASE_NS, clock_offset_ns=clock_offset_ns, lap_s=lap_s)
+        period_ns = int(round(push_period_s * 1e9))
+        n_msgs = int(round(lap_s / push_period_s))
+        templates = []
+        for k in range(n_msgs):
+            msg = p.message(TEMPLATE_BASE_NS + (k + 1) * period_ns)
+            if msg is None:
+                raise ValueError(f"push period {push_period_s} s is shorter than one sample")
+            templates.append(encode_template(msg))
+        fixes = p.fixes(TEMPLATE_BASE_NS + int(round(lap_s * 1e9)))
+        suffixes = [b',"x":%r,"y":%r,"z":1.0,"quality":90}' % (f["x"], f["y"]) for f in fixes]
+        prefix = b'{"tag":%s,"time_ns":' % json.dumps(p.tag_id).encode()
+        return cls(p, push_period_s, templates, prefix, suffixes, int(round(lap_s * 1e9)))
+
+    def body(self, k: int, t0_ns: int) -> bytes:
+        """Message k of a run whose true start is ``t0_ns`` (messageId k + 1, as the app counts)."""
+        lap, j = divmod(k, len(self.templates))
+        return self.templates[j].render(t0_ns - TEMPLATE_BASE_NS + lap * self.lap_ns, k + 1)
+
+    def n_samples(self, k: int) -> int:
+        return len(self.templates[k % len(self.templates)].t_ns)
+
+
 # ----------------------------------------------------------------------------- worker process
 
 
@@ -163,12 +273,16 @@ class WorkerResult:
     duplicates: int = 0
     rejected: int = 0
     failed: int = 0
+    samples_sent: int = 0
     samples_acked: int = 0
     fixes_sent: int = 0
     fixes_acked: int = 0
     latencies_ms: list[float] = field(default_factory=list)
+    uwb_latencies_ms: list[float] = field(default_factory=list)
     sessions: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    cpu_s: float = 0.0
+    setup_s: float = 0.0
 
 
 class RawHttp:
@@ -232,7 +346,9 @@ class RawHttp:
 REQUEST_TIMEOUT_S = 30.0
 
 
-async def _post(client: RawHttp, url: str, body: bytes, res: WorkerResult) -> dict[str, Any] | None:
+async def _post(
+    client: RawHttp, url: str, body: bytes, res: WorkerResult, lat: list[float]
+) -> dict[str, Any] | None:
     t0 = time.perf_counter()
     res.sent += 1
     try:
@@ -242,7 +358,7 @@ async def _post(client: RawHttp, url: str, body: bytes, res: WorkerResult) -> di
         if len(res.errors) < 5:
             res.errors.append(repr(e))
         return None
-    res.latencies_ms.append((time.perf_counter() - t0) * 1e3)
+    lat.append((time.perf_counter() - t0) * 1e3)
     if status == 200:
         res.acked += 1
         return json.loads(data)
@@ -255,77 +371,212 @@ async def _post(client: RawHttp, url: str, body: bytes, res: WorkerResult) -> di
     return None
 
 
-async def _run_worker(
-    server: str, token: str | None, first: int, count: int, duration_s: float, seed: int
-) -> WorkerResult:
-    res = WorkerResult()
-    q = f"?token={token}" if token else ""
-    rng = np.random.default_rng(seed)
-    t0 = time.time_ns()
-    uwb_offset = int(rng.integers(-50_000_000, 50_000_000))
-    phones = [
-        SyntheticPhone(
-            first + i,
-            t0,
-            clock_offset_ns=int(rng.integers(-80_000_000, 80_000_000)),
-            uwb_offset_ns=uwb_offset,
-        )
-        for i in range(count)
-    ]
-    res.sessions = [p.session_id for p in phones]
-    end = time.monotonic() + duration_s
+@dataclass(frozen=True)
+class WorkerConfig:
+    """What one load process does: phones ``first`` .. ``first + count - 1``."""
 
-    async def phone_task(p: SyntheticPhone, delay: float) -> None:
-        client = RawHttp(server, REQUEST_TIMEOUT_S)
-        await asyncio.sleep(delay)
-        nxt = time.monotonic()
-        while time.monotonic() < end:
-            nxt += BATCH_PERIOD_S
-            msg = p.message(time.time_ns())
-            if msg is not None:
-                n = len(msg["payload"])
-                ack = await _post(client, "/api/v1/ingest/sensorlogger" + q, json.dumps(msg).encode(), res)
-                if ack is not None:
-                    res.samples_acked += ack.get("samples", 0)
-                    if ack.get("duplicate"):
-                        res.duplicates += 1
-                del n
-            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+    server: str
+    token: str | None
+    first: int
+    count: int
+    duration_s: float
+    seed: int
+    push_period_s: float = 1.0
+
+
+async def _run_phones(
+    cfg: WorkerConfig, phones: list[EncodedPhone], t0_ns: int, start_mono: float
+) -> WorkerResult:
+    res = WorkerResult(sessions=[e.phone.session_id for e in phones])
+    q = f"?token={cfg.token}" if cfg.token else ""
+    rng = np.random.default_rng(cfg.seed)
+    end = start_mono + cfg.duration_s
+    period = cfg.push_period_s
+
+    async def phone_task(e: EncodedPhone, delay: float) -> None:
+        client = RawHttp(cfg.server, REQUEST_TIMEOUT_S)
+        k = 0
+        while True:
+            due = start_mono + (k + 1) * period + delay  # after the message's last sample
+            if due >= end:
+                break
+            await asyncio.sleep(max(0.0, due - time.monotonic()))
+            body = e.body(k, t0_ns)
+            res.samples_sent += e.n_samples(k)
+            ack = await _post(client, "/api/v1/ingest/sensorlogger" + q, body, res, res.latencies_ms)
+            if ack is not None:
+                res.samples_acked += ack.get("samples", 0)
+                if ack.get("duplicate"):
+                    res.duplicates += 1
+            k += 1
         client.close()
 
     async def master_task() -> None:
-        client = RawHttp(server, REQUEST_TIMEOUT_S)
-        master = f"load-master-{seed}-{uuid.uuid4().hex[:8]}"  # message ids restart each run
-        nxt = time.monotonic()
-        mid = 0
-        while time.monotonic() < end:
-            nxt += MASTER_PERIOD_S
-            now = time.time_ns()
-            fixes = [f for p in phones for f in p.fixes(now)]
-            if fixes:
-                mid += 1
-                body = json.dumps({"messageId": mid, "source": master, "fixes": fixes}).encode()
-                res.fixes_sent += len(fixes)
-                ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res)
-                if ack is not None:
-                    res.fixes_acked += ack.get("fixes", 0)
-            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+        client = RawHttp(cfg.server, REQUEST_TIMEOUT_S)
+        source = f"load-master-{cfg.seed}-{uuid.uuid4().hex[:8]}".encode()  # message ids restart each run
+        uwb_offset = int(rng.integers(-50_000_000, 50_000_000))
+        j = 0
+        while True:
+            due = start_mono + (j + 1) * MASTER_PERIOD_S
+            if due >= end:
+                break
+            await asyncio.sleep(max(0.0, due - time.monotonic()))
+            t = b"%d" % (t0_ns + uwb_offset + j * FIX_PERIOD_NS)
+            fixes = b",".join(e.fix_prefix + t + e.fix_suffixes[j % len(e.fix_suffixes)] for e in phones)
+            j += 1
+            body = b'{"messageId":%d,"source":"%s","fixes":[%s]}' % (j, source, fixes)
+            res.fixes_sent += len(phones)
+            ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res, res.uwb_latencies_ms)
+            if ack is not None:
+                res.fixes_acked += ack.get("fixes", 0)
         client.close()
 
-    tasks = [phone_task(p, float(rng.uniform(0, BATCH_PERIOD_S))) for p in phones] + [master_task()]
+    tasks = [phone_task(e, float(rng.uniform(0, period))) for e in phones] + [master_task()]
     await asyncio.gather(*tasks)
     return res
 
 
-def _worker_entry(args: tuple[str, str | None, int, int, float, int], out: Any) -> None:
-    out.put(asyncio.run(_run_worker(*args)).__dict__)
+def _worker_entry(cfg: WorkerConfig, ready: Any, start: Any, out: Any) -> None:
+    """One load process: encode its phones, say ready, wait for the common start, run, report."""
+    w0 = time.monotonic()
+    rng = np.random.default_rng(cfg.seed)
+    phones = [
+        EncodedPhone.build(cfg.first + i, cfg.push_period_s, int(rng.integers(-80_000_000, 80_000_000)))
+        for i in range(cfg.count)
+    ]
+    setup_s = time.monotonic() - w0
+    ready.put(cfg.seed)
+    t0_ns, start_wall = start.get()
+    start_mono = time.monotonic() + (start_wall - time.time())
+    c1 = time.process_time()
+    res = asyncio.run(_run_phones(cfg, phones, t0_ns, start_mono))
+    res.cpu_s = time.process_time() - c1
+    res.setup_s = setup_s
+    out.put(res.__dict__)
 
 
 # ----------------------------------------------------------------------------- orchestration
 
 
-def _quantile(values: list[float], q: float) -> float | None:
-    return float(np.quantile(values, q)) if values else None
+def histogram_buckets(text: str, name: str, labels: str = "") -> dict[float, float]:
+    """Cumulative bucket counts ``{le: count}`` of a Prometheus text-format histogram."""
+    out: dict[float, float] = {}
+    for line in text.splitlines():
+        if not line.startswith(name + "_bucket{") or labels not in line:
+            continue
+        le = line.split('le="', 1)[1].split('"', 1)[0]
+        k = math.inf if le == "+Inf" else float(le)
+        out[k] = out.get(k, 0.0) + float(line.rsplit(" ", 1)[1])
+    return out
+
+
+def bucket_quantile(buckets: dict[float, float], q: float) -> float | None:
+    """Quantile ``q`` of cumulative buckets (linear within a bucket), None if empty."""
+    items = sorted(buckets.items())
+    if not items or items[-1][1] <= 0:
+        return None
+    rank = q * items[-1][1]
+    prev_le, prev_c = 0.0, 0.0
+    for le, c in items:
+        if c >= rank:
+            if le == math.inf:
+                return prev_le
+            return prev_le + (le - prev_le) * ((rank - prev_c) / max(c - prev_c, 1e-12))
+        prev_le, prev_c = le, c
+    return prev_le
+
+
+def _delta_quantile(before: str, after: str, name: str, q: float, labels: str = "") -> float | None:
+    """Quantile of what a histogram gained between two scrapes (the run, not the server's past)."""
+    b = histogram_buckets(before, name, labels)
+    a = histogram_buckets(after, name, labels)
+    return bucket_quantile({le: c - b.get(le, 0.0) for le, c in a.items()}, q)
+
+
+def _port_of(server: str) -> int:
+    hostport = server.split("://", 1)[-1].split("/", 1)[0]
+    return int(hostport.rpartition(":")[2] or 80)
+
+
+def find_server_pid(server: str) -> int | None:
+    """The pid listening on the server URL's port on this machine (None if not found or not ours)."""
+    import psutil
+
+    port = _port_of(server)
+    try:
+        conns = psutil.net_connections(kind="tcp")
+    except (psutil.AccessDenied, OSError):
+        return None
+    for c in conns:
+        if c.status == psutil.CONN_LISTEN and c.laddr and c.laddr.port == port and c.pid:
+            return int(c.pid)
+    return None
+
+
+class ServerWatch:
+    """CPU seconds and peak RSS of the server process and its children (psutil), sampled every
+    ``period_s`` from a thread while the load runs."""
+
+    def __init__(self, pid: int | None, period_s: float = 0.5) -> None:
+        import psutil
+
+        self._psutil = psutil
+        self.proc = psutil.Process(pid) if pid else None
+        self.period_s = period_s
+        self.peak_rss = 0
+        self._cpu: dict[int, float] = {}
+        self._cpu0: dict[int, float] = {}
+        self._stop = False
+        self._thread: Any = None
+
+    def _tree(self) -> list[Any]:
+        if self.proc is None:
+            return []
+        try:
+            return [self.proc, *self.proc.children(recursive=True)]
+        except self._psutil.Error:
+            return []
+
+    def _sample(self) -> None:
+        rss = 0
+        for p in self._tree():
+            try:
+                ct = p.cpu_times()
+                self._cpu[p.pid] = ct.user + ct.system
+                rss += p.memory_info().rss
+            except self._psutil.Error:
+                continue
+        self.peak_rss = max(self.peak_rss, rss)
+
+    def start(self) -> None:
+        import threading
+
+        self._sample()
+        self._cpu0 = dict(self._cpu)
+
+        def loop() -> None:
+            while not self._stop:
+                time.sleep(self.period_s)
+                self._sample()
+
+        self._thread = threading.Thread(target=loop, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop = True
+        if self._thread is not None:
+            self._thread.join()
+        self._sample()
+
+    @property
+    def cpu_s(self) -> float | None:
+        if self.proc is None:
+            return None
+        return sum(c - self._cpu0.get(pid, 0.0) for pid, c in self._cpu.items())
+
+
+#: Default Sensor Logger push period (s): the app's HTTP Push interval is a user setting, 1 s is typical.
+DEFAULT_PUSH_PERIOD_S = 1.0
 
 
 def run_load(
@@ -335,11 +586,14 @@ def run_load(
     token: str | None = None,
     processes: int = 2,
     register: bool = True,
+    push_period_s: float = DEFAULT_PUSH_PERIOD_S,
+    server_pid: int | None = None,
 ) -> dict[str, Any]:
-    """Run the load and return the figures (see the module docstring)."""
-    import httpx
+    """Run the load and return the figures (see the module docstring).
 
-    from server.metrics import histogram_quantile
+    processes: load processes (phones split evenly; each also posts its phones' UWB fixes every
+    0.1 s). server_pid: the server's pid for CPU and RSS (default: whoever listens on the port)."""
+    import httpx
 
     headers = {"authorization": f"Bearer {token}"} if token else {}
     with httpx.Client(base_url=server, headers=headers, timeout=30.0) as c:
@@ -351,38 +605,43 @@ def run_load(
                     f"/api/v1/persons/load-{i}",
                     json={"device_id": f"load-phone-{i}", "tag_id": f"load-tag-{i}"},
                 ).raise_for_status()
-        metrics_before = c.get("/metrics").text
     processes = max(1, min(processes, phones))
     per = [phones // processes + (1 if i < phones % processes else 0) for i in range(processes)]
     ctx = mp.get_context("spawn")
-    out = ctx.Queue()
+    ready, out = ctx.Queue(), ctx.Queue()
+    starts = [ctx.Queue() for _ in per]
     procs = []
     first = 0
-    t_start = time.monotonic()
     for i, n in enumerate(per):
-        p = ctx.Process(target=_worker_entry, args=((server, token, first, n, duration_s, i), out))
+        cfg = WorkerConfig(server, token, first, n, duration_s, i, push_period_s)
+        p = ctx.Process(target=_worker_entry, args=(cfg, ready, starts[i], out))
         p.start()
         procs.append(p)
         first += n
+    for _ in procs:
+        ready.get()  # every phone's lap is encoded: the run costs only sending from here on
+    with httpx.Client(base_url=server, headers=headers, timeout=30.0) as c:
+        metrics_before = c.get("/metrics").text
+    watch = ServerWatch(server_pid or find_server_pid(server))
+    watch.start()
+    t_start = time.monotonic()
+    start_wall = time.time() + 0.5
+    t0_ns = int(start_wall * 1e9)
+    for q in starts:
+        q.put((t0_ns, start_wall))
     results = [WorkerResult(**out.get()) for _ in procs]
     for p in procs:
         p.join()
     wall = time.monotonic() - t_start
     time.sleep(1.0)  # let the runtime feed the last messages
+    watch.stop()
     total = WorkerResult()
     for r in results:
-        for k in (
-            "sent",
-            "acked",
-            "duplicates",
-            "rejected",
-            "failed",
-            "samples_acked",
-            "fixes_sent",
-            "fixes_acked",
-        ):
+        for k in ("sent", "acked", "duplicates", "rejected", "failed", "samples_sent", "samples_acked",
+                  "fixes_sent", "fixes_acked", "cpu_s", "setup_s"):  # fmt: skip
             setattr(total, k, getattr(total, k) + getattr(r, k))
         total.latencies_ms += r.latencies_ms
+        total.uwb_latencies_ms += r.uwb_latencies_ms
         total.sessions += r.sessions
         total.errors += r.errors
     try:
@@ -399,13 +658,16 @@ def run_load(
                 return float(line.split()[1])
         return None
 
-    lag50 = histogram_quantile(text, "humantrack_sample_to_pose_seconds", 0.5)
-    lag99 = histogram_quantile(text, "humantrack_sample_to_pose_seconds", 0.99)
-    srv50 = histogram_quantile(text, "humantrack_ingest_latency_seconds", 0.5)
-    srv99 = histogram_quantile(text, "humantrack_ingest_latency_seconds", 0.99)
-    del metrics_before
+    def ms(v: float | None) -> float | None:
+        return None if v is None else _round(v * 1e3)
+
+    lag = "humantrack_sample_to_pose_seconds"
+    ingest = "humantrack_ingest_latency_seconds"
+    srv_label = 'route="sensorlogger"'
+    cpu_metric = metric("process_cpu_seconds_total")
     return {
         "phones": phones,
+        "push_period_s": push_period_s,
         "duration_s": duration_s,
         "processes": processes,
         "wall_s": round(wall, 1),
@@ -414,6 +676,7 @@ def run_load(
         "duplicates": total.duplicates,
         "rejected": total.rejected,
         "failed": total.failed,
+        "samples_sent": total.samples_sent,
         "samples_acknowledged": total.samples_acked,
         "samples_stored": stored,
         "samples_lost_or_duplicated": None if stored is None else stored - total.samples_acked,
@@ -421,35 +684,95 @@ def run_load(
         "fixes_acknowledged": total.fixes_acked,
         "ingest_p50_ms": _round(_quantile(total.latencies_ms, 0.5)),
         "ingest_p99_ms": _round(_quantile(total.latencies_ms, 0.99)),
-        "server_ingest_p50_ms": _round(None if srv50 is None else srv50 * 1e3),
-        "server_ingest_p99_ms": _round(None if srv99 is None else srv99 * 1e3),
-        "sample_to_pose_p50_ms": _round(None if lag50 is None else lag50 * 1e3),
-        "sample_to_pose_p99_ms": _round(None if lag99 is None else lag99 * 1e3),
+        "uwb_ingest_p99_ms": _round(_quantile(total.uwb_latencies_ms, 0.99)),
+        "server_ingest_p50_ms": ms(_delta_quantile(metrics_before, text, ingest, 0.5, srv_label)),
+        "server_ingest_p99_ms": ms(_delta_quantile(metrics_before, text, ingest, 0.99, srv_label)),
+        "sample_to_pose_p50_ms": ms(_delta_quantile(metrics_before, text, lag, 0.5)),
+        "sample_to_pose_p99_ms": ms(_delta_quantile(metrics_before, text, lag, 0.99)),
+        "server_pid": watch.proc.pid if watch.proc else None,
+        "server_cpu_s": _round(watch.cpu_s if watch.cpu_s is not None else cpu_metric),
+        "server_cpu_cores": None if watch.cpu_s is None else round(watch.cpu_s / wall, 2),
+        "server_rss_peak_mib": _round(watch.peak_rss / 2**20) if watch.proc else None,
         "server_rss_mib": _round((metric("process_resident_memory_bytes") or 0) / 2**20),
-        "server_cpu_s": _round(metric("process_cpu_seconds_total")),
+        "generator_cpu_s": _round(total.cpu_s),
+        "generator_cpu_cores": round(total.cpu_s / wall, 2),
+        "generator_setup_s": _round(total.setup_s),
         "errors": total.errors[:5],
     }
+
+
+def _quantile(values: list[float], q: float) -> float | None:
+    return float(np.quantile(values, q)) if values else None
 
 
 def _round(v: float | None) -> float | None:
     return None if v is None else round(v, 1)
 
 
+#: The table ``humantrack load`` prints: (heading, figure key).
+TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("phones", "phones"),
+    ("push s", "push_period_s"),
+    ("ingest p50 ms", "ingest_p50_ms"),
+    ("ingest p99 ms", "ingest_p99_ms"),
+    ("sample→pose p50 ms", "sample_to_pose_p50_ms"),
+    ("sample→pose p99 ms", "sample_to_pose_p99_ms"),
+    ("server CPU cores", "server_cpu_cores"),
+    ("server RSS MiB", "server_rss_peak_mib"),
+    ("generator CPU cores", "generator_cpu_cores"),
+    ("lost/dup samples", "samples_lost_or_duplicated"),
+)
+
+
+def table(figures: list[dict[str, Any]]) -> str:
+    """Markdown table of runs (one row per run)."""
+    head = "| " + " | ".join(h for h, _ in TABLE_COLUMNS) + " |"
+    rule = "|" + "|".join("---:" for _ in TABLE_COLUMNS) + "|"
+    rows = [
+        "| " + " | ".join("-" if f.get(k) is None else str(f[k]) for _, k in TABLE_COLUMNS) + " |"
+        for f in figures
+    ]
+    return "\n".join([head, rule, *rows])
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--server", required=True, help="server base URL, e.g. http://127.0.0.1:8000")
     parser.add_argument("--phones", type=int, default=10)
     parser.add_argument("--duration", type=float, default=60.0, help="seconds")
+    parser.add_argument(
+        "--push-period",
+        type=float,
+        default=DEFAULT_PUSH_PERIOD_S,
+        metavar="S",
+        help=f"Sensor Logger push interval, seconds (default {DEFAULT_PUSH_PERIOD_S:g}, the app's typical setting)",
+    )
     parser.add_argument("--token", default=os.environ.get("HUMANTRACK_TOKEN"), help="write token")
-    parser.add_argument("--processes", type=int, default=2, help="client processes")
+    parser.add_argument(
+        "--procs", "--processes", dest="processes", type=int, default=2, help="load processes"
+    )
+    parser.add_argument("--server-pid", type=int, help="server pid for CPU and RSS (default: found by port)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
-    fig = run_load(args.server.rstrip("/"), args.phones, args.duration, args.token, args.processes)
+    if args.push_period <= 0 or args.duration <= 0 or args.phones < 1:
+        print("humantrack load: --phones, --duration and --push-period must be positive")
+        return 2
+    fig = run_load(
+        args.server.rstrip("/"),
+        args.phones,
+        args.duration,
+        args.token,
+        args.processes,
+        push_period_s=args.push_period,
+        server_pid=args.server_pid,
+    )
     if args.json:
         print(json.dumps(fig, indent=2))
     else:
         for k, v in fig.items():
             print(f"{k:28s} {v}")
+        print()
+        print(table([fig]))
     ok = fig["failed"] == 0 and fig["samples_lost_or_duplicated"] == 0
     return 0 if ok else 1
