@@ -528,6 +528,7 @@ class ServerWatch:
         self._cpu0: dict[int, float] = {}
         self._stop = False
         self._thread: Any = None
+        self._t0 = self._t1 = 0.0
 
     def _tree(self) -> list[Any]:
         if self.proc is None:
@@ -553,6 +554,7 @@ class ServerWatch:
 
         self._sample()
         self._cpu0 = dict(self._cpu)
+        self._t0 = time.monotonic()
 
         def loop() -> None:
             while not self._stop:
@@ -567,12 +569,19 @@ class ServerWatch:
         if self._thread is not None:
             self._thread.join()
         self._sample()
+        self._t1 = time.monotonic()
 
     @property
     def cpu_s(self) -> float | None:
         if self.proc is None:
             return None
         return sum(c - self._cpu0.get(pid, 0.0) for pid, c in self._cpu.items())
+
+    @property
+    def cpu_cores(self) -> float | None:
+        """Mean cores busy between start and stop."""
+        cpu = self.cpu_s
+        return None if cpu is None or self._t1 <= self._t0 else round(cpu / (self._t1 - self._t0), 2)
 
 
 #: Default Sensor Logger push period (s): the app's HTTP Push interval is a user setting, 1 s is typical.
@@ -684,6 +693,7 @@ def run_load(
         "fixes_acknowledged": total.fixes_acked,
         "ingest_p50_ms": _round(_quantile(total.latencies_ms, 0.5)),
         "ingest_p99_ms": _round(_quantile(total.latencies_ms, 0.99)),
+        "ingest_max_ms": _round(max(total.latencies_ms, default=None)),
         "uwb_ingest_p99_ms": _round(_quantile(total.uwb_latencies_ms, 0.99)),
         "server_ingest_p50_ms": ms(_delta_quantile(metrics_before, text, ingest, 0.5, srv_label)),
         "server_ingest_p99_ms": ms(_delta_quantile(metrics_before, text, ingest, 0.99, srv_label)),
@@ -691,7 +701,7 @@ def run_load(
         "sample_to_pose_p99_ms": ms(_delta_quantile(metrics_before, text, lag, 0.99)),
         "server_pid": watch.proc.pid if watch.proc else None,
         "server_cpu_s": _round(watch.cpu_s if watch.cpu_s is not None else cpu_metric),
-        "server_cpu_cores": None if watch.cpu_s is None else round(watch.cpu_s / wall, 2),
+        "server_cpu_cores": watch.cpu_cores,
         "server_rss_peak_mib": _round(watch.peak_rss / 2**20) if watch.proc else None,
         "server_rss_mib": _round((metric("process_resident_memory_bytes") or 0) / 2**20),
         "generator_cpu_s": _round(total.cpu_s),
