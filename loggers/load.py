@@ -1,16 +1,20 @@
-"""``humantrack load``: N simulated phones (Sensor Logger HTTP Push at 80 Hz, a message every 0.25 s)
-and their tags' UWB fixes at 10 Hz, from separate processes, against a running server.
+"""``humantrack load``: N simulated phones (Sensor Logger HTTP Push, 80 Hz, a message every
+``--push-period`` seconds, 1 s by default as in the app) and their tags' UWB fixes at 10 Hz, from
+``--procs`` processes, against a running server.
 
-Reports messages sent, acknowledged, rejected and failed, ingest latency p50/p99 (client side),
-the server's sample-to-pose lag p50/p99 and memory (from ``/metrics``), and whether every
-acknowledged sample is stored exactly once (from ``/api/v1/sessions``).
+Prints a table: phones, ingest latency p50/p99 (client side), the server's sample-to-pose lag
+p50/p99 (from ``/metrics``, this run only), the server's CPU (cores) and peak RSS (psutil on the
+server's process tree: ``--server-pid`` or whoever listens on the port), the generator's own CPU
+(cores, so that it can be seen not to be the bottleneck), and samples lost or duplicated
+(acknowledged against stored, from ``/api/v1/sessions``).
 
 The phone signal is a cheap synthetic walk (:class:`SyntheticPhone`: a person walking a circle
-at 1.2 m/s, 1.8 steps/s; phone flat on the belt, device x forward), computed with numpy, so that
-300 phones cost the load generator little; its UWB fixes are the true position plus noise.
+at about 1.2 m/s, about 1.8 steps/s; phone flat on the belt, device x forward); its UWB fixes are
+the true position plus noise. Bodies are pre-encoded: before the run each phone's walk is made to
+repeat every lap and one lap of messages is encoded (:class:`EncodedPhone`); during the run a
+message costs patching its times in place (:meth:`Template.render`, ~50 µs for 240 readings).
 Requests go over a minimal keep-alive HTTP/1.1 client on asyncio streams (:class:`RawHttp`, one
-connection per phone): a general client such as httpx costs ~1-2 ms of CPU per request, which at
-300 phones (1200 requests/s) would take more than the machine's two cores from the server.
+connection per phone): a general client such as httpx costs ~1-2 ms of CPU per request.
 """
 
 from __future__ import annotations
@@ -344,6 +348,9 @@ class RawHttp:
 
 #: Client-side request timeout (s).
 REQUEST_TIMEOUT_S = 30.0
+#: Most UWB master posts in flight at once (one connection each): the master keeps its 10 Hz pace
+#: while the server answers slower than 0.1 s.
+MASTER_CONNECTIONS = 8
 
 
 async def _post(
@@ -412,9 +419,24 @@ async def _run_phones(
         client.close()
 
     async def master_task() -> None:
-        client = RawHttp(cfg.server, REQUEST_TIMEOUT_S)
+        # A master posts every 0.1 s whether or not the last reply came: up to MASTER_CONNECTIONS
+        # posts in flight, each on its own keep-alive connection.
+        pool: asyncio.Queue[RawHttp] = asyncio.Queue()
+        for _ in range(MASTER_CONNECTIONS):
+            pool.put_nowait(RawHttp(cfg.server, REQUEST_TIMEOUT_S))
         source = f"load-master-{cfg.seed}-{uuid.uuid4().hex[:8]}".encode()  # message ids restart each run
         uwb_offset = int(rng.integers(-50_000_000, 50_000_000))
+        inflight: set[asyncio.Task[None]] = set()
+
+        async def post(body: bytes) -> None:
+            client = await pool.get()
+            try:
+                ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res, res.uwb_latencies_ms)
+            finally:
+                pool.put_nowait(client)
+            if ack is not None:
+                res.fixes_acked += ack.get("fixes", 0)
+
         j = 0
         while True:
             due = start_mono + (j + 1) * MASTER_PERIOD_S
@@ -426,10 +448,12 @@ async def _run_phones(
             j += 1
             body = b'{"messageId":%d,"source":"%s","fixes":[%s]}' % (j, source, fixes)
             res.fixes_sent += len(phones)
-            ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res, res.uwb_latencies_ms)
-            if ack is not None:
-                res.fixes_acked += ack.get("fixes", 0)
-        client.close()
+            task = asyncio.create_task(post(body))
+            inflight.add(task)
+            task.add_done_callback(inflight.discard)
+        await asyncio.gather(*inflight)
+        while not pool.empty():
+            pool.get_nowait().close()
 
     tasks = [phone_task(e, float(rng.uniform(0, period))) for e in phones] + [master_task()]
     await asyncio.gather(*tasks)
