@@ -602,6 +602,13 @@ class ServerWatch:
         return sum(c - self._cpu0.get(pid, 0.0) for pid, c in self._cpu.items())
 
     @property
+    def main_cpu_s(self) -> float | None:
+        """CPU seconds of the server process itself (the rest is its children: tracker workers)."""
+        if self.proc is None:
+            return None
+        return self._cpu.get(self.proc.pid, 0.0) - self._cpu0.get(self.proc.pid, 0.0)
+
+    @property
     def cpu_cores(self) -> float | None:
         """Mean cores busy between start and stop."""
         cpu = self.cpu_s
@@ -726,6 +733,7 @@ def run_load(
         "server_pid": watch.proc.pid if watch.proc else None,
         "server_cpu_s": _round(watch.cpu_s if watch.cpu_s is not None else cpu_metric),
         "server_cpu_cores": watch.cpu_cores,
+        "server_main_process_cpu_s": _round(watch.main_cpu_s),
         "server_rss_peak_mib": _round(watch.peak_rss / 2**20) if watch.proc else None,
         "server_rss_mib": _round((metric("process_resident_memory_bytes") or 0) / 2**20),
         "generator_cpu_s": _round(total.cpu_s),
