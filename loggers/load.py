@@ -511,10 +511,18 @@ def bucket_quantile(buckets: dict[float, float], q: float) -> float | None:
 
 
 def _delta_quantile(before: str, after: str, name: str, q: float, labels: str = "") -> float | None:
-    """Quantile of what a histogram gained between two scrapes (the run, not the server's past)."""
+    """Quantile of what a histogram gained between two scrapes (the run, not the server's past).
+
+    A quantile past the largest finite bucket comes back as that bucket's bound (a lower bound)."""
     b = histogram_buckets(before, name, labels)
     a = histogram_buckets(after, name, labels)
     return bucket_quantile({le: c - b.get(le, 0.0) for le, c in a.items()}, q)
+
+
+def top_bucket(text: str, name: str) -> float | None:
+    """The largest finite bucket bound of a histogram (quantiles at it mean "at least this")."""
+    finite = [le for le in histogram_buckets(text, name) if le != math.inf]
+    return max(finite) if finite else None
 
 
 def _port_of(server: str) -> int:
@@ -730,6 +738,7 @@ def run_load(
         "server_ingest_p99_ms": ms(_delta_quantile(metrics_before, text, ingest, 0.99, srv_label)),
         "sample_to_pose_p50_ms": ms(_delta_quantile(metrics_before, text, lag, 0.5)),
         "sample_to_pose_p99_ms": ms(_delta_quantile(metrics_before, text, lag, 0.99)),
+        "sample_to_pose_top_bucket_ms": ms(top_bucket(text, lag)),
         "server_pid": watch.proc.pid if watch.proc else None,
         "server_cpu_s": _round(watch.cpu_s if watch.cpu_s is not None else cpu_metric),
         "server_cpu_cores": watch.cpu_cores,
@@ -770,10 +779,17 @@ def table(figures: list[dict[str, Any]]) -> str:
     """Markdown table of runs (one row per run)."""
     head = "| " + " | ".join(h for h, _ in TABLE_COLUMNS) + " |"
     rule = "|" + "|".join("---:" for _ in TABLE_COLUMNS) + "|"
-    rows = [
-        "| " + " | ".join("-" if f.get(k) is None else str(f[k]) for _, k in TABLE_COLUMNS) + " |"
-        for f in figures
-    ]
+
+    def cell(f: dict[str, Any], k: str) -> str:
+        v = f.get(k)
+        if v is None:
+            return "-"
+        top = f.get("sample_to_pose_top_bucket_ms")
+        if k.startswith("sample_to_pose_p") and top is not None and v >= top:
+            return f"≥ {v:g}"  # past the histogram's largest bucket
+        return str(v)
+
+    rows = ["| " + " | ".join(cell(f, k) for _, k in TABLE_COLUMNS) + " |" for f in figures]
     return "\n".join([head, rule, *rows])
 
 
