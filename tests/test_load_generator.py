@@ -1,0 +1,86 @@
+"""loggers/load.py: pre-encoded Sensor Logger bodies, their shifted times, and the run's histogram figures."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from loggers.load import (
+    FIX_PERIOD_NS,
+    SAMPLE_PERIOD_NS,
+    EncodedPhone,
+    SyntheticPhone,
+    _delta_quantile,
+    bucket_quantile,
+    encode_template,
+    histogram_buckets,
+    lap_seconds,
+    table,
+)
+from tracker.formats.sensorlogger_push import parse_push
+
+T0 = 1_765_800_000_000_000_000
+
+
+def test_a_template_renders_the_message_it_was_made_from_with_shifted_times():
+    p = SyntheticPhone(2, T0)
+    msg = p.message(T0 + 1_000_000_000)
+    tpl = encode_template(msg)
+    assert json.loads(tpl.render(0, 7)) == dict(msg, messageId=7)
+    shifted = json.loads(tpl.render(123_456_789_012, 8))
+    assert [r["time"] for r in shifted["payload"]] == [r["time"] + 123_456_789_012 for r in msg["payload"]]
+    assert [r["values"] for r in shifted["payload"]] == [r["values"] for r in msg["payload"]]
+
+
+def test_a_lap_is_whole_push_fix_and_sample_periods():
+    for period in (1.0, 0.25, 0.3):
+        lap_ns = round(lap_seconds(SyntheticPhone(3, T0), period) * 1e9)
+        assert (
+            lap_ns % round(period * 1e9) == 0
+            and lap_ns % FIX_PERIOD_NS == 0
+            and lap_ns % SAMPLE_PERIOD_NS == 0
+        )
+
+
+def test_encoded_phone_sends_every_sample_once_in_order_across_laps():
+    e = EncodedPhone.build(1, 1.0, clock_offset_ns=5_000)
+    n = len(e.templates)
+    times: list[int] = []
+    for k in range(2 * n + 1):
+        m = parse_push(e.body(k, T0), T0 + (k + 1) * 10**9, 60 * 10**9)
+        assert m.message_id == k + 1
+        times += m.sensors["gyroscope"][0].tolist()
+    steps = np.diff(times)
+    assert set(steps.tolist()) == {SAMPLE_PERIOD_NS}  # no gap or repeat at the laps' seams
+    assert times[0] == T0 + 5_000
+
+
+def test_encoded_fixes_are_the_phones_walk_at_the_fix_times():
+    e = EncodedPhone.build(4, 1.0, clock_offset_ns=0)
+    p = SyntheticPhone(4, T0, lap_s=e.lap_ns / 1e9)
+    x, y, _ = p.truth(np.array([T0 + 3 * FIX_PERIOD_NS]))
+    fix = json.loads(e.fix_prefix + b"%d" % T0 + e.fix_suffixes[3])
+    assert abs(fix["x"] - x[0]) < 1.0 and abs(fix["y"] - y[0]) < 1.0  # 0.1 m noise
+    assert fix["tag"] == p.tag_id
+
+
+HIST = """# TYPE h histogram
+h_bucket{le="0.1"} %d
+h_bucket{le="1.0"} %d
+h_bucket{le="+Inf"} %d
+"""
+
+
+def test_run_quantiles_count_only_what_the_run_added():
+    before = HIST % (100, 100, 100)  # the server's past: all fast
+    after = HIST % (100, 200, 200)  # the run: 100 observations between 0.1 and 1 s
+    assert histogram_buckets(after, "h") == {0.1: 100, 1.0: 200, float("inf"): 200}
+    assert abs(_delta_quantile(before, after, "h", 0.5) - 0.55) < 1e-9
+    assert bucket_quantile({0.1: 0.0, 1.0: 0.0, float("inf"): 0.0}, 0.5) is None
+
+
+def test_table_marks_a_lag_past_the_top_bucket_as_a_lower_bound():
+    fig = {"phones": 5, "sample_to_pose_p99_ms": 5000.0, "sample_to_pose_top_bucket_ms": 5000.0}
+    row = table([fig]).splitlines()[2]
+    assert "≥ 5000" in row and row.startswith("| 5 |")
