@@ -519,8 +519,9 @@ def to_android(sensors: Sensors, frame: str | None) -> Sensors:
 
     frame: from :func:`detect_frame` (or the session's, when this message gave None).
     :data:`FRAME_IOS_UNITS`: every acceleration stream negated, and a gravity-included one
-    (totalacceleration, gravity) in g scaled by :data:`STANDARD_GRAVITY`; the total acceleration
-    of iOS unstandardised data is its uncalibrated accelerometer, always in g. :data:`FRAME_IOS_SIGN`:
+    (totalacceleration, gravity) whose magnitude is about 1 scaled by :data:`STANDARD_GRAVITY` (the
+    total acceleration of iOS unstandardised data is its uncalibrated accelerometer, in g; the
+    gravity-removed accelerometer is m/s² on both platforms and only negated). :data:`FRAME_IOS_SIGN`:
     accelerometer and gravity negated. Gyroscope and magnetometer are unchanged. Returns a new
     dict; untouched arrays are shared."""
     out = dict(sensors)
@@ -528,7 +529,7 @@ def to_android(sensors: Sensors, frame: str | None) -> Sensors:
         for s in ACC_SENSORS:
             if s in out:
                 t, v = out[s]
-                in_g = s == "totalacceleration" or (s == "gravity" and _in_g(v))
+                in_g = s != "accelerometer" and _in_g(v)  # judged by magnitude, as the file readers do
                 out[s] = (t, v * (-STANDARD_GRAVITY if in_g else -1.0))
     elif frame == FRAME_IOS_SIGN:
         for s in ("accelerometer", "gravity"):
