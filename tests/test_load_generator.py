@@ -11,13 +11,10 @@ from loggers.load import (
     SAMPLE_PERIOD_NS,
     EncodedPhone,
     SyntheticPhone,
-    _delta_quantile,
-    bucket_quantile,
     encode_template,
-    histogram_buckets,
     lap_seconds,
-    table,
 )
+from loggers.load_figures import bucket_quantile, delta_quantile, histogram_buckets, table
 from tracker.formats.sensorlogger_push import parse_push
 
 T0 = 1_765_800_000_000_000_000
@@ -76,7 +73,7 @@ def test_run_quantiles_count_only_what_the_run_added():
     before = HIST % (100, 100, 100)  # the server's past: all fast
     after = HIST % (100, 200, 200)  # the run: 100 observations between 0.1 and 1 s
     assert histogram_buckets(after, "h") == {0.1: 100, 1.0: 200, float("inf"): 200}
-    assert abs(_delta_quantile(before, after, "h", 0.5) - 0.55) < 1e-9
+    assert abs(delta_quantile(before, after, "h", 0.5) - 0.55) < 1e-9
     assert bucket_quantile({0.1: 0.0, 1.0: 0.0, float("inf"): 0.0}, 0.5) is None
 
 
