@@ -1,16 +1,20 @@
-"""``humantrack load``: N simulated phones (Sensor Logger HTTP Push at 80 Hz, a message every 0.25 s)
-and their tags' UWB fixes at 10 Hz, from separate processes, against a running server.
+"""``humantrack load``: N simulated phones (Sensor Logger HTTP Push, 80 Hz, a message every
+``--push-period`` seconds, 1 s by default as in the app) and their tags' UWB fixes at 10 Hz, from
+``--procs`` processes, against a running server.
 
-Reports messages sent, acknowledged, rejected and failed, ingest latency p50/p99 (client side),
-the server's sample-to-pose lag p50/p99 and memory (from ``/metrics``), and whether every
-acknowledged sample is stored exactly once (from ``/api/v1/sessions``).
+Prints a table: phones, ingest latency p50/p99 (client side), the server's sample-to-pose lag
+p50/p99 (from ``/metrics``, this run only), the server's CPU (cores) and peak RSS (psutil on the
+server's process tree: ``--server-pid`` or whoever listens on the port), the generator's own CPU
+(cores, so that it can be seen not to be the bottleneck), and samples lost or duplicated
+(acknowledged against stored, from ``/api/v1/sessions``).
 
 The phone signal is a cheap synthetic walk (:class:`SyntheticPhone`: a person walking a circle
-at 1.2 m/s, 1.8 steps/s; phone flat on the belt, device x forward), computed with numpy, so that
-300 phones cost the load generator little; its UWB fixes are the true position plus noise.
+at about 1.2 m/s, about 1.8 steps/s; phone flat on the belt, device x forward); its UWB fixes are
+the true position plus noise. Bodies are pre-encoded: before the run each phone's walk is made to
+repeat every lap and one lap of messages is encoded (:class:`EncodedPhone`); during the run a
+message costs patching its times in place (:meth:`Template.render`, ~50 µs for 240 readings).
 Requests go over a minimal keep-alive HTTP/1.1 client on asyncio streams (:class:`RawHttp`, one
-connection per phone): a general client such as httpx costs ~1-2 ms of CPU per request, which at
-300 phones (1200 requests/s) would take more than the machine's two cores from the server.
+connection per phone): a general client such as httpx costs ~1-2 ms of CPU per request.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from loggers.load_figures import ServerWatch, delta_quantile, find_server_pid, table, top_bucket
 
 #: Sample period of the phone sensors (80 Hz).
 SAMPLE_PERIOD_NS = 12_500_000
@@ -61,6 +67,9 @@ class SyntheticPhone:
     """One walking person: Sensor Logger messages (phone clock) and UWB fixes (master clock).
 
     index: which phone (sets the circle and the seed). clock_offset_ns: phone clock minus true time.
+    lap_s: if given, the walk repeats exactly every ``lap_s`` seconds (one lap of the circle, a whole
+    number of steps; the speed and the step rate move a little from the defaults) so that one lap of
+    messages can be encoded once and replayed with shifted times (:class:`EncodedPhone`).
     """
 
     index: int
@@ -71,6 +80,7 @@ class SyntheticPhone:
     session_id: str = ""
     tag_id: str = ""
     message_id: int = 0
+    lap_s: float | None = None
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
 
     def __post_init__(self) -> None:
@@ -82,7 +92,11 @@ class SyntheticPhone:
         self.radius = 3.0 + (k % 5)
         self.cx = 10.0 + (k * 7.3) % 20.0
         self.cy = 8.0 + (k * 3.1) % 14.0
-        self.omega = SPEED_M_S / self.radius
+        self.omega = SPEED_M_S / self.radius if self.lap_s is None else 2 * math.pi / self.lap_s
+        # an even number of steps per lap: the hips sway once per stride
+        self.step_hz = (
+            STEP_HZ if self.lap_s is None else 2 * max(1, round(STEP_HZ * self.lap_s / 2)) / self.lap_s
+        )
         self.phase = (k * 0.7) % (2 * math.pi)
         self._next_sample_ns = self.t0_ns - self.t0_ns % SAMPLE_PERIOD_NS
         self._next_fix_ns = self.t0_ns - self.t0_ns % FIX_PERIOD_NS
@@ -107,9 +121,9 @@ class SyntheticPhone:
         n = len(t)
         s = (t - self.t0_ns) / 1e9
         _, _, head = self.truth(t)
-        up = GRAVITY + STEP_ACC_AMPL * np.sin(2 * math.pi * STEP_HZ * s) + self.rng.normal(0, 0.05, n)
-        sway = np.sin(math.pi * STEP_HZ * s)  # hips sway once per stride (two steps)
-        step = np.sin(2 * math.pi * STEP_HZ * s)
+        up = GRAVITY + STEP_ACC_AMPL * np.sin(2 * math.pi * self.step_hz * s) + self.rng.normal(0, 0.05, n)
+        sway = np.sin(math.pi * self.step_hz * s)  # hips sway once per stride (two steps)
+        step = np.sin(2 * math.pi * self.step_hz * s)
         acc = np.stack(
             [0.8 * step + self.rng.normal(0, 0.05, n), 0.6 * sway + self.rng.normal(0, 0.05, n), up], axis=1
         )
@@ -153,6 +167,108 @@ class SyntheticPhone:
         ]  # fmt: skip
 
 
+# ----------------------------------------------------------------------------- pre-encoded bodies
+
+#: Epoch-ns times in these bodies have this many digits (true from 2001 to 2286).
+TIME_DIGITS = 19
+_POW10 = 10 ** np.arange(TIME_DIGITS - 1, -1, -1, dtype=np.int64)
+_DIGIT_OFFSETS = np.arange(TIME_DIGITS)
+#: The encoded walk starts at this (phone-clock) time; bodies are shifted to the run's clock.
+TEMPLATE_BASE_NS = 1_700_000_000_000_000_000
+
+
+@dataclass
+class Template:
+    """One Sensor Logger body with its times as fixed-width digits patched in place.
+
+    text: the body up to ``"messageId":`` (uint8, patched in place). at: (N,) byte offset of each
+    time. t_ns: (N,) the times as encoded."""
+
+    text: np.ndarray
+    at: np.ndarray
+    t_ns: np.ndarray
+
+    def render(self, shift_ns: int, message_id: int) -> bytes:
+        """The body with every time moved by ``shift_ns`` and this messageId (~10 µs, 240 readings)."""
+        digits = ((self.t_ns + shift_ns)[:, None] // _POW10) % 10 + 48
+        self.text[self.at[:, None] + _DIGIT_OFFSETS] = digits
+        return self.text.tobytes() + b"%d}" % message_id
+
+
+def encode_template(msg: dict[str, Any]) -> Template:
+    """A :meth:`SyntheticPhone.message` as a :class:`Template` (JSON, Sensor Logger's schema)."""
+    parts = [
+        b'{"sessionId":%s,"deviceId":%s,"payload":['
+        % (json.dumps(msg["sessionId"]).encode(), json.dumps(msg["deviceId"]).encode())
+    ]
+    off = len(parts[0])
+    at: list[int] = []
+    times: list[int] = []
+    for i, r in enumerate(msg["payload"]):
+        v = r["values"]
+        pre = b'%s{"name":"%s","time":' % (b"," if i else b"", r["name"].encode())
+        t = b"%d" % r["time"]
+        if len(t) != TIME_DIGITS:
+            raise ValueError(f"time {r['time']} does not have {TIME_DIGITS} digits")
+        post = b',"values":{"x":%r,"y":%r,"z":%r}}' % (v["x"], v["y"], v["z"])
+        at.append(off + len(pre))
+        times.append(r["time"])
+        off += len(pre) + len(t) + len(post)
+        parts += [pre, t, post]
+    parts.append(b'],"messageId":')
+    text = np.frombuffer(b"".join(parts), dtype=np.uint8).copy()
+    return Template(text, np.array(at, dtype=np.intp), np.array(times, dtype=np.int64))
+
+
+def lap_seconds(p: SyntheticPhone, push_period_s: float) -> float:
+    """One lap of the phone's circle at about walking speed, a whole number of push periods, of
+    UWB fix periods and of sample periods (so that laps join without a seam)."""
+    period_ns = int(round(push_period_s * 1e9))
+    unit_ns = math.lcm(period_ns, FIX_PERIOD_NS, SAMPLE_PERIOD_NS)
+    return max(1, round(2 * math.pi * p.radius / SPEED_M_S / (unit_ns / 1e9))) * unit_ns / 1e9
+
+
+@dataclass
+class EncodedPhone:
+    """One phone's lap of Sensor Logger bodies and UWB fix fragments, encoded once before the run.
+
+    Message k (from 0) holds the samples of true time [k, k+1) × push period after the start; it
+    is the lap's template k mod C with times shifted by whole laps."""
+
+    phone: SyntheticPhone
+    push_period_s: float
+    templates: list[Template]
+    fix_prefix: bytes
+    fix_suffixes: list[bytes]
+    lap_ns: int
+
+    @classmethod
+    def build(cls, index: int, push_period_s: float, clock_offset_ns: int) -> EncodedPhone:
+        probe = SyntheticPhone(index, TEMPLATE_BASE_NS)
+        lap_s = lap_seconds(probe, push_period_s)
+        p = SyntheticPhone(index, TEMPLATE_BASE_NS, clock_offset_ns=clock_offset_ns, lap_s=lap_s)
+        period_ns = int(round(push_period_s * 1e9))
+        n_msgs = int(round(lap_s / push_period_s))
+        templates = []
+        for k in range(n_msgs):
+            msg = p.message(TEMPLATE_BASE_NS + (k + 1) * period_ns)
+            if msg is None:
+                raise ValueError(f"push period {push_period_s} s is shorter than one sample")
+            templates.append(encode_template(msg))
+        fixes = p.fixes(TEMPLATE_BASE_NS + int(round(lap_s * 1e9)))
+        suffixes = [b',"x":%r,"y":%r,"z":1.0,"quality":90}' % (f["x"], f["y"]) for f in fixes]
+        prefix = b'{"tag":%s,"time_ns":' % json.dumps(p.tag_id).encode()
+        return cls(p, push_period_s, templates, prefix, suffixes, int(round(lap_s * 1e9)))
+
+    def body(self, k: int, t0_ns: int) -> bytes:
+        """Message k of a run whose true start is ``t0_ns`` (messageId k + 1, as the app counts)."""
+        lap, j = divmod(k, len(self.templates))
+        return self.templates[j].render(t0_ns - TEMPLATE_BASE_NS + lap * self.lap_ns, k + 1)
+
+    def n_samples(self, k: int) -> int:
+        return len(self.templates[k % len(self.templates)].t_ns)
+
+
 # ----------------------------------------------------------------------------- worker process
 
 
@@ -163,12 +279,16 @@ class WorkerResult:
     duplicates: int = 0
     rejected: int = 0
     failed: int = 0
+    samples_sent: int = 0
     samples_acked: int = 0
     fixes_sent: int = 0
     fixes_acked: int = 0
     latencies_ms: list[float] = field(default_factory=list)
+    uwb_latencies_ms: list[float] = field(default_factory=list)
     sessions: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    cpu_s: float = 0.0
+    setup_s: float = 0.0
 
 
 class RawHttp:
@@ -230,9 +350,14 @@ class RawHttp:
 
 #: Client-side request timeout (s).
 REQUEST_TIMEOUT_S = 30.0
+#: Most UWB master posts in flight at once (one connection each): the master keeps its 10 Hz pace
+#: while the server answers slower than 0.1 s.
+MASTER_CONNECTIONS = 8
 
 
-async def _post(client: RawHttp, url: str, body: bytes, res: WorkerResult) -> dict[str, Any] | None:
+async def _post(
+    client: RawHttp, url: str, body: bytes, res: WorkerResult, lat: list[float]
+) -> dict[str, Any] | None:
     t0 = time.perf_counter()
     res.sent += 1
     try:
@@ -242,7 +367,7 @@ async def _post(client: RawHttp, url: str, body: bytes, res: WorkerResult) -> di
         if len(res.errors) < 5:
             res.errors.append(repr(e))
         return None
-    res.latencies_ms.append((time.perf_counter() - t0) * 1e3)
+    lat.append((time.perf_counter() - t0) * 1e3)
     if status == 200:
         res.acked += 1
         return json.loads(data)
@@ -255,104 +380,112 @@ async def _post(client: RawHttp, url: str, body: bytes, res: WorkerResult) -> di
     return None
 
 
-async def _run_worker(
-    server: str, token: str | None, first: int, count: int, duration_s: float, seed: int
-) -> WorkerResult:
-    res = WorkerResult()
-    q = f"?token={token}" if token else ""
-    rng = np.random.default_rng(seed)
-    t0 = time.time_ns()
-    uwb_offset = int(rng.integers(-50_000_000, 50_000_000))
-    phones = [
-        SyntheticPhone(
-            first + i,
-            t0,
-            clock_offset_ns=int(rng.integers(-80_000_000, 80_000_000)),
-            uwb_offset_ns=uwb_offset,
-        )
-        for i in range(count)
-    ]
-    res.sessions = [p.session_id for p in phones]
-    end = time.monotonic() + duration_s
+@dataclass(frozen=True)
+class WorkerConfig:
+    """What one load process does: phones ``first`` .. ``first + count - 1``."""
 
-    async def phone_task(p: SyntheticPhone, delay: float) -> None:
-        client = RawHttp(server, REQUEST_TIMEOUT_S)
-        await asyncio.sleep(delay)
-        nxt = time.monotonic()
-        while time.monotonic() < end:
-            nxt += BATCH_PERIOD_S
-            msg = p.message(time.time_ns())
-            if msg is not None:
-                n = len(msg["payload"])
-                ack = await _post(client, "/api/v1/ingest/sensorlogger" + q, json.dumps(msg).encode(), res)
-                if ack is not None:
-                    res.samples_acked += ack.get("samples", 0)
-                    if ack.get("duplicate"):
-                        res.duplicates += 1
-                del n
-            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+    server: str
+    token: str | None
+    first: int
+    count: int
+    duration_s: float
+    seed: int
+    push_period_s: float = 1.0
+
+
+async def _run_phones(
+    cfg: WorkerConfig, phones: list[EncodedPhone], t0_ns: int, start_mono: float
+) -> WorkerResult:
+    res = WorkerResult(sessions=[e.phone.session_id for e in phones])
+    q = f"?token={cfg.token}" if cfg.token else ""
+    rng = np.random.default_rng(cfg.seed)
+    end = start_mono + cfg.duration_s
+    period = cfg.push_period_s
+
+    async def phone_task(e: EncodedPhone, delay: float) -> None:
+        client = RawHttp(cfg.server, REQUEST_TIMEOUT_S)
+        k = 0
+        while True:
+            due = start_mono + (k + 1) * period + delay  # after the message's last sample
+            if due >= end:
+                break
+            await asyncio.sleep(max(0.0, due - time.monotonic()))
+            body = e.body(k, t0_ns)
+            res.samples_sent += e.n_samples(k)
+            ack = await _post(client, "/api/v1/ingest/sensorlogger" + q, body, res, res.latencies_ms)
+            if ack is not None:
+                res.samples_acked += ack.get("samples", 0)
+                if ack.get("duplicate"):
+                    res.duplicates += 1
+            k += 1
         client.close()
 
     async def master_task() -> None:
-        client = RawHttp(server, REQUEST_TIMEOUT_S)
-        master = f"load-master-{seed}-{uuid.uuid4().hex[:8]}"  # message ids restart each run
-        nxt = time.monotonic()
-        mid = 0
-        while time.monotonic() < end:
-            nxt += MASTER_PERIOD_S
-            now = time.time_ns()
-            fixes = [f for p in phones for f in p.fixes(now)]
-            if fixes:
-                mid += 1
-                body = json.dumps({"messageId": mid, "source": master, "fixes": fixes}).encode()
-                res.fixes_sent += len(fixes)
-                ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res)
-                if ack is not None:
-                    res.fixes_acked += ack.get("fixes", 0)
-            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
-        client.close()
+        # A master posts every 0.1 s whether or not the last reply came: up to MASTER_CONNECTIONS
+        # posts in flight, each on its own keep-alive connection.
+        pool: asyncio.Queue[RawHttp] = asyncio.Queue()
+        for _ in range(MASTER_CONNECTIONS):
+            pool.put_nowait(RawHttp(cfg.server, REQUEST_TIMEOUT_S))
+        source = f"load-master-{cfg.seed}-{uuid.uuid4().hex[:8]}".encode()  # message ids restart each run
+        uwb_offset = int(rng.integers(-50_000_000, 50_000_000))
+        inflight: set[asyncio.Task[None]] = set()
 
-    tasks = [phone_task(p, float(rng.uniform(0, BATCH_PERIOD_S))) for p in phones] + [master_task()]
+        async def post(body: bytes) -> None:
+            client = await pool.get()
+            try:
+                ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res, res.uwb_latencies_ms)
+            finally:
+                pool.put_nowait(client)
+            if ack is not None:
+                res.fixes_acked += ack.get("fixes", 0)
+
+        j = 0
+        while True:
+            due = start_mono + (j + 1) * MASTER_PERIOD_S
+            if due >= end:
+                break
+            await asyncio.sleep(max(0.0, due - time.monotonic()))
+            t = b"%d" % (t0_ns + uwb_offset + j * FIX_PERIOD_NS)
+            fixes = b",".join(e.fix_prefix + t + e.fix_suffixes[j % len(e.fix_suffixes)] for e in phones)
+            j += 1
+            body = b'{"messageId":%d,"source":"%s","fixes":[%s]}' % (j, source, fixes)
+            res.fixes_sent += len(phones)
+            task = asyncio.create_task(post(body))
+            inflight.add(task)
+            task.add_done_callback(inflight.discard)
+        await asyncio.gather(*inflight)
+        while not pool.empty():
+            pool.get_nowait().close()
+
+    tasks = [phone_task(e, float(rng.uniform(0, period))) for e in phones] + [master_task()]
     await asyncio.gather(*tasks)
     return res
 
 
-def _worker_entry(args: tuple[str, str | None, int, int, float, int], out: Any) -> None:
-    out.put(asyncio.run(_run_worker(*args)).__dict__)
+def _worker_entry(cfg: WorkerConfig, ready: Any, start: Any, out: Any) -> None:
+    """One load process: encode its phones, say ready, wait for the common start, run, report."""
+    w0 = time.monotonic()
+    rng = np.random.default_rng(cfg.seed)
+    phones = [
+        EncodedPhone.build(cfg.first + i, cfg.push_period_s, int(rng.integers(-80_000_000, 80_000_000)))
+        for i in range(cfg.count)
+    ]
+    setup_s = time.monotonic() - w0
+    ready.put(cfg.seed)
+    t0_ns, start_wall = start.get()
+    start_mono = time.monotonic() + (start_wall - time.time())
+    c1 = time.process_time()
+    res = asyncio.run(_run_phones(cfg, phones, t0_ns, start_mono))
+    res.cpu_s = time.process_time() - c1
+    res.setup_s = setup_s
+    out.put(res.__dict__)
 
 
 # ----------------------------------------------------------------------------- orchestration
 
 
-def _quantile(values: list[float], q: float) -> float | None:
-    return float(np.quantile(values, q)) if values else None
-
-
-def histogram_quantile(text: str, name: str, q: float, labels: str = "") -> float | None:
-    """Quantile ``q`` of a histogram in a Prometheus ``/metrics`` scrape (linear within a bucket; s for
-    the latency histograms), or None if empty.
-
-    labels: a substring the bucket lines must contain (e.g. ``route="sensorlogger"``).
-    """
-    buckets: list[tuple[float, float]] = []
-    for line in text.splitlines():
-        if not line.startswith(name + "_bucket{") or labels not in line:
-            continue
-        le = line.split('le="', 1)[1].split('"', 1)[0]
-        buckets.append((float("inf") if le == "+Inf" else float(le), float(line.rsplit(" ", 1)[1])))
-    if not buckets or buckets[-1][1] <= 0:
-        return None
-    buckets.sort()
-    total = buckets[-1][1]
-    rank = q * total
-    prev_le, prev_c = 0.0, 0.0
-    for le, c in buckets:
-        if c >= rank:
-            if le == float("inf"):
-                return prev_le
-            return prev_le + (le - prev_le) * ((rank - prev_c) / max(c - prev_c, 1e-12))
-        prev_le, prev_c = le, c
-    return prev_le
+#: Default Sensor Logger push period (s): the app's HTTP Push interval is a user setting, 1 s is typical.
+DEFAULT_PUSH_PERIOD_S = 1.0
 
 
 def run_load(
@@ -362,8 +495,13 @@ def run_load(
     token: str | None = None,
     processes: int = 2,
     register: bool = True,
+    push_period_s: float = DEFAULT_PUSH_PERIOD_S,
+    server_pid: int | None = None,
 ) -> dict[str, Any]:
-    """Run the load and return the figures (see the module docstring)."""
+    """Run the load and return the figures (see the module docstring).
+
+    processes: load processes (phones split evenly; each also posts its phones' UWB fixes every
+    0.1 s). server_pid: the server's pid for CPU and RSS (default: whoever listens on the port)."""
     import httpx
 
     headers = {"authorization": f"Bearer {token}"} if token else {}
@@ -376,38 +514,43 @@ def run_load(
                     f"/api/v1/persons/load-{i}",
                     json={"device_id": f"load-phone-{i}", "tag_id": f"load-tag-{i}"},
                 ).raise_for_status()
-        metrics_before = c.get("/metrics").text
     processes = max(1, min(processes, phones))
     per = [phones // processes + (1 if i < phones % processes else 0) for i in range(processes)]
     ctx = mp.get_context("spawn")
-    out = ctx.Queue()
+    ready, out = ctx.Queue(), ctx.Queue()
+    starts = [ctx.Queue() for _ in per]
     procs = []
     first = 0
-    t_start = time.monotonic()
     for i, n in enumerate(per):
-        p = ctx.Process(target=_worker_entry, args=((server, token, first, n, duration_s, i), out))
+        cfg = WorkerConfig(server, token, first, n, duration_s, i, push_period_s)
+        p = ctx.Process(target=_worker_entry, args=(cfg, ready, starts[i], out))
         p.start()
         procs.append(p)
         first += n
+    for _ in procs:
+        ready.get()  # every phone's lap is encoded: the run costs only sending from here on
+    with httpx.Client(base_url=server, headers=headers, timeout=30.0) as c:
+        metrics_before = c.get("/metrics").text
+    watch = ServerWatch(server_pid or find_server_pid(server))
+    watch.start()
+    t_start = time.monotonic()
+    start_wall = time.time() + 0.5
+    t0_ns = int(start_wall * 1e9)
+    for q in starts:
+        q.put((t0_ns, start_wall))
     results = [WorkerResult(**out.get()) for _ in procs]
     for p in procs:
         p.join()
     wall = time.monotonic() - t_start
     time.sleep(1.0)  # let the runtime feed the last messages
+    watch.stop()
     total = WorkerResult()
     for r in results:
-        for k in (
-            "sent",
-            "acked",
-            "duplicates",
-            "rejected",
-            "failed",
-            "samples_acked",
-            "fixes_sent",
-            "fixes_acked",
-        ):
+        for k in ("sent", "acked", "duplicates", "rejected", "failed", "samples_sent", "samples_acked",
+                  "fixes_sent", "fixes_acked", "cpu_s", "setup_s"):  # fmt: skip
             setattr(total, k, getattr(total, k) + getattr(r, k))
         total.latencies_ms += r.latencies_ms
+        total.uwb_latencies_ms += r.uwb_latencies_ms
         total.sessions += r.sessions
         total.errors += r.errors
     try:
@@ -424,13 +567,16 @@ def run_load(
                 return float(line.split()[1])
         return None
 
-    lag50 = histogram_quantile(text, "humantrack_sample_to_pose_seconds", 0.5)
-    lag99 = histogram_quantile(text, "humantrack_sample_to_pose_seconds", 0.99)
-    srv50 = histogram_quantile(text, "humantrack_ingest_latency_seconds", 0.5)
-    srv99 = histogram_quantile(text, "humantrack_ingest_latency_seconds", 0.99)
-    del metrics_before
+    def ms(v: float | None) -> float | None:
+        return None if v is None else _round(v * 1e3)
+
+    lag = "humantrack_sample_to_pose_seconds"
+    ingest = "humantrack_ingest_latency_seconds"
+    srv_label = 'route="sensorlogger"'
+    cpu_metric = metric("process_cpu_seconds_total")
     return {
         "phones": phones,
+        "push_period_s": push_period_s,
         "duration_s": duration_s,
         "processes": processes,
         "wall_s": round(wall, 1),
@@ -439,6 +585,7 @@ def run_load(
         "duplicates": total.duplicates,
         "rejected": total.rejected,
         "failed": total.failed,
+        "samples_sent": total.samples_sent,
         "samples_acknowledged": total.samples_acked,
         "samples_stored": stored,
         "samples_lost_or_duplicated": None if stored is None else stored - total.samples_acked,
@@ -446,14 +593,28 @@ def run_load(
         "fixes_acknowledged": total.fixes_acked,
         "ingest_p50_ms": _round(_quantile(total.latencies_ms, 0.5)),
         "ingest_p99_ms": _round(_quantile(total.latencies_ms, 0.99)),
-        "server_ingest_p50_ms": _round(None if srv50 is None else srv50 * 1e3),
-        "server_ingest_p99_ms": _round(None if srv99 is None else srv99 * 1e3),
-        "sample_to_pose_p50_ms": _round(None if lag50 is None else lag50 * 1e3),
-        "sample_to_pose_p99_ms": _round(None if lag99 is None else lag99 * 1e3),
+        "ingest_max_ms": _round(max(total.latencies_ms, default=None)),
+        "uwb_ingest_p99_ms": _round(_quantile(total.uwb_latencies_ms, 0.99)),
+        "server_ingest_p50_ms": ms(delta_quantile(metrics_before, text, ingest, 0.5, srv_label)),
+        "server_ingest_p99_ms": ms(delta_quantile(metrics_before, text, ingest, 0.99, srv_label)),
+        "sample_to_pose_p50_ms": ms(delta_quantile(metrics_before, text, lag, 0.5)),
+        "sample_to_pose_p99_ms": ms(delta_quantile(metrics_before, text, lag, 0.99)),
+        "sample_to_pose_top_bucket_ms": ms(top_bucket(text, lag)),
+        "server_pid": watch.proc.pid if watch.proc else None,
+        "server_cpu_s": _round(watch.cpu_s if watch.cpu_s is not None else cpu_metric),
+        "server_cpu_cores": watch.cpu_cores,
+        "server_main_process_cpu_s": _round(watch.main_cpu_s),
+        "server_rss_peak_mib": _round(watch.peak_rss / 2**20) if watch.proc else None,
         "server_rss_mib": _round((metric("process_resident_memory_bytes") or 0) / 2**20),
-        "server_cpu_s": _round(metric("process_cpu_seconds_total")),
+        "generator_cpu_s": _round(total.cpu_s),
+        "generator_cpu_cores": round(total.cpu_s / wall, 2),
+        "generator_setup_s": _round(total.setup_s),
         "errors": total.errors[:5],
     }
+
+
+def _quantile(values: list[float], q: float) -> float | None:
+    return float(np.quantile(values, q)) if values else None
 
 
 def _round(v: float | None) -> float | None:
@@ -464,17 +625,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--server", required=True, help="server base URL, e.g. http://127.0.0.1:8000")
     parser.add_argument("--phones", type=int, default=10)
     parser.add_argument("--duration", type=float, default=60.0, help="seconds")
+    parser.add_argument(
+        "--push-period",
+        type=float,
+        default=DEFAULT_PUSH_PERIOD_S,
+        metavar="S",
+        help=f"Sensor Logger push interval, seconds (default {DEFAULT_PUSH_PERIOD_S:g}, the app's typical setting)",
+    )
     parser.add_argument("--token", default=os.environ.get("HUMANTRACK_TOKEN"), help="write token")
-    parser.add_argument("--processes", type=int, default=2, help="client processes")
+    parser.add_argument(
+        "--procs", "--processes", dest="processes", type=int, default=2, help="load processes"
+    )
+    parser.add_argument("--server-pid", type=int, help="server pid for CPU and RSS (default: found by port)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
-    fig = run_load(args.server.rstrip("/"), args.phones, args.duration, args.token, args.processes)
+    if args.push_period <= 0 or args.duration <= 0 or args.phones < 1:
+        print("humantrack load: --phones, --duration and --push-period must be positive")
+        return 2
+    fig = run_load(
+        args.server.rstrip("/"),
+        args.phones,
+        args.duration,
+        args.token,
+        args.processes,
+        push_period_s=args.push_period,
+        server_pid=args.server_pid,
+    )
     if args.json:
         print(json.dumps(fig, indent=2))
     else:
         for k, v in fig.items():
             print(f"{k:28s} {v}")
+        print()
+        print(table([fig]))
     ok = fig["failed"] == 0 and fig["samples_lost_or_duplicated"] == 0
     return 0 if ok else 1

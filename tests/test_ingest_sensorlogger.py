@@ -106,17 +106,23 @@ def test_unknown_phone_is_registered_automatically(tmp_path):
 
 
 def test_a_later_ios_message_without_gravity_is_converted_by_the_frame_stored_for_its_session(tmp_path):
+    # The first message is iOS with "Standardise Units & Frames" off (the uncalibrated accelerometer in
+    # g, every acceleration negated); the second carries only the calibrated accelerometer, which
+    # alone says nothing about the frame: the session's stored frame converts it.
     m1, m2 = messages(phone(), 2)
     assert m1["sessionId"] == m2["sessionId"]
     t1, t2 = m1["payload"][0]["time"], m2["payload"][-1]["time"] + 1
-    g = [{"name": "gravity", "time": t1 + i, "values": {"x": 0.0, "y": 0.0, "z": -1.0}} for i in range(3)]
-    m1["payload"] = [r for r in m1["payload"] if r["name"] not in ("totalacceleration", "gravity")] + g
+
+    def readings(name, t, x, y, z):
+        return [{"name": name, "time": t + i, "values": {"x": x, "y": y, "z": z}} for i in range(3)]
+
+    m1["payload"] = [r for r in m1["payload"] if r["name"] not in ("totalacceleration", "gravity")]
+    m1["payload"] += readings("accelerometeruncalibrated", t1, 0.0, 0.0, -1.0)
+    m1["payload"] += readings("gravity", t1, 0.0, 0.0, -9.80665)
     m2["payload"] = [
         r for r in m2["payload"] if r["name"] not in ("totalacceleration", "gravity", "accelerometer")
     ]
-    m2["payload"] += [
-        {"name": "accelerometer", "time": t2 + i, "values": {"x": 0.1, "y": 0.0, "z": 0.0}} for i in range(3)
-    ]
+    m2["payload"] += readings("accelerometer", t2, 0.1, 0.0, 0.0)
     with client(tmp_path) as c:
         assert c.post(URL, json=m1).status_code == 200
         assert c.post(URL, json=m2).status_code == 200
@@ -125,7 +131,7 @@ def test_a_later_ios_message_without_gravity_is_converted_by_the_frame_stored_fo
         assert s.frame == "ios_unstandardised"
         second = next(b for b in store.phone_batches(s.id) if b.message_id == m2["messageId"])
         assert "gravity" not in second.sensors
-        np.testing.assert_allclose(second.sensors["accelerometer"][1][:, 0], -0.980665)
+        np.testing.assert_allclose(second.sensors["accelerometer"][1], [[-0.1, 0.0, 0.0]] * 3)
 
 
 def test_stored_samples_match_the_message_bit_for_bit(tmp_path):

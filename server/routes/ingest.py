@@ -22,12 +22,12 @@ from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
 from server.errors import BadInput, HumantrackError
 from server.parse import (
     ImuMessage,
+    MalformedJson,
     ParseStats,
     SensorLoggerMessage,
     UwbMessage,
     body_schema,
     imu_batch,
-    is_test_push,
     sensorlogger_batch,
     uwb_batches,
     validate,
@@ -35,12 +35,6 @@ from server.parse import (
 from server.store import IngestResult
 
 router = APIRouter(prefix="/api/v1/ingest", tags=["ingest"])
-
-
-class MalformedJson(HumantrackError):
-    """The body is not JSON."""
-
-    status = 400
 
 
 async def read_json(request: Request) -> Any:
@@ -105,14 +99,13 @@ async def ingest_sensorlogger(
     """Store one Sensor Logger message; 'test' pushes get 200 and are not stored."""
     received_ns = time.time_ns()
     with _counting_rejects(metrics, "sensorlogger"):
-        obj = await read_json(request)
-        if is_test_push(obj):
+        parsed = sensorlogger_batch(
+            await request.body(), received_ns, settings.max_clock_skew_s, store.session_frame
+        )
+        if parsed is None:
             metrics.messages.labels("sensorlogger", "test").inc()
             return {"status": "ok", "test": True}
-        msg: SensorLoggerMessage = validate(SensorLoggerMessage, obj)
-        batch, stats = sensorlogger_batch(
-            msg, received_ns, settings.max_clock_skew_s, store.session_frame(msg.sessionId)
-        )
+        batch, stats = parsed
         return await _ingest_phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
 
 

@@ -5,7 +5,8 @@ One module per format family (../shared/DESIGN.md, "File formats"): :mod:`~track
 :mod:`~tracker.formats.getsensordata` and :mod:`~tracker.formats.oxford`), :mod:`~tracker.formats.uwb`,
 :mod:`~tracker.formats.site` and :mod:`~tracker.formats.track`; :mod:`~tracker.formats.common` holds
 what they share. Readers return the value types of :mod:`tracker.types`; writers write exactly the
-formats the readers read back unchanged. The public names are importable from this package.
+formats the readers read back unchanged. :mod:`~tracker.formats.sensorlogger_push` is the columnar
+parser of one Sensor Logger HTTP Push body (the server's ingest and the JSON Lines reader). The public names are importable from this package.
 """
 
 from tracker.formats.common import PHONE_KINDS, FormatError, PhoneRecording, PushMessages, ReferencePoint
