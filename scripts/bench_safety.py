@@ -37,7 +37,16 @@ def make_fences(n: int, rng: np.random.Generator) -> list[Fence]:
         cx, cy = rng.uniform(5, FLOOR[0] - 5), rng.uniform(5, FLOOR[1] - 5)
         kind = kinds[j % 3]
         if j % 3 == 2:
-            out.append(parse_fence(f"c{j}", {"region": {"type": "Point", "coordinates": [cx, cy]}, "radius": float(rng.uniform(1, 4)), "kind": kind}))
+            out.append(
+                parse_fence(
+                    f"c{j}",
+                    {
+                        "region": {"type": "Point", "coordinates": [cx, cy]},
+                        "radius": float(rng.uniform(1, 4)),
+                        "kind": kind,
+                    },
+                )
+            )
             continue
         k = int(rng.integers(4, 9))
         ang = (np.arange(k) + rng.uniform(-0.3, 0.3, k)) * 2 * np.pi / k  # star-shaped: a simple polygon
@@ -63,7 +72,10 @@ def timing(seeds: range) -> None:
         ev = SafetyEvaluator(fences=fences)
         events = run(ev, walk, robots=[PARKED])
         truth = [(f, typ, t) for f, typ, t in truth_fence_crossings(walk, FenceGeometry(fences))]
-        truth += [("agv1", typ, t) for typ, t in truth_proximity(walk, PARKED.x, PARKED.y, ev.settings.proximity_m + 0.5)]
+        truth += [
+            ("agv1", typ, t)
+            for typ, t in truth_proximity(walk, PARKED.x, PARKED.y, ev.settings.proximity_m + 0.5)
+        ]
         got = [e for e in events if not (isinstance(e, CollisionEvent) and e.collision_type == "colliding")]
         extra += len(got) - len(truth)
         for key, typ, t in truth:
@@ -86,11 +98,18 @@ def timing(seeds: range) -> None:
     print("event            n  stamp error mean / max |.| (s)   reported after truth mean / max (s)")
     for typ in ("region_entry", "region_exit", "collision_start", "collision_end"):
         a, b = np.array(stamp.get(typ, [np.nan])), np.array(decide.get(typ, [np.nan]))
-        print(f"{typ:16s} {a.size:2d}  {a.mean():+.2f} / {np.abs(a).max():.2f}                  {b.mean():+.2f} / {b.max():+.2f}")
+        print(
+            f"{typ:16s} {a.size:2d}  {a.mean():+.2f} / {np.abs(a).max():.2f}                  {b.mean():+.2f} / {b.max():+.2f}"
+        )
     for kind in ("work", "danger"):
         for name, st in (("default hysteresis", SafetySettings()), ("no hysteresis", NO_HYSTERESIS)):
-            n = [len(run(SafetyEvaluator(st, [square(kind=kind)]), line_walk(-3, 5.0, 23, 5.0, seed=s))) - 2 for s in range(10)]
-            print(f"edge walk ({kind}), {name}: {np.mean(n):.1f} extra events per walk (10 seeds, max {max(n)})")
+            n = [
+                len(run(SafetyEvaluator(st, [square(kind=kind)]), line_walk(-3, 5.0, 23, 5.0, seed=s))) - 2
+                for s in range(10)
+            ]
+            print(
+                f"edge walk ({kind}), {name}: {np.mean(n):.1f} extra events per walk (10 seeds, max {max(n)})"
+            )
 
 
 def main() -> None:
@@ -101,7 +120,9 @@ def main() -> None:
     ap.add_argument("--hz", type=float, default=10.0)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--person-proximity", type=float, default=None, help="switch person–person alerts on (m)")
-    ap.add_argument("--timing", action="store_true", help="print timing against truth and flapping counts instead")
+    ap.add_argument(
+        "--timing", action="store_true", help="print timing against truth and flapping counts instead"
+    )
     a = ap.parse_args()
     if a.timing:
         timing(range(5))
@@ -128,14 +149,22 @@ def main() -> None:
         rx = np.clip(rx + 1.5 * dt * np.cos(rh), 0, FLOOR[0])
         ry = np.clip(ry + 1.5 * dt * np.sin(rh), 0, FLOOR[1])
         sig = rng.uniform(0.1, 0.4, a.persons)
-        persons = [PersonPose(pids[i], t, float(px[i]), float(py[i]), float(sig[i])) for i in range(a.persons)]
-        robots = [RobotState(rids[j], t, float(rx[j]), float(ry[j]), float(rh[j]), 0.6) for j in range(a.robots)]
+        persons = [
+            PersonPose(pids[i], t, float(px[i]), float(py[i]), float(sig[i])) for i in range(a.persons)
+        ]
+        robots = [
+            RobotState(rids[j], t, float(rx[j]), float(ry[j]), float(rh[j]), 0.6) for j in range(a.robots)
+        ]
         c0 = time.process_time()
         n_events += len(ev.update(t, persons, robots))
         cpu[k] = time.process_time() - c0
     share = cpu.sum() / (ticks * dt)
-    print(f"persons {a.persons}, fences {a.fences}, robots {a.robots}, {a.hz:g} Hz, {a.seconds:g} s of floor time")
-    print(f"CPU per tick: p50 {np.percentile(cpu, 50) * 1e3:.2f} ms, p99 {np.percentile(cpu, 99) * 1e3:.2f} ms, max {cpu.max() * 1e3:.2f} ms")
+    print(
+        f"persons {a.persons}, fences {a.fences}, robots {a.robots}, {a.hz:g} Hz, {a.seconds:g} s of floor time"
+    )
+    print(
+        f"CPU per tick: p50 {np.percentile(cpu, 50) * 1e3:.2f} ms, p99 {np.percentile(cpu, 99) * 1e3:.2f} ms, max {cpu.max() * 1e3:.2f} ms"
+    )
     print(f"CPU share of one core at real time: {share * 100:.1f} %")
     print(f"events: {n_events} ({n_events / a.seconds:.1f}/s)")
 

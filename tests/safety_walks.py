@@ -33,7 +33,9 @@ class Walk:
     est_y: NDArray[np.float64]
 
 
-def ar1_noise(n: int, dt: float, rng: np.random.Generator, sigma: float = NOISE_SIGMA_M, tau: float = NOISE_TAU_S) -> NDArray[np.float64]:
+def ar1_noise(
+    n: int, dt: float, rng: np.random.Generator, sigma: float = NOISE_SIGMA_M, tau: float = NOISE_TAU_S
+) -> NDArray[np.float64]:
     """(n,) stationary AR(1) noise with standard deviation sigma (m) and correlation time tau (s)."""
     a = np.exp(-dt / tau)
     e = rng.normal(0.0, sigma * np.sqrt(1 - a * a), n)
@@ -44,7 +46,13 @@ def ar1_noise(n: int, dt: float, rng: np.random.Generator, sigma: float = NOISE_
     return out
 
 
-def noisy(t_ns: NDArray[np.int64], x: NDArray[np.float64], y: NDArray[np.float64], seed: int, sigma: float = NOISE_SIGMA_M) -> Walk:
+def noisy(
+    t_ns: NDArray[np.int64],
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    seed: int,
+    sigma: float = NOISE_SIGMA_M,
+) -> Walk:
     """Sample a true path at RATE_HZ and add AR(1) noise (seeded)."""
     rng = np.random.default_rng(seed)
     step = int(NS_PER_S / RATE_HZ)
@@ -61,15 +69,31 @@ def warehouse_walk(seed: int = 0) -> Walk:
     return noisy(tr.t_ns, tr.x, tr.y, seed + 100)
 
 
-def line_walk(x0: float, y0: float, x1: float, y1: float, speed: float = 1.2, seed: int = 0, t0_ns: int = 1_700_000_000 * NS_PER_S) -> Walk:
+def line_walk(
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    speed: float = 1.2,
+    seed: int = 0,
+    t0_ns: int = 1_700_000_000 * NS_PER_S,
+) -> Walk:
     """A straight walk from (x0, y0) to (x1, y1) (m) at ``speed`` (m/s), truth at 100 Hz."""
     dur = float(np.hypot(x1 - x0, y1 - y0) / speed)
     tt = np.arange(0.0, dur + 1e-9, 0.01)
     u = tt / dur
-    return noisy(t0_ns + np.round(tt * NS_PER_S).astype(np.int64), x0 + u * (x1 - x0), y0 + u * (y1 - y0), seed)
+    return noisy(
+        t0_ns + np.round(tt * NS_PER_S).astype(np.int64), x0 + u * (x1 - x0), y0 + u * (y1 - y0), seed
+    )
 
 
-def run(ev: SafetyEvaluator, walk: Walk, person: str = "p1", sigma: float = NOISE_SIGMA_M, robots: Sequence[RobotState] = ()) -> list[SafetyEvent]:
+def run(
+    ev: SafetyEvaluator,
+    walk: Walk,
+    person: str = "p1",
+    sigma: float = NOISE_SIGMA_M,
+    robots: Sequence[RobotState] = (),
+) -> list[SafetyEvent]:
     """Feed the noisy positions one tick at a time (robots re-sent every tick, as a fleet would)."""
     out: list[SafetyEvent] = []
     for t, x, y in zip(walk.est_t_ns, walk.est_x, walk.est_y, strict=True):

@@ -28,18 +28,46 @@ MAX_ERROR_S = 1.0
 #: walks' slowest crossing speed (~0.9 m/s) that is at most this long after the truth crossing (s).
 MAX_EXIT_DECISION_S = 1.5
 #: Without hysteresis and without the uncertainty disc (pure point-in-polygon).
-NO_HYSTERESIS = SafetySettings(exit_tolerance_m=0.0, tolerance_timeout_s=0.0, exit_delay_s=0.0, uncertain_kinds=())
+NO_HYSTERESIS = SafetySettings(
+    exit_tolerance_m=0.0, tolerance_timeout_s=0.0, exit_delay_s=0.0, uncertain_kinds=()
+)
 
 
 def square(fid: str = "f", kind: str = "work", **extra: object) -> Fence:
-    return parse_fence(fid, {"region": {"type": "Polygon", "coordinates": [[[0, 0], [20, 0], [20, 5], [0, 5]]]}, "kind": kind, **extra})
+    return parse_fence(
+        fid,
+        {
+            "region": {"type": "Polygon", "coordinates": [[[0, 0], [20, 0], [20, 5], [0, 5]]]},
+            "kind": kind,
+            **extra,
+        },
+    )
 
 
 def warehouse_fences() -> list[Fence]:
     return [
-        parse_fence("cross", {"name": "cross aisle", "region": {"type": "Polygon", "coordinates": [[[18, 5], [22, 5], [22, 19], [18, 19], [18, 5]]]}, "kind": "danger"}),
-        parse_fence("dock", {"region": {"type": "Polygon", "coordinates": [[[0, 0], [5, 0], [5, 4], [0, 4]]]}, "kind": "work"}),
-        parse_fence("charger", {"region": {"type": "Point", "coordinates": [37, 10]}, "radius": 1.5, "kind": "restricted"}),
+        parse_fence(
+            "cross",
+            {
+                "name": "cross aisle",
+                "region": {
+                    "type": "Polygon",
+                    "coordinates": [[[18, 5], [22, 5], [22, 19], [18, 19], [18, 5]]],
+                },
+                "kind": "danger",
+            },
+        ),
+        parse_fence(
+            "dock",
+            {
+                "region": {"type": "Polygon", "coordinates": [[[0, 0], [5, 0], [5, 4], [0, 4]]]},
+                "kind": "work",
+            },
+        ),
+        parse_fence(
+            "charger",
+            {"region": {"type": "Point", "coordinates": [37, 10]}, "radius": 1.5, "kind": "restricted"},
+        ),
     ]
 
 
@@ -49,17 +77,44 @@ def warehouse_fences() -> list[Fence]:
 @pytest.mark.parametrize(
     ("body", "field"),
     [
-        ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 4], [4, 0], [0, 4]]]}}, "region.coordinates"),
+        (
+            {"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 4], [4, 0], [0, 4]]]}},
+            "region.coordinates",
+        ),
         ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [0, 0]]]}}, "region.coordinates[0]"),
-        ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, float("nan")], [0, 4]]]}}, "region.coordinates[0][2][1]"),
-        ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, float("inf")], [0, 4]]]}}, "region.coordinates[0][2][1]"),
-        ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]}, "exit_tolerance": -0.1}, "exit_tolerance"),
-        ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]}, "tolerance_timeout": -1}, "tolerance_timeout"),
-        ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]}, "exit_delay": "soon"}, "exit_delay"),
+        (
+            {"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, float("nan")], [0, 4]]]}},
+            "region.coordinates[0][2][1]",
+        ),
+        (
+            {"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, float("inf")], [0, 4]]]}},
+            "region.coordinates[0][2][1]",
+        ),
+        (
+            {
+                "region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]},
+                "exit_tolerance": -0.1,
+            },
+            "exit_tolerance",
+        ),
+        (
+            {
+                "region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]},
+                "tolerance_timeout": -1,
+            },
+            "tolerance_timeout",
+        ),
+        (
+            {"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]}, "exit_delay": "soon"},
+            "exit_delay",
+        ),
         ({"region": {"type": "Point", "coordinates": [1, 2]}}, "radius"),
         ({"region": {"type": "Point", "coordinates": [1, 2]}, "radius": -2}, "radius"),
         ({"region": {"type": "LineString", "coordinates": [[0, 0], [1, 1]]}}, "region.type"),
-        ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]}, "crs": "EPSG:4326"}, "crs"),
+        (
+            {"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]}, "crs": "EPSG:4326"},
+            "crs",
+        ),
         ({}, "region"),
         ({"region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4]]]}, "kind": ""}, "kind"),
     ],
@@ -78,17 +133,36 @@ def test_self_intersecting_polygon_says_so():
 
 
 def test_fence_round_trips_through_its_omlox_form():
-    f = parse_fence("f", {"name": "press", "region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4], [0, 4]]]}, "kind": "danger", "exit_tolerance": 0.2, "properties": {"owner": "ops"}})
+    f = parse_fence(
+        "f",
+        {
+            "name": "press",
+            "region": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4], [0, 4]]]},
+            "kind": "danger",
+            "exit_tolerance": 0.2,
+            "properties": {"owner": "ops"},
+        },
+    )
     again = parse_fence("f", f.to_omlox())
     assert again == f
     assert f.to_omlox()["region"]["coordinates"][0][0] == f.to_omlox()["region"]["coordinates"][0][-1]
 
 
 def test_site_zones_become_fences_and_a_bad_zone_names_its_index():
-    fences = fences_from_site_zones([{"name": "dock", "polygon": [[0, 8], [5, 8], [5, 12], [0, 12]]}, {"name": "press", "kind": "danger", "polygon": [[6, 0], [8, 0], [8, 2]]}])
+    fences = fences_from_site_zones(
+        [
+            {"name": "dock", "polygon": [[0, 8], [5, 8], [5, 12], [0, 12]]},
+            {"name": "press", "kind": "danger", "polygon": [[6, 0], [8, 0], [8, 2]]},
+        ]
+    )
     assert [(f.id, f.kind) for f in fences] == [("zone:dock", "zone"), ("zone:press", "danger")]
     with pytest.raises(FenceError) as e:
-        fences_from_site_zones([{"name": "ok", "polygon": [[0, 0], [1, 0], [1, 1]]}, {"name": "bad", "polygon": [[0, 0], [1, 0]]}])
+        fences_from_site_zones(
+            [
+                {"name": "ok", "polygon": [[0, 0], [1, 0], [1, 1]]},
+                {"name": "bad", "polygon": [[0, 0], [1, 0]]},
+            ]
+        )
     assert e.value.field == "zones[1].polygon"
 
 
@@ -101,7 +175,15 @@ def test_settings_reject_a_negative_tolerance():
 
 
 def test_signed_distance_matches_shapely_inside_and_outside_with_a_hole():
-    f = parse_fence("h", {"region": {"type": "Polygon", "coordinates": [[[0, 0], [10, 0], [10, 10], [0, 10]], [[4, 4], [6, 4], [6, 6], [4, 6]]]}})
+    f = parse_fence(
+        "h",
+        {
+            "region": {
+                "type": "Polygon",
+                "coordinates": [[[0, 0], [10, 0], [10, 10], [0, 10]], [[4, 4], [6, 4], [6, 6], [4, 6]]],
+            }
+        },
+    )
     c = parse_fence("c", {"region": {"type": "Point", "coordinates": [20, 5]}, "radius": 2.0})
     rng = np.random.default_rng(3)
     x, y = rng.uniform(-3, 25, 500), rng.uniform(-3, 13, 500)
@@ -113,7 +195,9 @@ def test_signed_distance_matches_shapely_inside_and_outside_with_a_hole():
         p = shapely.Point(x[k], y[k])
         expect = -poly.exterior.distance(p) if poly.contains(p) else poly.distance(p)
         if poly.contains(p):
-            expect = -min(poly.exterior.distance(p), *(shapely.LinearRing(r.coords).distance(p) for r in poly.interiors))
+            expect = -min(
+                poly.exterior.distance(p), *(shapely.LinearRing(r.coords).distance(p) for r in poly.interiors)
+            )
         assert d[k, 0] == pytest.approx(expect, abs=1e-9)
         assert d[k, 1] == pytest.approx(math.hypot(x[k] - 20, y[k] - 5) - 2.0, abs=1e-9)
 
@@ -167,20 +251,29 @@ def test_a_walk_along_just_inside_an_edge_gives_one_entry_and_one_exit(kind, ins
 def test_a_walk_along_outside_an_edge_gives_no_event():
     # 1 m outside a work area; 1.5 m outside a danger zone (its boundary grows by k·σ = 0.4 m)
     for seed in range(5):
-        assert run(SafetyEvaluator(fences=[square(kind="work")]), line_walk(-3, 6.0, 23, 6.0, seed=seed)) == []
-        assert run(SafetyEvaluator(fences=[square(kind="danger")]), line_walk(-3, 6.5, 23, 6.5, seed=seed)) == []
+        assert (
+            run(SafetyEvaluator(fences=[square(kind="work")]), line_walk(-3, 6.0, 23, 6.0, seed=seed)) == []
+        )
+        assert (
+            run(SafetyEvaluator(fences=[square(kind="danger")]), line_walk(-3, 6.5, 23, 6.5, seed=seed)) == []
+        )
 
 
 def flaps(settings: SafetySettings, kind: str, seeds: range) -> float:
     """Mean number of events beyond one entry and one exit, walking exactly along an edge."""
-    extra = [len(run(SafetyEvaluator(settings, [square(kind=kind)]), line_walk(-3, 5.0, 23, 5.0, seed=s))) - 2 for s in seeds]
+    extra = [
+        len(run(SafetyEvaluator(settings, [square(kind=kind)]), line_walk(-3, 5.0, 23, 5.0, seed=s))) - 2
+        for s in seeds
+    ]
     return float(np.mean(extra))
 
 
 def test_hysteresis_stops_flapping_along_an_edge():
     with_h = flaps(SafetySettings(), "work", range(10))
     without = flaps(NO_HYSTERESIS, "work", range(10))
-    print(f"flapping along an edge, extra events per 26 m walk: with hysteresis {with_h:.1f}, without {without:.1f}")
+    print(
+        f"flapping along an edge, extra events per 26 m walk: with hysteresis {with_h:.1f}, without {without:.1f}"
+    )
     assert without >= 10
     assert with_h <= 1.0
 
@@ -216,7 +309,10 @@ def test_events_do_not_depend_on_how_positions_are_batched():
     one_by_one = run(SafetyEvaluator(fences=fences), walk)
     ev = SafetyEvaluator(fences=fences)
     batched = []
-    poses = [PersonPose("p1", int(t), float(x), float(y), 0.2) for t, x, y in zip(walk.est_t_ns, walk.est_x, walk.est_y, strict=True)]
+    poses = [
+        PersonPose("p1", int(t), float(x), float(y), 0.2)
+        for t, x, y in zip(walk.est_t_ns, walk.est_x, walk.est_y, strict=True)
+    ]
     for k in range(0, len(poses), 7):
         for p in poses[k : k + 7]:  # several updates per tick, then an update with nothing new
             batched += ev.update(p.t_ns, [p])
@@ -228,7 +324,9 @@ def test_a_changed_fence_applies_to_people_already_tracked():
     t0 = 1_700_000_000 * NS_PER_S
     ev = SafetyEvaluator(fences=[square()])
     assert [e.event_type for e in ev.update(t0, [PersonPose("p", t0, 10, 2)])] == ["region_entry"]
-    moved = parse_fence("f", {"region": {"type": "Polygon", "coordinates": [[[30, 0], [40, 0], [40, 5], [30, 5]]]}})
+    moved = parse_fence(
+        "f", {"region": {"type": "Polygon", "coordinates": [[[30, 0], [40, 0], [40, 5], [30, 5]]]}}
+    )
     ev.set_fences([moved])
     (out,) = ev.update(t0, [PersonPose("p", t0 + NS_PER_S, 10, 2)])
     assert (out.event_type, out.fence_id) == ("region_exit", "f")
@@ -243,7 +341,16 @@ def test_fence_event_has_the_omlox_fields():
     (entry,) = ev.update(t0, [PersonPose("w1", t0, 10, 2, 0.1)])
     (exit_,) = ev.update(t0, [PersonPose("w1", t0 + 5 * NS_PER_S, 10, 9, 0.1)])
     d = exit_.to_omlox()
-    assert set(d) >= {"id", "fence_id", "event_type", "trackable_id", "entry_time", "exit_time", "time_ns", "properties"}
+    assert set(d) >= {
+        "id",
+        "fence_id",
+        "event_type",
+        "trackable_id",
+        "entry_time",
+        "exit_time",
+        "time_ns",
+        "properties",
+    }
     assert d["event_type"] == "region_exit" and d["trackable_id"] == "w1" and d["fence_id"] == "f"
     assert d["entry_time"] == "2023-11-14T22:13:20.000Z" and d["exit_time"] == "2023-11-14T22:13:25.000Z"
     assert d["properties"] == {"kind": "danger", "fence_name": "f", "dwell_s": 5.0}

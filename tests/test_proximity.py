@@ -42,13 +42,23 @@ def test_every_truth_start_and_end_near_a_parked_robot_is_reported_within_a_seco
     assert abs(end.min_distance - true_min) < 0.6  # noise σ = 0.2 m per axis
     collidings = [e for e in events if isinstance(e, CollisionEvent) and e.collision_type == "colliding"]
     span_s = (got[1].time_ns - got[0].time_ns) / NS_PER_S
-    assert len(collidings) == int(span_s / ev.settings.colliding_interval_s) or len(collidings) == int(span_s) - 1
+    assert (
+        len(collidings) == int(span_s / ev.settings.colliding_interval_s)
+        or len(collidings) == int(span_s) - 1
+    )
 
 
 def test_a_walk_past_the_robot_outside_the_threshold_raises_nothing():
     # 2.5 m threshold (2 m + 0.5 m radius), walking 3.6 m from the robot's centre
     for seed in range(5):
-        assert run(SafetyEvaluator(), line_walk(0, 3.6, 20, 3.6, seed=seed), robots=[RobotState("r", 0, 10.0, 0.0, radius_m=0.5)]) == []
+        assert (
+            run(
+                SafetyEvaluator(),
+                line_walk(0, 3.6, 20, 3.6, seed=seed),
+                robots=[RobotState("r", 0, 10.0, 0.0, radius_m=0.5)],
+            )
+            == []
+        )
 
 
 def test_a_robot_driving_at_a_still_person_starts_an_alert_at_the_threshold():
@@ -57,11 +67,16 @@ def test_a_robot_driving_at_a_still_person_starts_an_alert_at_the_threshold():
     out = []
     for k in range(100):
         t = T0 + k * NS_PER_S // 10
-        out += ev.update(t, [person] if k == 0 else [], [RobotState("r", t, 10.05 - 0.1 * k, 0.0, radius_m=0.3)])
+        out += ev.update(
+            t, [person] if k == 0 else [], [RobotState("r", t, 10.05 - 0.1 * k, 0.0, radius_m=0.3)]
+        )
     (start,) = [e for e in out if e.collision_type == "collision_start"]
     # threshold 2.3 m, minus the 2σ = 0.1 m disc: the robot is at 10.05 - 0.1 k < 2.4 m first at k = 77
     assert start.time_ns == T0 + 77 * NS_PER_S // 10
-    assert start.to_omlox()["collisions"] == [{"id": "p", "object_type": "person"}, {"id": "r", "object_type": "robot"}]
+    assert start.to_omlox()["collisions"] == [
+        {"id": "p", "object_type": "person"},
+        {"id": "r", "object_type": "robot"},
+    ]
 
 
 def test_a_robot_that_stops_reporting_ends_its_alerts():
@@ -80,7 +95,10 @@ def test_person_person_alerts_are_off_unless_switched_on():
     assert SafetyEvaluator().update(T0, [a, b]) == []
     (ev,) = SafetyEvaluator(SafetySettings(person_proximity_m=1.5)).update(T0, [b, a])
     assert ev.collision_type == "collision_start"
-    assert ev.to_omlox()["collisions"] == [{"id": "a", "object_type": "person"}, {"id": "b", "object_type": "person"}]
+    assert ev.to_omlox()["collisions"] == [
+        {"id": "a", "object_type": "person"},
+        {"id": "b", "object_type": "person"},
+    ]
 
 
 def test_an_uncertain_person_is_in_an_alert_sooner():
@@ -104,5 +122,7 @@ def test_collision_end_has_the_omlox_fields():
     d = end.to_omlox()
     assert d["collision_type"] == "collision_end"
     assert d["start_time"] == "2023-11-14T22:13:20.000Z" and d["end_time"] == "2023-11-14T22:13:21.000Z"
-    assert d["center_distance"] == pytest.approx(4.0) and d["properties"]["min_distance"] == pytest.approx(1.0)
+    assert d["center_distance"] == pytest.approx(4.0) and d["properties"]["min_distance"] == pytest.approx(
+        1.0
+    )
     assert d["time_ns"] == T0 + NS_PER_S

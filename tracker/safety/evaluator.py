@@ -76,7 +76,9 @@ def pose_sigma(cov: Any) -> float:
 S = TypeVar("S", FenceState, ProximityState)
 
 
-def _resize(state: S, shape: tuple[int, int], keep_rows: NDArray[np.intp], keep_cols: NDArray[np.intp], blank: S) -> S:
+def _resize(
+    state: S, shape: tuple[int, int], keep_rows: NDArray[np.intp], keep_cols: NDArray[np.intp], blank: S
+) -> S:
     """A state of ``shape`` whose [i, j] is ``state[keep_rows[i], keep_cols[j]]`` (or blank where −1)."""
     fields = []
     for old, new in zip(state, blank, strict=True):
@@ -148,10 +150,14 @@ class SafetyEvaluator:
         st = self.settings
 
         def pick(attr: str, default: float) -> NDArray[np.float64]:
-            return np.array([default if getattr(f, attr) is None else getattr(f, attr) for f in fences], dtype=float)
+            return np.array(
+                [default if getattr(f, attr) is None else getattr(f, attr) for f in fences], dtype=float
+            )
 
         self._tol = pick("exit_tolerance_m", st.exit_tolerance_m)
-        self._timeout_ns = np.round(pick("tolerance_timeout_s", st.tolerance_timeout_s) * NS_PER_S).astype(np.int64)
+        self._timeout_ns = np.round(pick("tolerance_timeout_s", st.tolerance_timeout_s) * NS_PER_S).astype(
+            np.int64
+        )
         self._delay_ns = np.round(pick("exit_delay_s", st.exit_delay_s) * NS_PER_S).astype(np.int64)
         self._uncertain = np.array([f.kind in st.uncertain_kinds for f in fences], dtype=bool)
 
@@ -203,7 +209,10 @@ class SafetyEvaluator:
         fresh_ids = {r.id for r in robots}
         fresh_r = np.array([r in fresh_ids for r in self._rids], dtype=bool)
         if len(self._pids):
-            infl = np.minimum(st.uncertainty_k * np.where(np.isfinite(self._psig), self._psig, st.unknown_sigma_m), st.uncertainty_cap_m)
+            infl = np.minimum(
+                st.uncertainty_k * np.where(np.isfinite(self._psig), self._psig, st.unknown_sigma_m),
+                st.uncertainty_cap_m,
+            )
             if self._fences:
                 events += self._fence_events(np.nonzero(fresh_p)[0], infl)
             if self._rids:
@@ -228,8 +237,20 @@ class SafetyEvaluator:
             self._psig = np.concatenate([self._psig, np.full(grow, np.nan)])
             self._pt = np.concatenate([self._pt, np.full(grow, np.iinfo(np.int64).min, np.int64)])
             rows = np.concatenate([np.arange(m), np.full(grow, -1)]).astype(np.intp)
-            self._fs = _resize(self._fs, (n, len(self._fences)), rows, np.arange(len(self._fences), dtype=np.intp), fence_state((n, len(self._fences))))
-            self._rs = _resize(self._rs, (n, len(self._rids)), rows, np.arange(len(self._rids), dtype=np.intp), proximity_state((n, len(self._rids))))
+            self._fs = _resize(
+                self._fs,
+                (n, len(self._fences)),
+                rows,
+                np.arange(len(self._fences), dtype=np.intp),
+                fence_state((n, len(self._fences))),
+            )
+            self._rs = _resize(
+                self._rs,
+                (n, len(self._rids)),
+                rows,
+                np.arange(len(self._rids), dtype=np.intp),
+                proximity_state((n, len(self._rids))),
+            )
             self._pp = _resize(self._pp, (n, n), rows, rows, proximity_state((n, n)))
         fresh = np.zeros(len(self._pids), bool)
         for p in persons:
@@ -249,13 +270,23 @@ class SafetyEvaluator:
                 self._rids.append(r.id)
                 n = len(self._pids)
                 cols = np.concatenate([np.arange(len(self._rids) - 1), [-1]]).astype(np.intp)
-                self._rs = _resize(self._rs, (n, len(self._rids)), np.arange(n, dtype=np.intp), cols, proximity_state((n, len(self._rids))))
+                self._rs = _resize(
+                    self._rs,
+                    (n, len(self._rids)),
+                    np.arange(n, dtype=np.intp),
+                    cols,
+                    proximity_state((n, len(self._rids))),
+                )
             self._robots[r.id] = r
         st = self.settings
         self._rx = np.array([self._robots[r].x for r in self._rids], dtype=float)
         self._ry = np.array([self._robots[r].y for r in self._rids], dtype=float)
         self._rr = np.array(
-            [st.robot_radius_m if self._robots[r].radius_m is None else self._robots[r].radius_m for r in self._rids], dtype=float
+            [
+                st.robot_radius_m if self._robots[r].radius_m is None else self._robots[r].radius_m
+                for r in self._rids
+            ],
+            dtype=float,
         )
         self._rt = np.array([self._robots[r].t_ns for r in self._rids], dtype=np.int64)
 
@@ -267,8 +298,15 @@ class SafetyEvaluator:
         for i, j in zip(*np.nonzero(self._rs.active & stale[None, :]), strict=True):
             out.append(
                 CollisionEvent(
-                    "collision_end", self._pids[i], self._rids[j], "robot", now_ns, int(self._rs.start_ns[i, j]),
-                    float("nan"), float(self._rs.min_distance[i, j]), float(self.settings.proximity_m + self._rr[j]),
+                    "collision_end",
+                    self._pids[i],
+                    self._rids[j],
+                    "robot",
+                    now_ns,
+                    int(self._rs.start_ns[i, j]),
+                    float("nan"),
+                    float(self._rs.min_distance[i, j]),
+                    float(self.settings.proximity_m + self._rr[j]),
                     end_time_ns=int(self._rt[j]),
                 )
             )
@@ -277,17 +315,41 @@ class SafetyEvaluator:
             del self._robots[self._rids[j]]
         self._rids = [self._rids[j] for j in keep]
         n = len(self._pids)
-        self._rs = _resize(self._rs, (n, len(keep)), np.arange(n, dtype=np.intp), keep, proximity_state((n, len(keep))))
-        self._rx, self._ry, self._rr, self._rt = self._rx[keep], self._ry[keep], self._rr[keep], self._rt[keep]
+        self._rs = _resize(
+            self._rs, (n, len(keep)), np.arange(n, dtype=np.intp), keep, proximity_state((n, len(keep)))
+        )
+        self._rx, self._ry, self._rr, self._rt = (
+            self._rx[keep],
+            self._ry[keep],
+            self._rr[keep],
+            self._rt[keep],
+        )
         return out
 
     def _drop_people(self, keep: NDArray[np.intp]) -> None:
         self._pids = [self._pids[k] for k in keep]
         self._prow = {p: i for i, p in enumerate(self._pids)}
-        self._px, self._py, self._psig, self._pt = self._px[keep], self._py[keep], self._psig[keep], self._pt[keep]
+        self._px, self._py, self._psig, self._pt = (
+            self._px[keep],
+            self._py[keep],
+            self._psig[keep],
+            self._pt[keep],
+        )
         n = len(keep)
-        self._fs = _resize(self._fs, (n, len(self._fences)), keep, np.arange(len(self._fences), dtype=np.intp), fence_state((n, len(self._fences))))
-        self._rs = _resize(self._rs, (n, len(self._rids)), keep, np.arange(len(self._rids), dtype=np.intp), proximity_state((n, len(self._rids))))
+        self._fs = _resize(
+            self._fs,
+            (n, len(self._fences)),
+            keep,
+            np.arange(len(self._fences), dtype=np.intp),
+            fence_state((n, len(self._fences))),
+        )
+        self._rs = _resize(
+            self._rs,
+            (n, len(self._rids)),
+            keep,
+            np.arange(len(self._rids), dtype=np.intp),
+            proximity_state((n, len(self._rids))),
+        )
         self._pp = _resize(self._pp, (n, n), keep, keep, proximity_state((n, n)))
 
     def _fence_events(self, rows: NDArray[np.intp], infl: NDArray[np.float64]) -> list[SafetyEvent]:
@@ -297,21 +359,38 @@ class SafetyEvaluator:
         d = d - infl[rows, None] * self._uncertain[None, :]
         sub = FenceState(*(a[rows] for a in self._fs))
         t = self._pt[rows, None]
-        step = fence_step(sub, d, np.ones(d.shape, bool), t, self._tol[None, :], self._timeout_ns[None, :], self._delay_ns[None, :])
+        step = fence_step(
+            sub,
+            d,
+            np.ones(d.shape, bool),
+            t,
+            self._tol[None, :],
+            self._timeout_ns[None, :],
+            self._delay_ns[None, :],
+        )
         for full, part in zip(self._fs, step.state, strict=True):
             full[rows] = part
         out: list[SafetyEvent] = []
         for a, j in zip(*np.nonzero(step.entered), strict=True):
             f = self._fences[j]
             tt = int(t[a, 0])
-            out.append(FenceEvent(f.id, "region_entry", self._pids[rows[a]], tt, tt, f.kind, fence_name=f.name))
+            out.append(
+                FenceEvent(f.id, "region_entry", self._pids[rows[a]], tt, tt, f.kind, fence_name=f.name)
+            )
         for a, j in zip(*np.nonzero(step.exited), strict=True):
             f = self._fences[j]
             t_in, t_out = int(step.entry_time_ns[a, j]), int(step.exit_time_ns[a, j])
             out.append(
                 FenceEvent(
-                    f.id, "region_exit", self._pids[rows[a]], int(t[a, 0]), t_in, f.kind, exit_time_ns=t_out,
-                    dwell_s=(t_out - t_in) / NS_PER_S, fence_name=f.name,
+                    f.id,
+                    "region_exit",
+                    self._pids[rows[a]],
+                    int(t[a, 0]),
+                    t_in,
+                    f.kind,
+                    exit_time_ns=t_out,
+                    dwell_s=(t_out - t_in) / NS_PER_S,
+                    fence_name=f.name,
                 )
             )
         return out
@@ -328,8 +407,15 @@ class SafetyEvaluator:
         thr = st.proximity_m + self._rr[None, :]
         t = np.maximum(self._pt[:, None], self._rt[None, :])
         step = proximity_step(
-            self._rs, center, d, thr, valid, t, st.proximity_end_tolerance_m,
-            int(round(st.proximity_end_timeout_s * NS_PER_S)), int(round(st.colliding_interval_s * NS_PER_S)),
+            self._rs,
+            center,
+            d,
+            thr,
+            valid,
+            t,
+            st.proximity_end_tolerance_m,
+            int(round(st.proximity_end_timeout_s * NS_PER_S)),
+            int(round(st.colliding_interval_s * NS_PER_S)),
         )
         self._rs = step.state
         return self._collisions(step, center, t, thr, lambda j: (self._rids[j], "robot"))
@@ -344,27 +430,60 @@ class SafetyEvaluator:
         thr = np.full((1, 1), float(st.person_proximity_m or 0.0))
         t = np.maximum(self._pt[:, None], self._pt[None, :])
         step = proximity_step(
-            self._pp, center, d, thr, valid, t, st.proximity_end_tolerance_m,
-            int(round(st.proximity_end_timeout_s * NS_PER_S)), int(round(st.colliding_interval_s * NS_PER_S)),
+            self._pp,
+            center,
+            d,
+            thr,
+            valid,
+            t,
+            st.proximity_end_tolerance_m,
+            int(round(st.proximity_end_timeout_s * NS_PER_S)),
+            int(round(st.colliding_interval_s * NS_PER_S)),
         )
         self._pp = step.state
         return self._collisions(step, center, t, thr, lambda j: (self._pids[j], "person"))
 
-    def _collisions(self, step: Any, center: NDArray[np.float64], t: NDArray[np.int64], thr: NDArray[np.float64], other: Any) -> list[SafetyEvent]:
+    def _collisions(
+        self,
+        step: Any,
+        center: NDArray[np.float64],
+        t: NDArray[np.int64],
+        thr: NDArray[np.float64],
+        other: Any,
+    ) -> list[SafetyEvent]:
         out: list[SafetyEvent] = []
         thr_b = np.broadcast_to(thr, center.shape)
-        for kind, mask in (("collision_start", step.started), ("colliding", step.colliding), ("collision_end", step.ended)):
+        for kind, mask in (
+            ("collision_start", step.started),
+            ("colliding", step.colliding),
+            ("collision_end", step.ended),
+        ):
             for i, j in zip(*np.nonzero(mask), strict=True):
                 b_id, b_type = other(j)
                 a_id = self._pids[i]
                 if b_type == "person" and b_id < a_id:
                     a_id, b_id = b_id, a_id
-                start = int(step.state.start_ns[i, j]) if kind != "collision_end" else int(step.start_time_ns[i, j])
+                start = (
+                    int(step.state.start_ns[i, j])
+                    if kind != "collision_end"
+                    else int(step.start_time_ns[i, j])
+                )
                 out.append(
                     CollisionEvent(
-                        kind, a_id, b_id, b_type, int(t[i, j]), start, float(center[i, j]),
-                        float(step.min_distance[i, j] if kind == "collision_end" else step.state.min_distance[i, j]),
-                        float(thr_b[i, j]), end_time_ns=int(step.end_time_ns[i, j]) if kind == "collision_end" else None,
+                        kind,
+                        a_id,
+                        b_id,
+                        b_type,
+                        int(t[i, j]),
+                        start,
+                        float(center[i, j]),
+                        float(
+                            step.min_distance[i, j]
+                            if kind == "collision_end"
+                            else step.state.min_distance[i, j]
+                        ),
+                        float(thr_b[i, j]),
+                        end_time_ns=int(step.end_time_ns[i, j]) if kind == "collision_end" else None,
                     )
                 )
         return out

@@ -14,7 +14,6 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-
 #: ns per second (issue 13 moves this to tracker/units.py; import it from there once that lands).
 NS_PER_S = 1_000_000_000
 #: Namespace of the events' UUIDv5 ids.
@@ -27,7 +26,10 @@ OBJECT_TYPES = ("person", "robot")
 
 def iso8601(t_ns: int) -> str:
     """Epoch ns as ISO 8601 UTC with milliseconds, e.g. ``2023-11-14T22:13:20.000Z``."""
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t_ns // NS_PER_S)) + f".{(t_ns % NS_PER_S) // 1_000_000:03d}Z"
+    return (
+        time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t_ns // NS_PER_S))
+        + f".{(t_ns % NS_PER_S) // 1_000_000:03d}Z"
+    )
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,11 @@ class FenceEvent:
 
     @property
     def id(self) -> str:
-        return str(uuid.uuid5(EVENT_NAMESPACE, f"fence|{self.fence_id}|{self.trackable_id}|{self.event_type}|{self.time_ns}"))
+        return str(
+            uuid.uuid5(
+                EVENT_NAMESPACE, f"fence|{self.fence_id}|{self.trackable_id}|{self.event_type}|{self.time_ns}"
+            )
+        )
 
     @property
     def persons(self) -> tuple[str, ...]:
@@ -102,7 +108,8 @@ class CollisionEvent:
     def id(self) -> str:
         return str(
             uuid.uuid5(
-                EVENT_NAMESPACE, f"collision|{self.a_id}|{self.b_type}:{self.b_id}|{self.collision_type}|{self.time_ns}"
+                EVENT_NAMESPACE,
+                f"collision|{self.a_id}|{self.b_type}:{self.b_id}|{self.collision_type}|{self.time_ns}",
             )
         )
 

@@ -203,7 +203,14 @@ def parse_fence(fence_id: str, body: Any, default_kind: str = "zone") -> Fence:
             raise FenceError(key, f"must be >= 0, got {f}")
         hyst[attr] = f
     return Fence(
-        id=fid, name=name, kind=kind, rings=rings, center=center, radius_m=radius, properties=dict(props), **hyst
+        id=fid,
+        name=name,
+        kind=kind,
+        rings=rings,
+        center=center,
+        radius_m=radius,
+        properties=dict(props),
+        **hyst,
     )
 
 

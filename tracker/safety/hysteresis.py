@@ -50,7 +50,10 @@ class FenceStep(NamedTuple):
 def fence_state(shape: tuple[int, ...]) -> FenceState:
     """Everyone outside."""
     return FenceState(
-        np.zeros(shape, bool), np.full(shape, UNSET, np.int64), np.full(shape, UNSET, np.int64), np.full(shape, UNSET, np.int64)
+        np.zeros(shape, bool),
+        np.full(shape, UNSET, np.int64),
+        np.full(shape, UNSET, np.int64),
+        np.full(shape, UNSET, np.int64),
     )
 
 
