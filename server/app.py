@@ -24,10 +24,24 @@ from typing import Any
 from fastapi import FastAPI
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server import safety  # issue 11: fences, robots, safety events
 from server.config import Settings
 from server.errors import error_body, install_handlers
 from server.metrics import Metrics
-from server.routes import health, index, ingest, persons, phone, reports, sessions, site, stream
+from server.routes import (  # issue 11
+    events,
+    fences,
+    health,
+    index,
+    ingest,
+    persons,
+    phone,
+    reports,
+    robots,
+    sessions,
+    site,
+    stream,
+)
 from server.runtime import Runtime, TrackerFactory
 from server.store import Store
 from tracker.types import Site
@@ -159,5 +173,9 @@ def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None
     install_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, metrics=metrics)
     for module in (health, ingest, persons, site, sessions, stream, reports, phone, index):
+        app.include_router(module.router)
+    # issue 11: the safety service (fences, robots, events) and its routes
+    safety.install(app, settings.webhooks)
+    for module in (fences, robots, events):
         app.include_router(module.router)
     return app

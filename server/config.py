@@ -73,6 +73,11 @@ class Settings(BaseModel):
         10000, description="per-subscriber WebSocket queue; older poses dropped past it"
     )
 
+    # ---- safety (issue 11)
+    webhooks: tuple[str, ...] = Field(
+        (), description="URLs every fence and proximity event is POSTed to (also settable per site)"
+    )
+
     @property
     def data_dir(self) -> Path:
         """The folder of the SQLite file: generated tokens live here too."""

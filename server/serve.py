@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--ssl-certfile", type=Path)
     parser.add_argument("--ssl-keyfile", type=Path)
+    parser.add_argument(
+        "--webhook", action="append", metavar="URL", help="POST every safety event here (repeatable; issue 11)"
+    )
     parser.add_argument("--log-level", default="warning", help="uvicorn log level (default warning)")
 
 
@@ -46,6 +49,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "ssl_keyfile": args.ssl_keyfile,
         "auth": False if args.no_auth else None,
         "auto_register": False if args.no_auto_register else None,
+        "webhooks": tuple(args.webhook) if getattr(args, "webhook", None) else None,  # issue 11
     }
     return Settings.from_env(**overrides)
 

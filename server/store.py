@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from server import codec
 from server.errors import Conflict, NotFound, NotRegistered, Unavailable
+from server.safety_store import MIGRATION as SAFETY_MIGRATION  # issue 11
 from tracker.types import (
     SENSORS,
     ImuChunk,
@@ -135,6 +136,7 @@ MIGRATIONS: list[tuple[str, str]] = [
         """,
     ),
 ]
+MIGRATIONS.append(SAFETY_MIGRATION)  # issue 11: fences, robot states, safety events
 
 
 # ----------------------------------------------------------------------------- records

@@ -130,7 +130,7 @@ def test_healthz_and_metrics(tmp_path):
             if h["ready"] or time.monotonic() > deadline:
                 break
             time.sleep(0.1)
-        assert h["status"] == "ok" and h["ready"] is True and h["schema_version"] == 1
+        assert h["status"] == "ok" and h["ready"] is True and h["schema_version"] == 2  # initial, safety (issue 11)
         text = c.get("/metrics").text
         for name in ("humantrack_queue_depth", "process_resident_memory_bytes", "humantrack_persons"):
             assert name in text

@@ -34,10 +34,10 @@ def test_codec_round_trips_bit_for_bit_and_is_compact():
 def test_migrations_are_recorded_and_reopening_keeps_data(tmp_path):
     path = tmp_path / "h.db"
     with Store(path) as s:
-        assert s.schema_version() == 1
+        assert s.schema_version() == 2  # initial schema, safety (issue 11)
         s.write(lambda c: s.insert_phone_batch(c, _batch(1), True))
     with Store(path) as s:
-        assert s.schema_version() == 1
+        assert s.schema_version() == 2  # initial schema, safety (issue 11)
         assert s.counts()["phone_samples"] == 20
     conn = sqlite3.connect(path)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"

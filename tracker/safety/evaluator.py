@@ -133,6 +133,11 @@ class SafetyEvaluator:
     def fences(self) -> tuple[Fence, ...]:
         return self._fences
 
+    def set_settings(self, settings: SafetySettings) -> None:
+        """New settings from the next update on; every pair keeps its state."""
+        self.settings = settings
+        self.set_fences(self._fences)
+
     def set_fences(self, fences: Iterable[Fence]) -> None:
         """Replace the fence set. A fence whose id stays keeps its per-person states (a changed
         region applies from the next position on); a removed fence's stays end without an event."""
