@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from server import codec
+from server.safety_store import MIGRATION as SAFETY_MIGRATION  # issue 11
 from server.store import Person, PhoneBatch, Store, UwbBatch
 from tracker.types import Pose, Site, StepEvent, TrackerEvent, TrackerOutput, UwbFixes
 
@@ -41,7 +42,10 @@ def test_migrations_are_recorded_and_reopening_keeps_data(tmp_path):
         assert s.counts()["phone_samples"] == 20
     conn = sqlite3.connect(path)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    assert conn.execute("SELECT version, name FROM schema_migrations").fetchall() == [(1, "initial schema")]
+    assert conn.execute("SELECT version, name FROM schema_migrations").fetchall() == [
+        (1, "initial schema"),
+        (2, SAFETY_MIGRATION[0]),  # issue 11
+    ]
 
 
 def test_one_row_per_message_not_per_sample(tmp_path):
