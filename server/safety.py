@@ -92,23 +92,10 @@ def safety_settings_from(values: dict[str, Any]) -> SafetySettings:
         raise BadInput(str(e), field=field) from e
 
 
-class SafetyService:
-    """See the module docstring. ``await start()`` in the event loop after the runtime, ``await stop()``."""
+class SafetyMetrics:
+    """The service's Prometheus series, registered once per app (a restarted lifespan reuses them)."""
 
-    def __init__(self, store: Any, runtime: Any, webhooks: Sequence[str], registry: Any) -> None:
-        self.sstore = SafetyStore(store)
-        self.runtime = runtime
-        self.cli_webhooks = tuple(webhooks)
-        self.evaluator = SafetyEvaluator()
-        self.settings_json: dict[str, Any] = {}
-        self._api_fences: dict[str, Fence] = {}
-        self._zone_fences: list[Fence] = []
-        self._site: Any = None
-        self._subs: list[tuple[str, asyncio.Queue[list[dict[str, Any]]]]] = []
-        self._tasks: list[asyncio.Task[None]] = []
-        self._positions: asyncio.Queue[list[dict[str, Any]]] | None = None
-        self.webhooks = WebhookSender(())
-        self.running = False
+    def __init__(self, registry: Any) -> None:
         r = registry
         self.events_total = Counter(
             "humantrack_safety_events", "safety events raised", ["kind", "type"], registry=r
@@ -127,6 +114,28 @@ class SafetyService:
             buckets=LATENCY_BUCKETS,
             registry=r,
         )
+
+
+class SafetyService:
+    """See the module docstring. ``await start()`` in the event loop after the runtime, ``await stop()``."""
+
+    def __init__(self, store: Any, runtime: Any, webhooks: Sequence[str], metrics: SafetyMetrics) -> None:
+        self.sstore = SafetyStore(store)
+        self.runtime = runtime
+        self.cli_webhooks = tuple(webhooks)
+        self.evaluator = SafetyEvaluator()
+        self.settings_json: dict[str, Any] = {}
+        self._api_fences: dict[str, Fence] = {}
+        self._zone_fences: list[Fence] = []
+        self._site: Any = None
+        self._subs: list[tuple[str, asyncio.Queue[list[dict[str, Any]]]]] = []
+        self._tasks: list[asyncio.Task[None]] = []
+        self._positions: asyncio.Queue[list[dict[str, Any]]] | None = None
+        self.webhooks = WebhookSender(())
+        self.running = False
+        m = metrics
+        self.events_total, self.robot_states_total = m.events_total, m.robot_states_total
+        self.webhook_total, self.event_latency = m.webhook_total, m.event_latency
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -362,16 +371,19 @@ def _offer(q: asyncio.Queue[list[dict[str, Any]]], msgs: list[dict[str, Any]]) -
 
 def install(app: FastAPI, webhooks: Sequence[str] = ()) -> None:
     """Create the service when the app starts (after the store and runtime), stop it first at the end."""
+    metrics = SafetyMetrics(app.state.metrics.registry)
+    running: list[SafetyService] = []  # a stack: tests may nest lifespans of one app
 
     async def started(app: FastAPI) -> None:
-        svc = SafetyService(app.state.store, app.state.runtime, webhooks, app.state.metrics.registry)
+        svc = SafetyService(app.state.store, app.state.runtime, webhooks, metrics)
+        running.append(svc)
         app.state.safety = svc
         await svc.start()
 
     async def stopping(app: FastAPI) -> None:
-        svc = getattr(app.state, "safety", None)
-        if svc is not None:
-            await svc.stop()
+        if running:
+            await running.pop().stop()
+            app.state.safety = running[-1] if running else None
 
     app.state.on_started.insert(0, started)
     app.state.on_stopping.append(stopping)

@@ -30,7 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ssl-certfile", type=Path)
     parser.add_argument("--ssl-keyfile", type=Path)
     parser.add_argument(
-        "--webhook", action="append", metavar="URL", help="POST every safety event here (repeatable; issue 11)"
+        "--webhook",
+        action="append",
+        metavar="URL",
+        help="POST every safety event here (repeatable; issue 11)",
     )
     parser.add_argument("--log-level", default="warning", help="uvicorn log level (default warning)")
 

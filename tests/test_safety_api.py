@@ -8,8 +8,14 @@ import math
 import time
 
 import httpx
-from server_fixtures import READ, READ_AUTH, SITE, client, phone, wait_for
+import pytest
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from server_fixtures import AUTH, READ, READ_AUTH, SITE, client, phone, wait_for
+from server_fixtures import settings as app_settings
 
+from server.app import create_app
 from server.webhooks import WebhookSender, WebhookSettings
 
 SL = "/api/v1/ingest/sensorlogger"
@@ -228,3 +234,52 @@ def test_webhooks_retry_with_back_off_and_a_dead_receiver_does_not_hold_up_anoth
     assert calls["flaky"] == 5 and counts["ok"] == 6
     assert counts["failed"] == 3 and calls["dead"] == 12  # each event: first attempt + 3 retries
     assert dead_when_ok_done[0] < 12  # the healthy receiver had everything before the dead one gave up
+
+
+@pytest.fixture(scope="module")
+def safety_app(tmp_path_factory):
+    a = create_app(app_settings(tmp_path_factory.mktemp("safety-fuzz")))
+    with TestClient(a):  # run the lifespan (store, runtime, safety service) for the whole module
+        yield a
+
+
+@given(
+    body=st.one_of(
+        st.binary(max_size=300),
+        st.recursive(
+            st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=8),
+            lambda c: (
+                st.lists(c, max_size=4)
+                | st.dictionaries(
+                    st.sampled_from(
+                        [
+                            "region",
+                            "type",
+                            "coordinates",
+                            "radius",
+                            "robots",
+                            "id",
+                            "x",
+                            "y",
+                            "time_ns",
+                            "source",
+                            "exit_tolerance",
+                            "proximity_m",
+                        ]
+                    ),
+                    c,
+                    max_size=5,
+                )
+            ),
+            max_leaves=20,
+        ).map(lambda o: json.dumps(o).encode()),
+    ),
+    route=st.sampled_from(
+        [("POST", "/api/v1/ingest/robots"), ("PUT", "/api/v1/fences/f"), ("PUT", "/api/v1/safety/settings")]
+    ),
+)
+@settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+def test_any_body_sent_to_a_safety_route_gets_a_4xx_or_is_accepted(safety_app, body, route):
+    c = TestClient(safety_app, headers=AUTH)
+    r = c.request(route[0], route[1], content=body, headers={"content-type": "application/json"})
+    assert 400 <= r.status_code < 500 or r.status_code == 200, (r.status_code, r.text)

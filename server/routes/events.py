@@ -37,7 +37,9 @@ async def get_events(
         None, description="events of this person (either side of a person–person alert)"
     ),
     session: str | None = Query(None, description="events of this session"),
-    since_ns: int | None = Query(None, description="only events with time_ns > this"),
+    since_ns: int | None = Query(
+        None, ge=-(2**63), le=2**63 - 1, description="only events with time_ns > this"
+    ),
     limit: int = Query(1000, ge=1, le=MAX_EVENTS_LIMIT),
 ) -> dict[str, Any]:
     if kind is not None and kind not in KINDS:
