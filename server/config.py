@@ -11,7 +11,7 @@ import secrets
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 #: Environment variable prefix: ``HUMANTRACK_DB``, ``HUMANTRACK_PORT``, ``HUMANTRACK_TOKEN`` ...
 ENV_PREFIX = "HUMANTRACK_"
@@ -77,6 +77,12 @@ class Settings(BaseModel):
     webhooks: tuple[str, ...] = Field(
         (), description="URLs every fence and proximity event is POSTed to (also settable per site)"
     )
+
+    @field_validator("webhooks", mode="before")
+    @classmethod
+    def _split_webhooks(cls, v: Any) -> Any:
+        """``HUMANTRACK_WEBHOOKS`` holds the URLs comma-separated."""
+        return tuple(u.strip() for u in v.split(",") if u.strip()) if isinstance(v, str) else v
 
     @property
     def data_dir(self) -> Path:
