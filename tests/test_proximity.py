@@ -126,3 +126,26 @@ def test_collision_end_has_the_omlox_fields():
         1.0
     )
     assert d["time_ns"] == T0 + NS_PER_S
+
+
+def test_report_tables_from_stored_events_give_dwell_and_near_misses():
+    from tests.test_fences import warehouse_fences
+    from tracker.safety import FenceEvent, event_from_omlox, near_misses, zone_table
+
+    walk = warehouse_walk(0)
+    events = run(SafetyEvaluator(fences=warehouse_fences()), walk, robots=[PARKED])
+    back = [event_from_omlox(e.to_omlox()) for e in events]  # as the store gives them back
+    rows = {r.fence_id: r for r in zone_table(back, until_ns=int(walk.t_ns[-1]))}
+    exits = [
+        e
+        for e in events
+        if isinstance(e, FenceEvent) and e.event_type == "region_exit" and e.fence_id == "cross"
+    ]
+    assert rows["cross"].entries == 3 and rows["cross"].kind == "danger" and rows["cross"].persons == ("p1",)
+    assert rows["cross"].total_dwell_s == pytest.approx(sum(e.dwell_s for e in exits), abs=0.01)
+    assert rows["cross"].longest_dwell_s == pytest.approx(max(e.dwell_s for e in exits), abs=0.01)
+    assert rows["dock"].entries == 2  # the walk ends in the dock: the open stay counts to the end
+    (nm,) = near_misses(back)
+    end = [e for e in events if isinstance(e, CollisionEvent) and e.collision_type == "collision_end"][0]
+    assert (nm.person_id, nm.other_id, nm.other_type) == ("p1", "agv1", "robot")
+    assert nm.min_distance_m == pytest.approx(end.min_distance, abs=1e-4) and nm.duration_s > 1.0

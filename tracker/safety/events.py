@@ -145,3 +145,46 @@ def event_kind(ev: SafetyEvent) -> str:
 
 def _round(v: float) -> float | None:
     return round(float(v), 4) if math.isfinite(v) else None
+
+
+def parse_iso8601(s: str) -> int:
+    """ISO 8601 UTC as written by :func:`iso8601` (``...T..:..:..[.fff]Z``) -> epoch ns."""
+    import calendar
+
+    main, _, frac = s.rstrip("Z").partition(".")
+    secs = calendar.timegm(time.strptime(main, "%Y-%m-%dT%H:%M:%S"))
+    return secs * NS_PER_S + (int((frac + "000000000")[:9]) if frac else 0)
+
+
+def event_from_omlox(d: dict[str, Any]) -> SafetyEvent:
+    """The event back from its omlox JSON (times of entry/exit/start/end at the JSON's ms precision).
+
+    Raises KeyError / ValueError on a dict that is neither a FenceEvent nor a CollisionEvent of ours.
+    """
+    props = d.get("properties") or {}
+    if "event_type" in d:
+        return FenceEvent(
+            fence_id=d["fence_id"],
+            event_type=d["event_type"],
+            trackable_id=d["trackable_id"],
+            time_ns=int(d["time_ns"]),
+            entry_time_ns=parse_iso8601(d["entry_time"]),
+            kind=props.get("kind", ""),
+            exit_time_ns=parse_iso8601(d["exit_time"]) if d.get("exit_time") else None,
+            dwell_s=props.get("dwell_s"),
+            fence_name=props.get("fence_name", ""),
+        )
+    (a, b) = d["collisions"]
+    return CollisionEvent(
+        collision_type=d["collision_type"],
+        a_id=a["id"],
+        b_id=b["id"],
+        b_type=b["object_type"],
+        time_ns=int(d["time_ns"]),
+        start_time_ns=parse_iso8601(d["start_time"]),
+        center_distance=float("nan") if d.get("center_distance") is None else float(d["center_distance"]),
+        min_distance=float("nan") if props.get("min_distance") is None else float(props["min_distance"]),
+        threshold_m=float("nan") if props.get("threshold") is None else float(props["threshold"]),
+        end_time_ns=parse_iso8601(d["end_time"]) if d.get("end_time") else None,
+        a_type=a.get("object_type", "person"),
+    )
