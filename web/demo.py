@@ -5,7 +5,9 @@ SQLite file in a data folder, the live map, a simulated warehouse (anchors, rack
 workers. Each worker's phone posts Sensor Logger push messages and a simulated UWB master posts the
 worker's fixes, through real HTTP to the real ingest routes with the write token, paced to the wall
 clock. Every worker walks a closed loop through the aisles (with a picking stop), and starts it again
-as a new session when done, so the demo runs until Ctrl-C (or ``--duration`` seconds).
+as a new session when done, so the demo runs until Ctrl-C (or ``--duration`` seconds). A simulated
+fleet (loggers.fleet) drives AGVs along the aisles and puts danger zones around their stops, so the
+demo raises real fence and proximity events.
 """
 
 from __future__ import annotations
@@ -232,6 +234,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from loggers.fleet import DEMO_FLEET, FleetStream  # issue 11
     from loggers.sim import warehouse_site
     from server.app import create_app
     from server.config import Settings
@@ -270,6 +273,8 @@ def run(args: argparse.Namespace) -> int:
     streams = [WorkerStream(w, base, settings.token, stop) for w in workers]
     for s in streams:
         s.start()
+    fleet = FleetStream(DEMO_FLEET, base, settings.token, stop)  # issue 11: AGVs and danger zones
+    fleet.start()
     live = getattr(app.state, "livemap", None)
     map_port = live.port if live is not None else settings.map_port
     print(
@@ -308,13 +313,15 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
         for s in streams:
             s.join(timeout=HTTP_TIMEOUT_S)
+        fleet.join(timeout=HTTP_TIMEOUT_S)
         server.should_exit = True
         server_thread.join(timeout=30.0)
     sent = sum(s.sent for s in streams)
     ok = sum(s.acknowledged for s in streams)
     failed = sum(s.failed for s in streams)
     print(f"humantrack demo: stopped; {sent} messages sent, {ok} acknowledged, {failed} failed", flush=True)
-    errors = {s.last_error for s in streams if s.last_error}
+    print(f"humantrack demo: robots: {fleet.acknowledged} of {fleet.sent} fleet requests acknowledged", flush=True)
+    errors = {s.last_error for s in streams if s.last_error} | ({fleet.last_error} if fleet.last_error else set())
     for e in sorted(errors)[:3]:
         print(f"  last error: {e}", flush=True)
     return 0
