@@ -314,9 +314,10 @@ def test_events_do_not_depend_on_how_positions_are_batched():
         for t, x, y in zip(walk.est_t_ns, walk.est_x, walk.est_y, strict=True)
     ]
     for k in range(0, len(poses), 7):
-        for p in poses[k : k + 7]:  # several updates per tick, then an update with nothing new
+        for p in poses[k : k + 3]:  # several updates per tick, then an update with nothing new
             batched += ev.update(p.t_ns, [p])
         batched += ev.update(poses[min(k + 6, len(poses) - 1)].t_ns, [])
+        batched += ev.update(0, poses[k + 3 : k + 7][::-1])  # several poses of one person in one call
     assert [e.to_omlox() for e in batched] == [e.to_omlox() for e in one_by_one]
 
 

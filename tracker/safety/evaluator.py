@@ -205,7 +205,23 @@ class SafetyEvaluator:
         self, t_ns: int, persons: Sequence[PersonPose] = (), robots: Sequence[RobotState] = ()
     ) -> list[SafetyEvent]:
         """Take new poses and robot states (older than the stored ones are ignored), age robots out
-        (no state for ``robot_stale_s`` before ``t_ns``), and return the events, in time order."""
+        (no state for ``robot_stale_s`` before ``t_ns``), and return the events, in time order.
+
+        Several poses of one person (or states of one robot) are taken one after the other in time
+        order, as if given in separate calls, so that results do not depend on the batching.
+        """
+        rounds_p, rounds_r = _rounds(persons), _rounds(robots)
+        events: list[SafetyEvent] = []
+        for k in range(max(len(rounds_p), len(rounds_r), 1)):
+            events += self._update_once(
+                t_ns, rounds_p[k] if k < len(rounds_p) else (), rounds_r[k] if k < len(rounds_r) else ()
+            )
+        events.sort(key=_order)
+        return events
+
+    def _update_once(
+        self, t_ns: int, persons: Sequence[PersonPose], robots: Sequence[RobotState]
+    ) -> list[SafetyEvent]:
         st = self.settings
         fresh_p = self._take_persons(persons)
         self._take_robots(robots)
@@ -492,6 +508,25 @@ class SafetyEvaluator:
                     )
                 )
         return out
+
+
+P = TypeVar("P", PersonPose, RobotState)
+
+
+def _rounds(items: Sequence[P]) -> list[list[P]]:
+    """Split into rounds in which each id appears once: round k holds each id's k-th item by time."""
+    by_id: dict[str, list[P]] = {}
+    for it in items:
+        by_id.setdefault(it.id, []).append(it)
+    if all(len(v) == 1 for v in by_id.values()):
+        return [list(items)] if items else []
+    out: list[list[P]] = []
+    for v in by_id.values():
+        for k, it in enumerate(sorted(v, key=lambda i: i.t_ns)):
+            if k == len(out):
+                out.append([])
+            out[k].append(it)
+    return out
 
 
 _RANK = {"region_exit": 0, "collision_end": 1, "region_entry": 2, "collision_start": 3, "colliding": 4}
