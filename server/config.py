@@ -11,7 +11,7 @@ import secrets
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 #: Environment variable prefix: ``HUMANTRACK_DB``, ``HUMANTRACK_PORT``, ``HUMANTRACK_TOKEN`` ...
 ENV_PREFIX = "HUMANTRACK_"
@@ -72,6 +72,17 @@ class Settings(BaseModel):
     ws_queue_max: int = Field(
         10000, description="per-subscriber WebSocket queue; older poses dropped past it"
     )
+
+    # ---- safety (issue 11)
+    webhooks: tuple[str, ...] = Field(
+        (), description="URLs every fence and proximity event is POSTed to (also settable per site)"
+    )
+
+    @field_validator("webhooks", mode="before")
+    @classmethod
+    def _split_webhooks(cls, v: Any) -> Any:
+        """``HUMANTRACK_WEBHOOKS`` holds the URLs comma-separated."""
+        return tuple(u.strip() for u in v.split(",") if u.strip()) if isinstance(v, str) else v
 
     @property
     def data_dir(self) -> Path:

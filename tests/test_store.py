@@ -11,6 +11,7 @@ from server import codec
 from server.batches import PhoneBatch, UwbBatch
 from server.errors import Conflict
 from server.store import Person, Store
+from server.store.safety import MIGRATION as SAFETY_MIGRATION  # issue 11
 from tracker.types import Pose, Site, StepEvent, TrackerEvent, TrackerOutput, UwbFixes
 
 T0 = 1_700_000_000_000_000_000
@@ -40,14 +41,17 @@ def test_codec_round_trips_bit_for_bit_and_is_compact():
 def test_migrations_are_recorded_and_reopening_keeps_data(tmp_path):
     path = tmp_path / "h.db"
     with Store(path) as s:
-        assert s.schema_version() == 1
+        assert s.schema_version() == 2  # initial schema, safety (issue 11)
         _ingest(s, _batch(1))
     with Store(path) as s:
-        assert s.schema_version() == 1
+        assert s.schema_version() == 2  # initial schema, safety (issue 11)
         assert s.counts()["phone_samples"] == 20
     conn = sqlite3.connect(path)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    assert conn.execute("SELECT version, name FROM schema_migrations").fetchall() == [(1, "initial schema")]
+    assert conn.execute("SELECT version, name FROM schema_migrations").fetchall() == [
+        (1, "initial schema"),
+        (2, SAFETY_MIGRATION[0]),  # issue 11
+    ]
 
 
 def test_one_row_per_message_not_per_sample(tmp_path):

@@ -16,6 +16,7 @@ from server.store import transactions as tx
 from server.store.migrations import migrate
 from server.store.queries import StoreQueries
 from server.store.records import LIVE, IngestResult, Person
+from server.store.safety import SafetyMethods
 from server.store.writer import Writer
 from tracker.types import Site, TrackerOutput
 
@@ -23,7 +24,7 @@ from tracker.types import Site, TrackerOutput
 BUSY_TIMEOUT_MS = 10000
 
 
-class Store(StoreQueries):
+class Store(StoreQueries, SafetyMethods):
     """The SQLite store. ``open()`` before use, ``close()`` at the end (or use as a context manager).
 
     Writes go through the one writer thread; each write method returns (or resolves) only after

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sqlite3
 import time
 
+from server.store.safety import MIGRATION as SAFETY_MIGRATION
+
 MIGRATIONS: list[tuple[str, str]] = [
     (
         "initial schema",
@@ -86,6 +88,7 @@ MIGRATIONS: list[tuple[str, str]] = [
         );
         """,
     ),
+    SAFETY_MIGRATION,  # 2: fences, robot states, safety events (issue 11)
 ]
 
 
