@@ -90,7 +90,14 @@ def put_person(
 ) -> dict[str, Any]:
     if body.device_id is None and body.tag_id is None and body.name is None:
         raise BadInput("give at least one of name, device_id, tag_id", field="body")
-    before = {p.id for p in store.persons() if p.device_id in (body.device_id,) or p.tag_id in (body.tag_id,)}
+    # Only the persons that lose a device or tag to this one restart (None matches nobody: a person
+    # without a phone must not be restarted by a PUT without device_id).
+    before = {
+        p.id
+        for p in store.persons()
+        if (body.device_id is not None and p.device_id == body.device_id)
+        or (body.tag_id is not None and p.tag_id == body.tag_id)
+    }
     store.put_person(Person(person_id, body.name, body.device_id, body.tag_id, auto=False))
     for pid in before | {person_id}:
         runtime.forget(pid)
