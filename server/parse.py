@@ -177,7 +177,9 @@ def _check_time(t: int, now_ns: int, skew_ns: int, where: str) -> None:
     if abs(t - now_ns) > skew_ns:
         raise BadInput(
             f"{where}: timestamp {t} ns is more than {skew_ns / 3.6e12:.0f} h from the server clock; "
-            "check the clock of the device (times are epoch nanoseconds)",
+            "check the clock of the device (times are epoch nanoseconds). An older recording can be "
+            "sent with its times shifted to now (`humantrack replay FILE --time now`) or stored with "
+            "its own times (`humantrack import FILE --db PATH`)",
             field=where,
             for_phone=True,
         )

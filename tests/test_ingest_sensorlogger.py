@@ -134,6 +134,18 @@ def test_timestamp_a_day_away_from_server_clock_is_refused_for_the_phone_user(tm
         assert _stored(c)["phone_messages"] == 0
 
 
+def test_a_recording_from_last_week_is_refused_with_the_two_commands_that_take_it(tmp_path):
+    (m,) = messages(phone(), 1)
+    for r in m["payload"]:
+        r["time"] -= 7 * 86400 * 10**9
+    uwb = {"fixes": [{"tag": "t1", "time_ns": m["payload"][0]["time"], "x": 1.0, "y": 2.0}]}
+    with client(tmp_path) as c:
+        for reply in (c.post(URL, json=m), c.post("/api/v1/ingest/uwb", json=uwb)):
+            assert reply.status_code in (422, 499)
+            assert "humantrack replay FILE --time now" in reply.text
+            assert "humantrack import FILE --db PATH" in reply.text
+
+
 def test_time_going_backwards_within_a_sensor_is_refused(tmp_path):
     (m,) = messages(phone(), 1)
     accs = [i for i, r in enumerate(m["payload"]) if r["name"] == "totalacceleration"]
