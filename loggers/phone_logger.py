@@ -146,10 +146,16 @@ class Spool:
     throwaway runs only: it does not survive the process). Safe to share between threads.
     Keys are unique: putting a key that is pending, acknowledged or rejected does nothing, so a
     restarted producer that makes the same messages again does not send them twice.
+
+    scope: what the spool remembers (keys, pending messages, named values) is kept apart per scope,
+    e.g. per server URL (:func:`server_scope`): one spool file can serve several servers, and a
+    message acknowledged by one is still new to another. '' (default): no scope (sees every row).
     """
 
-    def __init__(self, path: str | Path | None) -> None:
+    def __init__(self, path: str | Path | None, scope: str = "") -> None:
         self.path = None if path is None else Path(path)
+        self.scope = scope
+        self._prefix = f"{scope}|" if scope else ""
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
@@ -168,8 +174,19 @@ class Spool:
         with self._lock:
             self._db.close()
 
+    def _key(self, key: str) -> str:
+        return self._prefix + key
+
+    def _mine(self, column: str = "key") -> str:
+        """SQL condition: the row belongs to this spool's scope (bind :meth:`_mine_args`)."""
+        return f"substr({column}, 1, ?) = ?"
+
+    def _mine_args(self) -> tuple[int, str]:
+        return len(self._prefix), self._prefix
+
     def put(self, route: str, key: str, body: bytes) -> bool:
         """Store one message; True if new, False if this key was seen before (pending, done or rejected)."""
+        key = self._key(key)
         with self._lock, self._db:
             seen = self._db.execute(
                 "SELECT 1 FROM done WHERE key=? UNION ALL SELECT 1 FROM rejected WHERE key=?", (key, key)
@@ -184,6 +201,7 @@ class Spool:
 
     def known(self, key: str) -> bool:
         """True if ``key`` is pending, acknowledged or rejected."""
+        key = self._key(key)
         with self._lock:
             row = self._db.execute(
                 "SELECT 1 FROM outbox WHERE key=? UNION ALL SELECT 1 FROM done WHERE key=? "
@@ -196,7 +214,8 @@ class Spool:
         """The oldest ``limit`` pending messages (they stay pending until :meth:`ack` or :meth:`reject`)."""
         with self._lock:
             rows = self._db.execute(
-                "SELECT id, route, key, body, attempts FROM outbox ORDER BY id LIMIT ?", (limit,)
+                f"SELECT id, route, key, body, attempts FROM outbox WHERE {self._mine()} ORDER BY id LIMIT ?",
+                (*self._mine_args(), limit),
             ).fetchall()
         return [SpoolItem(int(r[0]), str(r[1]), str(r[2]), bytes(r[3]), int(r[4])) for r in rows]
 
@@ -226,43 +245,62 @@ class Spool:
     def pending(self) -> int:
         """Messages not yet acknowledged (nor rejected)."""
         with self._lock:
-            return int(self._db.execute("SELECT COUNT(*) FROM outbox").fetchone()[0])
+            return int(
+                self._db.execute(f"SELECT COUNT(*) FROM outbox WHERE {self._mine()}", self._mine_args()).fetchone()[0]
+            )
 
     def acknowledged(self) -> int:
         """Messages ever acknowledged through this spool."""
         with self._lock:
-            return int(self._db.execute("SELECT COUNT(*) FROM done").fetchone()[0])
+            return int(
+                self._db.execute(f"SELECT COUNT(*) FROM done WHERE {self._mine()}", self._mine_args()).fetchone()[0]
+            )
 
     def rejected(self) -> list[tuple[str, int, str]]:
         """(key, status, reply text) of every rejected message."""
         with self._lock:
-            rows = self._db.execute("SELECT key, status, reply FROM rejected ORDER BY rejected_ns").fetchall()
-        return [(str(k), int(s), str(t)) for k, s, t in rows]
+            rows = self._db.execute(
+                f"SELECT key, status, reply FROM rejected WHERE {self._mine()} ORDER BY rejected_ns",
+                self._mine_args(),
+            ).fetchall()
+        return [(str(k)[len(self._prefix) :], int(s), str(t)) for k, s, t in rows]
 
     def get_meta(self, name: str) -> str | None:
         """A durable named value (session ids, time offsets, counters), or None."""
+        name = self._key(name)
         with self._lock:
             row = self._db.execute("SELECT value FROM meta WHERE name=?", (name,)).fetchone()
         return None if row is None else str(row[0])
 
     def set_meta(self, name: str, value: str) -> None:
         """Store a durable named value."""
+        name = self._key(name)
         with self._lock, self._db:
             self._db.execute("INSERT OR REPLACE INTO meta(name, value) VALUES (?, ?)", (name, value))
 
     def meta_default(self, name: str, value: str) -> str:
         """The stored value of ``name``; if there is none, store ``value`` and return it."""
+        name = self._key(name)
         with self._lock, self._db:
             self._db.execute("INSERT OR IGNORE INTO meta(name, value) VALUES (?, ?)", (name, value))
             return str(self._db.execute("SELECT value FROM meta WHERE name=?", (name,)).fetchone()[0])
 
     def next_counter(self, name: str, start: int = 0) -> int:
         """Atomically return the next value of a durable counter (``start``, start+1, ...)."""
+        name = self._key(name)
         with self._lock, self._db:
             row = self._db.execute("SELECT value FROM meta WHERE name=?", (name,)).fetchone()
             value = start if row is None else int(row[0]) + 1
             self._db.execute("INSERT OR REPLACE INTO meta(name, value) VALUES (?, ?)", (name, str(value)))
         return value
+
+
+def server_scope(server: str) -> str:
+    """A server's base URL in one spelling (lower-case scheme and host, explicit port, no trailing
+    slash), the :class:`Spool` scope of what was sent to it: ``HTTP://Host:80/`` -> ``http://host:80``."""
+    url = httpx.URL(server.strip())
+    port = url.port or {"http": 80, "https": 443}.get(url.scheme, 0)
+    return f"{url.scheme.lower()}://{url.host.lower()}:{port}{url.path.rstrip('/')}"
 
 
 def backoff_delay(failures: int, settings: UploaderSettings, rng: random.Random | None = None) -> float:

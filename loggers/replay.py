@@ -1,6 +1,7 @@
 """``humantrack replay``: stream a recorded phone file (and its UWB file) to a server.
 
-``humantrack replay FILE --server URL [--token T] [--speed 1|N|max] [--person NAME] [--uwb UWB.csv]``
+``humantrack replay FILE --server URL [--token T] [--speed 1|N|max] [--uwb UWB.csv [--tag TAG]]
+[--device ID] [--person NAME | --no-pair]``
 
 FILE is any phone recording :func:`loggers.formats.read_phone` reads: Sensor Logger push JSON Lines,
 a Sensor Logger zipped-CSV export (folder or .zip), a GetSensorData/IPIN logfile, or an Oxford
@@ -8,6 +9,13 @@ step-counter CSV (accelerometer only). It goes out as Sensor Logger push message
 period of sample time, through the phone logger's spool and retrying uploader
 (:mod:`loggers.phone_logger`); a UWB CSV (fixes or ranges, :func:`loggers.formats.read_uwb`) is
 replayed alongside on the same timeline, to ``/api/v1/ingest/uwb``.
+
+Who: the phone data goes out as device ``--device`` (default: the file's device id, else
+``replay-<file name>``). Phone and tag are one person: before sending, the replay registers
+(``PUT /api/v1/persons/{person}``) the person ``--person`` (default: named after the device) with
+the device and, given ``--uwb``, the file's one tag (or ``--tag``), so that the UWB fixes correct
+that phone's track. ``--no-pair`` registers nobody (the server auto-registers phone and tag as two
+persons). For compatibility, ``--person NAME`` without ``--device`` also sends as device NAME.
 
 Pacing: real time by default (a message leaves when the last sample in it would have been taken),
 ``--speed N`` N times faster, ``--speed max`` as fast as the server takes it.
@@ -19,10 +27,16 @@ times by one common offset so the recording starts now, when its first sample is
 A Sensor Logger JSON Lines file replayed with its own times and device is resent exactly as
 recorded (the same lines, the same messageIds).
 
-Resuming: the run's session id and time offset are kept in the spool. If a replay is interrupted
+Resuming: the run's session id and time offset are kept in the spool, apart for each server (the
+spool's scope is the server URL: a replay to a second server sends everything again). If a replay is interrupted
 (Ctrl-C, ``kill -9``, a server outage longer than the drain timeout), running the same command again
 resends what is pending and continues where it stopped, with the same messageIds, so the server
-stores every message once. A replay of a file whose previous run finished starts a new session.
+stores every message once. A replay of a file whose previous run finished starts a new session
+(a Sensor Logger JSON Lines file resent as recorded keeps its own session: a second run to the
+same server has nothing to send).
+
+Exit status: 0 every message acknowledged; 1 some still pending (run again); 2 unreadable file;
+3 nothing was sent (the reason is printed: no samples, or all already acknowledged by this server).
 """
 
 from __future__ import annotations
@@ -31,6 +45,7 @@ import argparse
 import hashlib
 import heapq
 import json
+import re
 import time
 import uuid
 from collections.abc import Iterator
@@ -45,8 +60,10 @@ from loggers.phone_logger import (
     SENSORLOGGER_ROUTE,
     UWB_ROUTE,
     Uploader,
+    Spool,
     UploaderSettings,
     message_key,
+    server_scope,
 )
 from tracker.types import ImuChunk, UwbFixes, UwbRanges
 
@@ -59,6 +76,11 @@ SETTLE_POLL_S = 0.25
 SETTLE_MAX_S = 30.0
 #: How often the progress display refreshes (Hz).
 PROGRESS_REFRESH_HZ = 4.0
+#: Exit status when the run sent nothing (see the module docstring).
+EXIT_NOTHING_SENT = 3
+#: What a person id may hold (server/routes/persons.py ID_PATTERN); other characters become '-'.
+PERSON_ID_BAD = re.compile(r"[^A-Za-z0-9_.:\-]")
+PERSON_ID_MAX = 100
 
 
 @dataclass(frozen=True)
@@ -92,6 +114,9 @@ class ReplaySummary:
     time_offset_ns: int = 0
     server_person: str | None = None
     server_steps: int | None = None
+    paired_person: str | None = None
+    paired_tag: str | None = None
+    nothing_sent: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -345,7 +370,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--speed", type=parse_speed, default=1.0, help="1 (real time), N (N times faster) or max"
     )
-    parser.add_argument("--person", default=None, help="send as this phone/device id (default: the file's)")
+    parser.add_argument(
+        "--device", default=None, help="send the phone data as this device id (default: the file's)"
+    )
+    parser.add_argument(
+        "--person",
+        default=None,
+        help="register this person with the phone and the UWB tag (default: named after the device); "
+        "without --device, also send as device PERSON",
+    )
+    parser.add_argument(
+        "--no-pair", action="store_true", help="register no person (the server auto-registers phone and tag apart)"
+    )
     parser.add_argument("--uwb", default=None, help="UWB CSV (fixes or ranges) to replay alongside")
     parser.add_argument(
         "--tag", default=None, help="post the UWB data under this tag id (default: the file's)"
@@ -358,7 +394,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--session", default=None, help="session id to send under (default: new, or resumed)")
     parser.add_argument(
-        "--spool", default=".humantrack/replay-spool.sqlite", help="spool file (unsent messages)"
+        "--spool",
+        default=".humantrack/replay-spool.sqlite",
+        help="spool file (unsent messages; what was sent is remembered per server URL)",
     )
     parser.add_argument(
         "--batch-period",
@@ -413,11 +451,18 @@ def run(args: argparse.Namespace) -> int:
         console.print(f"replay: {e}", markup=False)
         return 2
     settings = UploaderSettings(batch_period_s=args.batch_period, timeout_s=args.timeout)
-    uploader = Uploader(args.server, args.token, args.spool, settings).start()
-    device = args.person or rec.device_id or f"replay-{path.stem}"
+    scope = server_scope(args.server)
+    uploader = Uploader(args.server, args.token, Spool(args.spool, scope=scope), settings).start()
+    device = args.device or args.person or rec.device_id or f"replay-{path.stem}"
     run_key = f"{file_fingerprint(path)}/{device}/{args.uwb or ''}"
     session, offset = _resume_state(uploader, run_key, args.session, rec, args.time)
-    raw = rec.messages is not None and offset == 0 and args.person is None and args.session is None
+    raw = (
+        rec.messages is not None
+        and offset == 0
+        and args.device is None
+        and args.person is None
+        and args.session is None
+    )
     if raw:
         session = rec.session_id or session
     if not args.json:
@@ -427,14 +472,20 @@ def run(args: argparse.Namespace) -> int:
             + (f", times shifted by {offset / NS_PER_S:.3f} s" if offset else ""),
             markup=False,
         )
-    if args.person:
-        tags = ([args.tag] if args.tag else uwb.tags) if uwb is not None else []
-        why = register_person(
-            args.server, args.token, args.person, device, tags[0] if len(tags) == 1 else None
-        )
+    paired = pair(args, device, uwb)
+    if paired is not None:
+        person, tag, note = paired
+        if note:
+            console.print(f"replay: {note}", markup=False)
+        why = register_person(args.server, args.token, person, device, tag)
         if why:
+            console.print(f"replay: could not register person {person!r} ({why}); sending anyway", markup=False)
+            paired = None
+        elif not args.json:
             console.print(
-                f"replay: could not register person {args.person!r} ({why}); sending anyway", markup=False
+                f"replay: person {person!r} registered with device {device!r}"
+                + (f" and UWB tag {tag!r}" if tag else ""),
+                markup=False,
             )
     with Progress(
         TextColumn("[bold]replay"),
@@ -488,6 +539,10 @@ def run(args: argparse.Namespace) -> int:
             return 130
     if summary.pending == 0:
         uploader.spool.set_meta(f"complete/{session}", "1")
+    if paired is not None:
+        summary.paired_person, summary.paired_tag = paired[0], paired[1]
+    if summary.sent == 0:
+        summary.nothing_sent = nothing_sent_reason(summary, scope, args.spool)
     person = None
     if summary.acknowledged and args.settle > 0:
         person = server_person(
@@ -520,4 +575,46 @@ def run(args: argparse.Namespace) -> int:
                 f"{summary.pending} messages kept in {args.spool}: run again to resend",
                 markup=False,
             )
+    if summary.nothing_sent:
+        console.print(f"replay: nothing sent: {summary.nothing_sent}", markup=False)
+        return EXIT_NOTHING_SENT
     return 0 if summary.pending == 0 else 1
+
+
+def nothing_sent_reason(summary: ReplaySummary, scope: str, spool: str) -> str:
+    """Why a run posted nothing, and what to do about it."""
+    if summary.messages == 0:
+        return "the recording has no samples to send"
+    if summary.resumed == summary.messages:
+        return (
+            f"all {summary.messages} messages of session {summary.session_id!r} were already "
+            f"acknowledged by {scope} in an earlier run (spool {spool}). To send them again as a new "
+            "session, add --session NEW-ID (or use another --spool)"
+        )
+    return f"{summary.resumed} of {summary.messages} messages were already sent to {scope}; the rest made no request"
+
+
+def person_id_for(device: str) -> str:
+    """A person id (the server's pattern) named after a device id."""
+    return PERSON_ID_BAD.sub("-", device)[:PERSON_ID_MAX] or "replay"
+
+
+def pair(args: argparse.Namespace, device: str, uwb: UwbData | None) -> tuple[str, str | None, str] | None:
+    """(person id, tag id or None, note for the user) to register before the replay, or None for none.
+
+    A person is registered when ``--person`` is given or a UWB file is (phone and tag are one person);
+    the tag is ``--tag`` or the UWB file's only tag. ``--no-pair``: None.
+    """
+    if args.no_pair or (args.person is None and uwb is None):
+        return None
+    person = args.person or person_id_for(device)
+    tags = ([args.tag] if args.tag else list(uwb.tags)) if uwb is not None else []
+    if len(tags) == 1:
+        return person, tags[0], ""
+    note = (
+        f"the UWB file has {len(tags)} tags ({', '.join(tags)}): give --tag to say which one is this phone's; "
+        "pairing the phone only"
+        if tags
+        else ""
+    )
+    return person, None, note

@@ -268,3 +268,18 @@ def test_spool_survives_sigkill_of_the_logger_and_a_server_outage(fake: FakeInge
     assert sorted(k[2] for k in fake.stored) == list(range(n))
     # No message made twice: each stored body is the one the first run spooled (20 readings).
     assert all(len(b["payload"]) == 20 for b in fake.stored.values())
+
+
+def test_spool_scopes_keep_what_each_server_was_sent_apart(tmp_path):
+    from loggers.phone_logger import server_scope
+
+    path = tmp_path / "spool.sqlite"
+    a, b = Spool(path, scope=server_scope("http://A:8000/")), Spool(path, scope=server_scope("http://b:8001"))
+    assert a.put("/r", "k1", b"x") and a.put("/r", "k2", b"y")
+    a.ack(a.take(1)[0])
+    a.set_meta("run/f", "s1")
+    assert a.known("k1") and not b.known("k1") and b.get_meta("run/f") is None
+    assert b.put("/r", "k1", b"x")  # acknowledged by A, new to B
+    assert [i.body for i in b.take(10)] == [b"x"] and b.pending() == 1 and a.pending() == 1
+    assert Spool(path, scope="http://a:8000").known("k1")  # the same server, spelt differently
+    assert a.acknowledged() == 1 and b.acknowledged() == 0

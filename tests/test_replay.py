@@ -248,3 +248,88 @@ def test_killed_replay_and_killed_server_resume_with_every_message_stored_once(
     assert session["id"] == s["session_id"] == first[0]["id"]
     assert session["n_messages"] == s["messages"]
     assert session["n_samples"] == rec.n_samples  # every sample, none twice
+
+
+def replay_run(server: Server, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """``humantrack replay ... --json`` to ``server``, whatever its exit status."""
+    cmd = [sys.executable, "-m", "server.cli", "replay", *args, "--server", server.url, "--token", TOKEN]
+    return subprocess.run(cmd + ["--json", "--no-progress"], capture_output=True, text=True, timeout=timeout)
+
+
+def recent_jsonl(folder: Path, device: str) -> tuple[Path, int]:
+    """A Sensor Logger JSON Lines recording stamped a minute ago (replayed as recorded), and its sample count."""
+    from loggers.formats import write_phone_jsonl
+    from loggers.replay import shift_chunks
+
+    rec = read_phone(FIX / "sensorlogger_push.jsonl")
+    assert rec.t_start_ns is not None
+    shifted = shift_chunks(rec.chunks, time.time_ns() - 60 * 10**9 - rec.t_start_ns)
+    path = folder / "recent.jsonl"
+    write_phone_jsonl(path, shifted, device, f"{device}-session")
+    return path, rec.n_samples
+
+
+def test_a_second_server_gets_the_whole_replay_and_a_rerun_with_nothing_to_send_says_why(
+    shared: Server, server: Server, tmp_path: Path
+) -> None:
+    path, n_samples = recent_jsonl(tmp_path, "twice")
+    spool = str(tmp_path / "spool.sqlite")  # one spool for both servers, as the default one would be
+    runs = {}
+    for name, srv in (("first", shared), ("second", server)):
+        out = replay_run(srv, str(path), "--speed", "max", "--spool", spool, "--settle", "0")
+        assert out.returncode == 0, out.stderr
+        runs[name] = s = json.loads(out.stdout.strip().splitlines()[-1])
+        assert s["sent"] == s["acknowledged"] == s["messages"] > 0 and s["resumed"] == 0
+        (session,) = sessions_of(srv, "twice")
+        assert session["n_samples"] == n_samples and session["id"] == "twice-session"
+    again = replay_run(server, str(path), "--speed", "max", "--spool", spool, "--settle", "0")
+    assert again.returncode == 3
+    s = json.loads(again.stdout.strip().splitlines()[-1])
+    assert s["sent"] == 0 and s["resumed"] == s["messages"] == runs["second"]["messages"]
+    assert "nothing sent" in again.stderr and "already acknowledged" in again.stderr
+    assert f"127.0.0.1:{server.port}" in again.stderr and "--session" in again.stderr
+
+
+def test_a_replay_of_phone_and_uwb_files_pairs_them_into_one_fused_person(
+    server: Server, tmp_path: Path
+) -> None:
+    """Issue 12.2: without --person the tag is paired with the phone, so the track is fused, not PDR only."""
+    import csv
+    import math
+
+    sim = tmp_path / "sim"
+    made = subprocess.run(
+        [sys.executable, "-m", "server.cli", "simulate", "--scenario", "paper_line", "-o", str(sim)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert made.returncode == 0, made.stderr
+    site = json.loads((sim / "site.json").read_text())
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    assert httpx.put(server.url + "/api/v1/site", json=site, headers=auth, timeout=10).status_code == 200
+    s = replay_cli(
+        server,
+        str(sim / "phone.jsonl"),
+        "--uwb",
+        str(sim / "uwb_fixes.csv"),
+        "--speed",
+        "max",
+        "--spool",
+        str(tmp_path / "spool.sqlite"),
+    )
+    assert s["acknowledged"] == s["messages"] and s["uwb_messages"] > 0
+    assert s["paired_tag"] == "tag1" and s["server_person"] == s["paired_person"]
+    (person,) = [p for p in server.get("/api/v1/persons") if p["device_id"] == s["device_id"]]
+    assert person["tag_id"] == "tag1" and not person["auto"]
+    assert not [p for p in server.get("/api/v1/persons") if p["id"] != person["id"]]  # no tag-only person
+    deadline = time.monotonic() + 30
+    while (person["pose"] or {}).get("source") != "fused" and time.monotonic() < deadline:
+        time.sleep(0.5)
+        person = server.get(f"/api/v1/persons/{person['id']}")
+    assert person["pose"]["source"] == "fused"
+    with open(sim / "truth.csv") as f:
+        *_, end = csv.DictReader(f)
+    # The walk is 50 m long; unpaired (PDR only) the track ended 18 m off, fused it ends near the truth.
+    miss = math.hypot(person["position"]["x"] - float(end["x"]), person["position"]["y"] - float(end["y"]))
+    assert miss < 2.0, person
