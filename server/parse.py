@@ -8,6 +8,11 @@ message is stored. Structure errors (missing or mistyped envelope fields, a read
 than ``max_clock_skew_s`` from the server clock, or going backwards inside one sensor's (one tag's)
 stream within a message, are 422 too.
 
+Logger gaps: a reading named ``gap`` (:data:`GAP_READING`, sent by the browser page at /phone
+when it was hidden) ``{"name": "gap", "time": START_NS, "values": {"seconds": S, "reason": TEXT}}``
+says the logger had no data for S seconds from START_NS. It is kept with the batch
+(``PhoneBatch.gaps``) and recorded as a ``logger_gap`` event of the session.
+
 iOS without "Standardise Units & Frames": Sensor Logger then sends CoreMotion's acceleration in g
 with the opposite sign convention. Detected per message from the gravity reading (magnitude near
 1 instead of 9.81, or pointing against ``totalacceleration``), remembered per session, and
@@ -38,6 +43,12 @@ ACC_SENSORS = ("accelerometer", "gravity", "totalacceleration")
 READING_NAMES: dict[str, tuple[str, bool]] = {s: (s, False) for s in SENSORS} | {
     s + "uncalibrated": (s, True) for s in SENSORS
 }
+#: The reading a logger sends for a time it had no data (see the module docstring).
+GAP_READING = "gap"
+#: Longest gap a logger may report (s): a day, the clock-skew limit's order.
+GAP_MAX_S = 86400.0
+#: Longest gap reason kept (characters).
+GAP_REASON_MAX = 100
 #: Frame labels stored with a session.
 FRAME_ANDROID, FRAME_IOS_UNITS, FRAME_IOS_SIGN = "android", "ios_unstandardised", "ios_gravity_flipped"
 
@@ -239,7 +250,11 @@ def sensorlogger_batch(
     stats = ParseStats()
     skew_ns = int(skew_s * 1e9)
     rows: dict[tuple[str, bool], list[tuple[int, float, float, float]]] = {}
+    gaps: list[tuple[int, float, str]] = []
     for i, r in enumerate(msg.payload):
+        if r.name.lower() == GAP_READING:
+            gaps.append(_gap(r, i, received_ns, skew_ns))
+            continue
         key = READING_NAMES.get(r.name.lower())
         if key is None:
             stats.ignored_readings += 1
@@ -272,8 +287,23 @@ def sensorlogger_batch(
         sensors=sensors,
         frame=frame,
         dropped=stats.n_dropped,
+        gaps=gaps,
     )
     return batch, stats
+
+
+def _gap(r: SensorLoggerReading, i: int, received_ns: int, skew_ns: int) -> tuple[int, float, str]:
+    """(start ns, seconds, reason) of a ``gap`` reading; 422 naming the value when it is not usable."""
+    where = f"payload[{i}]"
+    _check_time(r.time, received_ns, skew_ns, f"{where}.time")
+    seconds = finite(r.values.get("seconds"))
+    if seconds is None or not 0.0 <= seconds <= GAP_MAX_S:
+        raise BadInput(
+            f"{where}.values.seconds: a gap needs its length in seconds (0 to {GAP_MAX_S:.0f})",
+            field=f"{where}.values.seconds",
+        )
+    reason = r.values.get("reason", "")
+    return r.time, seconds, str(reason)[:GAP_REASON_MAX] if isinstance(reason, str) else ""
 
 
 def _column(values: list[Any], where: str) -> np.ndarray:

@@ -50,6 +50,8 @@ T = TypeVar("T")
 LIVE = "live"
 #: Kinds of output chunks.
 POSES, STEPS, EVENTS = "poses", "steps", "events"
+#: The event a logger-reported gap becomes (value: its length in s; PhoneBatch.gaps has the reason).
+LOGGER_GAP = "logger_gap"
 #: How long a reader waits for the writer's lock (ms).
 BUSY_TIMEOUT_MS = 10000
 
@@ -151,6 +153,8 @@ class PhoneBatch:
     sensors: dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]
     frame: str | None = None
     dropped: int = 0
+    #: Times the logger said it had no data: (start ns, seconds, reason), e.g. the page was hidden.
+    gaps: list[tuple[int, float, str]] = field(default_factory=list)
 
     @property
     def n_samples(self) -> int:
@@ -171,12 +175,30 @@ class PhoneBatch:
         for s, (t, xyz) in self.sensors.items():
             arrays[f"t:{s}"] = np.asarray(t, dtype=np.int64)
             arrays[f"v:{s}"] = np.asarray(xyz, dtype=np.float64)
+        if self.gaps:
+            arrays["gap:t"] = np.array([g[0] for g in self.gaps], dtype=np.int64)
+            arrays["gap:s"] = np.array([g[1] for g in self.gaps], dtype=np.float64)
+            arrays["gap:r"] = [g[2] for g in self.gaps]
         return codec.pack(arrays)
 
     @staticmethod
     def unpack_sensors(blob: bytes) -> dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]:
         arrays = codec.unpack(blob)
         return {k[2:]: (arrays[k], arrays["v:" + k[2:]]) for k in arrays if k.startswith("t:")}
+
+    @classmethod
+    def unpack(
+        cls, device_id: str, session_id: str, message_id: int, received_ns: int, blob: bytes
+    ) -> PhoneBatch:
+        """A stored batch: its sensors and the logger's gaps."""
+        arrays = codec.unpack(blob)
+        sensors = {k[2:]: (arrays[k], arrays["v:" + k[2:]]) for k in arrays if k.startswith("t:")}
+        gaps = (
+            [(int(t), float(sec), str(r)) for t, sec, r in zip(arrays["gap:t"], arrays["gap:s"], arrays["gap:r"], strict=True)]
+            if "gap:t" in arrays
+            else []
+        )
+        return cls(device_id, session_id, message_id, received_ns, sensors, gaps=gaps)
 
 
 @dataclass
@@ -581,6 +603,9 @@ class Store:
             )
         if cur.rowcount == 0:
             return IngestResult(stored=False, person_id=person, frame=row[1] if row else None)
+        if b.gaps:  # the logger's own word that it had no data: an event of the session's track
+            events = [TrackerEvent(t, LOGGER_GAP, sec) for t, sec, _ in b.gaps]
+            self.append_output(conn, person, b.session_id, LIVE, TrackerOutput(events=events))
         frame = b.frame or (row[1] if row else None)
         if row is None:
             conn.execute(
@@ -766,7 +791,7 @@ class Store:
             "WHERE session_id = ? ORDER BY t_min_ns, message_id",
             (session_id,),
         )
-        return [PhoneBatch(r[0], r[1], r[2], r[3], PhoneBatch.unpack_sensors(r[4])) for r in rows]
+        return [PhoneBatch.unpack(r[0], r[1], r[2], r[3], r[4]) for r in rows]
 
     def uwb_batches(self, tag_id: str, t0_ns: int | None = None, t1_ns: int | None = None) -> list[UwbBatch]:
         """A tag's UWB batches overlapping [t0_ns, t1_ns] (master clock), ordered by time."""

@@ -232,3 +232,23 @@ def test_ingest_latency_histogram_counts_each_request(tmp_path):
             )
         )
         assert 'humantrack_messages_total{result="stored",route="sensorlogger"} 3.0' in text
+
+
+def test_a_gap_reading_is_stored_with_its_batch_once_and_becomes_a_session_event(tmp_path):
+    from server.store import LOGGER_GAP
+
+    (m,) = messages(phone(), 1)
+    start = m["payload"][0]["time"]
+    m["payload"].append({"name": "gap", "time": start, "values": {"seconds": 12.5, "reason": "page hidden"}})
+    bad = {**m, "messageId": m["messageId"] + 1, "payload": [{"name": "gap", "time": start, "values": {}}]}
+    with client(tmp_path) as c:
+        for _ in range(2):  # a resent message records its gap once
+            r = c.post(URL, json=m)
+            assert r.status_code == 200 and r.json()["ignored_readings"] == 0
+        store = c.app.state.store
+        (batch,) = store.phone_batches(m["sessionId"])
+        assert batch.gaps == [(start, 12.5, "page hidden")]
+        events = [e for e in store.session_output(m["sessionId"]).events if e.event == LOGGER_GAP]
+        assert [(e.t_ns, e.value) for e in events] == [(start, 12.5)]
+        r = c.post(URL, json=bad)
+        assert r.status_code == 422 and r.json()["field"] == "payload[0].values.seconds"

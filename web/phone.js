@@ -8,6 +8,12 @@
 // /api/v1/ingest/sensorlogger?token=... . Unacknowledged messages are kept (in memory and in
 // localStorage) and resent with the same messageId, with exponential backoff, in order.
 //
+// A hidden page (screen locked, another app in front) gets no motion events. While logging the
+// page holds a screen wake lock (navigator.wakeLock) and takes it again when it is shown after a
+// visibilitychange; when it was hidden it says so on screen (when, how long) and sends the gap in
+// its next message as a reading {name: "gap", time: START_NS, values: {seconds, reason}}, which the
+// server records as a "logger_gap" event of the session (the report lists them).
+//
 // Page address options: ?token=T (required by the server), &device=ID, &period=0.25 (s),
 // &rate=80 (Hz asked of the Generic Sensor API), &api=auto|generic|devicemotion,
 // &flip=1 (negate acceleration, for browsers that report it with the opposite sign).
@@ -35,6 +41,8 @@
     buffer: [], pending: [], sent: 0, acked: 0, retried: 0, dropped: 0, lastError: "",
     counts: {}, rateMarks: {}, rates: {}, failures: 0, sending: false, hasMag: false,
     sensors: [], genericSeen: false,
+    wakeLock: null, wakeLockState: "not asked", wakeLockRequests: 0,
+    hiddenAt: null, hiddenNs: "", gaps: [],
   };
 
   function log(text) {
@@ -130,6 +138,80 @@
       magEl.hidden = true;
     }
     $("status").textContent = state.running ? `Recording from ${state.source}, session ${state.sessionId}.` : "Stopped.";
+  }
+
+  // ---- screen wake lock and page visibility --------------------------------------------------
+
+  async function takeWakeLock() {
+    if (!("wakeLock" in navigator)) { state.wakeLockState = "unsupported"; showWake(); return; }
+    state.wakeLockRequests++;
+    try {
+      const lock = await navigator.wakeLock.request("screen");
+      if (!state.running) { lock.release().catch(() => {}); return; }
+      state.wakeLock = lock;
+      state.wakeLockState = "held";
+      // The browser releases the lock by itself when the page is hidden.
+      lock.addEventListener("release", () => {
+        if (state.wakeLock === lock) { state.wakeLock = null; state.wakeLockState = "released"; showWake(); }
+      });
+    } catch (e) {
+      state.wakeLockState = `refused (${e.name}: ${e.message})`;
+    }
+    showWake();
+  }
+
+  function dropWakeLock() {
+    const lock = state.wakeLock;
+    state.wakeLock = null;
+    state.wakeLockState = "not asked";
+    if (lock) lock.release().catch(() => {});
+    showWake();
+  }
+
+  function showWake() {
+    const el = $("wake");
+    if (state.wakeLockState === "held") {
+      el.className = "ok";
+      el.textContent = "Screen kept on while recording (wake lock held).";
+    } else if (!state.running) {
+      el.className = ""; el.textContent = "";
+    } else {
+      el.className = "warn";
+      el.textContent = `The screen may turn off (wake lock ${state.wakeLockState}): the browser stops the ` +
+        "motion sensors while the page is hidden. Keep the page in front, or use the Sensor Logger app.";
+    }
+  }
+
+  function onVisibility() {
+    if (!state.running) return;
+    if (document.visibilityState === "hidden") {
+      if (state.hiddenAt === null) { state.hiddenAt = performance.now(); state.hiddenNs = epochNs(state.hiddenAt); }
+      makeMessage();  // what was recorded goes out now: a hidden page may be frozen
+      sendLoop();
+      return;
+    }
+    if (state.hiddenAt !== null) {
+      const seconds = (performance.now() - state.hiddenAt) / 1000;
+      state.buffer.push({
+        name: "gap", time: state.hiddenNs, values: { seconds: Math.round(seconds * 1000) / 1000, reason: "page hidden" },
+      });
+      state.gaps.push({ at: new Date(performance.timeOrigin + state.hiddenAt), seconds });
+      state.hiddenAt = null;
+      log(`page was hidden for ${seconds.toFixed(1)} s: no motion data in that time`);
+      showGaps();
+    }
+    if (!state.wakeLock) takeWakeLock();
+  }
+
+  function showGaps() {
+    const el = $("hidden");
+    if (!state.gaps.length) { el.hidden = true; return; }
+    const last = state.gaps[state.gaps.length - 1];
+    const total = state.gaps.reduce((a, g) => a + g.seconds, 0);
+    el.hidden = false;
+    el.textContent = `The page was hidden ${state.gaps.length === 1 ? "once" : `${state.gaps.length} times`} ` +
+      `(${total.toFixed(1)} s in all), last at ${last.at.toLocaleTimeString()} for ${last.seconds.toFixed(1)} s: ` +
+      "no motion data was recorded then (the gap is marked in the session).";
   }
 
   // ---- batching and sending -----------------------------------------------------------------
@@ -242,6 +324,7 @@
     setTimeout(() => { if (state.running && state.source === "starting") { state.lastError = "no motion readings yet"; log("no motion readings yet"); } }, GENERIC_GRACE_MS);
     $("start").disabled = true; $("stop").disabled = false;
     showSource();
+    takeWakeLock();
     log(`started session ${state.sessionId} as ${state.deviceId}`);
   }
 
@@ -250,6 +333,8 @@
     for (const s of state.sensors) { try { s.stop(); } catch (e) { /* already stopped */ } }
     state.sensors = [];
     window.removeEventListener("devicemotion", onMotion);
+    state.hiddenAt = null;
+    dropWakeLock();
     makeMessage();
     sendLoop();
     $("start").disabled = false; $("stop").disabled = true;
@@ -266,6 +351,7 @@
     $("tokenwarn").hidden = !!TOKEN;
     $("start").addEventListener("click", start);
     $("stop").addEventListener("click", stop);
+    document.addEventListener("visibilitychange", onVisibility);
     loadFromDisk();
     setInterval(tick, PERIOD_S * 1000);
     render();

@@ -536,6 +536,9 @@ def data_quality(data: ReportInput, v: VariantData, rs: ReportSettings, t0: int)
         out["phone"][sensor] = _intervals_stats(t, rs.imu_gap_factor * med)
     if not q.imu_times:
         out["missing"].append("no phone samples in this session")
+    out["logger_gaps"] = [
+        {"t_s": (t - t0) / NS, "seconds": sec, "reason": reason} for t, sec, reason in q.logger_gaps
+    ]
     if q.uwb_fix_times is None or not len(q.uwb_fix_times):
         out["missing"].append("no UWB fixes in this session: UWB rate, gaps and UWB-only track unavailable")
     else:

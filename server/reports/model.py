@@ -260,11 +260,14 @@ class DataQualityInput:
     imu_times: sensor name -> (N,) int64 sample times (phone clock), as received.
     uwb_fix_times: (M,) int64 fix times (UWB master clock), None when the session has no UWB fixes.
     ranges: the raw UWB ranges, None when the master sent only fixes.
+    logger_gaps: (start ns, seconds, reason) the logger reported having no data (the /phone page
+    while hidden), in time order.
     """
 
     imu_times: Mapping[str, NDArray[np.int64]] = field(default_factory=dict)
     uwb_fix_times: NDArray[np.int64] | None = None
     ranges: UwbRanges | None = None
+    logger_gaps: tuple[tuple[int, float, str], ...] = ()
 
     @classmethod
     def from_inputs(cls, inputs: Any) -> DataQualityInput:
@@ -274,6 +277,7 @@ class DataQualityInput:
             imu_times={c.sensor: c.t_ns for c in inputs.chunks},
             uwb_fix_times=None if inputs.fixes is None else inputs.fixes.t_ns,
             ranges=inputs.ranges,
+            logger_gaps=tuple(sorted(g for b in getattr(inputs, "batches", ()) for g in getattr(b, "gaps", ()))),
         )
 
     def __post_init__(self) -> None:
