@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("server.report_cli", "write a session's HTML report from the store"),
     "load": ("loggers.load", "load generator: N simulated phones and tags against a server"),
     "replay": ("loggers.replay", "stream a recording to a server"),
+    "import": ("server.import_cli", "store a recording in a server's SQLite file with its own times"),
     "uwb-bridge": (
         "loggers.uwb_bridge",
         "read a UWB master (DWM1001 shell, ranges CSV) and post to a server",
