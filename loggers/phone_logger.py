@@ -246,14 +246,18 @@ class Spool:
         """Messages not yet acknowledged (nor rejected)."""
         with self._lock:
             return int(
-                self._db.execute(f"SELECT COUNT(*) FROM outbox WHERE {self._mine()}", self._mine_args()).fetchone()[0]
+                self._db.execute(
+                    f"SELECT COUNT(*) FROM outbox WHERE {self._mine()}", self._mine_args()
+                ).fetchone()[0]
             )
 
     def acknowledged(self) -> int:
         """Messages ever acknowledged through this spool."""
         with self._lock:
             return int(
-                self._db.execute(f"SELECT COUNT(*) FROM done WHERE {self._mine()}", self._mine_args()).fetchone()[0]
+                self._db.execute(
+                    f"SELECT COUNT(*) FROM done WHERE {self._mine()}", self._mine_args()
+                ).fetchone()[0]
             )
 
     def rejected(self) -> list[tuple[str, int, str]]:

@@ -59,8 +59,8 @@ from loggers.formats import FormatError, PhoneRecording, UwbData, push_messages,
 from loggers.phone_logger import (
     SENSORLOGGER_ROUTE,
     UWB_ROUTE,
-    Uploader,
     Spool,
+    Uploader,
     UploaderSettings,
     message_key,
     server_scope,
@@ -380,7 +380,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "without --device, also send as device PERSON",
     )
     parser.add_argument(
-        "--no-pair", action="store_true", help="register no person (the server auto-registers phone and tag apart)"
+        "--no-pair",
+        action="store_true",
+        help="register no person (the server auto-registers phone and tag apart)",
     )
     parser.add_argument("--uwb", default=None, help="UWB CSV (fixes or ranges) to replay alongside")
     parser.add_argument(
@@ -479,7 +481,9 @@ def run(args: argparse.Namespace) -> int:
             console.print(f"replay: {note}", markup=False)
         why = register_person(args.server, args.token, person, device, tag)
         if why:
-            console.print(f"replay: could not register person {person!r} ({why}); sending anyway", markup=False)
+            console.print(
+                f"replay: could not register person {person!r} ({why}); sending anyway", markup=False
+            )
             paired = None
         elif not args.json:
             console.print(

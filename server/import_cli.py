@@ -48,11 +48,17 @@ EXIT_BAD_INPUT, EXIT_EXISTS = 2, 3
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``humantrack import``."""
-    parser.add_argument("file", help="phone recording (Sensor Logger JSONL/export, GetSensorData, Oxford CSV)")
+    parser.add_argument(
+        "file", help="phone recording (Sensor Logger JSONL/export, GetSensorData, Oxford CSV)"
+    )
     parser.add_argument("--db", required=True, type=Path, help="the server's SQLite file")
     parser.add_argument("--uwb", default=None, help="UWB CSV (fixes or ranges) of the same walk")
-    parser.add_argument("--tag", default=None, help="store the UWB data under this tag id (default: the file's)")
-    parser.add_argument("--device", default=None, help="store the phone data as this device id (default: the file's)")
+    parser.add_argument(
+        "--tag", default=None, help="store the UWB data under this tag id (default: the file's)"
+    )
+    parser.add_argument(
+        "--device", default=None, help="store the phone data as this device id (default: the file's)"
+    )
     parser.add_argument(
         "--person",
         default=None,
@@ -75,14 +81,21 @@ def phone_batches(rec: Any, device: str, session: str) -> list[PhoneBatch]:
     return out
 
 
-def uwb_store_batches(uwb: Any, tag: str | None, session: str, site: Any, settings: Settings) -> list[UwbBatch]:
+def uwb_store_batches(
+    uwb: Any, tag: str | None, session: str, site: Any, settings: Settings
+) -> list[UwbBatch]:
     """The UWB file as the UWB route would store it (per tag, 0.25 s messages, received at their last datum)."""
     out: list[UwbBatch] = []
     for o in uwb_outgoing(uwb, tag, session, 0, BATCH_S):
         body = dict(o.body)  # type: ignore[arg-type]
         body["source"] = UWB_SOURCE
         batches, _ = uwb_batches(
-            validate(UwbMessage, body), o.t_ns, MESSAGE_SPAN_S, site, settings.uwb_site_margin_m, settings.max_range_m
+            validate(UwbMessage, body),
+            o.t_ns,
+            MESSAGE_SPAN_S,
+            site,
+            settings.uwb_site_margin_m,
+            settings.max_range_m,
         )
         out += batches
     return out
@@ -120,7 +133,9 @@ def run(args: argparse.Namespace) -> int:
             pass
         try:
             phone = phone_batches(rec, device, session)
-            tags = uwb_store_batches(uwb, args.tag, session, store.site(), settings) if uwb is not None else []
+            tags = (
+                uwb_store_batches(uwb, args.tag, session, store.site(), settings) if uwb is not None else []
+            )
         except HumantrackError as e:
             print(f"import: {path}: {e}")
             return EXIT_BAD_INPUT
@@ -131,8 +146,10 @@ def run(args: argparse.Namespace) -> int:
                 print(f"import: {note}")
             store.put_person(Person(person, None, device, tag, auto=False))
         results = store.write(
-            lambda conn: [store.insert_phone_batch(conn, b, settings.auto_register) for b in phone]
-            + [store.insert_uwb_batch(conn, b, settings.auto_register) for b in tags]
+            lambda conn: (
+                [store.insert_phone_batch(conn, b, settings.auto_register) for b in phone]
+                + [store.insert_uwb_batch(conn, b, settings.auto_register) for b in tags]
+            )
         )
         person_id = results[0].person_id if results else None
         processed = process_inputs(store.session_inputs(session), TrackerSettings())

@@ -194,7 +194,10 @@ class PhoneBatch:
         arrays = codec.unpack(blob)
         sensors = {k[2:]: (arrays[k], arrays["v:" + k[2:]]) for k in arrays if k.startswith("t:")}
         gaps = (
-            [(int(t), float(sec), str(r)) for t, sec, r in zip(arrays["gap:t"], arrays["gap:s"], arrays["gap:r"], strict=True)]
+            [
+                (int(t), float(sec), str(r))
+                for t, sec, r in zip(arrays["gap:t"], arrays["gap:s"], arrays["gap:r"], strict=True)
+            ]
             if "gap:t" in arrays
             else []
         )

@@ -27,7 +27,9 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
-def test_an_old_recording_is_imported_with_its_own_times_paired_and_tracked(sim: Path, tmp_path: Path) -> None:
+def test_an_old_recording_is_imported_with_its_own_times_paired_and_tracked(
+    sim: Path, tmp_path: Path
+) -> None:
     db = tmp_path / "data" / "h.db"
     out = humantrack("import", str(sim / "phone.jsonl"), "--uwb", str(sim / "uwb_fixes.csv"), "--db", str(db))
     assert out.returncode == 0, out.stdout + out.stderr
@@ -55,4 +57,7 @@ def test_an_old_recording_is_imported_with_its_own_times_paired_and_tracked(sim:
 def test_a_recording_in_a_clock_since_boot_is_refused_with_the_replay_command(tmp_path: Path) -> None:
     out = humantrack("import", str(OXFORD), "--db", str(tmp_path / "h.db"))
     assert out.returncode == 2
-    assert "not wall-clock times" in out.stdout and "humantrack replay FILE --server URL --time now" in out.stdout
+    assert (
+        "not wall-clock times" in out.stdout
+        and "humantrack replay FILE --server URL --time now" in out.stdout
+    )

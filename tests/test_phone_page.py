@@ -143,7 +143,9 @@ def test_phone_page_holds_a_wake_lock_and_marks_the_time_it_was_hidden_in_the_se
             assert page.evaluate("'wakeLock' in navigator")
             page.click("#start")
             page.evaluate(MOTION, [1.0, 4.0, 1.8])
-            first = page.evaluate("[window.humantrack.state.wakeLockState, window.humantrack.state.wakeLockRequests]")
+            first = page.evaluate(
+                "[window.humantrack.state.wakeLockState, window.humantrack.state.wakeLockRequests]"
+            )
             wake_text = page.inner_text("#wake")
             page.evaluate(SET_HIDDEN, True)
             released = page.evaluate("window.humantrack.state.wakeLockState")
@@ -174,11 +176,14 @@ def test_phone_page_holds_a_wake_lock_and_marks_the_time_it_was_hidden_in_the_se
     report = server.get(f"/api/v1/sessions/{state['session']}/report.json")
     (marked,) = report["data_quality"]["logger_gaps"]
     assert marked["reason"] == "page hidden" and abs(marked["seconds"] - gap_s) < 0.01
-    assert "page hidden" in httpx.get(
-        f"{server.url}/api/v1/sessions/{state['session']}/report.html",
-        headers={"Authorization": f"Bearer {READ}"},
-        timeout=30,
-    ).text
+    assert (
+        "page hidden"
+        in httpx.get(
+            f"{server.url}/api/v1/sessions/{state['session']}/report.html",
+            headers={"Authorization": f"Bearer {READ}"},
+            timeout=30,
+        ).text
+    )
     server.stop()
     from server.store import LOGGER_GAP, Store
 

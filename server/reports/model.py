@@ -277,7 +277,9 @@ class DataQualityInput:
             imu_times={c.sensor: c.t_ns for c in inputs.chunks},
             uwb_fix_times=None if inputs.fixes is None else inputs.fixes.t_ns,
             ranges=inputs.ranges,
-            logger_gaps=tuple(sorted(g for b in getattr(inputs, "batches", ()) for g in getattr(b, "gaps", ()))),
+            logger_gaps=tuple(
+                sorted(g for b in getattr(inputs, "batches", ()) for g in getattr(b, "gaps", ()))
+            ),
         )
 
     def __post_init__(self) -> None:
