@@ -14,10 +14,16 @@ without "Standardise Units & Frames": every acceleration negated, the uncalibrat
 g) are converted there to Android's convention before storing; the frame is remembered per
 session for messages that carry no evidence. The pydantic models below still describe that body
 in the OpenAPI schema; they are not used to parse it.
+
+Logger gaps: a reading named ``gap`` (:data:`GAP_READING`, sent by the browser page at /phone
+when it was hidden) ``{"name": "gap", "time": START_NS, "values": {"seconds": S, "reason": TEXT}}``
+says the logger had no data for S seconds from START_NS. It is kept with the batch
+(``PhoneBatch.gaps``) and recorded as a ``logger_gap`` event of the session.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,6 +54,14 @@ class MalformedJson(HumantrackError):
     """The body is not JSON."""
 
     status = 400
+
+
+#: The reading a logger sends for a time it had no data (see the module docstring).
+GAP_READING = "gap"
+#: Longest gap a logger may report (s): a day, the clock-skew limit's order.
+GAP_MAX_S = 86400.0
+#: Longest gap reason kept (characters).
+GAP_REASON_MAX = 100
 
 
 # ----------------------------------------------------------------------------- models
@@ -185,7 +199,9 @@ def _check_time(t: int, now_ns: int, skew_ns: int, where: str) -> None:
     if abs(t - now_ns) > skew_ns:
         raise BadInput(
             f"{where}: timestamp {t} ns is more than {skew_ns / 3.6e12:.0f} h from the server clock; "
-            "check the clock of the device (times are epoch nanoseconds)",
+            "check the clock of the device (times are epoch nanoseconds). An older recording can be "
+            "sent with its times shifted to now (`humantrack replay FILE --time now`) or stored with "
+            "its own times (`humantrack import FILE --db PATH`)",
             field=where,
             for_phone=True,
         )
@@ -213,6 +229,9 @@ def sensorlogger_batch(
     stats = ParseStats(ignored_readings=msg.n_ignored)
     if msg.dropped:
         stats.drop("nonfinite", msg.dropped)
+    gaps = _gaps(body, received_ns, int(skew_s * 1e9)) if msg.ignored.get(GAP_READING) else []
+    if gaps:  # the gap readings are not sensor readings: not "ignored"
+        stats.ignored_readings -= len(gaps)
     batch = PhoneBatch(
         device_id=msg.device_id,
         session_id=msg.session_id,
@@ -221,8 +240,30 @@ def sensorlogger_batch(
         sensors=to_android(msg.sensors, frame),
         frame=frame,
         dropped=msg.dropped,
+        gaps=gaps,
     )
     return batch, stats
+
+
+def _gaps(body: bytes, received_ns: int, skew_ns: int) -> list[tuple[int, float, str]]:
+    """(start ns, seconds, reason) of each ``gap`` reading of a body that has some (rare: the columnar
+    parser counts them as ignored readings); 422 naming the value when one is not usable."""
+    out: list[tuple[int, float, str]] = []
+    for i, r in enumerate(json.loads(body)["payload"]):
+        if not isinstance(r, dict) or str(r.get("name", "")).lower() != GAP_READING:
+            continue
+        where = f"payload[{i}]"
+        _check_time(int(r["time"]), received_ns, skew_ns, f"{where}.time")
+        values = r.get("values") if isinstance(r.get("values"), dict) else {}
+        seconds = finite(values.get("seconds"))
+        if seconds is None or not 0.0 <= seconds <= GAP_MAX_S:
+            raise BadInput(
+                f"{where}.values.seconds: a gap needs its length in seconds (0 to {GAP_MAX_S:.0f})",
+                field=f"{where}.values.seconds",
+            )
+        reason = values.get("reason", "")
+        out.append((int(r["time"]), seconds, reason[:GAP_REASON_MAX] if isinstance(reason, str) else ""))
+    return out
 
 
 def _column(values: list[Any], where: str) -> np.ndarray:

@@ -12,6 +12,8 @@ from tracker.types import ImuChunk, Site, UwbFixes, UwbRanges
 LIVE = "live"
 #: Kinds of output chunks.
 POSES, STEPS, EVENTS = "poses", "steps", "events"
+#: The event a logger-reported gap becomes (value: its length in s; PhoneBatch.gaps has the reason).
+LOGGER_GAP = "logger_gap"
 
 
 @dataclass

@@ -13,8 +13,8 @@ import time
 from server.batches import PhoneBatch, UwbBatch
 from server.errors import Conflict, NotRegistered
 from server.store.outputs import pack_events, pack_poses, pack_steps
-from server.store.records import EVENTS, POSES, STEPS, IngestResult, Person
-from tracker.types import TrackerOutput
+from server.store.records import EVENTS, LIVE, LOGGER_GAP, POSES, STEPS, IngestResult, Person
+from tracker.types import TrackerEvent, TrackerOutput
 
 
 def person_for(conn: sqlite3.Connection, column: str, value: str, auto_register: bool) -> str:
@@ -57,6 +57,9 @@ def insert_phone_batch(conn: sqlite3.Connection, b: PhoneBatch, auto_register: b
         )
     if cur.rowcount == 0:
         return IngestResult(stored=False, person_id=person, frame=row[1] if row else None)
+    if b.gaps:  # the logger's own word that it had no data: an event of the session's track
+        events = [TrackerEvent(t, LOGGER_GAP, sec) for t, sec, _ in b.gaps]
+        append_output(conn, person, b.session_id, LIVE, TrackerOutput(events=events))
     frame = b.frame or (row[1] if row else None)
     if row is None:
         conn.execute(
