@@ -43,6 +43,7 @@ from tracker.types import (
     STILL,
     UNKNOWN,
     ImuChunk,
+    Innovation,
     Pose,
     Site,
     StepEvent,
@@ -734,6 +735,7 @@ class PersonTracker:
         R = np.eye(2) * sigma**2
         res = z - h
         u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
+        self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
         self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
         if not u.accepted:
             self._counts["uwb_gated"] += 1

@@ -294,6 +294,20 @@ class TrackerEvent:
     value: str | float
 
 
+@dataclass(frozen=True)
+class Innovation:
+    """The normalised innovation squared of one UWB correction, for consistency checks.
+
+    t_ns: phone clock; d2: νᵀ S⁻¹ ν (χ² with ``dof`` degrees of freedom when the filter is
+    consistent); dof: 2 for a fix, 1 for a range; accepted: False when the gate refused it.
+    """
+
+    t_ns: int
+    d2: float
+    dof: int
+    accepted: bool
+
+
 @dataclass
 class TrackerOutput:
     """What a tracker emitted since the last drain."""
@@ -301,11 +315,13 @@ class TrackerOutput:
     poses: list[Pose] = field(default_factory=list)
     steps: list[StepEvent] = field(default_factory=list)
     events: list[TrackerEvent] = field(default_factory=list)
+    nis: list[Innovation] = field(default_factory=list)
 
     def extend(self, other: TrackerOutput) -> None:
         self.poses.extend(other.poses)
         self.steps.extend(other.steps)
         self.events.extend(other.events)
+        self.nis.extend(other.nis)
 
     def by_source(self, source: str) -> list[Pose]:
         return [p for p in self.poses if p.source == source]

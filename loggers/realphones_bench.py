@@ -1,0 +1,303 @@
+"""Real phone walks in ``humantrack bench``: hand-held phones with surveyed waypoints, UWB-like fixes.
+
+The walks are the IPIN 2023 competition Track 3 training logfiles (GetSensorData format, hand-held
+Android phones, 50-200 Hz IMU, ``POSI`` lines = surveyed waypoints with their times). Cite:
+Torres-Sospedra et al., *Datasets and Supporting Materials for the IPIN 2023 Competition Track 3*,
+Zenodo 2023, doi 10.5281/zenodo.8362205. The logfiles are never copied into this repository: the
+bench reads them from the fetched git directory of ``github:Kenny5269/2023_IPIN_Competition_Track03``
+(``--realphones GITDIR``, or the environment variable ``HUMANTRACK_REALPHONES``), or from a folder
+holding the ``.txt`` logfiles, and says so and skips them when neither is given.
+
+Protocol (issue 9; the same as ``../shared/eval/realphones.py``, the reference scorer):
+
+1. the waypoints (latitude, longitude) become local east/north metres at the first one
+   (equirectangular, Earth radius 6 371 km);
+2. fixes are synthesised from the waypoint polyline, linear in time between consecutive waypoints,
+   at RATE Hz from the first waypoint's time, with seeded Gaussian noise of SIGMA m per axis; a
+   share OUTLIERS of them is moved 2-5 m in a uniform direction (NLOS);
+3. the tracker runs on the logfile with those fixes (in-process here, exactly what
+   ``humantrack track --source fused`` does), and the fused track (one row per step, linearly
+   interpolated) and the fixes alone are scored at every waypoint time but the first, where the
+   polyline is exact;
+4. per walk and pooled (mean over walks of the mean error), with the fused/fixes ratio; and the
+   consistency of the filter: the normalised innovation squared (NIS) of the UWB fix updates, its
+   mean (2 for a consistent 2-D filter) and the share of fixes inside the two-sided 95 % χ²(2) band.
+
+Only the development walks (training trials 01-05, all repetitions) are run by default: trials 21
+and above are kept for evaluation.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker.types import TrackerOutput, UwbFixes
+
+#: Environment variable naming the git directory (or folder) of the IPIN 2023 Track 3 logfiles.
+ENV_VAR = "HUMANTRACK_REALPHONES"
+#: Folder of the training logfiles inside the competition repository.
+FOLDER = "01 Logfiles/01 IPIN2023_T3_TrainingTrials (training)"
+#: The development walks (issue 9): trials 01-05, four repetitions each.
+DEV_WALKS: tuple[str, ...] = tuple(
+    f"TrainingTrial{t:02d}_repetition{r:02d}" for t in range(1, 6) for r in range(1, 5)
+)
+#: Mean Earth radius for the local east/north conversion (m), as the reference scorer uses.
+EARTH_RADIUS_M = 6_371_000.0
+#: The three fix settings of the protocol: (name, rate Hz, sigma m, outlier share).
+SETTINGS: tuple[tuple[str, float, float, float], ...] = (
+    ("1 Hz, σ 1 m", 1.0, 1.0, 0.0),
+    ("10 Hz, σ 0.3 m", 10.0, 0.3, 0.0),
+    ("10 Hz, σ 0.3 m, 5 % outliers", 10.0, 0.3, 0.05),
+)
+#: NLOS outliers are moved this far (m), uniformly.
+OUTLIER_MIN_M = 2.0
+OUTLIER_MAX_M = 5.0
+#: Seed of the fix noise (the reference scorer's).
+SEED = 0
+#: Two-sided 95 % band of a χ²(2) variable (the NIS of one 2-D fix): −2 ln(0.975), −2 ln(0.025).
+NIS_BAND_2D = (-2.0 * math.log(0.975), -2.0 * math.log(0.025))
+NS_PER_S = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class WalkResult:
+    """The scores of one walk at one setting: mean errors (m) at the waypoints, NIS figures."""
+
+    walk: str
+    fixes_m: float
+    fused_m: float
+    waypoints: int
+    nis_mean: float
+    nis_in_band: float
+    gated: int
+    events: dict[str, int]
+
+    @property
+    def ratio(self) -> float:
+        return self.fused_m / self.fixes_m if self.fixes_m > 0 else float("nan")
+
+
+def source_from(arg: str | None) -> str | None:
+    """The logfile source: the argument, else $HUMANTRACK_REALPHONES, else None (skip)."""
+    return arg or os.environ.get(ENV_VAR) or None
+
+
+def read_logfile(source: str, walk: str) -> bytes:
+    """The logfile of ``walk`` from a git directory (``git show HEAD:...``) or a plain folder."""
+    name = f"IPIN2023_T3_{walk}.txt"
+    p = Path(source)
+    for cand in (p / name, p / FOLDER / name):
+        if cand.is_file():
+            return cand.read_bytes()
+    r = subprocess.run(
+        ["git", "--git-dir", str(p), "show", f"HEAD:{FOLDER}/{name}"], capture_output=True, check=False
+    )
+    if r.returncode != 0:
+        raise FileNotFoundError(f"{source}: no {name} (not a folder holding it, nor the competition's git directory)")
+    return r.stdout
+
+
+def local_waypoints(lat: Sequence[float], lon: Sequence[float]) -> NDArray[np.float64]:
+    """(N, 2) east/north metres of the waypoints in a local frame at the first one (equirectangular)."""
+    la = np.radians(np.asarray(lat, dtype=float))
+    lo = np.radians(np.asarray(lon, dtype=float))
+    k = math.cos(float(la[0]))
+    return np.column_stack([(lo - lo[0]) * EARTH_RADIUS_M * k, (la - la[0]) * EARTH_RADIUS_M])
+
+
+def synthesise_fixes(
+    t_s: NDArray[np.float64],
+    xy: NDArray[np.float64],
+    rate_hz: float,
+    sigma_m: float,
+    outliers: float = 0.0,
+    seed: int = SEED,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Fixes along the waypoint polyline, linear in time, with noise and NLOS outliers.
+
+    t_s: (N,) waypoint times (s, any origin); xy: (N, 2) m. Returns (fix times s, (M, 2) fixes m),
+    the fixes rounded to the millimetre as a fixes CSV holds them. The random draws are the
+    reference scorer's, in its order (noise x, noise y, outlier flags, directions, distances)."""
+    rng = np.random.default_rng(seed)
+    tf = np.arange(t_s[0], t_s[-1], 1.0 / rate_hz)
+    fx = np.interp(tf, t_s, xy[:, 0]) + rng.normal(0, sigma_m, len(tf))
+    fy = np.interp(tf, t_s, xy[:, 1]) + rng.normal(0, sigma_m, len(tf))
+    nlos = rng.random(len(tf)) < outliers
+    ang = rng.uniform(0, 2 * np.pi, len(tf))
+    dist = rng.uniform(OUTLIER_MIN_M, OUTLIER_MAX_M, len(tf))
+    fx = np.where(nlos, fx + dist * np.cos(ang), fx)
+    fy = np.where(nlos, fy + dist * np.sin(ang), fy)
+    return tf, np.round(np.column_stack([fx, fy]), 3)
+
+
+def nis_figures(out: TrackerOutput) -> tuple[float, float, int]:
+    """(mean NIS, share inside the 95 % χ²(2) band, fixes gated) of the fused filter's fix updates."""
+    d2 = np.array([n.d2 for n in out.nis if n.dof == 2], dtype=float)
+    if len(d2) == 0:
+        return float("nan"), float("nan"), 0
+    lo, hi = NIS_BAND_2D
+    gated = sum(1 for n in out.nis if n.dof == 2 and not n.accepted)
+    return float(d2.mean()), float(np.mean((d2 >= lo) & (d2 <= hi))), gated
+
+
+def run_walk(
+    text: bytes, walk: str, rate_hz: float, sigma_m: float, outliers: float = 0.0, settings: Any = None
+) -> WalkResult | None:
+    """Track one walk with synthesised fixes and score it (None: no waypoints or no fused rows)."""
+    from loggers.formats import read_phone
+    from loggers.offline import imu_pieces, track_rows
+    from tracker.person import run_tracker
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / f"{walk}.txt"
+        path.write_bytes(text)
+        rec = read_phone(path)
+    refs = rec.reference_points
+    if len(refs) < 2:
+        return None
+    t0 = refs[0].t_ns
+    t_s = np.array([(r.t_ns - t0) / NS_PER_S for r in refs])
+    xy = local_waypoints([r.lat for r in refs], [r.lon for r in refs])
+    tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers)
+    tf_ns = t0 + np.round(tf * NS_PER_S).astype(np.int64)
+    n = len(tf_ns)
+    fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
+    out = run_tracker(imu_pieces(rec.chunks), fixes=fixes, settings=settings)
+    rows = track_rows(out, "fused")
+    if not rows:
+        return None
+    tt = np.array([p.t_ns for p in rows], dtype=float)
+    X = np.array([p.x for p in rows])
+    Y = np.array([p.y for p in rows])
+    ef, eu = [], []
+    tfn = tf_ns.astype(float)
+    for r, (ex, ny) in zip(refs[1:], xy[1:], strict=True):
+        tn = float(r.t_ns)
+        if tn < tt[0] or tn > tt[-1]:
+            continue
+        ef.append(math.hypot(np.interp(tn, tt, X) - ex, np.interp(tn, tt, Y) - ny))
+        eu.append(math.hypot(np.interp(tn, tfn, fxy[:, 0]) - ex, np.interp(tn, tfn, fxy[:, 1]) - ny))
+    if not ef:
+        return None
+    nis_mean, nis_band, gated = nis_figures(out)
+    counts: dict[str, int] = {}
+    for e in out.events:
+        if e.event in ("reinit", "guard", "mount"):
+            key = f"{e.event}:{e.value}"
+            counts[key] = counts.get(key, 0) + 1
+    return WalkResult(walk, float(np.mean(eu)), float(np.mean(ef)), len(ef), nis_mean, nis_band, gated, counts)
+
+
+def realphones_figures(
+    source: str | None,
+    walks: Sequence[str] = DEV_WALKS,
+    settings_list: Sequence[tuple[str, float, float, float]] = SETTINGS,
+    progress: Callable[[str], None] | None = None,
+    tracker_settings: Any = None,
+) -> dict[str, Any]:
+    """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source."""
+    if source is None:
+        return {"missing": f"no logfiles given (--realphones GITDIR or ${ENV_VAR})"}
+    say = progress or (lambda _msg: None)
+    texts = {w: read_logfile(source, w) for w in walks}
+    out: dict[str, Any] = {"source": source, "settings": []}
+    for name, rate, sigma, outl in settings_list:
+        rows = []
+        for w in walks:
+            say(f"real phones: {w} at {name}")
+            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings)
+            if r is not None:
+                rows.append(r)
+        fixes = float(np.mean([r.fixes_m for r in rows])) if rows else float("nan")
+        fused = float(np.mean([r.fused_m for r in rows])) if rows else float("nan")
+        out["settings"].append(
+            {
+                "name": name,
+                "rate_hz": rate,
+                "sigma_m": sigma,
+                "outliers": outl,
+                "walks": [
+                    {
+                        "walk": r.walk,
+                        "fixes_m": r.fixes_m,
+                        "fused_m": r.fused_m,
+                        "ratio": r.ratio,
+                        "waypoints": r.waypoints,
+                        "nis_mean": r.nis_mean,
+                        "nis_in_band": r.nis_in_band,
+                        "gated": r.gated,
+                        "events": r.events,
+                    }
+                    for r in rows
+                ],
+                "fixes_m": fixes,
+                "fused_m": fused,
+                "ratio": fused / fixes if rows else float("nan"),
+                "worst_ratio": max((r.ratio for r in rows), default=float("nan")),
+                "nis_mean": float(np.nanmean([r.nis_mean for r in rows])) if rows else float("nan"),
+                "nis_in_band": float(np.nanmean([r.nis_in_band for r in rows])) if rows else float("nan"),
+            }
+        )
+    return out
+
+
+def realphones_tables(fig: dict[str, Any]) -> list[Any]:
+    """Rich tables of :func:`realphones_figures` (one per setting)."""
+    from rich.table import Table
+
+    tables = []
+    for s in fig["settings"]:
+        t = Table(
+            title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}"
+        )
+        for c in ("walk", "waypoints", "fixes m", "fused m", "fused/fixes", "NIS mean", "NIS in 95 % band", "gated", "events"):
+            t.add_column(c)
+        for w in s["walks"]:
+            ev = ", ".join(f"{k}×{v}" for k, v in sorted(w["events"].items()))
+            t.add_row(
+                w["walk"], str(w["waypoints"]), f"{w['fixes_m']:.2f}", f"{w['fused_m']:.2f}",
+                f"{w['ratio']:.2f}", f"{w['nis_mean']:.2f}", f"{100 * w['nis_in_band']:.0f} %", str(w["gated"]), ev,
+            )
+        t.add_row(
+            f"pooled ({len(s['walks'])} walks)", "", f"{s['fixes_m']:.2f}", f"{s['fused_m']:.2f}",
+            f"{s['ratio']:.2f} (worst {s['worst_ratio']:.2f})", f"{s['nis_mean']:.2f}",
+            f"{100 * s['nis_in_band']:.0f} %", "", "",
+        )
+        tables.append(t)
+    return tables
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m loggers.realphones_bench GITDIR [WALK ...] [--setting N]``: the tables alone."""
+    import argparse
+
+    from rich.console import Console
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("source", nargs="?", help=f"git directory or folder (default ${ENV_VAR})")
+    ap.add_argument("walks", nargs="*", help="walk names (default the 20 development walks)")
+    ap.add_argument("--setting", type=int, action="append", help="setting index 0-2 (default all)")
+    a = ap.parse_args(argv)
+    sel = [SETTINGS[i] for i in a.setting] if a.setting else list(SETTINGS)
+    fig = realphones_figures(source_from(a.source), a.walks or DEV_WALKS, sel)
+    console = Console(width=200)
+    if "missing" in fig:
+        console.print(f"real phones: skipped ({fig['missing']})")
+        return 0
+    for t in realphones_tables(fig):
+        console.print(t)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
