@@ -16,13 +16,37 @@ class StandstillBias:
 
     min_samples: samples a standstill needs before its average replaces the bias.
     max_gyro_bias: rad/s; a standstill whose gyro mean is larger is a slow turn, not a bias.
+    rate_hz: sample rate (s of standstill = samples / rate).  prior_sigma: rad/s, per axis, the
+    bias before any standstill (0 ± prior_sigma).  wander_rad: how far a held phone's attitude
+    wanders over a standstill (rad): a standstill of T s then measures the bias to wander/T only.
+    gate: χ²(3) bound on the distance between a standstill's mean and the current bias (in their
+    joint uncertainty); a farther mean is a slow turn or handling, not the bias.
+
+    The gyroscope bias is fused over the standstills by inverse variance (a scalar Kalman filter
+    per axis): a long standstill with a steady phone pins it, a short one with a hand that turns
+    the phone slightly barely moves it. The paper replaces the bias by each standstill's mean,
+    which on a hand-held phone books a slow turn of a few degrees as a bias of several °/s.
     """
 
-    def __init__(self, min_samples: int, max_gyro_bias: float) -> None:
+    def __init__(
+        self,
+        min_samples: int,
+        max_gyro_bias: float,
+        rate_hz: float = 100.0,
+        prior_sigma: float = 0.03,
+        wander_rad: float = 0.0,
+        gate: float = 16.3,
+    ) -> None:
         self.min_samples = int(min_samples)
         self.max_gyro_bias = max_gyro_bias
-        #: gyroscope bias (3,) rad/s, phone frame.
+        self.rate_hz = rate_hz
+        self.wander_rad = wander_rad
+        self.gate = gate
+        #: gyroscope bias (3,) rad/s, phone frame, and its variance per axis ((rad/s)²).
         self.gyro = np.zeros(3)
+        self.gyro_var = prior_sigma**2
+        #: standstill means refused as turns or handling.
+        self.rejected = 0
         #: mean specific force during standstill (3,) m/s², phone frame: gravity plus bias.
         self.gravity: NDArray[np.float64] | None = None
         self._n = 0
@@ -66,6 +90,18 @@ class StandstillBias:
         self.gravity = self._sum_acc / self._n
         if self._n_gyro >= self.min_samples:
             g = self._sum_gyro / self._n_gyro
-            if np.linalg.norm(g) <= self.max_gyro_bias:
-                self.gyro = g
+            if np.linalg.norm(g) > self.max_gyro_bias:
+                return True
+            if self.wander_rad <= 0.0:
+                self.gyro = g  # the paper: each standstill's mean replaces the bias
+                return True
+            T = self._n_gyro / self.rate_hz
+            var_g = (self.wander_rad / T) ** 2
+            d2 = float(np.sum((g - self.gyro) ** 2)) / (self.gyro_var + var_g)
+            if d2 > self.gate:
+                self.rejected += 1
+                return True
+            k = self.gyro_var / (self.gyro_var + var_g)  # K = P / (P + R)
+            self.gyro = self.gyro + k * (g - self.gyro)
+            self.gyro_var = (1.0 - k) * self.gyro_var
         return True

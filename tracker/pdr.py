@@ -114,7 +114,14 @@ class PdrFrontEnd:
         self.activity = ActivityDetector(
             s.still_acc_var, s.still_gyro_var, s.activity_rule, self.k_max, s.still_acc_walk_factor
         )
-        self.bias = StandstillBias(int(s.bias_min_still_s * rate_hz), s.max_gyro_bias)
+        self.bias = StandstillBias(
+            int(s.bias_min_still_s * rate_hz),
+            s.max_gyro_bias,
+            rate_hz,
+            s.gyro_bias_prior_sigma,
+            s.gyro_bias_wander_rad,
+            s.gyro_bias_gate_chi2,
+        )
         self.steps = StepDetector(rate_hz, s)
         self.magcal = OnlineMagCal(s.magcal)
         self.k = int(round(s.window_steps * self.steps.l))

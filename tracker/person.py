@@ -983,6 +983,13 @@ class PersonTracker:
 
     # -- β (Eq. 5) ---------------------------------------------------------------------------------
     def _maybe_close_beta_window(self) -> None:
+        """Close a β window once it is long enough for its UWB chord to measure β.
+
+        The length is judged on the PDR's own chord (β·Σq·u(θ)), never on the UWB chord: choosing
+        windows by their noisy UWB chord would keep the ones that noise lengthened and bias β up
+        (at 1 Hz fixes with 1 m noise by 30 %). A window needs ``beta_window_steps`` steps and a
+        PDR chord of at least ``beta_min_chord_m`` and √2·σ_end / ``beta_max_rel_sigma`` (σ_end: the
+        noise of the averaged fixes at its start), so noisy fixes make longer windows."""
         s = self.s
         steps = self._beta_steps
         if len(steps) < s.beta_window_steps:
@@ -1000,6 +1007,11 @@ class PersonTracker:
         if pa is None:
             del steps[0]
             return
+        need = max(s.beta_min_chord_m, math.sqrt(2.0) * pa[1] / s.beta_max_rel_sigma)
+        if self.beta * pdr_chord < need:
+            if len(steps) > s.beta_max_window_steps:
+                del steps[0]
+            return
         self._beta_windows.append((ta, tb, pdr_chord, float(pa[0][0]), float(pa[0][1])))
         self._beta_window_sigma[(ta, tb)] = pa[1]
         steps.clear()
@@ -1012,9 +1024,11 @@ class PersonTracker:
             pb = self._uwb_pos(tb)
             if pb is None or pdr_chord <= 0:
                 continue
-            chord = float(np.hypot(pb[0][0] - xa, pb[0][1] - ya))
-            if chord < self.s.beta_min_chord_m:
+            # E|d + n|² = |d|² + 2(σ_a² + σ_b²) for end noises of σ per axis: the debiased chord.
+            chord2 = (pb[0][0] - xa) ** 2 + (pb[0][1] - ya) ** 2 - 2.0 * (sig_a**2 + pb[1] ** 2)
+            if chord2 <= 0.0:
                 continue
+            chord = math.sqrt(chord2)
             beta_n = chord / pdr_chord
             sig_rel = math.sqrt(sig_a**2 + pb[1] ** 2) / chord
             if self.beta_learner.offer(beta_n, sig_rel):

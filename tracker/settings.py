@@ -62,6 +62,16 @@ class TrackerSettings:
     bias_min_still_s: float = 1.0
     #: Largest plausible gyroscope bias (rad/s); a larger standstill mean is a slow turn, not a bias.
     max_gyro_bias: float = 0.1
+    #: Gyro bias before any standstill, per axis (rad/s): a consumer MEMS gyroscope's residual bias
+    #: is up to about 1-2 °/s.
+    gyro_bias_prior_sigma: float = 0.03
+    #: How far a held phone's attitude wanders during a standstill (rad, ~3°): the mean rate of a
+    #: standstill of T s measures the bias to within wander/T, so short hand-held standstills
+    #: barely move the bias (0: the paper's rule, each standstill's mean replaces it).
+    gyro_bias_wander_rad: float = 0.05
+    #: χ²(3) gate (p = 0.999) between a standstill's mean rate and the current bias: a farther mean
+    #: is a slow turn in place or handling, not a bias.
+    gyro_bias_gate_chi2: float = 16.3
 
     # --- step detection, Section III.C ------------------------------------------------------------
     #: Average human step frequency used to initialise l (Hz).
@@ -99,8 +109,14 @@ class TrackerSettings:
     beta_prior: float = 0.47
     #: β_n from UWB: window of at least this many steps ...
     beta_window_steps: int = 5
-    #: ... and at least this UWB chord (m).
+    #: ... and at least this chord (m), judged on the PDR's chord (the UWB one is noisy) ...
     beta_min_chord_m: float = 3.0
+    #: ... and long enough that the fixes' noise at its ends makes at most this relative error of
+    #: the chord (σ_chord / chord): 1 Hz fixes with 1 m noise need ~8 m, 10 Hz with 0.3 m need 3 m.
+    beta_max_rel_sigma: float = 0.1
+    #: A window that has not reached its chord after this many steps drops its oldest step (a walk
+    #: that turns back and forth keeps its chord short).
+    beta_max_window_steps: int = 40
     #: Plausible β range; β_n outside it are rejected.
     beta_min: float = 0.2
     beta_max: float = 0.9
