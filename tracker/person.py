@@ -208,6 +208,10 @@ class PersonTracker:
         self.beta_learner = BetaLearner(self.s)
         self.beta = self.s.beta_prior
         self._uwb_sigma = self.s.uwb_sigma_init
+        # Fix noise from what the PDR cannot explain: fix-to-fix displacement minus the PDR's.
+        self._disp_since_fix = np.zeros(2)
+        self._prev_fix: tuple[int, float, float] | None = None
+        self._fix_diff2: deque[float] = deque(maxlen=self.s.uwb_sigma_window)
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist: deque[tuple[int, float, float, float]] = deque()  # phone t, x, y, sigma (accepted)
@@ -531,6 +535,9 @@ class PersonTracker:
                     ps.pdr_done = frac
         sig_th = self.s.gyro_heading_noise * math.sqrt(dt) if covered else 0.5 * dt
         if f.heading_known:
+            if f is self.fused and ds:
+                thm = float(f.x[2]) + 0.5 * dtheta
+                self._disp_since_fix += (ds * math.cos(thm), ds * math.sin(thm))
             f.x, f.P = ekf.predict(f.x, f.P, ds, dtheta, sigma_ds, sig_th)
         else:
             # Heading unknown: a step says how far, not where; the position diffuses by it.
@@ -715,6 +722,7 @@ class PersonTracker:
             self._uwb_hist.append((t, x, y, sigma))
             self._trim_hist(t)
             return
+        self._learn_fix_noise(t, x, y)
         accepted = self._position_update(f, t, z, sigma)
         if accepted:
             self._uwb_hist.append((t, x, y, sigma))
@@ -736,7 +744,8 @@ class PersonTracker:
         res = z - h
         u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
         self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
-        self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
+        if self.s.uwb_sigma_source == "innovation":
+            self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
         if not u.accepted:
             self._counts["uwb_gated"] += 1
             self._out.events.append(TrackerEvent(t, "uwb_gated", round(u.d2, 2)))
@@ -748,6 +757,36 @@ class PersonTracker:
         self._learn_clock(f, res)
         f.x, f.P = u.x, u.P
         return True
+
+    def _fix_noise_known(self) -> bool:
+        """The fix noise has been learned (not the initial guess) or is learned otherwise."""
+        return self.s.uwb_sigma_source != "pdr_diff" or len(self._fix_diff2) >= self.s.uwb_sigma_min_pairs
+
+    def _learn_fix_noise(self, t: int, x: float, y: float) -> None:
+        """Learn the fix noise from what the PDR cannot explain (``uwb_sigma_source`` 'pdr_diff').
+
+        d = (z_k − z_{k−1}) − Δp_PDR over the same interval: the PDR's displacement between two
+        close fixes is good to centimetres (its heading and scale errors grow with distance, and a
+        fix interval is a step or less), so d is the difference of two fix errors, 2σ² per axis.
+        |d|² / (2σ²) is χ²(2), median 2 ln 2: σ² = median(|d|²) / (4 ln 2) over the last
+        ``uwb_sigma_window`` fixes (a median: NLOS outliers do not inflate it). Unlike covariance
+        matching of the innovations, the filter's own error (a drifted heading, a wrong β) never
+        enters: the learned noise cannot absorb PDR errors, and the fixes keep their pull."""
+        f = self.fused
+        prev = self._prev_fix
+        disp = self._disp_since_fix
+        self._prev_fix = (t, x, y)
+        self._disp_since_fix = np.zeros(2)
+        if self.s.uwb_sigma_source != "pdr_diff" or prev is None or not f.heading_known:
+            return
+        if t - prev[0] > self.s.uwb_sigma_max_gap_s * 1e9:
+            return
+        d2 = (x - prev[1] - disp[0]) ** 2 + (y - prev[2] - disp[1]) ** 2
+        self._fix_diff2.append(d2)
+        if len(self._fix_diff2) < self.s.uwb_sigma_min_pairs:
+            return
+        sig2 = float(np.median(np.fromiter(self._fix_diff2, float))) / (4.0 * math.log(2.0))
+        self._uwb_sigma = float(np.clip(math.sqrt(sig2), self.s.uwb_sigma_min, self.s.uwb_sigma_max))
 
     def _learn_uwb_sigma(self, res: NDArray[np.float64], HPH: NDArray[np.float64], sigma: float) -> None:
         """Learn the UWB fix noise from the innovations, E[ννᵀ] = H P Hᵀ + R (covariance matching).
@@ -1004,7 +1043,7 @@ class PersonTracker:
         th = np.array([m for _, m in steps])
         pdr_chord = float(np.hypot(np.sum(q * np.cos(th)), np.sum(q * np.sin(th))))
         pa = self._uwb_pos(ta)
-        if pa is None:
+        if pa is None or not self._fix_noise_known():
             del steps[0]
             return
         need = max(s.beta_min_chord_m, math.sqrt(2.0) * pa[1] / s.beta_max_rel_sigma)

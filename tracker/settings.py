@@ -151,8 +151,21 @@ class TrackerSettings:
     uwb_sigma_init: float = 0.3
     uwb_sigma_min: float = 0.05
     uwb_sigma_max: float = 2.0
-    #: Weight of each innovation in the learned UWB noise.
+    #: Weight of each innovation in the learned UWB noise ('innovation' source) and in the range
+    #: noise.
     uwb_sigma_learn_rate: float = 0.02
+    #: Where the fix noise is learned from: 'pdr_diff', the fix-to-fix displacement minus the
+    #: PDR's over the same interval (what the PDR cannot explain; immune to the filter's own
+    #: errors), or 'innovation', covariance matching of the innovations (books PDR errors as fix
+    #: noise when the PDR's covariance is too small).
+    uwb_sigma_source: str = "pdr_diff"
+    #: Fix pairs in the running median of the 'pdr_diff' estimate (a few seconds at 10 Hz, about
+    #: a minute at 1 Hz: the noise level of a site changes slowly) ...
+    uwb_sigma_window: int = 60
+    #: ... pairs needed before it replaces uwb_sigma_init ...
+    uwb_sigma_min_pairs: int = 8
+    #: ... and the longest fix interval used (s): over longer ones the PDR's own drift counts.
+    uwb_sigma_max_gap_s: float = 2.0
     #: Initial raw-range noise (m); learned online.
     range_sigma_init: float = 0.2
     #: Range variance factor for anchors in front of the walker (body shadowing).
