@@ -212,6 +212,9 @@ class PersonTracker:
         self._disp_since_fix = np.zeros(2)
         self._prev_fix: tuple[int, float, float] | None = None
         self._fix_diff2: deque[float] = deque(maxlen=self.s.uwb_sigma_window)
+        # PDR process-noise scale, adapted so that the fixes' NIS stays χ²(2) (see _adapt_q).
+        self._q_scale = 1.0
+        self._q_last_t: int | None = None
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist: deque[tuple[int, float, float, float]] = deque()  # phone t, x, y, sigma (accepted)
@@ -528,12 +531,14 @@ class PersonTracker:
                 share = max(frac - (ps.done if f is self.fused else ps.pdr_done), 0.0)
                 L = self._length(ps)
                 ds = L * share
-                sigma_ds = self.s.step_length_sigma_ratio * ds
+                sigma_ds = self.s.step_length_sigma_ratio * ds * math.sqrt(self._q_scale)
                 if f is self.fused:
                     ps.done = frac
                 else:
                     ps.pdr_done = frac
-        sig_th = self.s.gyro_heading_noise * math.sqrt(dt) if covered else 0.5 * dt
+        sig_th = (
+            self.s.gyro_heading_noise * math.sqrt(dt * self._q_scale) if covered else 0.5 * dt
+        )
         if f.heading_known:
             if f is self.fused and ds:
                 thm = float(f.x[2]) + 0.5 * dtheta
@@ -554,7 +559,7 @@ class PersonTracker:
             # may walk at any walking speed.
             q = self.s.no_imu_position_noise**2 * dt
         elif moving:
-            q = self.s.motion_position_noise**2 * dt
+            q = self.s.motion_position_noise**2 * dt * self._q_scale
         else:
             q = self.s.still_position_noise**2 * dt
         f.P = ekf.diffuse(f.P, q, 0.0)
@@ -744,6 +749,7 @@ class PersonTracker:
         res = z - h
         u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
         self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
+        self._adapt_q(t, u.d2)
         if self.s.uwb_sigma_source == "innovation":
             self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
         if not u.accepted:
@@ -757,6 +763,26 @@ class PersonTracker:
         self._learn_clock(f, res)
         f.x, f.P = u.x, u.P
         return True
+
+    def _adapt_q(self, t: int, d2: float) -> None:
+        """Adapt the PDR's process noise to the fixes' NIS (a robust consistency controller).
+
+        With the fix noise R learned apart (``_learn_fix_noise``), an NIS νᵀS⁻¹ν that is too large
+        says that P, the PDR's covariance, is too small: a hand-held phone sways, its heading meets
+        magnetic disturbance and the hand's turns, steps are missed or split. A consistent 2-D
+        innovation exceeds the median of χ²(2), 2 ln 2, half of the time; the scale s of the
+        heading, step-length and walking position noise follows that quantile (stochastic
+        approximation, outliers count only as "above"): ln s += η Δt (1[d² > 2 ln 2] − ½), with
+        s in [1, ``q_scale_max``] (1: the sensor-level noise of the settings)."""
+        if not self.fused.heading_known or not self.s.q_adapt_rate:
+            return
+        last, self._q_last_t = self._q_last_t, t
+        if last is None or self._front is None or not self._front.moving_at(t):
+            return
+        dt = min((t - last) / 1e9, 1.0)
+        above = 1.0 if d2 > 2.0 * math.log(2.0) else 0.0
+        ls = math.log(self._q_scale) + self.s.q_adapt_rate * dt * (above - 0.5)
+        self._q_scale = float(np.clip(math.exp(ls), 1.0, self.s.q_scale_max))
 
     def _fix_noise_known(self) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""

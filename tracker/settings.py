@@ -126,15 +126,23 @@ class TrackerSettings:
     beta_outlier_floor: float = 0.08
     #: Consecutive steps of one β window are at most this far apart (s): a missed step breaks it.
     beta_max_step_gap_s: float = 0.2
-    #: Step-length noise as a fraction of the step (process noise Q).
+    #: Step-length noise as a fraction of the step (process noise Q) for a steady phone; the NIS
+    #: controller (q_adapt_rate) scales it up for a hand-held one.
     step_length_sigma_ratio: float = 0.08
 
     # --- heading, magnetometer (Eq. 6-7, 9-10) ----------------------------------------------------
     #: Online magnetometer calibration (refits every 60 accepted readings, ~5 s at 50 Hz: the
     #: field changes slowly and each refit costs an eigen-solve).
     magcal: MagCalSettings = field(default_factory=lambda: MagCalSettings(refit_every=60))
-    #: Gyro heading random walk (rad/√s) in Q.
+    #: Gyro heading random walk (rad/√s) in Q, for a steady phone (scaled like the step noise).
     gyro_heading_noise: float = 0.01
+    #: Rate (1/s) of the NIS consistency controller that scales the PDR process noise (heading,
+    #: step length, walking position noise) so that the fixes' NIS stays χ²(2): ln s moves by at
+    #: most rate/2 per second, so it adapts within ~10 s (0: off).
+    q_adapt_rate: float = 0.5
+    #: Largest scale of those variances: 25 = 5 × the standard deviations, a hand-held phone
+    #: (sway, a turning hand, magnetic disturbance, missed and split steps) against a steady one.
+    q_scale_max: float = 25.0
     #: Magnetometer heading noise r (rad) for Eq. 10.
     mag_heading_sigma: float = 0.12
     #: Shift between magnetic and GF heading: samples needed, and their allowed spread (rad).
