@@ -191,6 +191,7 @@ class PersonTracker:
             "ranges_gated": 0,
             "ranges_unknown_anchor": 0,
             "reinit": 0,
+            "guard": 0,
             "mag_updates": 0,
             "mag_gated": 0,
         }
@@ -215,6 +216,9 @@ class PersonTracker:
         # PDR process-noise scale, adapted so that the fixes' NIS stays χ²(2) (see _adapt_q).
         self._q_scale = 1.0
         self._q_last_t: int | None = None
+        # Fixes in a row whose innovation is outside their own noise (see _guard).
+        self._guard_run: list[tuple[int, NDArray[np.float64]]] = []
+        self._guard_reweighted = False
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist: deque[tuple[int, float, float, float]] = deque()  # phone t, x, y, sigma (accepted)
@@ -750,6 +754,8 @@ class PersonTracker:
         u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
         self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
         self._adapt_q(t, u.d2)
+        if self._guard(f, t, res, sigma):
+            return True
         if self.s.uwb_sigma_source == "innovation":
             self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
         if not u.accepted:
@@ -762,6 +768,68 @@ class PersonTracker:
         # Clock offset: the fix is where the person was e seconds earlier: ν ≈ −v e.
         self._learn_clock(f, res)
         f.x, f.P = u.x, u.P
+        return True
+
+    def _guard(self, f: _Filter, t: int, res: NDArray[np.float64], sigma: float) -> bool:
+        """Never worse than the fixes: the fused track may not stay outside the fixes' own
+        uncertainty for long.
+
+        A fix whose innovation lies outside its own noise ellipse (|ν|²/σ² > ``guard_chi2``, the
+        filter's covariance left out) extends a run; a fix inside ends it. A run of at least
+        ``guard_min_fixes`` fixes over ``guard_s`` whose innovations agree (their spread within
+        ``lockout_max_spread_m`` around their mean) means the PDR has gone wrong (a drifted
+        heading, a wrong β) with a covariance too small to let the fixes pull it back:
+
+        1. re-weight: the position variance grows by the mean innovation squared, the heading
+           variance to at least ``guard_heading_sigma``², the process-noise scale to its maximum,
+           and the fix is applied again (event ``guard`` ``reweight``);
+        2. if the run goes on for as long again, re-initialise the position at the run's mean fix
+           (event ``guard`` ``reinit``).
+
+        Returns True when the fix was handled here (re-weighted or re-initialised)."""
+        s = self.s
+        if s.guard_min_fixes <= 0:
+            return False
+        if float(res @ res) / sigma**2 <= s.guard_chi2:
+            self._guard_run.clear()
+            self._guard_reweighted = False
+            return False
+        self._guard_run.append((t, res.copy()))
+        run = self._guard_run
+        if len(run) < s.guard_min_fixes or run[-1][0] - run[0][0] < s.guard_s * 1e9:
+            return False
+        r = np.array([v for _, v in run])
+        mean = r.mean(axis=0)
+        spread = float(np.sqrt(np.mean(np.sum((r - mean) ** 2, axis=1))))
+        if spread > max(s.lockout_max_spread_m, 2.0 * sigma):
+            del run[: len(run) // 2]  # scattered (NLOS): not a consistent offset
+            return False
+        if not self._guard_reweighted:
+            P = f.P.copy()
+            m2 = float(mean @ mean)
+            P[0, 0] += m2
+            P[1, 1] += m2
+            P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+            f.P = P
+            self._q_scale = s.q_scale_max
+            self._guard_reweighted = True
+            run.clear()
+            self._counts["guard"] += 1
+            self._out.events.append(TrackerEvent(t, "guard", "reweight"))
+            # The fix again, with the re-weighted covariance (same linearisation point).
+            H = fix_model(f.x, s.lever_arm_m)[1] if f.heading_known else np.eye(2, 3)
+            u = ekf.update(f.x, f.P, res, H, np.eye(2) * sigma**2, None)
+            f.x, f.P = u.x, u.P
+            return True
+        x, y = (f.x[:2] + mean).tolist()
+        f.x = np.array([x, y, f.x[2]])
+        s2 = max(sigma, 0.3) ** 2
+        f.P = np.diag([s2, s2, max(f.P[2, 2], s.guard_heading_sigma**2)])
+        run.clear()
+        self._guard_reweighted = False
+        self._counts["guard"] += 1
+        self._counts["reinit"] += 1
+        self._out.events.append(TrackerEvent(t, "guard", "reinit"))
         return True
 
     def _adapt_q(self, t: int, d2: float) -> None:

@@ -187,6 +187,17 @@ class TrackerSettings:
     lockout_s: float = 2.5
     lockout_min_fixes: int = 5
     lockout_max_spread_m: float = 1.0
+    #: Guard "never worse than the fixes": a fix farther from the fused track than its own noise
+    #: allows (|ν|²/σ² above this χ²(2) bound, p = 0.99) extends a run ...
+    guard_chi2: float = 9.21
+    #: ... and a consistent run of at least this many fixes (0: guard off) ...
+    guard_min_fixes: int = 3
+    #: ... over at least this long (s: a few fixes at 1 Hz, a few steps at 10 Hz, longer than an
+    #: NLOS burst of body shadowing) re-weights the filter, and re-initialises it if it goes on.
+    guard_s: float = 3.0
+    #: Heading uncertainty after a guard re-weighting (rad, ~30°): a consistent offset is most
+    #: often a drifted heading.
+    guard_heading_sigma: float = 0.5
     #: Heading from UWB: chord of at least this (m) over a straight stretch (gyro turn below
     #: uwb_heading_max_turn rad), measured over windows of uwb_heading_window_s.
     uwb_heading_min_chord_m: float = 2.0
