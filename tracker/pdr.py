@@ -127,6 +127,8 @@ class PdrFrontEnd:
         self.k = int(round(s.window_steps * self.steps.l))
         self.theta = History(1, int(60e9))  # gyro heading integral Θ(t), rad
         self.up = History(3, int(60e9))  # unit vertical in the phone frame
+        self.acc = History(3, int(10e9))  # specific force, phone frame (m/s²), for the mounting
+        self.gyro = History(3, int(10e9))  # bias-corrected rate, phone frame (rad/s)
         self.mag = History(3, int(30e9))  # magnetometer: [phi (rad, unwrapped NaN-free), valid, ok]
         self._mag_axis: int | None = None
         self._theta_last = 0.0
@@ -208,6 +210,8 @@ class PdrFrontEnd:
         self._t_last = int(t[-1])
         self.theta.append(t, theta)
         self.up.append(t, up)
+        self.acc.append(t, acc)
+        self.gyro.append(t, np.nan_to_num(gyro_c, nan=0.0))
         moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
         # Eq. 3 only where the phone is at rest: standing still and not turning (a turn in place
         # is "still" for the activity, but its rate is no bias; a hand's wobble averages out).

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import ekf
+from tracker.mounting import axis_difference, classify_mount, stride_axis
 from tracker.pdr import PdrFrontEnd
 from tracker.settings import TrackerSettings
 from tracker.steps import BetaLearner, RawStep, weinberg_length
@@ -216,6 +217,12 @@ class PersonTracker:
         # PDR process-noise scale, adapted so that the fixes' NIS stays χ²(2) (see _adapt_q).
         self._q_scale = 1.0
         self._q_last_t: int | None = None
+        # Carrying mode and the phone's rotation relative to the walking direction (_mount_stride).
+        self._stride_parity = 0
+        self.mount_mode: str | None = None
+        self._mount_candidate: tuple[str, int] = ("", 0)
+        self._delta_ref: float | None = None  # filter heading − walking axis (mod π)
+        self._delta_off: list[float] = []  # deviations of the last strides from it
         # Fixes in a row whose innovation is outside their own noise (see _guard).
         self._guard_run: list[tuple[int, NDArray[np.float64]]] = []
         self._guard_reweighted = False
@@ -589,6 +596,9 @@ class PersonTracker:
         if r.found_ns is None:
             self._step_durs = (self._step_durs + [r.t_end_ns - r.t_start_ns])[-2:]
             self._stride_ns = int(sum(self._step_durs)) if len(self._step_durs) == 2 else 0
+            self._stride_parity ^= 1
+            if self._stride_ns and self._stride_parity == 0:
+                self._mount_stride(r.t_end_ns)
         while self._recent_steps and self._recent_steps[0][0] < r.t_end_ns - 5e9:
             self._recent_steps.popleft()
         self._out.steps.append(step)
@@ -607,6 +617,80 @@ class PersonTracker:
             self._emit(self.fused, "fused", "step", L)
             self._emit(self.pdr, "pdr", "step", L)
         self._maybe_close_beta_window()
+
+    def _mount_stride(self, t: int) -> None:
+        """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
+
+        - The mode (:func:`tracker.mounting.classify_mount`) changes after ``mount_confirm_strides``
+          strides that agree (event ``mount``, the new mode). Into or out of 'swinging', the
+          phone's mean yaw relative to the walk is new: the heading's variance grows to
+          ``guard_heading_sigma``² and the fixes re-learn it (a tilt alone changes nothing: Θ is
+          the rate about the vertical, whatever the tilt).
+        - δ = θ − walking axis (mod π, :func:`tracker.mounting.stride_axis`) is constant while
+          the phone keeps its place. When it departs from its running mean by more than
+          ``mount_rotation_rad`` for ``mount_confirm_strides`` strides, the phone was turned in the
+          hand by that much: the heading is corrected by it (event ``mount`` ``rotated``), or,
+          beyond ``mount_max_correction_rad`` (the axis is known modulo π only), its variance grows.
+        """
+        fe, s, f = self._front, self.s, self.fused
+        if fe is None:
+            return
+        i0, i1 = np.searchsorted(fe.acc.t, [t - self._stride_ns, t + 1])
+        if i1 - i0 < 8:
+            return
+        tt = fe.acc.t[i0:i1]
+        acc = fe.acc.v[i0:i1]
+        up = np.stack([np.asarray(fe.up.at(tt, c), dtype=float) for c in range(3)], axis=1)
+        g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
+        gy = fe.gyro.v[g0:g1]
+        gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
+        mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
+        cand, n = self._mount_candidate
+        n = n + 1 if mode == cand else 1
+        self._mount_candidate = (mode, n)
+        if mode != self.mount_mode and n >= s.mount_confirm_strides:
+            changed = self.mount_mode is not None
+            cand_old = self.mount_mode
+            self.mount_mode = mode
+            self._out.events.append(TrackerEvent(t, "mount", mode))
+            self._delta_ref = None
+            self._delta_off.clear()
+            if changed and f.heading_known and "swinging" in (mode, cand_old):
+                P = f.P.copy()
+                P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+                f.P = P
+        if not f.heading_known or mode == "swinging" or not s.mount_rotation_rad:
+            return
+        ax = stride_axis(acc, up, np.asarray(fe.theta.at(tt), dtype=float))
+        if ax is None or ax[1] < s.mount_axis_min_ratio:
+            return
+        delta = float(f.x[2]) % math.pi - ax[0]
+        if self._delta_ref is None:
+            self._delta_ref = delta
+            return
+        off = axis_difference(delta, self._delta_ref)
+        if abs(off) <= s.mount_rotation_rad:
+            self._delta_off.clear()
+            self._delta_ref = self._delta_ref + s.mount_axis_weight * off
+            return
+        self._delta_off.append(off)
+        if len(self._delta_off) < s.mount_confirm_strides:
+            return
+        c = float(np.mean(np.cos(2 * np.array(self._delta_off))))
+        sn = float(np.mean(np.sin(2 * np.array(self._delta_off))))
+        rot = 0.5 * math.atan2(sn, c)
+        self._delta_off.clear()
+        P = f.P.copy()
+        if abs(rot) <= s.mount_max_correction_rad:
+            f.x = f.x.copy()
+            f.x[2] = ekf.wrap(float(f.x[2]) - rot)
+            P[2, 2] += (0.5 * rot) ** 2
+            self._out.events.append(TrackerEvent(t, "mount", f"rotated {math.degrees(rot):.0f} deg"))
+        else:
+            P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+            self._out.events.append(TrackerEvent(t, "mount", "rotated ambiguous"))
+            self._delta_ref = None
+        f.P = P
 
     def _ensure_started(self, t: int) -> None:
         """With no UWB at all, the tracks start at the origin with heading 0 (relative PDR)."""

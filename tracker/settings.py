@@ -198,6 +198,25 @@ class TrackerSettings:
     #: Heading uncertainty after a guard re-weighting (rad, ~30°): a consistent offset is most
     #: often a drifted heading.
     guard_heading_sigma: float = 0.5
+    #: Mounting (tracker.mounting): RMS rotation rate over a stride above which the phone swings
+    #: (rad/s; a hand-held phone held to be read turns well under 1 rad/s, a swinging hand or a
+    #: trouser pocket several).
+    mount_swing_rms: float = 1.5
+    #: Strides that must agree before a mode change or a rotation relative to the walk is taken.
+    mount_confirm_strides: int = 3
+    #: The walking axis is used only when the fore-aft acceleration clearly dominates (eigenvalue
+    #: ratio of the stride's horizontal acceleration; in turns the centripetal part blurs it).
+    mount_axis_min_ratio: float = 5.0
+    #: A change of heading relative to the walking axis larger than this (rad, 34°) is the phone
+    #: turned in the hand; sway and the stride-to-stride scatter of the axis stay below it
+    #: (0: rotation handling off) ...
+    mount_rotation_rad: float = 0.6
+    #: ... corrected up to this (rad, 60°; the axis is known modulo π, so a larger one is ambiguous
+    #: and only widens the heading variance) ...
+    mount_max_correction_rad: float = 1.05
+    #: ... and the reference follows smaller changes with this weight per stride (the fixes also
+    #: correct the heading).
+    mount_axis_weight: float = 0.2
     #: Heading from UWB: chord of at least this (m) over a straight stretch (gyro turn below
     #: uwb_heading_max_turn rad), measured over windows of uwb_heading_window_s.
     uwb_heading_min_chord_m: float = 2.0
