@@ -952,6 +952,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-oxford", action="store_true", help="skip the Oxford files")
     parser.add_argument("--no-throughput", action="store_true", help="skip the throughput runs")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write all figures as JSON")
+    parser.add_argument(
+        "--realphones",
+        metavar="GITDIR",
+        help="IPIN 2023 Track 3 logfiles (git directory or folder; default $HUMANTRACK_REALPHONES)",
+    )
 
 
 def command_line(args: argparse.Namespace, seeds: Sequence[int]) -> str:
@@ -990,6 +995,9 @@ def run(args: argparse.Namespace) -> int:
     )
     results["meta"]["command"] = command_line(args, seeds)
     render(results, console)
+    from loggers import realphones_bench
+
+    results["realphones"] = realphones_bench.run_and_print(args.realphones, console)
     if args.json:
         try:
             args.json.write_text(

@@ -277,6 +277,22 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
     return tables
 
 
+def run_and_print(arg: str | None, console: Any) -> dict[str, Any]:
+    """The bench's real-phone part: figures for the source given (or $HUMANTRACK_REALPHONES),
+    printed on ``console``; says so and skips when there is none."""
+    import sys
+
+    fig = realphones_figures(
+        source_from(arg), progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True)
+    )
+    if "missing" in fig:
+        console.print(f"Real phones: skipped ({fig['missing']})")
+    else:
+        for t in realphones_tables(fig):
+            console.print(t)
+    return fig
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m loggers.realphones_bench GITDIR [WALK ...] [--setting N]``: the tables alone."""
     import argparse
