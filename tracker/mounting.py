@@ -52,6 +52,8 @@ def stride_axis(
     return math.atan2(float(v[1, 1]), float(v[0, 1])) % math.pi, ratio
 
 
+#: Modes in which the phone is in a hand, not fixed to the body.
+HANDHELD_MODES = ("in_front", "swinging")
 #: A screen tilted less than 70° from horizontal (|up_z| ≥ cos 70°) is held in front to be read.
 IN_FRONT_MIN_UP_Z = math.cos(math.radians(70.0))
 

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import ekf
-from tracker.mounting import axis_difference, classify_mount, stride_axis
+from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, stride_axis
 from tracker.pdr import PdrFrontEnd
 from tracker.settings import TrackerSettings
 from tracker.steps import BetaLearner, RawStep, weinberg_length
@@ -570,7 +570,12 @@ class PersonTracker:
             # may walk at any walking speed.
             q = self.s.no_imu_position_noise**2 * dt
         elif moving:
-            q = self.s.motion_position_noise**2 * dt * self._q_scale
+            mpn = (
+                self.s.motion_position_noise_handheld
+                if self.mount_mode in HANDHELD_MODES
+                else self.s.motion_position_noise
+            )
+            q = mpn**2 * dt * self._q_scale
         else:
             q = self.s.still_position_noise**2 * dt
         f.P = ekf.diffuse(f.P, q, 0.0)
@@ -629,8 +634,8 @@ class PersonTracker:
         - δ = θ − walking axis (mod π, :func:`tracker.mounting.stride_axis`) is constant while
           the phone keeps its place. When it departs from its running mean by more than
           ``mount_rotation_rad`` for ``mount_confirm_strides`` strides, the phone was turned in the
-          hand by that much: the heading is corrected by it (event ``mount`` ``rotated``), or,
-          beyond ``mount_max_correction_rad`` (the axis is known modulo π only), its variance grows.
+          hand by that much (event ``mount`` ``rotated N deg``): the heading's variance grows to
+          cover it, so that the fixes correct it at once instead of being gated.
         """
         fe, s, f = self._front, self.s, self.fused
         if fe is None:
@@ -680,17 +685,13 @@ class PersonTracker:
         sn = float(np.mean(np.sin(2 * np.array(self._delta_off))))
         rot = 0.5 * math.atan2(sn, c)
         self._delta_off.clear()
+        self._delta_ref = None
+        # The axis is known modulo π and blurs in turns: the rotation is not applied, the heading
+        # is opened for the fixes to re-learn (they do within a few fixes).
         P = f.P.copy()
-        if abs(rot) <= s.mount_max_correction_rad:
-            f.x = f.x.copy()
-            f.x[2] = ekf.wrap(float(f.x[2]) - rot)
-            P[2, 2] += (0.5 * rot) ** 2
-            self._out.events.append(TrackerEvent(t, "mount", f"rotated {math.degrees(rot):.0f} deg"))
-        else:
-            P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
-            self._out.events.append(TrackerEvent(t, "mount", "rotated ambiguous"))
-            self._delta_ref = None
+        P[2, 2] = max(P[2, 2], rot**2, s.guard_heading_sigma**2)
         f.P = P
+        self._out.events.append(TrackerEvent(t, "mount", f"rotated {math.degrees(rot):.0f} deg"))
 
     def _ensure_started(self, t: int) -> None:
         """With no UWB at all, the tracks start at the origin with heading 0 (relative PDR)."""

@@ -138,11 +138,12 @@ class TrackerSettings:
     gyro_heading_noise: float = 0.01
     #: Rate (1/s) of the NIS consistency controller that scales the PDR process noise (heading,
     #: step length, walking position noise) so that the fixes' NIS stays χ²(2): ln s moves by at
-    #: most rate/2 per second, so it adapts within ~10 s (0: off).
-    q_adapt_rate: float = 0.5
-    #: Largest scale of those variances: 25 = 5 × the standard deviations, a hand-held phone
-    #: (sway, a turning hand, magnetic disturbance, missed and split steps) against a steady one.
-    q_scale_max: float = 25.0
+    #: most rate/2 per second, so it adapts within a few seconds, a few fixes at 1 Hz (0: off).
+    q_adapt_rate: float = 1.0
+    #: Largest scale of those variances: 50 ≈ 7 × the standard deviations, a hand-held phone
+    #: (sway, a turning hand, magnetic disturbance, missed and split steps: heading 0.07 rad/√s,
+    #: step length 55 %) against a steady one.
+    q_scale_max: float = 50.0
     #: Magnetometer heading noise r (rad) for Eq. 10.
     mag_heading_sigma: float = 0.12
     #: Shift between magnetic and GF heading: samples needed, and their allowed spread (rad).
@@ -211,9 +212,6 @@ class TrackerSettings:
     #: turned in the hand; sway and the stride-to-stride scatter of the axis stay below it
     #: (0: rotation handling off) ...
     mount_rotation_rad: float = 0.6
-    #: ... corrected up to this (rad, 60°; the axis is known modulo π, so a larger one is ambiguous
-    #: and only widens the heading variance) ...
-    mount_max_correction_rad: float = 1.05
     #: ... and the reference follows smaller changes with this weight per stride (the fixes also
     #: correct the heading).
     mount_axis_weight: float = 0.2
@@ -230,8 +228,12 @@ class TrackerSettings:
     still_position_noise: float = 0.02
     #: Moving this long without a detected step: the position random walk is the walking one.
     stepless_motion_s: float = 1.2
-    #: Position random walk while moving, on top of the step noise (m/√s).
+    #: Position random walk while moving, on top of the step noise (m/√s), phone fixed to the body
+    #: (belt, pocket, at the ear) ...
     motion_position_noise: float = 0.05
+    #: ... and in a hand (mount modes in_front, swinging): the hand moves the phone around the
+    #: body by a decimetre or more within a stride, and the walk between steps is less even.
+    motion_position_noise_handheld: float = 0.1
     #: Initial heading uncertainty once set from the UWB course (rad), floor.
     heading_init_sigma_min: float = 0.05
     #: Clock offset (UWB master minus phone) learning from the innovations along the walking
