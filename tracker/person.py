@@ -666,7 +666,10 @@ class PersonTracker:
                 f.P = P
         if not f.heading_known or mode == "swinging" or not s.mount_rotation_rad:
             return
-        ax = stride_axis(acc, up, np.asarray(fe.theta.at(tt), dtype=float))
+        th = np.asarray(fe.theta.at(tt), dtype=float)
+        if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
+            return  # in a turn the centripetal acceleration tilts the axis
+        ax = stride_axis(acc, up, th)
         if ax is None or ax[1] < s.mount_axis_min_ratio:
             return
         delta = float(f.x[2]) % math.pi - ax[0]

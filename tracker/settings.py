@@ -208,6 +208,9 @@ class TrackerSettings:
     #: The walking axis is used only when the fore-aft acceleration clearly dominates (eigenvalue
     #: ratio of the stride's horizontal acceleration; in turns the centripetal part blurs it).
     mount_axis_min_ratio: float = 5.0
+    #: ... and only on a straight stride (gyro heading change below this, rad, ~9°): in a turn the
+    #: centripetal acceleration tilts the principal axis.
+    mount_axis_max_turn: float = 0.15
     #: A change of heading relative to the walking axis larger than this (rad, 34°) is the phone
     #: turned in the hand; sway and the stride-to-stride scatter of the axis stay below it
     #: (0: rotation handling off) ...
