@@ -125,9 +125,9 @@ def test_fix_noise_is_learned_from_what_the_pdr_cannot_explain():
     fixes = _truth_fixes(rec)
     tr, _ = _track(rec, fixes, _overconfident(rec, q_adapt_rate=0.0))
     assert 0.8 < tr._uwb_sigma < 1.25  # the truth is 1 m, whatever the PDR's errors
-    # Covariance matching of the innovations books the PDR's errors as fix noise.
-    tr2, _ = _track(rec, fixes, _overconfident(rec, uwb_sigma_source="innovation", q_adapt_rate=0.0))
-    assert tr2._uwb_sigma > 1.25 * tr._uwb_sigma
+    # The same with a good PDR: the PDR's errors do not move the estimate.
+    tr2, _ = _track(rec, fixes, TrackerSettings())
+    assert abs(tr2._uwb_sigma - tr._uwb_sigma) < 0.1
 
 
 def test_beta_is_not_biased_up_by_noisy_one_hertz_fixes():

@@ -1,0 +1,65 @@
+"""The real-phone bench protocol (issue 9): waypoints to metres, fixes from the polyline, skipping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from loggers import realphones_bench as rb
+
+
+def test_waypoints_become_metres_east_and_north_of_the_first():
+    lat0, lon0 = 49.4613, 11.1109
+    d = 1.0 / 6_371_000.0  # one metre of latitude, in radians
+    xy = rb.local_waypoints([lat0, lat0 + math.degrees(10 * d), lat0], [lon0, lon0, lon0 + math.degrees(10 * d)])
+    assert np.allclose(xy[0], [0, 0])
+    assert np.allclose(xy[1], [0, 10], atol=1e-6)
+    assert np.allclose(xy[2], [10 * math.cos(math.radians(lat0)), 0], atol=1e-6)
+
+
+def test_fixes_follow_the_waypoint_polyline_linearly_in_time():
+    t = np.array([0.0, 10.0, 20.0])
+    xy = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]])
+    tf, f = rb.synthesise_fixes(t, xy, 1.0, 0.0)
+    assert len(tf) == 20 and tf[0] == 0.0
+    assert np.allclose(f[5], [5.0, 0.0]) and np.allclose(f[15], [10.0, 2.5])
+
+
+def test_outliers_are_the_given_share_and_moved_two_to_five_metres():
+    t = np.array([0.0, 1000.0])
+    xy = np.zeros((2, 2))
+    _, clean = rb.synthesise_fixes(t, xy, 10.0, 0.3)
+    _, f = rb.synthesise_fixes(t, xy, 10.0, 0.3, outliers=0.05)
+    moved = np.hypot(*(f - clean).T)
+    share = float(np.mean(moved > 1e-3))
+    assert 0.04 < share < 0.06
+    assert moved[moved > 1e-3].min() >= 2.0 - 1e-3 and moved.max() <= 5.0 + 1e-3
+
+
+def test_the_same_seed_gives_the_same_fixes():
+    t = np.array([0.0, 30.0])
+    xy = np.array([[0.0, 0.0], [20.0, 0.0]])
+    assert np.array_equal(rb.synthesise_fixes(t, xy, 1.0, 1.0)[1], rb.synthesise_fixes(t, xy, 1.0, 1.0)[1])
+
+
+def test_without_a_source_the_bench_says_so_and_skips(monkeypatch):
+    monkeypatch.delenv(rb.ENV_VAR, raising=False)
+    fig = rb.realphones_figures(rb.source_from(None))
+    assert "missing" in fig and rb.ENV_VAR in fig["missing"]
+
+
+def test_the_environment_variable_names_the_source(monkeypatch):
+    monkeypatch.setenv(rb.ENV_VAR, "/somewhere")
+    assert rb.source_from(None) == "/somewhere"
+    assert rb.source_from("/given") == "/given"
+
+
+def test_nis_figures_count_the_band_and_the_gated():
+    from tracker.types import Innovation, TrackerOutput
+
+    out = TrackerOutput(nis=[Innovation(0, 0.01, 2, True), Innovation(1, 1.0, 2, True), Innovation(2, 20.0, 2, False)])
+    mean, band, gated = rb.nis_figures(out)
+    assert math.isclose(mean, 21.01 / 3)
+    assert math.isclose(band, 1 / 3)
+    assert gated == 1
