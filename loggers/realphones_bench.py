@@ -103,7 +103,9 @@ def read_logfile(source: str, walk: str) -> bytes:
         ["git", "--git-dir", str(p), "show", f"HEAD:{FOLDER}/{name}"], capture_output=True, check=False
     )
     if r.returncode != 0:
-        raise FileNotFoundError(f"{source}: no {name} (not a folder holding it, nor the competition's git directory)")
+        raise FileNotFoundError(
+            f"{source}: no {name} (not a folder holding it, nor the competition's git directory)"
+        )
     return r.stdout
 
 
@@ -195,7 +197,9 @@ def run_walk(
         if e.event in ("reinit", "guard", "mount"):
             key = f"{e.event}:{e.value}"
             counts[key] = counts.get(key, 0) + 1
-    return WalkResult(walk, float(np.mean(eu)), float(np.mean(ef)), len(ef), nis_mean, nis_band, gated, counts)
+    return WalkResult(
+        walk, float(np.mean(eu)), float(np.mean(ef)), len(ef), nis_mean, nis_band, gated, counts
+    )
 
 
 def realphones_figures(
@@ -260,18 +264,41 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
         t = Table(
             title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}"
         )
-        for c in ("walk", "waypoints", "fixes m", "fused m", "fused/fixes", "NIS mean", "NIS in 95 % band", "gated", "events"):
+        for c in (
+            "walk",
+            "waypoints",
+            "fixes m",
+            "fused m",
+            "fused/fixes",
+            "NIS mean",
+            "NIS in 95 % band",
+            "gated",
+            "events",
+        ):
             t.add_column(c)
         for w in s["walks"]:
             ev = ", ".join(f"{k}×{v}" for k, v in sorted(w["events"].items()))
             t.add_row(
-                w["walk"], str(w["waypoints"]), f"{w['fixes_m']:.2f}", f"{w['fused_m']:.2f}",
-                f"{w['ratio']:.2f}", f"{w['nis_mean']:.2f}", f"{100 * w['nis_in_band']:.0f} %", str(w["gated"]), ev,
+                w["walk"],
+                str(w["waypoints"]),
+                f"{w['fixes_m']:.2f}",
+                f"{w['fused_m']:.2f}",
+                f"{w['ratio']:.2f}",
+                f"{w['nis_mean']:.2f}",
+                f"{100 * w['nis_in_band']:.0f} %",
+                str(w["gated"]),
+                ev,
             )
         t.add_row(
-            f"pooled ({len(s['walks'])} walks)", "", f"{s['fixes_m']:.2f}", f"{s['fused_m']:.2f}",
-            f"{s['ratio']:.2f} (worst {s['worst_ratio']:.2f})", f"{s['nis_mean']:.2f}",
-            f"{100 * s['nis_in_band']:.0f} %", "", "",
+            f"pooled ({len(s['walks'])} walks)",
+            "",
+            f"{s['fixes_m']:.2f}",
+            f"{s['fused_m']:.2f}",
+            f"{s['ratio']:.2f} (worst {s['worst_ratio']:.2f})",
+            f"{s['nis_mean']:.2f}",
+            f"{100 * s['nis_in_band']:.0f} %",
+            "",
+            "",
         )
         tables.append(t)
     return tables

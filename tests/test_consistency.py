@@ -38,7 +38,9 @@ def _truth_fixes(rec, rate_hz: float = 1.0, sigma: float = 1.0, seed: int = 0) -
 def _track(rec, fixes: UwbFixes, settings: TrackerSettings, hook=None):
     """Feed IMU and fixes in time order (1 s pieces); ``hook(tracker)`` after every drain."""
     tr = PersonTracker(settings)
-    items = [(int(c.t_ns[-1]), 0, c) for c in rec.stream(1.0, fixes=False, ranges=False) if isinstance(c, ImuChunk)]
+    items = [
+        (int(c.t_ns[-1]), 0, c) for c in rec.stream(1.0, fixes=False, ranges=False) if isinstance(c, ImuChunk)
+    ]
     edges = np.arange(int(fixes.t_ns[0]), int(fixes.t_ns[-1]) + NS, NS)
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         m = (fixes.t_ns >= a) & (fixes.t_ns < b)
@@ -201,7 +203,9 @@ def test_stride_axis_finds_the_walking_axis_whatever_the_phone_yaw():
     psi = 0.7  # walking direction in the gyro frame
     fore = 1.5 * np.cos(2 * np.pi * 1.8 * tt)
     side = 0.3 * np.cos(np.pi * 1.8 * tt)
-    aw = np.stack([fore * math.cos(psi) - side * math.sin(psi), fore * math.sin(psi) + side * math.cos(psi)], 1)
+    aw = np.stack(
+        [fore * math.cos(psi) - side * math.sin(psi), fore * math.sin(psi) + side * math.cos(psi)], 1
+    )
     phi = 1.0 + 0.3 * np.sin(2 * np.pi * 0.9 * tt)  # the phone's yaw sways in the hand
     c, s = np.cos(-phi), np.sin(-phi)
     ah = np.stack([c * aw[:, 0] - s * aw[:, 1], s * aw[:, 0] + c * aw[:, 1]], 1)

@@ -12,7 +12,9 @@ from loggers import realphones_bench as rb
 def test_waypoints_become_metres_east_and_north_of_the_first():
     lat0, lon0 = 49.4613, 11.1109
     d = 1.0 / 6_371_000.0  # one metre of latitude, in radians
-    xy = rb.local_waypoints([lat0, lat0 + math.degrees(10 * d), lat0], [lon0, lon0, lon0 + math.degrees(10 * d)])
+    xy = rb.local_waypoints(
+        [lat0, lat0 + math.degrees(10 * d), lat0], [lon0, lon0, lon0 + math.degrees(10 * d)]
+    )
     assert np.allclose(xy[0], [0, 0])
     assert np.allclose(xy[1], [0, 10], atol=1e-6)
     assert np.allclose(xy[2], [10 * math.cos(math.radians(lat0)), 0], atol=1e-6)
@@ -58,7 +60,9 @@ def test_the_environment_variable_names_the_source(monkeypatch):
 def test_nis_figures_count_the_band_and_the_gated():
     from tracker.types import Innovation, TrackerOutput
 
-    out = TrackerOutput(nis=[Innovation(0, 0.01, 2, True), Innovation(1, 1.0, 2, True), Innovation(2, 20.0, 2, False)])
+    out = TrackerOutput(
+        nis=[Innovation(0, 0.01, 2, True), Innovation(1, 1.0, 2, True), Innovation(2, 20.0, 2, False)]
+    )
     mean, band, gated = rb.nis_figures(out)
     assert math.isclose(mean, 21.01 / 3)
     assert math.isclose(band, 1 / 3)

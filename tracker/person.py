@@ -547,9 +547,7 @@ class PersonTracker:
                     ps.done = frac
                 else:
                     ps.pdr_done = frac
-        sig_th = (
-            self.s.gyro_heading_noise * math.sqrt(dt * self._q_scale) if covered else 0.5 * dt
-        )
+        sig_th = self.s.gyro_heading_noise * math.sqrt(dt * self._q_scale) if covered else 0.5 * dt
         if f.heading_known:
             if f is self.fused and ds:
                 thm = float(f.x[2]) + 0.5 * dtheta
