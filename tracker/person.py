@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import ekf
+from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, stride_axis
 from tracker.pdr import PdrFrontEnd
 from tracker.settings import TrackerSettings
 from tracker.steps import BetaLearner, RawStep, weinberg_length
@@ -43,6 +44,7 @@ from tracker.types import (
     STILL,
     UNKNOWN,
     ImuChunk,
+    Innovation,
     Pose,
     Site,
     StepEvent,
@@ -190,6 +192,7 @@ class PersonTracker:
             "ranges_gated": 0,
             "ranges_unknown_anchor": 0,
             "reinit": 0,
+            "guard": 0,
             "mag_updates": 0,
             "mag_gated": 0,
         }
@@ -207,6 +210,22 @@ class PersonTracker:
         self.beta_learner = BetaLearner(self.s)
         self.beta = self.s.beta_prior
         self._uwb_sigma = self.s.uwb_sigma_init
+        # Fix noise from what the PDR cannot explain: fix-to-fix displacement minus the PDR's.
+        self._disp_since_fix = np.zeros(2)
+        self._prev_fix: tuple[int, float, float] | None = None
+        self._fix_diff2: deque[float] = deque(maxlen=self.s.uwb_sigma_window)
+        # PDR process-noise scale, adapted so that the fixes' NIS stays χ²(2) (see _adapt_q).
+        self._q_scale = 1.0
+        self._q_last_t: int | None = None
+        # Carrying mode and the phone's rotation relative to the walking direction (_mount_stride).
+        self._stride_parity = 0
+        self.mount_mode: str | None = None
+        self._mount_candidate: tuple[str, int] = ("", 0)
+        self._delta_ref: float | None = None  # filter heading − walking axis (mod π)
+        self._delta_off: list[float] = []  # deviations of the last strides from it
+        # Fixes in a row whose innovation is outside their own noise (see _guard).
+        self._guard_run: list[tuple[int, NDArray[np.float64]]] = []
+        self._guard_reweighted = False
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist: deque[tuple[int, float, float, float]] = deque()  # phone t, x, y, sigma (accepted)
@@ -523,13 +542,16 @@ class PersonTracker:
                 share = max(frac - (ps.done if f is self.fused else ps.pdr_done), 0.0)
                 L = self._length(ps)
                 ds = L * share
-                sigma_ds = self.s.step_length_sigma_ratio * ds
+                sigma_ds = self.s.step_length_sigma_ratio * ds * math.sqrt(self._q_scale)
                 if f is self.fused:
                     ps.done = frac
                 else:
                     ps.pdr_done = frac
-        sig_th = self.s.gyro_heading_noise * math.sqrt(dt) if covered else 0.5 * dt
+        sig_th = self.s.gyro_heading_noise * math.sqrt(dt * self._q_scale) if covered else 0.5 * dt
         if f.heading_known:
+            if f is self.fused and ds:
+                thm = float(f.x[2]) + 0.5 * dtheta
+                self._disp_since_fix += (ds * math.cos(thm), ds * math.sin(thm))
             f.x, f.P = ekf.predict(f.x, f.P, ds, dtheta, sigma_ds, sig_th)
         else:
             # Heading unknown: a step says how far, not where; the position diffuses by it.
@@ -546,7 +568,12 @@ class PersonTracker:
             # may walk at any walking speed.
             q = self.s.no_imu_position_noise**2 * dt
         elif moving:
-            q = self.s.motion_position_noise**2 * dt
+            mpn = (
+                self.s.motion_position_noise_handheld
+                if self.mount_mode in HANDHELD_MODES
+                else self.s.motion_position_noise
+            )
+            q = mpn**2 * dt * self._q_scale
         else:
             q = self.s.still_position_noise**2 * dt
         f.P = ekf.diffuse(f.P, q, 0.0)
@@ -572,6 +599,9 @@ class PersonTracker:
         if r.found_ns is None:
             self._step_durs = (self._step_durs + [r.t_end_ns - r.t_start_ns])[-2:]
             self._stride_ns = int(sum(self._step_durs)) if len(self._step_durs) == 2 else 0
+            self._stride_parity ^= 1
+            if self._stride_ns and self._stride_parity == 0:
+                self._mount_stride(r.t_end_ns)
         while self._recent_steps and self._recent_steps[0][0] < r.t_end_ns - 5e9:
             self._recent_steps.popleft()
         self._out.steps.append(step)
@@ -590,6 +620,79 @@ class PersonTracker:
             self._emit(self.fused, "fused", "step", L)
             self._emit(self.pdr, "pdr", "step", L)
         self._maybe_close_beta_window()
+
+    def _mount_stride(self, t: int) -> None:
+        """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
+
+        - The mode (:func:`tracker.mounting.classify_mount`) changes after ``mount_confirm_strides``
+          strides that agree (event ``mount``, the new mode). Into or out of 'swinging', the
+          phone's mean yaw relative to the walk is new: the heading's variance grows to
+          ``guard_heading_sigma``² and the fixes re-learn it (a tilt alone changes nothing: Θ is
+          the rate about the vertical, whatever the tilt).
+        - δ = θ − walking axis (mod π, :func:`tracker.mounting.stride_axis`) is constant while
+          the phone keeps its place. When it departs from its running mean by more than
+          ``mount_rotation_rad`` for ``mount_confirm_strides`` strides, the phone was turned in the
+          hand by that much (event ``mount`` ``rotated N deg``): the heading's variance grows to
+          cover it, so that the fixes correct it at once instead of being gated.
+        """
+        fe, s, f = self._front, self.s, self.fused
+        if fe is None:
+            return
+        i0, i1 = np.searchsorted(fe.acc.t, [t - self._stride_ns, t + 1])
+        if i1 - i0 < 8:
+            return
+        tt = fe.acc.t[i0:i1]
+        acc = fe.acc.v[i0:i1]
+        up = np.stack([np.asarray(fe.up.at(tt, c), dtype=float) for c in range(3)], axis=1)
+        g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
+        gy = fe.gyro.v[g0:g1]
+        gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
+        mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
+        cand, n = self._mount_candidate
+        n = n + 1 if mode == cand else 1
+        self._mount_candidate = (mode, n)
+        if mode != self.mount_mode and n >= s.mount_confirm_strides:
+            changed = self.mount_mode is not None
+            cand_old = self.mount_mode
+            self.mount_mode = mode
+            self._out.events.append(TrackerEvent(t, "mount", mode))
+            self._delta_ref = None
+            self._delta_off.clear()
+            if changed and f.heading_known and "swinging" in (mode, cand_old):
+                P = f.P.copy()
+                P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+                f.P = P
+        if not f.heading_known or mode == "swinging" or not s.mount_rotation_rad:
+            return
+        th = np.asarray(fe.theta.at(tt), dtype=float)
+        if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
+            return  # in a turn the centripetal acceleration tilts the axis
+        ax = stride_axis(acc, up, th)
+        if ax is None or ax[1] < s.mount_axis_min_ratio:
+            return
+        delta = float(f.x[2]) % math.pi - ax[0]
+        if self._delta_ref is None:
+            self._delta_ref = delta
+            return
+        off = axis_difference(delta, self._delta_ref)
+        if abs(off) <= s.mount_rotation_rad:
+            self._delta_off.clear()
+            self._delta_ref = self._delta_ref + s.mount_axis_weight * off
+            return
+        self._delta_off.append(off)
+        if len(self._delta_off) < s.mount_confirm_strides:
+            return
+        c = float(np.mean(np.cos(2 * np.array(self._delta_off))))
+        sn = float(np.mean(np.sin(2 * np.array(self._delta_off))))
+        rot = 0.5 * math.atan2(sn, c)
+        self._delta_off.clear()
+        self._delta_ref = None
+        # The axis is known modulo π and blurs in turns: the rotation is not applied, the heading
+        # is opened for the fixes to re-learn (they do within a few fixes).
+        P = f.P.copy()
+        P[2, 2] = max(P[2, 2], rot**2, s.guard_heading_sigma**2)
+        f.P = P
+        self._out.events.append(TrackerEvent(t, "mount", f"rotated {math.degrees(rot):.0f} deg"))
 
     def _ensure_started(self, t: int) -> None:
         """With no UWB at all, the tracks start at the origin with heading 0 (relative PDR)."""
@@ -714,6 +817,7 @@ class PersonTracker:
             self._uwb_hist.append((t, x, y, sigma))
             self._trim_hist(t)
             return
+        self._learn_fix_noise(t, x, y)
         accepted = self._position_update(f, t, z, sigma)
         if accepted:
             self._uwb_hist.append((t, x, y, sigma))
@@ -734,7 +838,12 @@ class PersonTracker:
         R = np.eye(2) * sigma**2
         res = z - h
         u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
-        self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
+        self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
+        self._adapt_q(t, u.d2)
+        if self._guard(f, t, res, sigma):
+            return True
+        if self.s.uwb_sigma_source == "innovation":
+            self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
         if not u.accepted:
             self._counts["uwb_gated"] += 1
             self._out.events.append(TrackerEvent(t, "uwb_gated", round(u.d2, 2)))
@@ -746,6 +855,118 @@ class PersonTracker:
         self._learn_clock(f, res)
         f.x, f.P = u.x, u.P
         return True
+
+    def _guard(self, f: _Filter, t: int, res: NDArray[np.float64], sigma: float) -> bool:
+        """Never worse than the fixes: the fused track may not stay outside the fixes' own
+        uncertainty for long.
+
+        A fix whose innovation lies outside its own noise ellipse (|ν|²/σ² > ``guard_chi2``, the
+        filter's covariance left out) extends a run; a fix inside ends it. A run of at least
+        ``guard_min_fixes`` fixes over ``guard_s`` whose innovations agree (their spread within
+        ``lockout_max_spread_m`` around their mean) means the PDR has gone wrong (a drifted
+        heading, a wrong β) with a covariance too small to let the fixes pull it back:
+
+        1. re-weight: the position variance grows by the mean innovation squared, the heading
+           variance to at least ``guard_heading_sigma``², the process-noise scale to its maximum,
+           and the fix is applied again (event ``guard`` ``reweight``);
+        2. if the run goes on for as long again, re-initialise the position at the run's mean fix
+           (event ``guard`` ``reinit``).
+
+        Returns True when the fix was handled here (re-weighted or re-initialised)."""
+        s = self.s
+        if s.guard_min_fixes <= 0:
+            return False
+        if float(res @ res) / sigma**2 <= s.guard_chi2:
+            self._guard_run.clear()
+            self._guard_reweighted = False
+            return False
+        self._guard_run.append((t, res.copy()))
+        run = self._guard_run
+        if len(run) < s.guard_min_fixes or run[-1][0] - run[0][0] < s.guard_s * 1e9:
+            return False
+        r = np.array([v for _, v in run])
+        mean = r.mean(axis=0)
+        spread = float(np.sqrt(np.mean(np.sum((r - mean) ** 2, axis=1))))
+        if spread > max(s.lockout_max_spread_m, 2.0 * sigma):
+            del run[: len(run) // 2]  # scattered (NLOS): not a consistent offset
+            return False
+        if not self._guard_reweighted:
+            P = f.P.copy()
+            m2 = float(mean @ mean)
+            P[0, 0] += m2
+            P[1, 1] += m2
+            P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+            f.P = P
+            self._q_scale = s.q_scale_max
+            self._guard_reweighted = True
+            run.clear()
+            self._counts["guard"] += 1
+            self._out.events.append(TrackerEvent(t, "guard", "reweight"))
+            # The fix again, with the re-weighted covariance (same linearisation point).
+            H = fix_model(f.x, s.lever_arm_m)[1] if f.heading_known else np.eye(2, 3)
+            u = ekf.update(f.x, f.P, res, H, np.eye(2) * sigma**2, None)
+            f.x, f.P = u.x, u.P
+            return True
+        x, y = (f.x[:2] + mean).tolist()
+        f.x = np.array([x, y, f.x[2]])
+        s2 = max(sigma, 0.3) ** 2
+        f.P = np.diag([s2, s2, max(f.P[2, 2], s.guard_heading_sigma**2)])
+        run.clear()
+        self._guard_reweighted = False
+        self._counts["guard"] += 1
+        self._counts["reinit"] += 1
+        self._out.events.append(TrackerEvent(t, "guard", "reinit"))
+        return True
+
+    def _adapt_q(self, t: int, d2: float) -> None:
+        """Adapt the PDR's process noise to the fixes' NIS (a robust consistency controller).
+
+        With the fix noise R learned apart (``_learn_fix_noise``), an NIS νᵀS⁻¹ν that is too large
+        says that P, the PDR's covariance, is too small: a hand-held phone sways, its heading meets
+        magnetic disturbance and the hand's turns, steps are missed or split. A consistent 2-D
+        innovation exceeds the median of χ²(2), 2 ln 2, half of the time; the scale s of the
+        heading, step-length and walking position noise follows that quantile (stochastic
+        approximation, outliers count only as "above"): ln s += η Δt (1[d² > 2 ln 2] − ½), with
+        s in [1, ``q_scale_max``] (1: the sensor-level noise of the settings)."""
+        if not self.fused.heading_known or not self.s.q_adapt_rate:
+            return
+        last, self._q_last_t = self._q_last_t, t
+        if last is None or self._front is None or not self._front.moving_at(t):
+            return
+        dt = min((t - last) / 1e9, 1.0)
+        above = 1.0 if d2 > 2.0 * math.log(2.0) else 0.0
+        ls = math.log(self._q_scale) + self.s.q_adapt_rate * dt * (above - 0.5)
+        self._q_scale = float(np.clip(math.exp(ls), 1.0, self.s.q_scale_max))
+
+    def _fix_noise_known(self) -> bool:
+        """The fix noise has been learned (not the initial guess) or is learned otherwise."""
+        return self.s.uwb_sigma_source != "pdr_diff" or len(self._fix_diff2) >= self.s.uwb_sigma_min_pairs
+
+    def _learn_fix_noise(self, t: int, x: float, y: float) -> None:
+        """Learn the fix noise from what the PDR cannot explain (``uwb_sigma_source`` 'pdr_diff').
+
+        d = (z_k − z_{k−1}) − Δp_PDR over the same interval: the PDR's displacement between two
+        close fixes is good to centimetres (its heading and scale errors grow with distance, and a
+        fix interval is a step or less), so d is the difference of two fix errors, 2σ² per axis.
+        |d|² / (2σ²) is χ²(2), median 2 ln 2: σ² = median(|d|²) / (4 ln 2) over the last
+        ``uwb_sigma_window`` fixes (a median: NLOS outliers do not inflate it). Unlike covariance
+        matching of the innovations, the filter's own error (a drifted heading, a wrong β) never
+        enters: the learned noise cannot absorb PDR errors, and the fixes keep their pull."""
+        f = self.fused
+        prev = self._prev_fix
+        disp = self._disp_since_fix
+        self._prev_fix = (t, x, y)
+        self._disp_since_fix = np.zeros(2)
+        if self.s.uwb_sigma_source != "pdr_diff" or prev is None or not f.heading_known:
+            return
+        if t - prev[0] > self.s.uwb_sigma_max_gap_s * 1e9:
+            return
+        d2 = (x - prev[1] - disp[0]) ** 2 + (y - prev[2] - disp[1]) ** 2
+        self._fix_diff2.append(d2)
+        if len(self._fix_diff2) < self.s.uwb_sigma_min_pairs:
+            return
+        sig2 = float(np.median(np.fromiter(self._fix_diff2, float))) / (4.0 * math.log(2.0))
+        self._uwb_sigma = float(np.clip(math.sqrt(sig2), self.s.uwb_sigma_min, self.s.uwb_sigma_max))
 
     def _learn_uwb_sigma(self, res: NDArray[np.float64], HPH: NDArray[np.float64], sigma: float) -> None:
         """Learn the UWB fix noise from the innovations, E[ννᵀ] = H P Hᵀ + R (covariance matching).
@@ -981,6 +1202,13 @@ class PersonTracker:
 
     # -- β (Eq. 5) ---------------------------------------------------------------------------------
     def _maybe_close_beta_window(self) -> None:
+        """Close a β window once it is long enough for its UWB chord to measure β.
+
+        The length is judged on the PDR's own chord (β·Σq·u(θ)), never on the UWB chord: choosing
+        windows by their noisy UWB chord would keep the ones that noise lengthened and bias β up
+        (at 1 Hz fixes with 1 m noise by 30 %). A window needs ``beta_window_steps`` steps and a
+        PDR chord of at least ``beta_min_chord_m`` and √2·σ_end / ``beta_max_rel_sigma`` (σ_end: the
+        noise of the averaged fixes at its start), so noisy fixes make longer windows."""
         s = self.s
         steps = self._beta_steps
         if len(steps) < s.beta_window_steps:
@@ -995,8 +1223,13 @@ class PersonTracker:
         th = np.array([m for _, m in steps])
         pdr_chord = float(np.hypot(np.sum(q * np.cos(th)), np.sum(q * np.sin(th))))
         pa = self._uwb_pos(ta)
-        if pa is None:
+        if pa is None or not self._fix_noise_known():
             del steps[0]
+            return
+        need = max(s.beta_min_chord_m, math.sqrt(2.0) * pa[1] / s.beta_max_rel_sigma)
+        if self.beta * pdr_chord < need:
+            if len(steps) > s.beta_max_window_steps:
+                del steps[0]
             return
         self._beta_windows.append((ta, tb, pdr_chord, float(pa[0][0]), float(pa[0][1])))
         self._beta_window_sigma[(ta, tb)] = pa[1]
@@ -1010,9 +1243,11 @@ class PersonTracker:
             pb = self._uwb_pos(tb)
             if pb is None or pdr_chord <= 0:
                 continue
-            chord = float(np.hypot(pb[0][0] - xa, pb[0][1] - ya))
-            if chord < self.s.beta_min_chord_m:
+            # E|d + n|² = |d|² + 2(σ_a² + σ_b²) for end noises of σ per axis: the debiased chord.
+            chord2 = (pb[0][0] - xa) ** 2 + (pb[0][1] - ya) ** 2 - 2.0 * (sig_a**2 + pb[1] ** 2)
+            if chord2 <= 0.0:
                 continue
+            chord = math.sqrt(chord2)
             beta_n = chord / pdr_chord
             sig_rel = math.sqrt(sig_a**2 + pb[1] ** 2) / chord
             if self.beta_learner.offer(beta_n, sig_rel):

@@ -62,6 +62,16 @@ class TrackerSettings:
     bias_min_still_s: float = 1.0
     #: Largest plausible gyroscope bias (rad/s); a larger standstill mean is a slow turn, not a bias.
     max_gyro_bias: float = 0.1
+    #: Gyro bias before any standstill, per axis (rad/s): a consumer MEMS gyroscope's residual bias
+    #: is up to about 1-2 °/s.
+    gyro_bias_prior_sigma: float = 0.03
+    #: How far a held phone's attitude wanders during a standstill (rad, ~3°): the mean rate of a
+    #: standstill of T s measures the bias to within wander/T, so short hand-held standstills
+    #: barely move the bias (0: the paper's rule, each standstill's mean replaces it).
+    gyro_bias_wander_rad: float = 0.05
+    #: χ²(3) gate (p = 0.999) between a standstill's mean rate and the current bias: a farther mean
+    #: is a slow turn in place or handling, not a bias.
+    gyro_bias_gate_chi2: float = 16.3
 
     # --- step detection, Section III.C ------------------------------------------------------------
     #: Average human step frequency used to initialise l (Hz).
@@ -99,8 +109,14 @@ class TrackerSettings:
     beta_prior: float = 0.47
     #: β_n from UWB: window of at least this many steps ...
     beta_window_steps: int = 5
-    #: ... and at least this UWB chord (m).
+    #: ... and at least this chord (m), judged on the PDR's chord (the UWB one is noisy) ...
     beta_min_chord_m: float = 3.0
+    #: ... and long enough that the fixes' noise at its ends makes at most this relative error of
+    #: the chord (σ_chord / chord): 1 Hz fixes with 1 m noise need ~8 m, 10 Hz with 0.3 m need 3 m.
+    beta_max_rel_sigma: float = 0.1
+    #: A window that has not reached its chord after this many steps drops its oldest step (a walk
+    #: that turns back and forth keeps its chord short).
+    beta_max_window_steps: int = 40
     #: Plausible β range; β_n outside it are rejected.
     beta_min: float = 0.2
     beta_max: float = 0.9
@@ -110,15 +126,24 @@ class TrackerSettings:
     beta_outlier_floor: float = 0.08
     #: Consecutive steps of one β window are at most this far apart (s): a missed step breaks it.
     beta_max_step_gap_s: float = 0.2
-    #: Step-length noise as a fraction of the step (process noise Q).
+    #: Step-length noise as a fraction of the step (process noise Q) for a steady phone; the NIS
+    #: controller (q_adapt_rate) scales it up for a hand-held one.
     step_length_sigma_ratio: float = 0.08
 
     # --- heading, magnetometer (Eq. 6-7, 9-10) ----------------------------------------------------
     #: Online magnetometer calibration (refits every 60 accepted readings, ~5 s at 50 Hz: the
     #: field changes slowly and each refit costs an eigen-solve).
     magcal: MagCalSettings = field(default_factory=lambda: MagCalSettings(refit_every=60))
-    #: Gyro heading random walk (rad/√s) in Q.
+    #: Gyro heading random walk (rad/√s) in Q, for a steady phone (scaled like the step noise).
     gyro_heading_noise: float = 0.01
+    #: Rate (1/s) of the NIS consistency controller that scales the PDR process noise (heading,
+    #: step length, walking position noise) so that the fixes' NIS stays χ²(2): ln s moves by at
+    #: most rate/2 per second, so it adapts within a few seconds, a few fixes at 1 Hz (0: off).
+    q_adapt_rate: float = 1.0
+    #: Largest scale of those variances: 50 ≈ 7 × the standard deviations, a hand-held phone
+    #: (sway, a turning hand, magnetic disturbance, missed and split steps: heading 0.07 rad/√s,
+    #: step length 55 %) against a steady one.
+    q_scale_max: float = 50.0
     #: Magnetometer heading noise r (rad) for Eq. 10.
     mag_heading_sigma: float = 0.12
     #: Shift between magnetic and GF heading: samples needed, and their allowed spread (rad).
@@ -135,8 +160,21 @@ class TrackerSettings:
     uwb_sigma_init: float = 0.3
     uwb_sigma_min: float = 0.05
     uwb_sigma_max: float = 2.0
-    #: Weight of each innovation in the learned UWB noise.
+    #: Weight of each innovation in the learned UWB noise ('innovation' source) and in the range
+    #: noise.
     uwb_sigma_learn_rate: float = 0.02
+    #: Where the fix noise is learned from: 'pdr_diff', the fix-to-fix displacement minus the
+    #: PDR's over the same interval (what the PDR cannot explain; immune to the filter's own
+    #: errors), or 'innovation', covariance matching of the innovations (books PDR errors as fix
+    #: noise when the PDR's covariance is too small).
+    uwb_sigma_source: str = "pdr_diff"
+    #: Fix pairs in the running median of the 'pdr_diff' estimate (a few seconds at 10 Hz, about
+    #: a minute at 1 Hz: the noise level of a site changes slowly) ...
+    uwb_sigma_window: int = 60
+    #: ... pairs needed before it replaces uwb_sigma_init ...
+    uwb_sigma_min_pairs: int = 8
+    #: ... and the longest fix interval used (s): over longer ones the PDR's own drift counts.
+    uwb_sigma_max_gap_s: float = 2.0
     #: Initial raw-range noise (m); learned online.
     range_sigma_init: float = 0.2
     #: Range variance factor for anchors in front of the walker (body shadowing).
@@ -150,6 +188,36 @@ class TrackerSettings:
     lockout_s: float = 2.5
     lockout_min_fixes: int = 5
     lockout_max_spread_m: float = 1.0
+    #: Guard "never worse than the fixes": a fix farther from the fused track than its own noise
+    #: allows (|ν|²/σ² above this χ²(2) bound, p = 0.99) extends a run ...
+    guard_chi2: float = 9.21
+    #: ... and a consistent run of at least this many fixes (0: guard off) ...
+    guard_min_fixes: int = 3
+    #: ... over at least this long (s: a few fixes at 1 Hz, a few steps at 10 Hz, longer than an
+    #: NLOS burst of body shadowing) re-weights the filter, and re-initialises it if it goes on.
+    guard_s: float = 3.0
+    #: Heading uncertainty after a guard re-weighting (rad, ~30°): a consistent offset is most
+    #: often a drifted heading.
+    guard_heading_sigma: float = 0.5
+    #: Mounting (tracker.mounting): RMS rotation rate over a stride above which the phone swings
+    #: (rad/s; a hand-held phone held to be read turns well under 1 rad/s, a swinging hand or a
+    #: trouser pocket several).
+    mount_swing_rms: float = 1.5
+    #: Strides that must agree before a mode change or a rotation relative to the walk is taken.
+    mount_confirm_strides: int = 3
+    #: The walking axis is used only when the fore-aft acceleration clearly dominates (eigenvalue
+    #: ratio of the stride's horizontal acceleration; in turns the centripetal part blurs it).
+    mount_axis_min_ratio: float = 5.0
+    #: ... and only on a straight stride (gyro heading change below this, rad, ~9°): in a turn the
+    #: centripetal acceleration tilts the principal axis.
+    mount_axis_max_turn: float = 0.15
+    #: A change of heading relative to the walking axis larger than this (rad, 34°) is the phone
+    #: turned in the hand; sway and the stride-to-stride scatter of the axis stay below it
+    #: (0: rotation handling off) ...
+    mount_rotation_rad: float = 0.6
+    #: ... and the reference follows smaller changes with this weight per stride (the fixes also
+    #: correct the heading).
+    mount_axis_weight: float = 0.2
     #: Heading from UWB: chord of at least this (m) over a straight stretch (gyro turn below
     #: uwb_heading_max_turn rad), measured over windows of uwb_heading_window_s.
     uwb_heading_min_chord_m: float = 2.0
@@ -163,8 +231,12 @@ class TrackerSettings:
     still_position_noise: float = 0.02
     #: Moving this long without a detected step: the position random walk is the walking one.
     stepless_motion_s: float = 1.2
-    #: Position random walk while moving, on top of the step noise (m/√s).
+    #: Position random walk while moving, on top of the step noise (m/√s), phone fixed to the body
+    #: (belt, pocket, at the ear) ...
     motion_position_noise: float = 0.05
+    #: ... and in a hand (mount modes in_front, swinging): the hand moves the phone around the
+    #: body by a decimetre or more within a stride, and the walk between steps is less even.
+    motion_position_noise_handheld: float = 0.1
     #: Initial heading uncertainty once set from the UWB course (rad), floor.
     heading_init_sigma_min: float = 0.05
     #: Clock offset (UWB master minus phone) learning from the innovations along the walking

@@ -1,7 +1,7 @@
 """``humantrack bench``: the paper's tables on simulated walks, step counts on the Oxford traces, throughput.
 
     humantrack bench [--quick] [--seeds 0,1,2] [--scenarios paper_line,paper_loop,warehouse_aisles]
-                     [--mount MOUNT] [--oxford DIR] [--json FILE]
+                     [--mount MOUNT] [--oxford DIR] [--json FILE] [--realphones GITDIR]
 
 What it prints (issue 2, "Benchmark"):
 
@@ -156,6 +156,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-oxford", action="store_true", help="skip the Oxford files")
     parser.add_argument("--no-throughput", action="store_true", help="skip the throughput runs")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write all figures as JSON")
+    parser.add_argument(
+        "--realphones",
+        metavar="GITDIR",
+        help="IPIN 2023 Track 3 logfiles (git directory or folder; default $HUMANTRACK_REALPHONES)",
+    )
 
 
 def command_line(args: argparse.Namespace, seeds: Sequence[int]) -> str:
@@ -194,6 +199,9 @@ def run(args: argparse.Namespace) -> int:
     )
     results["meta"]["command"] = command_line(args, seeds)
     render(results, console)
+    from server.cli import bench_realphones
+
+    results["realphones"] = bench_realphones.run_and_print(args.realphones, console)
     if not args.no_throughput:  # the Sensor Logger push parser's cost per message (issue 10)
         from tracker.formats.sensorlogger_push import bench as bench_push_parse
 
