@@ -14,8 +14,7 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-#: ns per second (issue 13 moves this to tracker/units.py; import it from there once that lands).
-NS_PER_S = 1_000_000_000
+from tracker.units import NS_PER_S
 #: Namespace of the events' UUIDv5 ids.
 EVENT_NAMESPACE = uuid.UUID("6c1f0f4e-3a52-5b8e-9d61-2f4b8f0c7a11")
 
