@@ -22,7 +22,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from tracker.safety import Fence, PersonPose, RobotState, SafetyEvaluator, SafetySettings, parse_fence  # noqa: E402
-from tracker.safety.events import NS_PER_S  # noqa: E402
+from tracker.units import NS_PER_S  # noqa: E402
 
 #: Floor size (m): a large warehouse, so that 300 people are not all in each other's way.
 FLOOR = (120.0, 80.0)

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from loggers.sim import simulate, warehouse_aisles
 from tracker.safety import FenceGeometry, PersonPose, RobotState, SafetyEvaluator, SafetyEvent
-from tracker.safety.events import NS_PER_S
+from tracker.units import NS_PER_S
 
 #: Position rate of the evaluated track (Hz): the tracker's fused poses come at steps and UWB fixes.
 RATE_HZ = 10.0

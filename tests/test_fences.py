@@ -19,7 +19,7 @@ from tracker.safety import (
     fences_from_site_zones,
     parse_fence,
 )
-from tracker.safety.events import NS_PER_S
+from tracker.units import NS_PER_S
 
 #: Largest allowed error (s) between a truth crossing and the event's entry_time / exit_time, and
 #: between a truth entry and the entry's report.

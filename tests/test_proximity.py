@@ -8,7 +8,7 @@ import pytest
 
 from tests.safety_walks import line_walk, run, truth_proximity, warehouse_walk
 from tracker.safety import CollisionEvent, PersonPose, RobotState, SafetyEvaluator, SafetySettings, pose_sigma
-from tracker.safety.events import NS_PER_S
+from tracker.units import NS_PER_S
 
 MAX_ERROR_S = 1.0
 #: An end is decided once the distance is proximity_end_tolerance_m (+ k·σ) past the threshold:

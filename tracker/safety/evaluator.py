@@ -25,7 +25,7 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker.safety.events import NS_PER_S, CollisionEvent, FenceEvent, SafetyEvent
+from tracker.safety.events import CollisionEvent, FenceEvent, SafetyEvent
 from tracker.safety.geometry import Fence, FenceGeometry
 from tracker.safety.hysteresis import (
     UNSET,
@@ -37,6 +37,7 @@ from tracker.safety.hysteresis import (
     proximity_step,
 )
 from tracker.safety.settings import SafetySettings
+from tracker.units import NS_PER_S
 
 
 @dataclass(frozen=True)

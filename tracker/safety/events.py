@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tracker.units import NS_PER_S
+
 #: Namespace of the events' UUIDv5 ids.
 EVENT_NAMESPACE = uuid.UUID("6c1f0f4e-3a52-5b8e-9d61-2f4b8f0c7a11")
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from tracker.safety.events import NS_PER_S, CollisionEvent, FenceEvent, SafetyEvent
+from tracker.safety.events import CollisionEvent, FenceEvent, SafetyEvent
+from tracker.units import NS_PER_S
 
 
 @dataclass(frozen=True)
