@@ -229,6 +229,15 @@ class PersonTracker:
         self._relative = False  # tracks started at the origin because no UWB had been seen
         self._beta_window_sigma: dict[tuple[int, int], float] = {}
 
+    def set_site(self, site: Site | None) -> None:
+        """Use ``site`` from the next datum on (anchors for raw ranges, bounds for fixes).
+
+        Everything learned stays: β, the magnetometer calibration, the filter state and its history.
+        """
+        self.site = site
+        self._anchors = site.anchor_xyz() if site is not None else {}
+        self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
+
     # ------------------------------------------------------------------------------------------
     # feeding
     # ------------------------------------------------------------------------------------------

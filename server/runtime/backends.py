@@ -37,6 +37,7 @@ class TrackerLike(Protocol):
     def feed_uwb_ranges(self, ranges: UwbRanges) -> None: ...
     def drain(self) -> TrackerOutput: ...
     def snapshot(self) -> TrackerSnapshot: ...
+    def set_site(self, site: Site | None) -> None: ...
 
 
 TrackerFactory = Callable[[Site | None], TrackerLike]
@@ -65,8 +66,9 @@ class DrainTag(NamedTuple):
     replay: bool
 
 
-#: One tracker command: (person id, op, argument). op: 'new' (argument: site), 'forget', 'imu'
-#: (ImuChunk), 'fixes' (UwbFixes), 'ranges' (UwbRanges), 'drain' (DrainTag).
+#: One tracker command: (person id, op, argument). op: 'new' (argument: site), 'site' (the new site
+#: for an existing tracker), 'forget', 'imu' (ImuChunk), 'fixes' (UwbFixes), 'ranges' (UwbRanges),
+#: 'clock' (offset ns), 'drain' (DrainTag).
 Command = tuple[str, str, Any]
 #: One result: (person id, tag, output, snapshot, error). tag is None for a failed non-drain op.
 Result = tuple[str, DrainTag | None, TrackerOutput | None, TrackerSnapshot | None, str | None]
@@ -81,6 +83,8 @@ def run_commands(
         try:
             if op == "new":
                 trackers[pid] = factory(arg)
+            elif op == "site":
+                trackers[pid].set_site(arg)
             elif op == "forget":
                 trackers.pop(pid, None)
             elif op == "imu":

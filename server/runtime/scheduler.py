@@ -149,8 +149,10 @@ class Runtime:
         self.backend.close()
 
     def set_site(self, site: Site | None) -> None:
-        """New site: trackers created from now on use it (existing ones keep theirs until restart)."""
+        """New site: new trackers use it, and every existing tracker gets it before its next data
+        (a ``site`` command; the tracker keeps what it learned: β, magnetometer calibration, state)."""
         self.site = site
+        self._inbox.put(("site", "", site, 0))
 
     def forget(self, person_id: str) -> None:
         """A person's registry entry changed: their tracker is rebuilt on their next data."""
@@ -289,6 +291,10 @@ class Runtime:
         return ("phone:" + data.device_id) if kind == "phone" else ("uwb:" + data.source)
 
     def _accept(self, kind: str, person_id: str, data: Any, received_ns: int) -> None:
+        if kind == "site":
+            for p in self._persons.values():
+                self._cmd(p, "site", data)
+            return
         if kind == "forget":
             p = self._persons.pop(person_id, None)
             if p is not None:
