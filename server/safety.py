@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Sequence
 from typing import Annotated, Any
 
@@ -58,6 +59,11 @@ POSITION_QUEUE_MAX = 100_000
 EVENT_QUEUE_MAX = 10_000
 #: The stream names and the event kind each carries.
 STREAMS = {"fence_events": "fence", "collision_events": "proximity"}
+#: Events kept in memory for the live map's panel (the newest; the store has them all).
+RECENT_EVENTS = 50
+#: The state the map reads is re-published at most this often (s) while nothing happens; an event
+#: or a fence change publishes at once.
+PUBLISH_MIN_S = 0.1
 #: SafetySettings fields that PUT /api/v1/safety/settings may set (all of them).
 SETTING_FIELDS = {f.name for f in dataclasses.fields(SafetySettings)}
 
@@ -90,6 +96,20 @@ def safety_settings_from(values: dict[str, Any]) -> SafetySettings:
     except ValueError as e:
         field = str(e).split(":", 1)[0]
         raise BadInput(str(e), field=field) from e
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyState:
+    """A copy of the service's state for readers in other threads (the live map): replaced whole,
+    never changed. inside: person id -> ids of the fences they are in; in_alert: persons and robots
+    in a proximity alert; recent: the last events, oldest first."""
+
+    fences: tuple[Fence, ...] = ()
+    robots: tuple[RobotState, ...] = ()
+    inside: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    in_alert: frozenset[str] = frozenset()
+    recent: tuple[SafetyEvent, ...] = ()
+    published_ns: int = 0
 
 
 class SafetyMetrics:
@@ -133,6 +153,9 @@ class SafetyService:
         self._positions: asyncio.Queue[list[dict[str, Any]]] | None = None
         self.webhooks = WebhookSender(())
         self.running = False
+        self._recent: deque[SafetyEvent] = deque(maxlen=RECENT_EVENTS)
+        self.state = SafetyState()
+        self._published_mono = -math.inf
         m = metrics
         self.events_total, self.robot_states_total = m.events_total, m.robot_states_total
         self.webhook_total, self.event_latency = m.webhook_total, m.event_latency
@@ -224,6 +247,23 @@ class SafetyService:
 
     def _apply_fences(self) -> None:
         self.evaluator.set_fences(self.fences())
+        self._publish(force=True)
+
+    def _publish(self, force: bool = False) -> None:
+        """Replace :attr:`state` (at most every ``PUBLISH_MIN_S`` unless ``force``)."""
+        now = time.monotonic()
+        if not force and now - self._published_mono < PUBLISH_MIN_S:
+            return
+        self._published_mono = now
+        ev = self.evaluator
+        self.state = SafetyState(
+            fences=tuple(ev.fences),
+            robots=tuple(ev.robots()),
+            inside={p: tuple(f) for p in ev.persons() if (f := ev.inside(p))},
+            in_alert=frozenset(ev.in_alert()),
+            recent=tuple(self._recent),
+            published_ns=time.time_ns(),
+        )
 
     # ---------------------------------------------------------------- inputs
 
@@ -236,6 +276,7 @@ class SafetyService:
             self.robot_states_total.inc(len(robots))
             events = self.evaluator.update(time.time_ns(), (), robots)
             self._emit(events, {})
+            self._publish(force=bool(events))
             for _ in events:
                 self.event_latency.observe((time.time_ns() - received_ns) / 1e9)
         return stored
@@ -261,6 +302,7 @@ class SafetyService:
             return
         events = self.evaluator.update(time.time_ns(), poses, ())
         self._emit(events, lag)
+        self._publish(force=bool(events))
 
     async def _consume(self) -> None:
         assert self._positions is not None
@@ -280,6 +322,7 @@ class SafetyService:
                     self._zone_fences = self._zones(self._site)
                     self._apply_fences()
                 self._emit(self.evaluator.update(time.time_ns(), (), ()), {})
+                self._publish(force=True)
             except Exception:  # noqa: BLE001
                 log.exception("safety tick failed")
 
@@ -292,6 +335,7 @@ class SafetyService:
         by_kind: dict[str, list[dict[str, Any]]] = {"fence": [], "proximity": []}
         rows = []
         for ev in events:
+            self._recent.append(ev)
             d = ev.to_omlox()
             kind = event_kind(ev)
             by_kind[kind].append(d)
@@ -398,4 +442,4 @@ async def get_safety(conn: HTTPConnection) -> SafetyService:
 
 SafetyDep = Annotated[SafetyService, Depends(get_safety)]
 
-__all__ = ["CollisionEvent", "SafetyDep", "SafetyService", "install", "safety_settings_from"]
+__all__ = ["CollisionEvent", "SafetyDep", "SafetyService", "SafetyState", "install", "safety_settings_from"]

@@ -8,7 +8,9 @@ fixes the filter rejected. Rejected fixes are recognised by the tracker's ``uwb_
 going up while its latest fix changed; when several fixes arrive between two samples only the
 newest is seen, so the layers are a sampled view, not a complete record (the store has that).
 
-It also reads stored sessions for the map's replay panel. It builds the values of ``web/views.py``
+It also reads stored sessions for the map's replay panel, and the safety service's published state
+(:attr:`server.safety.SafetyService.state`, a copy replaced whole: fences, robots, who is inside which
+fence, who is in an alert, the last events) for the map's fences, robots, highlights and events panel. It builds the values of ``web/views.py``
 and does not import the map; :func:`web.livemap.hook.attach` puts the two together.
 """
 
@@ -26,7 +28,7 @@ import numpy as np
 
 from tracker.types import Site
 from tracker.units import NS_PER_S as NS
-from web.views import PersonView, ReplaySession, ReplayTrack
+from web.views import FenceView, PersonView, ReplaySession, ReplayTrack, RobotView, SafetyView
 
 log = logging.getLogger(__name__)
 
@@ -35,12 +37,19 @@ log = logging.getLogger(__name__)
 class AdapterSettings:
     """history_s: how much trail and layer history is kept.  max_points: per person and kind.
     names_refresh_s: how often person names are re-read from the store.
-    site_check_s: how often the stored site is compared with what the map shows."""
+    site_check_s: how often the stored site is compared with what the map shows.
+    danger_kinds: fence kinds whose occupants the map highlights.  circle_segments: vertices of a
+    circular fence's outline (a 1 m circle drawn with 48 is off by < 3 mm).
+    event_types_shown: the event types listed in the map's panel ('colliding' repeats while an alert
+    lasts, so it is left out)."""
 
     history_s: float = 300.0
     max_points: int = 4000
     names_refresh_s: float = 5.0
     site_check_s: float = 2.0
+    danger_kinds: tuple[str, ...] = ("danger",)
+    circle_segments: int = 48
+    event_types_shown: tuple[str, ...] = ("region_entry", "region_exit", "collision_start", "collision_end")
 
 
 @dataclass
@@ -70,7 +79,8 @@ class RuntimeAdapter:
     """Runtime views -> ``PersonView`` list; the store -> replay sessions.
 
     runtime: ``server.runtime.Runtime`` (``views()``, ``site``).  store: ``server.store.Store``.
-    clock: server time in epoch ns (a parameter for tests).
+    clock: server time in epoch ns (a parameter for tests).  safety: returns the running
+    ``server.safety.SafetyService`` or None (it starts after the map is attached).
     """
 
     def __init__(
@@ -79,9 +89,13 @@ class RuntimeAdapter:
         store: Any,
         settings: AdapterSettings | None = None,
         clock: Callable[[], int] = time.time_ns,
+        safety: Callable[[], Any] | None = None,
     ) -> None:
         self.runtime = runtime
         self.store = store
+        self.safety_source = safety
+        self._fences_key: object = None
+        self._fence_views: tuple[FenceView, ...] = ()
         self.settings = settings or AdapterSettings()
         self.clock = clock
         self._hist: dict[str, _History] = {}
@@ -200,3 +214,72 @@ class RuntimeAdapter:
     def site(self) -> Site | None:
         """The site the runtime currently uses (changes after ``PUT /api/v1/site``)."""
         return getattr(self.runtime, "site", None) or self.store.site()
+
+    # ------------------------------------------------------------------ safety
+
+    def safety_view(self) -> SafetyView | None:
+        """Fences, robots, highlights and recent events from the safety service (None without one)."""
+        svc = self.safety_source() if self.safety_source is not None else None
+        state = getattr(svc, "state", None)
+        if state is None:
+            return None
+        s = self.settings
+        if state.fences is not self._fences_key:
+            self._fences_key = state.fences
+            self._fence_views = tuple(fence_view(f, s.circle_segments) for f in state.fences)
+        kinds = {f.id: f.kind for f in state.fences}
+        now = self.clock()
+        robots = tuple(
+            RobotView(
+                r.id,
+                float(r.x),
+                float(r.y),
+                float(r.heading_rad),
+                float(r.radius_m if r.radius_m is not None else svc.evaluator.settings.robot_radius_m),
+                r.id in state.in_alert,
+                max(0.0, (now - r.t_ns) / NS),
+            )
+            for r in state.robots
+        )
+        robot_ids = {r.id for r in robots}
+        in_danger = frozenset(
+            p for p, fs in state.inside.items() if any(kinds.get(f) in s.danger_kinds for f in fs)
+        )
+        rows = tuple(
+            self._event_row(ev, state.fences)
+            for ev in reversed(state.recent)
+            if getattr(ev, "event_type", None) in s.event_types_shown
+            or getattr(ev, "collision_type", None) in s.event_types_shown
+        )
+        return SafetyView(
+            fences=self._fence_views,
+            robots=robots,
+            in_danger=in_danger,
+            in_alert=frozenset(state.in_alert - robot_ids),
+            events=rows,
+            fences_key=self._fences_key,
+        )
+
+    def _event_row(self, ev: Any, fences: Any) -> str:
+        """One line of the events panel: local time, what, who, where or how close."""
+        when = time.strftime("%H:%M:%S", time.localtime(ev.time_ns / NS))
+        if hasattr(ev, "event_type"):
+            name = ev.fence_name or next((f.name for f in fences if f.id == ev.fence_id), "") or ev.fence_id
+            what = "enters" if ev.event_type == "region_entry" else "leaves"
+            dwell = f" after {ev.dwell_s:.0f} s" if ev.dwell_s is not None else ""
+            return f"{when} {self._name(ev.trackable_id)} {what} {name} ({ev.kind}){dwell}"
+        other = self._name(ev.b_id) if ev.b_type == "person" else ev.b_id
+        if ev.collision_type == "collision_start":
+            return f"{when} {self._name(ev.a_id)} near {other}: {ev.center_distance:.1f} m"
+        return f"{when} {self._name(ev.a_id)} clear of {other} (closest {ev.min_distance:.1f} m)"
+
+
+def fence_view(fence: Any, circle_segments: int) -> FenceView:
+    """A ``tracker.safety.Fence`` as rings of GF points (a circle as a polygon of ``circle_segments``)."""
+    if fence.center is not None:
+        a = np.linspace(0.0, 2 * math.pi, circle_segments, endpoint=False)
+        cx, cy = fence.center
+        ring = np.column_stack([cx + fence.radius_m * np.cos(a), cy + fence.radius_m * np.sin(a)])
+        return FenceView(fence.id, fence.name, fence.kind, (ring,))
+    rings = tuple(np.asarray(r, dtype=float).reshape(-1, 2) for r in fence.rings)
+    return FenceView(fence.id, fence.name, fence.kind, rings)

@@ -75,3 +75,45 @@ class ReplaySession:
         """(first, last) time of any track, epoch ns; (0, 0) when empty."""
         ts = [t for tr in self.tracks for t in (tr.t_ns[:1].tolist() + tr.t_ns[-1:].tolist())]
         return (min(ts), max(ts)) if ts else (0, 0)
+
+
+@dataclass(frozen=True, eq=False)
+class FenceView:
+    """One fence as the map draws it. rings: (K, 2) GF arrays, outer first then holes (a circle's
+    outline when the fence is a circle).  kind: 'danger' | 'restricted' | 'work' | any label."""
+
+    id: str
+    name: str
+    kind: str
+    rings: tuple[NDArray[np.float64], ...]
+
+
+@dataclass(frozen=True, eq=False)
+class RobotView:
+    """One robot now. x, y: metres GF; heading: rad (NaN unknown); radius_m: its footprint (m);
+    in_alert: in a proximity alert with a person; data_age_s: seconds since its last state."""
+
+    id: str
+    x: float
+    y: float
+    heading: float
+    radius_m: float
+    in_alert: bool = False
+    data_age_s: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class SafetyView:
+    """What the map shows of the safety service: fences, robots, the persons to highlight and the
+    last events, newest first, as short text rows (time, what, who, where).
+
+    fences_key: changes when the fence set changes (the map redraws the fences only then).
+    in_danger: persons inside a fence of a danger kind; in_alert: persons in a proximity alert.
+    """
+
+    fences: tuple[FenceView, ...] = ()
+    robots: tuple[RobotView, ...] = ()
+    in_danger: frozenset[str] = frozenset()
+    in_alert: frozenset[str] = frozenset()
+    events: tuple[str, ...] = ()
+    fences_key: object = None

@@ -2,10 +2,12 @@
 
 Modules, each one job: ``settings`` (colours, thresholds, sizes), ``geometry`` (mesh and camera
 maths), ``floorplan`` (the floor: plan image, grid, racks, zones, anchors), ``scene`` (the person
-markers, labels, trails, layers: :class:`MapScene`), ``gui`` (the panel and cameras:
+markers, labels, trails, layers: :class:`MapScene`), ``safety`` (fences, robots, rings around
+persons at risk: :class:`SafetyLayer`), ``gui`` (the panel, the safety-events list and cameras:
 :class:`MapPanel`), ``replay`` (stored sessions: :class:`ReplayPlayer`), ``map`` (the server and
 frame loop: :class:`LiveMap`), ``hook`` (:func:`attach` onto the server app). The values drawn
-(``PersonView``, ``ReplaySession``) live in ``web/views.py``, shared with ``web/adapter.py``.
+(``PersonView``, ``ReplaySession``, ``SafetyView``) live in ``web/views.py``, shared with
+``web/adapter.py``.
 """
 
 from web.livemap.floorplan import load_floorplan
@@ -14,6 +16,7 @@ from web.livemap.gui import MapPanel
 from web.livemap.hook import attach
 from web.livemap.map import LiveMap
 from web.livemap.replay import ReplayPlayer, replay_views
+from web.livemap.safety import SafetyLayer, fence_mesh
 from web.livemap.scene import MapScene, person_label
 from web.livemap.settings import (
     ANCHOR_COLOR,
@@ -27,7 +30,7 @@ from web.livemap.settings import (
     FrameStats,
     LiveMapSettings,
 )
-from web.views import PersonView, ReplaySession, ReplayTrack
+from web.views import FenceView, PersonView, ReplaySession, ReplayTrack, RobotView, SafetyView
 
 __all__ = [
     "ANCHOR_COLOR",
@@ -38,6 +41,7 @@ __all__ = [
     "RACK_COLOR",
     "STALE_COLOR",
     "ZONE_COLOR",
+    "FenceView",
     "FrameStats",
     "LiveMap",
     "LiveMapSettings",
@@ -47,9 +51,13 @@ __all__ = [
     "ReplayPlayer",
     "ReplaySession",
     "ReplayTrack",
+    "RobotView",
+    "SafetyLayer",
+    "SafetyView",
     "attach",
     "ellipse_axes",
     "ellipse_axes_batch",
+    "fence_mesh",
     "load_floorplan",
     "person_label",
     "replay_views",

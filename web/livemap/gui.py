@@ -1,7 +1,8 @@
 """The live map's GUI panel and each browser's camera, as a handle over ``server.gui`` (after viser).
 
 The panel holds the persons list (select, centre, follow), the "top view" button, layer toggles,
-trail length, and session replay (choose a stored session, play, pause, speed, scrub). Its buttons
+trail length, session replay (choose a stored session, play, pause, speed, scrub) and, with a
+safety service, the last safety events (fence entries and exits, proximity alerts). Its buttons
 call the map's controls (:class:`web.livemap.map.LiveMap`); the camera moves are the panel's own.
 Camera positions are GF metres, z up; angles rad.
 """
@@ -38,7 +39,8 @@ class MapPanel:
     """The GUI of one map and the camera of each connected browser.
 
     server: the started viser server.  scene: the map's scene (its ``extent`` is what the top view
-    frames).  controls: what the widgets call.  replay: build the session-replay folder.
+    frames).  controls: what the widgets call.  replay: build the session-replay folder.  safety:
+    build the safety-events folder (``events_md``).
     Handles: ``person_dd``, ``persons_md``, ``layer_boxes``, ``trail_slider`` and, with replay,
     ``session_dd``, ``speed_dd``, ``scrub``. ``follow`` maps client id -> followed person id.
     """
@@ -50,6 +52,7 @@ class MapPanel:
         settings: LiveMapSettings,
         controls: Controls,
         replay: bool,
+        safety: bool = False,
     ) -> None:
         self.server = server
         self.scene = scene
@@ -60,7 +63,11 @@ class MapPanel:
         self.framed_size: dict[int, tuple[int, int]] = {}
         self.session_items: dict[str, str] = {}
         self.initial_position = np.zeros(3)
+        self.events_md: Any = None
         self._build(replay)
+        if safety:
+            with self.server.gui.add_folder("Safety events"):
+                self.events_md = self.server.gui.add_markdown("No safety events yet.")
 
     def _build(self, replay: bool) -> None:
         gui = self.server.gui
@@ -217,6 +224,15 @@ class MapPanel:
             client, v = clients.get(cid), where.get(pid or "")
             if client is not None and v is not None:
                 self._move_camera_over(client, v.x, v.y)
+
+    def update_events(self, rows: Sequence[str]) -> None:
+        """Show the last safety events (newest first, ``event_rows`` of them)."""
+        if self.events_md is None:
+            return
+        rows = list(rows)[: self.settings.event_rows]
+        text = "\n".join(f"- {r}" for r in rows) if rows else "No safety events yet."
+        if self.events_md.content != text:
+            self.events_md.content = text
 
     def update_person_list(self, shown: Sequence[PersonView]) -> None:
         """Refresh the persons dropdown and the table under it (name, activity, speed, data age)."""

@@ -26,7 +26,9 @@ def attach(app: Any, settings: Any) -> None:
     """
 
     def started(app: Any) -> None:
-        adapter = RuntimeAdapter(app.state.runtime, app.state.store)
+        adapter = RuntimeAdapter(
+            app.state.runtime, app.state.store, safety=lambda: getattr(app.state, "safety", None)
+        )
         site = adapter.site() or EMPTY_SITE
         base = Path(settings.site).parent if getattr(settings, "site", None) else None
         live = LiveMap(
@@ -38,6 +40,7 @@ def attach(app: Any, settings: Any) -> None:
             load_session=adapter.load_session,
             site_source=adapter.site,
             floorplan_dir=base,
+            safety_source=adapter.safety_view,
         ).start()
         app.state.livemap = live
         print(f"humantrack: live map on http://{settings.host}:{live.port}/", flush=True)

@@ -3,7 +3,8 @@
 :class:`LiveMap` reads *snapshots* (``PersonView`` values, copies made by the server's runtime) from a
 callable at up to ``update_hz`` and never touches a tracker. Each frame's scene changes are grouped in
 ``server.atomic()`` so a browser applies them together. What it draws is :class:`MapScene`'s job, the
-panel and cameras :class:`MapPanel`'s, stored-session replay :class:`ReplayPlayer`'s.
+panel and cameras :class:`MapPanel`'s, stored-session replay :class:`ReplayPlayer`'s, fences, robots
+and the rings around persons at risk :class:`SafetyLayer`'s (from a ``SafetyView`` source).
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ import viser
 from tracker.types import Site
 from web.livemap.gui import MapPanel
 from web.livemap.replay import ReplayPlayer
+from web.livemap.safety import SafetyLayer
 from web.livemap.scene import MapScene
 from web.livemap.settings import NO_SESSION, FrameStats, LiveMapSettings
-from web.views import PersonView, ReplaySession
+from web.views import PersonView, ReplaySession, SafetyView
 
 log = logging.getLogger(__name__)
 
@@ -35,10 +37,11 @@ class LiveMap:
     of stored sessions; load_session: returns a ``ReplaySession`` (both optional; without them the
     replay panel is hidden).  site_source: returns the current site; checked every
     ``site_check_s`` and the floor redrawn when it changed.  floorplan_dir: base for a relative
-    floor-plan path.
+    floor-plan path.  safety_source: returns the current ``SafetyView`` (fences, robots, persons to
+    highlight, recent events) or None; without it the map has no safety layer.
 
-    Once started: ``server`` (viser), ``scene`` (:class:`MapScene`), ``panel`` (:class:`MapPanel`) and
-    ``replay`` (:class:`ReplayPlayer`).
+    Once started: ``server`` (viser), ``scene`` (:class:`MapScene`), ``panel`` (:class:`MapPanel`),
+    ``safety`` (:class:`SafetyLayer`) and ``replay`` (:class:`ReplayPlayer`).
     """
 
     def __init__(
@@ -55,6 +58,7 @@ class LiveMap:
         site_source: Callable[[], Site | None] | None = None,
         floorplan_dir: Path | None = None,
         title: str = "humantrack live map",
+        safety_source: Callable[[], SafetyView | None] | None = None,
     ) -> None:
         s = settings or LiveMapSettings()
         if update_hz is not None:
@@ -72,6 +76,9 @@ class LiveMap:
         self.server: viser.ViserServer | None = None
         self.scene: MapScene | None = None
         self.panel: MapPanel | None = None
+        self.safety_source = safety_source
+        self.safety: SafetyLayer | None = None
+        self.last_safety: SafetyView | None = None
         self.replay = ReplayPlayer()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -112,7 +119,11 @@ class LiveMap:
         self.scene = MapScene(server.scene, self.settings, self.floorplan_dir)
         self.scene.draw_site(self.site)
         self.scene.build_person_nodes(capacity=16)
-        self.panel = MapPanel(server, self.scene, self.settings, self, replay=self.replay_enabled)
+        self.safety = SafetyLayer(server.scene, self.settings)
+        self.panel = MapPanel(
+            server, self.scene, self.settings, self, replay=self.replay_enabled,
+            safety=self.safety_source is not None,
+        )  # fmt: skip
         self.refresh_sessions()
         self.panel.set_initial_camera()
         self._stop.clear()
@@ -251,8 +262,21 @@ class LiveMap:
                 return self.replay.views(self._trail_s, self.settings.remove_after_s)
         return list(self.source())
 
-    def update_once(self, views: Sequence[PersonView] | None = None) -> FrameStats:
-        """Draw one frame from ``views`` (default: :meth:`current_views`) in one ``atomic()`` group."""
+    def current_safety(self) -> SafetyView | None:
+        """The safety source's view now (None without a source, or when it fails)."""
+        if self.safety_source is None:
+            return None
+        try:
+            return self.safety_source()
+        except Exception:
+            log.exception("cannot read the safety view")
+            return self.last_safety
+
+    def update_once(
+        self, views: Sequence[PersonView] | None = None, safety: SafetyView | None = None
+    ) -> FrameStats:
+        """Draw one frame from ``views`` (default: :meth:`current_views`) and ``safety`` (default:
+        :meth:`current_safety`) in one ``atomic()`` group."""
         t_start = time.perf_counter()
         if self.server is None or self.scene is None or self.panel is None:
             raise RuntimeError("LiveMap.start() first")
@@ -264,6 +288,8 @@ class LiveMap:
         ]  # fmt: skip
         stats = FrameStats(persons=len(shown), removed=len(raw) - len(shown))
         self.scene.forget_colors_except({v.person_id for v in shown})
+        sv = self.current_safety() if safety is None else safety
+        self.last_safety = sv
         now = time.monotonic()
         send_trails = now - self._last_trail_t >= 1.0 / s.trail_hz
         with self.server.atomic():
@@ -273,9 +299,13 @@ class LiveMap:
                 self._last_trail_t = now
                 stats.trails_sent = True
             self.panel.update_follow(shown)
+            if self.safety is not None and (sv is not None or self.safety_source is not None):
+                self.safety.draw(sv, shown, live=not self.replaying)
         self.panel.frame_views = shown
         if now - self._last_list_t >= 1.0 / s.list_hz:
             self.panel.update_person_list(shown)
+            if sv is not None:
+                self.panel.update_events(sv.events)
             self._last_list_t = now
         stats.seconds = time.perf_counter() - t_start
         self.frames += 1

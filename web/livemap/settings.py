@@ -30,6 +30,19 @@ RACK_COLOR: RGB = (135, 140, 160)
 ZONE_COLOR: RGB = (60, 160, 60)
 STALE_COLOR: RGB = (165, 165, 165)
 GATED_COLOR: RGB = (0, 0, 0)
+#: Fence fill and outline by kind (issue 11): danger red, restricted orange, work blue; other kinds
+#: take ZONE_COLOR (a site zone without a kind).
+FENCE_COLORS: dict[str, RGB] = {
+    "danger": (225, 30, 30),
+    "restricted": (245, 140, 0),
+    "work": (40, 110, 230),
+}
+#: Robots: a dark body (apart from the person palette and the amber anchors); red while in an alert.
+ROBOT_COLOR: RGB = (45, 50, 70)
+ROBOT_ALERT_COLOR: RGB = (235, 0, 0)
+#: Rings around highlighted persons: inside a danger fence, in a proximity alert.
+DANGER_RING_COLOR: RGB = (235, 0, 0)
+ALERT_RING_COLOR: RGB = (255, 0, 200)
 NO_SESSION = "(live)"
 NOBODY = "(nobody)"
 
@@ -54,6 +67,10 @@ class LiveMapSettings:
     the replay panel's session list is re-read.  reframe_window_s: after a browser connects, how long
     the top view follows changes of its canvas size.  empty_extent_m: half-size of
     the floor drawn for a site with no anchors or racks yet.
+    fence_opacity: fill opacity of a fence (the floor and racks show through).  fence_outline_m:
+    outline thickness.  robot_height_m: the robot marker (a disc of the robot's radius).
+    highlight_radius_m / highlight_ring_width: the ring drawn around a highlighted person (radius,
+    and width as a fraction of it).  event_rows: events listed in the panel.
     """
 
     update_hz: float = 10.0
@@ -88,6 +105,12 @@ class LiveMapSettings:
     reframe_window_s: float = 5.0
     empty_extent_m: float = 10.0
     replay_speeds: tuple[str, ...] = ("0.5x", "1x", "2x", "5x", "10x", "30x")
+    fence_opacity: float = 0.35
+    fence_outline_m: float = 0.15
+    robot_height_m: float = 0.5
+    highlight_radius_m: float = 1.1
+    highlight_ring_width: float = 0.25
+    event_rows: int = 12
 
 
 @dataclass
