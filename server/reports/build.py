@@ -26,6 +26,7 @@ from server.reports.common import NS, _clean, _span
 from server.reports.model import SOURCES, ReportInput
 from server.reports.render import _render
 from server.reports.report_figures import _figures
+from server.reports.safety_section import safety
 from server.reports.sections import accuracy, activity, data_quality, learning, summary
 from server.reports.settings import ReportSettings
 
@@ -87,6 +88,7 @@ def _compute(data: ReportInput, rs: ReportSettings) -> tuple[dict[str, Any], dic
     sections: dict[str, Any] = {
         "variants": variants,
         "data_quality": data_quality(data, data.variants[0], rs, t0),
+        "safety": safety(data, start, end),
     }
     main = variants[0]
     if data.reference is None:
@@ -126,6 +128,7 @@ def _compute(data: ReportInput, rs: ReportSettings) -> tuple[dict[str, Any], dic
         "missing": missing,
         "variants": _strip_private(variants),
         "data_quality": _strip_private(sections["data_quality"]),
+        "safety": sections["safety"],
         "settings": asdict(rs),
     }
     return _clean(doc), sections, start, end

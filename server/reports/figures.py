@@ -18,9 +18,11 @@ matplotlib.use("Agg")  # no display; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+from matplotlib.patches import Circle, Rectangle  # noqa: E402
+from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+from tracker.safety import Fence  # noqa: E402
 from tracker.types import Site  # noqa: E402
 
 #: Source -> (colour, label), as in the paper's Fig. 5.
@@ -30,6 +32,11 @@ SOURCE_STYLE: dict[str, tuple[str, str]] = {
     "pdr": ("tab:green", "PDR only"),
 }
 REFERENCE_COLOUR = "black"
+#: Fence fill by kind (as on the live map: danger red, restricted orange, work blue; others green).
+FENCE_COLOUR: dict[str, str] = {"danger": "#e11e1e", "restricted": "#f58c00", "work": "#286ee6"}
+FENCE_OTHER_COLOUR = "#3ca03c"
+FENCE_ALPHA = 0.25
+ROBOT_COLOUR = "#2d3246"
 ACTIVITY_COLOUR: dict[str, str] = {"still": "#f4a261", "motion": "#2a9d8f", "unknown": "#cccccc"}
 
 
@@ -67,13 +74,26 @@ def trajectory(
     start_xy: tuple[float, float] | None,
     fs: FigureSettings,
     title: str = "",
+    fences: Sequence[Fence] = (),
+    robot_paths: Mapping[str, NDArray[np.float64]] | None = None,
 ) -> bytes:
-    """The trajectory on the site plan (the paper's Fig. 6).
+    """The trajectory on the site plan (the paper's Fig. 6), with the fences and robot paths.
 
     tracks: source -> (N, 2) GF metres.  reference: (M, 2) GF metres or None; drawn as a line if
-    ``reference_is_path`` else as marked points.  start_xy: the start point S.
+    ``reference_is_path`` else as marked points.  start_xy: the start point S.  fences: drawn as
+    translucent areas coloured by kind, named.  robot_paths: robot id -> (N, 2) GF metres, drawn as
+    thin dark dashed lines ending in a square.
     """
     fig, ax = plt.subplots(figsize=fs.square, layout="constrained")
+    _draw_fences(ax, fences)
+    for i, (rid, xy) in enumerate(sorted((robot_paths or {}).items())):
+        if not len(xy):
+            continue
+        s = _thin(len(xy), fs.max_scatter_points)
+        ax.plot(xy[s, 0], xy[s, 1], "--", color=ROBOT_COLOUR, lw=1.0, alpha=0.7,
+                label="robot path" if i == 0 else None, zorder=3)  # fmt: skip
+        ax.plot(*xy[-1], "s", color=ROBOT_COLOUR, ms=6, zorder=4)
+        ax.annotate(rid, tuple(xy[-1]), textcoords="offset points", xytext=(5, -10), fontsize=8)
     if site is not None:
         for r in site.racks:
             ax.add_patch(
@@ -130,6 +150,23 @@ def trajectory(
     if title:
         ax.set_title(title)
     return _png(fig, fs)
+
+
+def _draw_fences(ax: plt.Axes, fences: Sequence[Fence]) -> None:
+    kinds_shown: set[str] = set()
+    for f in fences:
+        colour = FENCE_COLOUR.get(f.kind, FENCE_OTHER_COLOUR)
+        label = None if f.kind in kinds_shown else f"{f.kind} fence"
+        kinds_shown.add(f.kind)
+        if f.center is not None and f.radius_m is not None:
+            patch = Circle(f.center, f.radius_m)
+            centre = f.center
+        else:
+            patch = PolygonPatch(np.asarray(f.rings[0], dtype=float), closed=True)
+            centre = tuple(np.asarray(f.rings[0], dtype=float).mean(axis=0))
+        patch.set(facecolor=colour, alpha=FENCE_ALPHA, edgecolor=colour, lw=1.5, label=label, zorder=1)
+        ax.add_patch(patch)
+        ax.annotate(f.name or f.id, centre, ha="center", va="center", fontsize=8, color=colour, zorder=2)
 
 
 def error_vs_time(

@@ -24,13 +24,17 @@ import numpy as np
 
 from server.errors import NotFound
 from server.reports.model import (
+    SOURCES,
     ActivityLabels,
     DataQualityInput,
     Reference,
     ReportInput,
+    SafetyInput,
     SessionMeta,
     VariantData,
 )
+from tracker.safety import event_from_omlox, fences_from_site_zones
+from tracker.safety.geometry import FenceError
 from tracker.settings import TrackerSettings
 from tracker.types import TrackerOutput, UwbFixes, UwbRanges
 from tracker.units import NS_PER_S as NS
@@ -43,6 +47,8 @@ LABELS_NAME = "activity-labels"
 VARIANT_META_PREFIX = "variant-meta:"
 #: The runtime's own variant (server.store.LIVE).
 LIVE = "live"
+#: Most safety events one report reads (a bound on the page's tables; a shift has a few hundred).
+REPORT_MAX_EVENTS = 100_000
 #: Allowed variant names: short, URL- and file-safe.
 VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -304,6 +310,7 @@ def load_report_input(
     if info.started_ns is not None and info.ended_ns is not None:
         duration = (info.ended_ns - info.started_ns) / NS
     quality = DataQualityInput.from_inputs(inputs)
+    safety = safety_input(store, info.id, inputs.site, variants, info.started_ns, info.ended_ns)
     return ReportInput(
         meta=SessionMeta(
             session_id=info.id,
@@ -318,4 +325,33 @@ def load_report_input(
         quality=quality,
         reference=reference,
         labels=labels,
+        safety=safety,
     )
+
+
+def safety_input(
+    store: Any,
+    session_id: str,
+    site: Any,
+    variants: list[VariantData],
+    started_ns: int | None,
+    ended_ns: int | None,
+) -> SafetyInput:
+    """The session's stored events, the fences in force now (site zones, then API fences: an API
+    fence replaces a zone of its id, as in the server) and the robot states within the session's span
+    (its start and end, or else the first and last pose of its tracks; epoch ns)."""
+    events = [event_from_omlox(e.omlox) for e in store.events(session_id=session_id, limit=REPORT_MAX_EVENTS)]
+    fences: dict[str, Any] = {}
+    if site is not None and site.zones:
+        try:
+            kind = str(store.safety_settings().get("default_kind", "zone"))
+            fences = {f.id: f for f in fences_from_site_zones(site.zones, kind)}
+        except FenceError:
+            fences = {}  # the server does not use them either (it logs why)
+    fences.update({f.id: f for f in store.fences()})
+    tracks = [v.track(s) for v in variants for s in SOURCES]
+    times = [int(t) for tr in tracks if len(tr) for t in (tr.t_ns[0], tr.t_ns[-1])]
+    t0 = started_ns if started_ns is not None else min(times, default=None)
+    t1 = ended_ns if ended_ns is not None else max(times, default=None)
+    robots = store.robot_states(t0, t1) if t0 is not None and t1 is not None else []
+    return SafetyInput(tuple(fences.values()), events, robots)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tracker.safety import Fence, RobotState, SafetyEvent
 from tracker.types import Pose, Site, StepEvent, TrackerEvent, UwbRanges
 
 #: Track sources the tracker emits, in the order the report shows them.
@@ -299,6 +300,22 @@ class SessionMeta:
 
 
 @dataclass(frozen=True, eq=False)
+class SafetyInput:
+    """The session's safety data (issue 11): the fences in force (site zones and API fences), the
+    session's fence and proximity events in time order, and every robot state (m, GF, epoch ns)
+    within the session's span."""
+
+    fences: Sequence[Fence] = ()
+    events: Sequence[SafetyEvent] = ()
+    robots: Sequence[RobotState] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fences", tuple(self.fences))
+        object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.time_ns)))
+        object.__setattr__(self, "robots", tuple(self.robots))
+
+
+@dataclass(frozen=True, eq=False)
 class ReportInput:
     """Everything a report is computed from. ``variants[0]`` is the main one; others are compared to it."""
 
@@ -308,6 +325,7 @@ class ReportInput:
     quality: DataQualityInput = field(default_factory=DataQualityInput)
     reference: Reference | None = None
     labels: ActivityLabels | None = None
+    safety: SafetyInput | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "variants", tuple(self.variants))

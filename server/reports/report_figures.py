@@ -19,6 +19,7 @@ from server.reports.common import (
 )
 from server.reports.figures import FigureSettings
 from server.reports.model import SOURCES, ReportInput
+from server.reports.safety_section import robot_paths
 from server.reports.settings import ReportSettings
 
 
@@ -43,6 +44,8 @@ def _figures(
             ref is not None and ref.kind != "points",
             start_xy,
             fs,
+            fences=data.safety.fences if data.safety is not None else (),
+            robot_paths=robot_paths(data.safety, start, end),
         )
     )
     acc = sections["variants"][0]["accuracy"]
