@@ -310,7 +310,7 @@ def load_report_input(
     if info.started_ns is not None and info.ended_ns is not None:
         duration = (info.ended_ns - info.started_ns) / NS
     quality = DataQualityInput.from_inputs(inputs)
-    safety = safety_input(store, info.id, inputs.site, variants, info.started_ns, info.ended_ns)
+    safety = safety_input(store, info, inputs.site, variants)
     return ReportInput(
         meta=SessionMeta(
             session_id=info.id,
@@ -329,18 +329,14 @@ def load_report_input(
     )
 
 
-def safety_input(
-    store: Any,
-    session_id: str,
-    site: Any,
-    variants: list[VariantData],
-    started_ns: int | None,
-    ended_ns: int | None,
-) -> SafetyInput:
+def safety_input(store: Any, info: Any, site: Any, variants: list[VariantData]) -> SafetyInput:
     """The session's stored events, the fences in force now (site zones, then API fences: an API
-    fence replaces a zone of its id, as in the server) and the robot states within the session's span
-    (its start and end, or else the first and last pose of its tracks; epoch ns)."""
-    events = [event_from_omlox(e.omlox) for e in store.events(session_id=session_id, limit=REPORT_MAX_EVENTS)]
+    fence replaces a zone of its id, as in the server) and the robot states within the session's span.
+
+    info: the ``SessionInfo``. The span (epoch ns) covers its samples (phone clock), its receipt
+    (server clock, the robots' clock) and its tracks: robots keep the server's time, phones their own.
+    """
+    events = [event_from_omlox(e.omlox) for e in store.events(session_id=info.id, limit=REPORT_MAX_EVENTS)]
     fences: dict[str, Any] = {}
     if site is not None and site.zones:
         try:
@@ -351,7 +347,6 @@ def safety_input(
     fences.update({f.id: f for f in store.fences()})
     tracks = [v.track(s) for v in variants for s in SOURCES]
     times = [int(t) for tr in tracks if len(tr) for t in (tr.t_ns[0], tr.t_ns[-1])]
-    t0 = started_ns if started_ns is not None else min(times, default=None)
-    t1 = ended_ns if ended_ns is not None else max(times, default=None)
-    robots = store.robot_states(t0, t1) if t0 is not None and t1 is not None else []
+    times += [t for t in (info.started_ns, info.ended_ns, info.first_received_ns, info.last_received_ns) if t]
+    robots = store.robot_states(min(times), max(times)) if times else []
     return SafetyInput(tuple(fences.values()), events, robots)

@@ -45,7 +45,7 @@ def _figures(
             start_xy,
             fs,
             fences=data.safety.fences if data.safety is not None else (),
-            robot_paths=robot_paths(data.safety, start, end),
+            robot_paths=robot_paths(data.safety),
         )
     )
     acc = sections["variants"][0]["accuracy"]

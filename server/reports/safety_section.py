@@ -65,12 +65,12 @@ def _zone(fence_id: str, name: str, kind: str, row: Any) -> dict[str, Any]:
     }
 
 
-def robot_paths(s: SafetyInput | None, start: int, end: int) -> dict[str, NDArray[np.float64]]:
-    """Each robot's path within [start, end] ns: id -> (N, 2) GF metres, in time order."""
+def robot_paths(s: SafetyInput | None) -> dict[str, NDArray[np.float64]]:
+    """Each robot's path: id -> (N, 2) GF metres, in time order (the input holds the session's span)."""
     if s is None:
         return {}
     by: dict[str, list[tuple[int, float, float]]] = defaultdict(list)
     for r in s.robots:
-        if start <= r.t_ns <= end and np.isfinite(r.x) and np.isfinite(r.y):
+        if np.isfinite(r.x) and np.isfinite(r.y):
             by[r.id].append((r.t_ns, r.x, r.y))
     return {rid: np.asarray([(x, y) for _, x, y in sorted(v)], dtype=float) for rid, v in by.items()}
