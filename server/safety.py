@@ -171,6 +171,7 @@ class SafetyService:
         self._site = self.runtime.site
         self._zone_fences = self._zones(self._site)
         self._apply_fences()
+        self._restore_stays()
         await self._start_webhooks()
         self._positions = self.runtime.subscribe({"fused"}, maxsize=POSITION_QUEUE_MAX)
         self._tasks = [asyncio.ensure_future(self._consume()), asyncio.ensure_future(self._tick())]
@@ -248,6 +249,22 @@ class SafetyService:
     def _apply_fences(self) -> None:
         self.evaluator.set_fences(self.fences())
         self._publish(force=True)
+
+    def _restore_stays(self) -> None:
+        """Who is inside which fence, from the stored events (the entries without an exit), so that a
+        restart raises no second region_entry for a person already inside."""
+        stays = []
+        for e in self.store.open_stays():
+            d = e.omlox
+            try:
+                # an entry's time_ns is its entry time, in full ns (entry_time is rounded to ms)
+                stays.append((str(d["trackable_id"]), str(d["fence_id"]), int(d["time_ns"])))
+            except (KeyError, TypeError, ValueError):
+                log.warning("stored fence event %s not restored", d.get("id"))
+        n = self.evaluator.restore_inside(stays)
+        if n:
+            log.info("restored %d open fence stays from the stored events", n)
+            self._publish(force=True)
 
     def _publish(self, force: bool = False) -> None:
         """Replace :attr:`state` (at most every ``PUBLISH_MIN_S`` unless ``force``)."""

@@ -188,6 +188,19 @@ def events(
     return [StoredEvent(k, s, json.loads(js)) for k, s, js in conn.execute(sql, args)]
 
 
+def open_stays(conn: sqlite3.Connection) -> list[StoredEvent]:
+    """The entries not followed by an exit: each (person, fence)'s latest fence event, where that is a
+    region_entry (who is inside which fence, as the stored events say)."""
+    sql = (
+        "SELECT e.kind, e.session_id, e.json FROM safety_events e JOIN ("
+        " SELECT person_id, other_id, MAX(time_ns) AS t FROM safety_events WHERE kind = 'fence'"
+        " GROUP BY person_id, other_id) last"
+        " ON e.person_id = last.person_id AND e.other_id = last.other_id AND e.time_ns = last.t"
+        " WHERE e.kind = 'fence' AND e.type = 'region_entry' ORDER BY e.time_ns, e.rowid"
+    )
+    return [StoredEvent(k, s, json.loads(js)) for k, s, js in conn.execute(sql)]
+
+
 def robot_states(
     conn: sqlite3.Connection, t0_ns: int | None = None, t1_ns: int | None = None
 ) -> list[RobotState]:
@@ -264,6 +277,9 @@ class SafetyMethods:
 
     def events(self, **kw: Any) -> list[StoredEvent]:
         return events(self._reader(), **kw)
+
+    def open_stays(self) -> list[StoredEvent]:
+        return open_stays(self._reader())
 
     def robot_states(self, t0_ns: int | None = None, t1_ns: int | None = None) -> list[RobotState]:
         return robot_states(self._reader(), t0_ns, t1_ns)

@@ -246,16 +246,42 @@ class SafetyEvaluator:
 
     # --- internals ----------------------------------------------------------------------------
 
+    def restore_inside(self, stays: Iterable[tuple[str, str, int]]) -> int:
+        """Start from stays known to be open, e.g. after a restart from the stored events: (person id,
+        fence id, entry time ns). A fence not in force is skipped. The person has no position until
+        their next pose: one inside raises no second region_entry, one outside raises the exit (after
+        the fence's hysteresis) with the stored entry time and the dwell since. Returns stays restored."""
+        col = {f.id: j for j, f in enumerate(self._fences)}
+        stays = [(p, f, int(t)) for p, f, t in stays if f in col]
+        self._add_persons([p for p, _, _ in stays if p not in self._prow])
+        inside, entry = self._fs.inside, self._fs.entry_ns
+        for p, f, t in stays:
+            i, j = self._prow[p], col[f]
+            inside[i, j] = True
+            entry[i, j] = t
+        return len(stays)
+
     def _take_persons(self, persons: Sequence[PersonPose]) -> NDArray[np.bool_]:
-        new = [p.id for p in persons if p.id not in self._prow]
+        self._add_persons([p.id for p in persons if p.id not in self._prow])
+        fresh = np.zeros(len(self._pids), bool)
+        for p in persons:
+            i = self._prow[p.id]
+            if not (math.isfinite(p.x) and math.isfinite(p.y)) or p.t_ns < self._pt[i]:
+                continue
+            self._px[i], self._py[i], self._psig[i], self._pt[i] = p.x, p.y, p.sigma_m, p.t_ns
+            fresh[i] = True
+        return fresh
+
+    def _add_persons(self, new: list[str]) -> None:
+        """Rows for persons not seen yet, with no position (NaN: no distance, no alert) and no state."""
         if new:
             for pid in dict.fromkeys(new):
                 self._prow[pid] = len(self._pids)
                 self._pids.append(pid)
             n, m = len(self._pids), len(self._px)
             grow = n - m
-            self._px = np.concatenate([self._px, np.zeros(grow)])
-            self._py = np.concatenate([self._py, np.zeros(grow)])
+            self._px = np.concatenate([self._px, np.full(grow, np.nan)])
+            self._py = np.concatenate([self._py, np.full(grow, np.nan)])
             self._psig = np.concatenate([self._psig, np.full(grow, np.nan)])
             self._pt = np.concatenate([self._pt, np.full(grow, np.iinfo(np.int64).min, np.int64)])
             rows = np.concatenate([np.arange(m), np.full(grow, -1)]).astype(np.intp)
@@ -274,14 +300,6 @@ class SafetyEvaluator:
                 proximity_state((n, len(self._rids))),
             )
             self._pp = _resize(self._pp, (n, n), rows, rows, proximity_state((n, n)))
-        fresh = np.zeros(len(self._pids), bool)
-        for p in persons:
-            i = self._prow[p.id]
-            if not (math.isfinite(p.x) and math.isfinite(p.y)) or p.t_ns < self._pt[i]:
-                continue
-            self._px[i], self._py[i], self._psig[i], self._pt[i] = p.x, p.y, p.sigma_m, p.t_ns
-            fresh[i] = True
-        return fresh
 
     def _take_robots(self, robots: Sequence[RobotState]) -> None:
         for r in robots:
