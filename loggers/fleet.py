@@ -17,6 +17,7 @@ from typing import Any
 import httpx
 
 from tracker.units import NS_PER_S
+
 #: How often the fleet manager reports (Hz); real ones send 1–10 Hz.
 FLEET_HZ = 5.0
 #: HTTP timeout of the fleet manager (s).
