@@ -61,9 +61,12 @@ EVENT_QUEUE_MAX = 10_000
 STREAMS = {"fence_events": "fence", "collision_events": "proximity"}
 #: Events kept in memory for the live map's panel (the newest; the store has them all).
 RECENT_EVENTS = 50
-#: The state the map reads is re-published at most this often (s) while nothing happens; an event
-#: or a fence change publishes at once.
+#: The state the map reads (:class:`SafetyState`) is re-published at most every PUBLISH_MIN_S (s),
+#: after an update that raised events at most every PUBLISH_EVENT_MIN_S (s: the map's rings follow an
+#: alert within a frame, but 300 persons' batches do not copy the state hundreds of times a second);
+#: a fence change and the 1 s tick publish at once. A copy costs ~0.6 ms for 300 persons, 50 fences, 20 robots.
 PUBLISH_MIN_S = 0.1
+PUBLISH_EVENT_MIN_S = 0.02
 #: SafetySettings fields that PUT /api/v1/safety/settings may set (all of them).
 SETTING_FIELDS = {f.name for f in dataclasses.fields(SafetySettings)}
 
@@ -266,17 +269,17 @@ class SafetyService:
             log.info("restored %d open fence stays from the stored events", n)
             self._publish(force=True)
 
-    def _publish(self, force: bool = False) -> None:
-        """Replace :attr:`state` (at most every ``PUBLISH_MIN_S`` unless ``force``)."""
+    def _publish(self, force: bool = False, events: bool = False) -> None:
+        """Replace :attr:`state` (rate-limited as the constants say, unless ``force``)."""
         now = time.monotonic()
-        if not force and now - self._published_mono < PUBLISH_MIN_S:
+        if not force and now - self._published_mono < (PUBLISH_EVENT_MIN_S if events else PUBLISH_MIN_S):
             return
         self._published_mono = now
         ev = self.evaluator
         self.state = SafetyState(
             fences=tuple(ev.fences),
             robots=tuple(ev.robots()),
-            inside={p: tuple(f) for p in ev.persons() if (f := ev.inside(p))},
+            inside=ev.inside_all(),
             in_alert=frozenset(ev.in_alert()),
             recent=tuple(self._recent),
             published_ns=time.time_ns(),
@@ -293,7 +296,7 @@ class SafetyService:
             self.robot_states_total.inc(len(robots))
             events = self.evaluator.update(time.time_ns(), (), robots)
             self._emit(events, {})
-            self._publish(force=bool(events))
+            self._publish(events=bool(events))
             for _ in events:
                 self.event_latency.observe((time.time_ns() - received_ns) / 1e9)
         return stored
@@ -319,7 +322,7 @@ class SafetyService:
             return
         events = self.evaluator.update(time.time_ns(), poses, ())
         self._emit(events, lag)
-        self._publish(force=bool(events))
+        self._publish(events=bool(events))
 
     async def _consume(self) -> None:
         assert self._positions is not None

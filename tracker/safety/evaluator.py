@@ -183,6 +183,13 @@ class SafetyEvaluator:
             return []
         return [self._fences[j].id for j in np.nonzero(self._fs.inside[i])[0]]
 
+    def inside_all(self) -> dict[str, tuple[str, ...]]:
+        """Every person inside at least one fence -> the ids of those fences (one numpy pass)."""
+        out: dict[str, list[str]] = {}
+        for i, j in zip(*np.nonzero(self._fs.inside), strict=True):
+            out.setdefault(self._pids[i], []).append(self._fences[j].id)
+        return {p: tuple(f) for p, f in out.items()}
+
     def in_alert(self) -> set[str]:
         """Persons and robots in an active proximity alert."""
         out: set[str] = set()
