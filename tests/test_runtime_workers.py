@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 
 import numpy as np
@@ -120,3 +121,62 @@ def test_a_dead_worker_is_seen_and_replaced_and_its_replacement_tracks():
         assert len(poses(got["dave"])) > 50
     finally:
         workers.close()
+
+
+def big_result_commands(person: str, n_fixes: int) -> list[Command]:
+    """A new tracker fed ``n_fixes`` UWB fixes at 10 Hz, then drained: a result of megabytes of poses,
+    far more than a pipe holds, so the worker is still writing it while nobody reads."""
+    t = T0 + np.arange(n_fixes, dtype=np.int64) * 100_000_000
+    xy = np.full(n_fixes, 10.0)
+    fixes = UwbFixes(t, xy, xy.copy(), np.ones(n_fixes), np.ones(n_fixes))
+    return [(person, "new", Site.from_dict(LOAD_SITE)), (person, "fixes", fixes),
+            (person, "drain", DrainTag(T0, "s", None, False))]  # fmt: skip
+
+
+def poll_within(workers: WorkerTrackers, seconds: float) -> list[Result]:
+    """``workers.poll()`` in a thread: fails (instead of hanging the test) if it does not return in time."""
+    got: list[Result] = []
+    th = threading.Thread(target=lambda: got.extend(workers.poll(timeout=0.2)), daemon=True)
+    th.start()
+    th.join(seconds)
+    assert not th.is_alive(), "poll() is stuck reading a dead worker's half-written result"
+    return got
+
+
+def test_a_worker_killed_while_writing_a_result_wedges_neither_the_other_worker_nor_its_replacement():
+    workers = WorkerTrackers(2)
+    workers.start()
+    try:
+        victim = "erin"
+        other = next(p for p in (f"p{i}" for i in range(100)) if workers.shard(p) != workers.shard(victim))
+        i = workers.shard(victim)
+        workers.send({i: big_result_commands(victim, 20000)})
+        conn = workers.conns[i]
+        assert conn is not None
+        deadline = time.monotonic() + 60
+        while not conn.poll(0.05):  # the first bytes of the result are in the pipe: it is being written
+            assert time.monotonic() < deadline, "the worker never started writing its result"
+        os.kill(workers.procs[i].pid, signal.SIGKILL)
+        workers.procs[i].join(10)
+        assert poll_within(workers, 10.0) == []  # the truncated result is dropped, not waited for
+        assert workers.dead() == [i]
+        workers.restart(i)
+        assert workers.dead() == []
+        got = run_all(workers, [victim, other])  # both workers: the replacement and the survivor
+        assert len(poses(got[victim])) > 50 and len(poses(got[other])) > 50
+    finally:
+        workers.close()
+
+
+def test_a_worker_killed_right_after_saying_ready_does_not_wedge_its_replacement():
+    for _ in range(3):
+        workers = WorkerTrackers(1)
+        workers.start()
+        try:
+            os.kill(workers.procs[0].pid, signal.SIGKILL)
+            workers.procs[0].join(10)
+            assert poll_within(workers, 10.0) == []
+            workers.restart(0)
+            assert len(poses(run_all(workers, ["frank"])["frank"])) > 50
+        finally:
+            workers.close()

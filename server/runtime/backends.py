@@ -11,11 +11,13 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import multiprocessing.connection as mp_connection
 import os
 import queue
 import time
 import zlib
 from collections.abc import Callable
+from multiprocessing.connection import Connection
 from typing import Any, NamedTuple, Protocol
 
 from tracker.types import ImuChunk, Site, TrackerOutput, TrackerSnapshot, UwbFixes, UwbRanges
@@ -134,57 +136,102 @@ class LocalTrackers:
         """Nothing to stop."""
 
 
-def _worker_main(inbox: Any, results: Any, parent_pid: int) -> None:
-    """A tracker worker process: run command lists from ``inbox``, put result lists on ``results``.
+def _worker_main(inbox: Any, results: Connection, parent_pid: int) -> None:
+    """A tracker worker process: run command lists from ``inbox``, send result lists on ``results``.
 
-    Exits on ``None`` or when the server process that started it is gone (also after ``kill -9``).
+    ``results`` is this worker's own pipe to the server (no lock shared with another process: a
+    worker killed half-way through a send leaves only its own pipe truncated, which the server
+    reads as the end of that worker). Exits on ``None`` or when the server process that started it
+    is gone (also after ``kill -9``).
     """
     import tracker.person  # noqa: F401 - import before saying ready, not on the first person
 
-    results.put("ready")
-    trackers: dict[str, TrackerLike] = {}
-    while True:
-        try:
-            cmds = inbox.get(timeout=WORKER_PARENT_CHECK_S)
-        except queue.Empty:
-            if os.getppid() != parent_pid:
+    try:
+        results.send("ready")
+        trackers: dict[str, TrackerLike] = {}
+        while True:
+            try:
+                cmds = inbox.get(timeout=WORKER_PARENT_CHECK_S)
+            except queue.Empty:
+                if os.getppid() != parent_pid:
+                    return
+                continue
+            if cmds is None:
                 return
-            continue
-        if cmds is None:
-            return
-        out = run_commands(trackers, default_tracker_factory, cmds)
-        if out:
-            results.put(out)
+            out = run_commands(trackers, default_tracker_factory, cmds)
+            if out:
+                results.send(out)
+    except (BrokenPipeError, EOFError, OSError):
+        return  # the server is gone
 
 
 class WorkerTrackers:
-    """The trackers in ``n`` worker processes; person -> worker by a CRC32 of the person id."""
+    """The trackers in ``n`` worker processes; person -> worker by a CRC32 of the person id.
+
+    Each worker has its own command queue and its own result pipe (read with
+    ``multiprocessing.connection.wait``); both are replaced with the worker on :meth:`restart`, so
+    a worker killed at any point (even while writing a result) wedges neither the others nor its
+    replacement.
+    """
 
     def __init__(self, n: int) -> None:
-        ctx = mp.get_context("spawn")
         self.n = n
-        self.results: Any = ctx.Queue()
-        self.inboxes: list[Any] = [ctx.Queue() for _ in range(n)]
-        self.procs = [
-            ctx.Process(
-                target=_worker_main, args=(q, self.results, os.getpid()), name=f"tracker-{i}", daemon=True
-            )
-            for i, q in enumerate(self.inboxes)
-        ]
+        self.inboxes: list[Any] = [None] * n
+        self.conns: list[Connection | None] = [None] * n  # None: the pipe ended (worker dead)
+        self.procs: list[Any] = [None] * n
         self._backlog: list[Result] = []
+
+    def _spawn(self, i: int) -> None:
+        ctx = mp.get_context("spawn")
+        reader, writer = ctx.Pipe(duplex=False)
+        self.inboxes[i] = ctx.Queue()
+        self.procs[i] = ctx.Process(
+            target=_worker_main, args=(self.inboxes[i], writer, os.getpid()), name=f"tracker-{i}", daemon=True
+        )
+        self.procs[i].start()
+        writer.close()  # only the worker writes: its death is then the end of the pipe here
+        self.conns[i] = reader
 
     def start(self) -> None:
         """Start the processes and wait until each has imported the tracker."""
-        for p in self.procs:
-            p.start()
-        ready = 0
+        for i in range(self.n):
+            self._spawn(i)
+        self._wait_ready(list(range(self.n)))
+
+    def _wait_ready(self, which: list[int]) -> None:
+        waiting = set(which)
         deadline = time.monotonic() + WORKER_WAIT_S
-        while ready < self.n:
-            item = self.results.get(timeout=max(0.1, deadline - time.monotonic()))
-            if item == "ready":
-                ready += 1
-            else:
-                self._backlog.extend(item)
+        while waiting and time.monotonic() < deadline:
+            self._read(waiting, max(0.0, deadline - time.monotonic()), waiting)
+            waiting = {i for i in waiting if self.conns[i] is not None}
+        if waiting:
+            raise RuntimeError(f"tracker workers {sorted(waiting)} did not start in {WORKER_WAIT_S} s")
+
+    def _read(self, which: set[int] | None, timeout: float, ready: set[int] | None = None) -> None:
+        """Read what the workers in ``which`` (all: None) have sent, waiting up to ``timeout`` for the first.
+
+        A "ready" removes the worker from ``ready``; a pipe that ended (the worker died, maybe half-way
+        through a message) is closed and set to None.
+        """
+        live = {
+            c: i for i, c in enumerate(self.conns) if c is not None and (which is None or i in which)
+        }
+        if not live:
+            return
+        for c in mp_connection.wait(list(live), timeout):
+            i = live[c]  # type: ignore[index]
+            try:
+                while c.poll():  # type: ignore[union-attr]
+                    item = c.recv()  # type: ignore[union-attr]
+                    if item == "ready":
+                        if ready is not None:
+                            ready.discard(i)
+                    else:
+                        self._backlog.extend(item)
+            except (EOFError, OSError):
+                with contextlib.suppress(OSError):
+                    c.close()  # type: ignore[union-attr]
+                self.conns[i] = None
 
     def shard(self, person_id: str) -> int:
         return zlib.crc32(person_id.encode()) % self.n
@@ -195,32 +242,28 @@ class WorkerTrackers:
 
     def poll(self, timeout: float | None = None) -> list[Result]:
         """Results that have arrived; with ``timeout``, wait that long for the first."""
+        self._read(None, timeout if timeout and not self._backlog else 0.0)
         out, self._backlog = self._backlog, []
-        try:
-            item = self.results.get(timeout=timeout) if timeout and not out else self.results.get_nowait()
-            while True:
-                if item != "ready":
-                    out.extend(item)
-                item = self.results.get_nowait()
-        except queue.Empty:
-            pass
         return out
 
     def dead(self) -> list[int]:
-        """Workers that died (their persons' trackers are gone)."""
-        return [i for i, p in enumerate(self.procs) if not p.is_alive()]
+        """Workers that died or whose result pipe ended (their persons' trackers are gone)."""
+        return [i for i, p in enumerate(self.procs) if not p.is_alive() or self.conns[i] is None]
 
     def restart(self, i: int) -> None:
-        """Replace a dead worker (its trackers start from nothing)."""
-        ctx = mp.get_context("spawn")
-        self.inboxes[i] = ctx.Queue()
-        self.procs[i] = ctx.Process(
-            target=_worker_main,
-            args=(self.inboxes[i], self.results, os.getpid()),
-            name=f"tracker-{i}",
-            daemon=True,
-        )
-        self.procs[i].start()
+        """Replace a dead worker, its command queue and its result pipe (its trackers start from nothing)."""
+        p = self.procs[i]
+        if p.is_alive():
+            p.kill()
+        p.join(timeout=5.0)
+        c = self.conns[i]
+        if c is not None:
+            with contextlib.suppress(OSError):
+                c.close()
+        old = self.inboxes[i]
+        old.cancel_join_thread()  # its feeder may be stuck on a pipe nobody reads any more
+        old.close()
+        self._spawn(i)  # its "ready" is read (and ignored) by poll(); commands wait in its queue meanwhile
 
     def close(self) -> None:
         for q in self.inboxes:
@@ -230,3 +273,7 @@ class WorkerTrackers:
             p.join(timeout=5.0)
             if p.is_alive():
                 p.kill()
+        for c in self.conns:
+            if c is not None:
+                with contextlib.suppress(OSError):
+                    c.close()
