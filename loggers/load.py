@@ -391,6 +391,7 @@ class WorkerConfig:
     duration_s: float
     seed: int
     push_period_s: float = 1.0
+    ingest: str = ""  # base URL the ingest posts go to ("": ``server``)
 
 
 async def _run_phones(
@@ -403,7 +404,7 @@ async def _run_phones(
     period = cfg.push_period_s
 
     async def phone_task(e: EncodedPhone, delay: float) -> None:
-        client = RawHttp(cfg.server, REQUEST_TIMEOUT_S)
+        client = RawHttp(cfg.ingest or cfg.server, REQUEST_TIMEOUT_S)
         k = 0
         while True:
             due = start_mono + (k + 1) * period + delay  # after the message's last sample
@@ -425,7 +426,7 @@ async def _run_phones(
         # posts in flight, each on its own keep-alive connection.
         pool: asyncio.Queue[RawHttp] = asyncio.Queue()
         for _ in range(MASTER_CONNECTIONS):
-            pool.put_nowait(RawHttp(cfg.server, REQUEST_TIMEOUT_S))
+            pool.put_nowait(RawHttp(cfg.ingest or cfg.server, REQUEST_TIMEOUT_S))
         source = f"load-master-{cfg.seed}-{uuid.uuid4().hex[:8]}".encode()  # message ids restart each run
         uwb_offset = int(rng.integers(-50_000_000, 50_000_000))
         inflight: set[asyncio.Task[None]] = set()
@@ -497,6 +498,7 @@ def run_load(
     register: bool = True,
     push_period_s: float = DEFAULT_PUSH_PERIOD_S,
     server_pid: int | None = None,
+    ingest: str | None = None,
 ) -> dict[str, Any]:
     """Run the load and return the figures (see the module docstring).
 
@@ -522,7 +524,7 @@ def run_load(
     procs = []
     first = 0
     for i, n in enumerate(per):
-        cfg = WorkerConfig(server, token, first, n, duration_s, i, push_period_s)
+        cfg = WorkerConfig(server, token, first, n, duration_s, i, push_period_s, ingest or "")
         p = ctx.Process(target=_worker_entry, args=(cfg, ready, starts[i], out))
         p.start()
         procs.append(p)
@@ -623,6 +625,11 @@ def _round(v: float | None) -> float | None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--server", required=True, help="server base URL, e.g. http://127.0.0.1:8000")
+    parser.add_argument(
+        "--ingest",
+        metavar="URL",
+        help="base URL for the ingest posts (serve --ingest-workers: the ingest port; default --server)",
+    )
     parser.add_argument("--phones", type=int, default=10)
     parser.add_argument("--duration", type=float, default=60.0, help="seconds")
     parser.add_argument(
@@ -652,6 +659,7 @@ def run(args: argparse.Namespace) -> int:
         args.processes,
         push_period_s=args.push_period,
         server_pid=args.server_pid,
+        ingest=args.ingest.rstrip("/") if args.ingest else None,
     )
     if args.json:
         print(json.dumps(fig, indent=2))

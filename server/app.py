@@ -146,11 +146,19 @@ def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None
             runtime = Runtime(store, settings, metrics, tracker_factory)
             app.state.runtime = runtime
             runtime.start()
+            hub = None
             try:
+                if settings.ingest_workers > 0:  # issue 10: ingest processes forward to this one
+                    from server.ingest_procs import IngestHub
+
+                    hub = app.state.ingest_hub = IngestHub(app)
+                    await hub.start()
                 for fn in list(app.state.on_started):
                     await _call(fn, app)
                 yield
             finally:
+                if hub is not None:
+                    await hub.stop()
                 for fn in reversed(list(app.state.on_stopping)):
                     await _call(fn, app)
                 runtime.stop()

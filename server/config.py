@@ -51,6 +51,24 @@ class Settings(BaseModel):
     )
     max_range_m: float = Field(500.0, description="UWB ranges above this (or negative) are dropped")
 
+    # ---- back-pressure and ingest processes (issue 10)
+    ingest_queue_max: int = Field(
+        20000,
+        description="store writes waiting past which ingest answers 503 + Retry-After (bounds memory: ~10 KB each)",
+    )
+    runtime_inbox_max: int = Field(
+        20000,
+        description="messages waiting for the runtime thread past which ingest answers 503 + Retry-After",
+    )
+    retry_after_s: int = Field(1, ge=1, description="Retry-After (s) of a back-pressure 503")
+    ingest_workers: int = Field(
+        0, ge=0, description="HTTP ingest processes on ingest_port (0: ingest only in the main process)"
+    )
+    ingest_port: int = Field(0, ge=0, description="port the ingest processes share (SO_REUSEPORT); 0: port + 1")
+    ingest_inflight_max: int = Field(
+        2000, description="requests one ingest process has forwarded and not had answered: past it, 503"
+    )
+
     # ---- store
     sqlite_synchronous: str = Field("FULL", description="PRAGMA synchronous: FULL (power-safe) or NORMAL")
     write_batch_max: int = Field(512, description="most requests committed in one transaction (group commit)")
@@ -83,6 +101,11 @@ class Settings(BaseModel):
     def _split_webhooks(cls, v: Any) -> Any:
         """``HUMANTRACK_WEBHOOKS`` holds the URLs comma-separated."""
         return tuple(u.strip() for u in v.split(",") if u.strip()) if isinstance(v, str) else v
+
+    @property
+    def ingest_port_used(self) -> int:
+        """The port of the ingest processes: ``ingest_port``, or ``port + 1`` when that is 0."""
+        return self.ingest_port or self.port + 1
 
     @property
     def data_dir(self) -> Path:

@@ -77,6 +77,23 @@ class Unavailable(HumantrackError):
     status = 503
 
 
+class Busy(Unavailable):
+    """Back-pressure: too much is queued; the client should retry after ``retry_after_s`` seconds."""
+
+    def __init__(self, detail: str, retry_after_s: int, field: str | None = None) -> None:
+        super().__init__(detail, field)
+        self.retry_after_s = retry_after_s
+
+
+def error_headers(exc: HumantrackError) -> dict[str, str] | None:
+    """Headers an error reply carries: ``WWW-Authenticate`` for 401, ``Retry-After`` for back-pressure."""
+    if isinstance(exc, Unauthorized):
+        return {"WWW-Authenticate": "Bearer"}
+    if isinstance(exc, Busy):
+        return {"Retry-After": str(exc.retry_after_s)}
+    return None
+
+
 def error_body(status: int, detail: str, field: str | None = None) -> dict[str, Any]:
     """The JSON body of every error reply."""
     body: dict[str, Any] = {"detail": detail, "status": status}
@@ -92,7 +109,7 @@ def _is_sensor_logger(request: Request) -> bool:
 async def _humantrack_error(request: Request, exc: Exception) -> Response:
     if not isinstance(exc, HumantrackError):  # registered for this class only
         raise exc
-    headers = {"WWW-Authenticate": "Bearer"} if isinstance(exc, Unauthorized) else None
+    headers = error_headers(exc)
     if exc.for_phone and _is_sensor_logger(request):
         return PlainTextResponse(exc.detail, status_code=SENSOR_LOGGER_MESSAGE_STATUS, headers=headers)
     return JSONResponse(

@@ -35,6 +35,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="URL",
         help="POST every safety event here (repeatable; issue 11)",
     )
+    parser.add_argument(
+        "--ingest-workers",
+        type=int,
+        help="HTTP ingest processes sharing --ingest-port (default 0: ingest in the main process only)",
+    )
+    parser.add_argument("--ingest-port", type=int, help="port of the ingest processes (default --port + 1)")
+    parser.add_argument(
+        "--tracker-workers", type=int, help="tracker processes, persons sharded over them (default 1)"
+    )
     parser.add_argument("--log-level", default="warning", help="uvicorn log level (default warning)")
 
 
@@ -52,6 +61,9 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "ssl_keyfile": args.ssl_keyfile,
         "auth": False if args.no_auth else None,
         "auto_register": False if args.no_auto_register else None,
+        "ingest_workers": getattr(args, "ingest_workers", None),
+        "ingest_port": getattr(args, "ingest_port", None),
+        "tracker_workers": getattr(args, "tracker_workers", None),
         "webhooks": tuple(args.webhook) if getattr(args, "webhook", None) else None,  # issue 11
     }
     return Settings.from_env(**overrides)
@@ -80,6 +92,12 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"humantrack: serving on {scheme}://{settings.host}:{settings.port} (store {settings.db})", flush=True
     )
+    if settings.ingest_workers > 0:
+        print(
+            f"humantrack: {settings.ingest_workers} ingest processes on {scheme}://{settings.host}:"
+            f"{settings.ingest_port_used}/api/v1/ingest/ (point phones and bridges there)",
+            flush=True,
+        )
     if settings.auth:
         print(
             f"humantrack: Sensor Logger push URL: {scheme}://<this-host>:{settings.port}"

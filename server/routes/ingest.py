@@ -3,7 +3,10 @@
 Each route: check the token (a dependency, before the body is read), read and parse the body,
 convert it (server.parse), commit it (the store's writer), hand it to the runtime, reply.
 A 200 reply means committed. The same ``(deviceId, sessionId, messageId)`` again is answered 200
-with ``"duplicate": true`` and stored once.
+with ``"duplicate": true`` and stored once. When too much is queued (the store's writer or the
+runtime's inbox past ``ingest_queue_max`` / ``runtime_inbox_max``) the reply is 503 with
+``Retry-After`` and nothing is stored. The ingest processes (:mod:`server.ingest_procs`) call the
+same functions (:func:`phone`, :func:`imu`, :func:`uwb`) in the main process.
 """
 
 from __future__ import annotations
@@ -18,8 +21,9 @@ from fastapi import APIRouter, Request
 
 from server.auth import WriteAuth
 from server.batches import PhoneBatch
+from server.config import Settings
 from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
-from server.errors import BadInput, HumantrackError
+from server.errors import BadInput, Busy, HumantrackError
 from server.parse import (
     ImuMessage,
     MalformedJson,
@@ -32,18 +36,16 @@ from server.parse import (
     uwb_batches,
     validate,
 )
-from server.store import IngestResult
+from server.prometheus import Metrics
+from server.runtime import Runtime
+from server.store import IngestResult, Store
 
 router = APIRouter(prefix="/api/v1/ingest", tags=["ingest"])
 
 
 async def read_json(request: Request) -> Any:
     """The request body decoded as JSON (the size limit is enforced by the app's body middleware)."""
-    raw = await request.body()
-    try:
-        return json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
-        raise MalformedJson(f"malformed JSON body: {e}") from e
+    return _json(await request.body())
 
 
 def _reply(res: IngestResult, stats: ParseStats, samples: int) -> dict[str, Any]:
@@ -58,10 +60,21 @@ def _reply(res: IngestResult, stats: ParseStats, samples: int) -> dict[str, Any]
     }
 
 
-async def _ingest_phone(
-    route: str, batch: PhoneBatch, stats: ParseStats, store: StoreDep, runtime: RuntimeDep, settings: SettingsDep,
-    metrics: MetricsDep,
+def check_capacity(store: Store, runtime: Runtime, settings: Settings) -> None:
+    """Back-pressure: :class:`Busy` (503 + Retry-After) when the writer or the runtime is too far behind."""
+    if store.queue_depth > settings.ingest_queue_max:
+        raise Busy(f"the store has {store.queue_depth} writes waiting; retry later", settings.retry_after_s)
+    if runtime.inbox_depth > settings.runtime_inbox_max:
+        raise Busy(f"the tracker runtime has {runtime.inbox_depth} messages waiting; retry later",
+                   settings.retry_after_s)  # fmt: skip
+
+
+async def phone(
+    route: str, batch: PhoneBatch, stats: ParseStats, store: Store, runtime: Runtime, settings: Settings,
+    metrics: Metrics,
 ) -> dict[str, Any]:  # fmt: skip
+    """Commit a parsed phone message, hand it to the runtime, and the reply body."""
+    check_capacity(store, runtime, settings)
     res = await store.ingest_phone(batch, settings.auto_register)
     metrics.messages.labels(route, "stored" if res.stored else "duplicate").inc()
     if res.stored:
@@ -106,7 +119,7 @@ async def ingest_sensorlogger(
             metrics.messages.labels("sensorlogger", "test").inc()
             return {"status": "ok", "test": True}
         batch, stats = parsed
-        return await _ingest_phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
+        return await phone("sensorlogger", batch, stats, store, runtime, settings, metrics)
 
 
 @router.post("/imu", openapi_extra=body_schema(ImuMessage), summary="columnar IMU batch (our loggers)")
@@ -120,10 +133,24 @@ async def ingest_imu(
 ) -> dict[str, Any]:
     """Store one columnar batch ``{deviceId, sessionId, messageId, sensors: {name: {t_ns, x, y, z}}}``."""
     received_ns = time.time_ns()
+    return await imu(await request.body(), received_ns, store, runtime, settings, metrics)
+
+
+def _json(raw: bytes) -> Any:
+    try:
+        return json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        raise MalformedJson(f"malformed JSON body: {e}") from e
+
+
+async def imu(
+    raw: bytes, received_ns: int, store: Store, runtime: Runtime, settings: Settings, metrics: Metrics
+) -> dict[str, Any]:
+    """The /imu route's work on a raw body (also called for the ingest processes)."""
     with _counting_rejects(metrics, "imu"):
-        msg: ImuMessage = validate(ImuMessage, await read_json(request))
+        msg: ImuMessage = validate(ImuMessage, _json(raw))
         batch, stats = imu_batch(msg, received_ns, settings.max_clock_skew_s)
-        return await _ingest_phone("imu", batch, stats, store, runtime, settings, metrics)
+        return await phone("imu", batch, stats, store, runtime, settings, metrics)
 
 
 @router.post("/uwb", openapi_extra=body_schema(UwbMessage), summary="UWB master fixes and/or ranges")
@@ -140,9 +167,16 @@ async def ingest_uwb(
     Fixes further than ``uwb_site_margin_m`` outside the site are rejected and counted
     (``dropped.outside_site``). With a ``messageId`` a repeat is stored once.
     """
-    received_ns = time.time_ns()
+    return await uwb(await request.body(), time.time_ns(), store, runtime, settings, metrics)
+
+
+async def uwb(
+    raw: bytes, received_ns: int, store: Store, runtime: Runtime, settings: Settings, metrics: Metrics
+) -> dict[str, Any]:
+    """The /uwb route's work on a raw body (also called for the ingest processes)."""
     with _counting_rejects(metrics, "uwb"):
-        msg: UwbMessage = validate(UwbMessage, await read_json(request))
+        check_capacity(store, runtime, settings)
+        msg: UwbMessage = validate(UwbMessage, _json(raw))
         if not msg.fixes and not msg.ranges:
             raise BadInput("fixes, ranges: a UWB message needs at least one fix or range", field="fixes")
         batches, stats = uwb_batches(

@@ -62,6 +62,11 @@ class Store(StoreQueries, SafetyMethods):
         self._writer.start()
         return self
 
+    def open_reader(self) -> Store:
+        """Reads only, for another process (an ingest process): no writer thread, no migrations."""
+        self._closed = False
+        return self
+
     def close(self) -> None:
         """Finish queued writes, stop the writer, close every connection."""
         if self._closed:
