@@ -30,7 +30,6 @@ import multiprocessing as mp
 import os
 import pickle
 import shutil
-import signal
 import socket
 import struct
 import tempfile
@@ -106,7 +105,7 @@ class IngestHub:
 
     def _spawn(self, i: int) -> Any:
         p = mp.get_context("spawn").Process(
-            target=worker_main, args=(self.settings, str(self.path), i), name=f"ingest-{i}", daemon=True
+            target=worker_main, args=(self.settings, str(self.path), i, os.getpid()), name=f"ingest-{i}", daemon=True
         )
         p.start()
         return p
@@ -220,11 +219,7 @@ class IngestApp:
         except (asyncio.IncompleteReadError, ConnectionError):
             pass
         log.warning("ingest process %d: the main process is gone; exiting", self.index)
-        os.kill(os.getpid(), signal.SIGTERM)  # uvicorn shuts down; waiting requests get 503 below
-        for fut in self._waiting.values():
-            if not fut.done():
-                fut.set_result((503, orjson.dumps(error_body(503, "the server is restarting")),
-                                {"content-type": "application/json", "Retry-After": str(self.settings.retry_after_s)}))  # fmt: skip
+        os._exit(0)  # its waiting requests were never acknowledged: their clients retry
 
     async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         if scope["type"] == "lifespan":
@@ -343,9 +338,20 @@ def reuseport_socket(host: str, port: int) -> socket.socket:
     return sock
 
 
-def worker_main(settings: Settings, hub_path: str, index: int) -> None:
+def _exit_with(parent_pid: int) -> None:
+    """Exit as soon as the main process is gone (also while still starting, before its socket is up)."""
+    while os.getppid() == parent_pid:
+        time.sleep(CHECK_S)
+    os._exit(0)
+
+
+def worker_main(settings: Settings, hub_path: str, index: int, parent_pid: int) -> None:
     """One ingest process: uvicorn with :class:`IngestApp` on the shared ingest port."""
+    import threading
+
     import uvicorn
+
+    threading.Thread(target=_exit_with, args=(parent_pid,), daemon=True).start()
 
     sock = reuseport_socket(settings.host, settings.ingest_port_used)
     config = uvicorn.Config(
