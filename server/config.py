@@ -64,7 +64,9 @@ class Settings(BaseModel):
     ingest_workers: int = Field(
         0, ge=0, description="HTTP ingest processes on ingest_port (0: ingest only in the main process)"
     )
-    ingest_port: int = Field(0, ge=0, description="port the ingest processes share (SO_REUSEPORT); 0: port + 1")
+    ingest_port: int = Field(
+        0, ge=0, description="port the ingest processes share (SO_REUSEPORT); 0: port + 1"
+    )
     ingest_inflight_max: int = Field(
         2000, description="requests one ingest process has forwarded and not had answered: past it, 503"
     )

@@ -105,7 +105,10 @@ class IngestHub:
 
     def _spawn(self, i: int) -> Any:
         p = mp.get_context("spawn").Process(
-            target=worker_main, args=(self.settings, str(self.path), i, os.getpid()), name=f"ingest-{i}", daemon=True
+            target=worker_main,
+            args=(self.settings, str(self.path), i, os.getpid()),
+            name=f"ingest-{i}",
+            daemon=True,
         )
         p.start()
         return p

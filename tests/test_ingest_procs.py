@@ -23,7 +23,9 @@ def test_a_full_runtime_inbox_answers_503_with_retry_after_and_stores_nothing(tm
         r = c.post("/api/v1/ingest/sensorlogger", json=messages(phone(), 1)[0])
         assert r.status_code == 503 and r.headers["retry-after"] == "3"
         assert "retry later" in r.json()["detail"]
-        r = c.post("/api/v1/ingest/uwb", json={"fixes": [{"tag": "t", "time_ns": time.time_ns(), "x": 1, "y": 1}]})
+        r = c.post(
+            "/api/v1/ingest/uwb", json={"fixes": [{"tag": "t", "time_ns": time.time_ns(), "x": 1, "y": 1}]}
+        )
         assert r.status_code == 503 and r.headers["retry-after"] == "3"
         assert stored_counts(c)["phone_messages"] == 0 and stored_counts(c)["uwb_batches"] == 0
 
@@ -37,7 +39,9 @@ def test_a_full_store_writer_queue_answers_503(tmp_path):
 def start(db: Path, port: int, ingest_port: int) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "server.cli", "serve", "--db", str(db), "--port", str(port), "--map-port", "0",
            "--token", WRITE, "--read-token", READ, "--ingest-workers", "2", "--ingest-port", str(ingest_port)]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=Path(__file__).parents[1])
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=Path(__file__).parents[1]
+    )
     wait_for(lambda: _up(port) and _up(ingest_port), timeout=90, period=0.2)
     return proc
 
@@ -61,7 +65,9 @@ def ingest_pids(proc: subprocess.Popen, ingest_port: int) -> list[int]:
     return out
 
 
-def test_ingest_processes_store_and_track_and_a_kill_9_of_any_server_process_loses_nothing_acknowledged(tmp_path):
+def test_ingest_processes_store_and_track_and_a_kill_9_of_any_server_process_loses_nothing_acknowledged(
+    tmp_path,
+):
     db = tmp_path / "data" / "h.db"
     port, iport = free_port(), free_port()
     api, ing = f"http://127.0.0.1:{port}", f"http://127.0.0.1:{iport}"
@@ -91,19 +97,27 @@ def test_ingest_processes_store_and_track_and_a_kill_9_of_any_server_process_los
     try:
         with httpx.Client(base_url=api, headers=HEADERS, timeout=10) as c:
             c.put("/api/v1/site", json=SITE).raise_for_status()
-            c.put("/api/v1/persons/alice", json={"device_id": p.device_id, "tag_id": p.tag_id}).raise_for_status()
+            c.put(
+                "/api/v1/persons/alice", json={"device_id": p.device_id, "tag_id": p.tag_id}
+            ).raise_for_status()
             r = httpx.get(ing + "/api/v1/persons", headers=HEADERS)
             assert r.status_code == 404 and str(port) in r.json()["detail"]  # only ingest on this port
-            r = httpx.post(ing + "/api/v1/ingest/sensorlogger", json=msgs[0], headers={"authorization": "Bearer x"})
+            r = httpx.post(
+                ing + "/api/v1/ingest/sensorlogger", json=msgs[0], headers={"authorization": "Bearer x"}
+            )
             assert r.status_code == 401
             pids = ingest_pids(proc, iport)
             assert len(pids) == 2
 
             send(60, kill_at=30, victim=lambda: os.kill(pids[0], signal.SIGKILL))
             wait_for(lambda: len(ingest_pids(proc, iport)) == 2, timeout=60, period=0.2)  # replaced
-            s = wait_for(lambda: (x := c.get(f"/api/v1/sessions/{p.session_id}").json())["n_messages"] == 60 and x)
+            s = wait_for(
+                lambda: (x := c.get(f"/api/v1/sessions/{p.session_id}").json())["n_messages"] == 60 and x
+            )
             assert s["n_samples"] == sum(acked.values())
-            wait_for(lambda: (c.get("/api/v1/persons/alice").json().get("pose") or {}).get("t_ns"), timeout=20)
+            wait_for(
+                lambda: (c.get("/api/v1/persons/alice").json().get("pose") or {}).get("t_ns"), timeout=20
+            )
         old = ingest_pids(proc, iport)
         os.kill(proc.pid, signal.SIGKILL)  # the main process: the ingest processes must go with it
         proc.wait()

@@ -213,9 +213,7 @@ class WorkerTrackers:
         A "ready" removes the worker from ``ready``; a pipe that ended (the worker died, maybe half-way
         through a message) is closed and set to None.
         """
-        live = {
-            c: i for i, c in enumerate(self.conns) if c is not None and (which is None or i in which)
-        }
+        live = {c: i for i, c in enumerate(self.conns) if c is not None and (which is None or i in which)}
         if not live:
             return
         for c in mp_connection.wait(list(live), timeout):
