@@ -6,7 +6,7 @@ back, :mod:`server.runtime` feeds them to the trackers. Times are int64 ns; posi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,6 +27,8 @@ class PhoneBatch:
     sensors: dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]
     frame: str | None = None
     dropped: int = 0
+    #: the stored form (:meth:`pack`), kept once made: an ingest process makes it, not the store's writer
+    blob: bytes | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_samples(self) -> int:
@@ -43,11 +45,14 @@ class PhoneBatch:
         return [ImuChunk(s, t, xyz) for s, (t, xyz) in self.sensors.items() if len(t)]
 
     def pack(self) -> bytes:
-        arrays: dict[str, Any] = {}
-        for s, (t, xyz) in self.sensors.items():
-            arrays[f"t:{s}"] = np.asarray(t, dtype=np.int64)
-            arrays[f"v:{s}"] = np.asarray(xyz, dtype=np.float64)
-        return codec.pack(arrays)
+        """The stored form of the samples (made once, then kept in ``blob``)."""
+        if self.blob is None:
+            arrays: dict[str, Any] = {}
+            for s, (t, xyz) in self.sensors.items():
+                arrays[f"t:{s}"] = np.asarray(t, dtype=np.int64)
+                arrays[f"v:{s}"] = np.asarray(xyz, dtype=np.float64)
+            self.blob = codec.pack(arrays)
+        return self.blob
 
     @staticmethod
     def unpack_sensors(blob: bytes) -> dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]:

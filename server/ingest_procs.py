@@ -283,6 +283,7 @@ class IngestApp:
                         orjson.dumps({"status": "ok", "test": True}),
                         {"content-type": "application/json"},
                     )
+                parsed[0].pack()  # the stored form is made here, not in the store's one writer thread
                 req: tuple[int, str, str, Any, int] = (next(self._ids), route, "batch", parsed, received_ns)
             else:
                 req = (next(self._ids), route, "raw", body, received_ns)
