@@ -29,6 +29,8 @@ class PhoneBatch:
     dropped: int = 0
     #: Times the logger said it had no data: (start ns, seconds, reason), e.g. the page was hidden.
     gaps: list[tuple[int, float, str]] = field(default_factory=list)
+    #: the stored form (:meth:`pack`), kept once made: an ingest process makes it, not the store's writer
+    blob: bytes | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_samples(self) -> int:
@@ -45,15 +47,18 @@ class PhoneBatch:
         return [ImuChunk(s, t, xyz) for s, (t, xyz) in self.sensors.items() if len(t)]
 
     def pack(self) -> bytes:
-        arrays: dict[str, Any] = {}
-        for s, (t, xyz) in self.sensors.items():
-            arrays[f"t:{s}"] = np.asarray(t, dtype=np.int64)
-            arrays[f"v:{s}"] = np.asarray(xyz, dtype=np.float64)
-        if self.gaps:
-            arrays["gap:t"] = np.array([g[0] for g in self.gaps], dtype=np.int64)
-            arrays["gap:s"] = np.array([g[1] for g in self.gaps], dtype=np.float64)
-            arrays["gap:r"] = [g[2] for g in self.gaps]
-        return codec.pack(arrays)
+        """The stored form of the samples and the logger's gaps (made once, then kept in ``blob``)."""
+        if self.blob is None:
+            arrays: dict[str, Any] = {}
+            for s, (t, xyz) in self.sensors.items():
+                arrays[f"t:{s}"] = np.asarray(t, dtype=np.int64)
+                arrays[f"v:{s}"] = np.asarray(xyz, dtype=np.float64)
+            if self.gaps:
+                arrays["gap:t"] = np.array([g[0] for g in self.gaps], dtype=np.int64)
+                arrays["gap:s"] = np.array([g[1] for g in self.gaps], dtype=np.float64)
+                arrays["gap:r"] = [g[2] for g in self.gaps]
+            self.blob = codec.pack(arrays)
+        return self.blob
 
     @classmethod
     def unpack(
