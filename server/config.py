@@ -59,6 +59,13 @@ class Settings(BaseModel):
     reorder_window_s: float = Field(0.1, description="hold data this long to feed each tracker in time order")
     runtime_tick_s: float = Field(0.01, description="runtime worker wake-up period")
     clock_window: int = Field(200, description="messages over which a source's clock offset is estimated")
+    clock_prior_min_s: float = Field(
+        2.0,
+        ge=0,
+        description="the receive-time estimate of UWB master minus phone clock is given to trackers only "
+        "from this size on (s): a clock not synchronised at all. Below it, it is delivery jitter and "
+        "spool delay, and changes with the delivery speed; the tracker learns the fixes' lag from the data",
+    )
     session_margin_s: float = Field(
         5.0, description="UWB data this far outside a session's span belongs to it"
     )

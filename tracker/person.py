@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import ekf
+from tracker.lag import FixLag
 from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, stride_axis
 from tracker.pdr import PdrFrontEnd
 from tracker.settings import TrackerSettings
@@ -210,6 +211,7 @@ class PersonTracker:
         self.beta_learner = BetaLearner(self.s)
         self.beta = self.s.beta_prior
         self._uwb_sigma = self.s.uwb_sigma_init
+        self.lag = FixLag(self.s)  # the fixes' lag behind the walker (tracker/lag.py)
         # Fix noise from what the PDR cannot explain: fix-to-fix displacement minus the PDR's.
         self._disp_since_fix = np.zeros(2)
         self._prev_fix: tuple[int, float, float] | None = None
@@ -476,7 +478,7 @@ class PersonTracker:
             if self._steps and self._steps[0].apply_t <= horizon:
                 cands.append((self._steps[0].apply_t, 1, "step"))
             if self._fixes:
-                tf = int(self._fixes[0][0] - self.clock_offset_ns)
+                tf = int(self._fixes[0][0] - self.clock_offset_ns) - self.lag.lag_ns
                 if tf <= horizon:
                     cands.append((tf, 0, "fix"))
             if self._ranges:
@@ -490,10 +492,13 @@ class PersonTracker:
                 self._on_step(self._steps.popleft())
             elif kind == "fix":
                 tu, x, y, q = self._fixes.popleft()
+                self.lag.add_fix(int(tu - self.clock_offset_ns), x, y)  # lag: before it is applied
                 self._on_fix(t, x, y, q)
             else:
                 self._on_range_epoch(horizon)
             self._evaluate_beta_windows(t)
+        self._out.events.extend(self.lag.events)  # lag: 'fix_lag' events
+        self.lag.events.clear()
 
     # -- prediction ------------------------------------------------------------------------------
     def _theta(self, t: int) -> float:
@@ -577,6 +582,9 @@ class PersonTracker:
         else:
             q = self.s.still_position_noise**2 * dt
         f.P = ekf.diffuse(f.P, q, 0.0)
+        if f is self.fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
+            thm = float(f.x[2]) - 0.5 * dtheta
+            self.lag.add_path(t, ds * math.cos(thm), ds * math.sin(thm), f.heading_known)
         f.t = t
 
     # -- steps -------------------------------------------------------------------------------------

@@ -250,6 +250,40 @@ class TrackerSettings:
     clock_min_beta_samples: int = 5
     #: Minimum speed for clock-offset learning (m/s).
     clock_min_speed: float = 0.5
+    #: The fixes' lag behind the walker (tracker/lag.py), learned from the data: on/off ...
+    fix_lag_learn: bool = True
+    #: ... its value until learned (s) ...
+    fix_lag_prior_s: float = 0.0
+    #: ... and its physical range (s): a master's latency and smoothing and the body's shadow make
+    #: fixes late by up to about a second; earlier than half a second would be a clock error.
+    fix_lag_min_s: float = -0.5
+    fix_lag_max_s: float = 1.0
+    #: Window of fixes per estimate (s): long enough at walking pace to hold a turn or a start/stop,
+    #: where a lag shows; short enough for the PDR's drift to be an offset plus a linear drift.
+    fix_lag_window_s: float = 20.0
+    #: Windows start every this many seconds (half a window: overlapping).
+    fix_lag_hop_s: float = 10.0
+    #: Grid step of the lag search (s): a tenth of a step period.
+    fix_lag_grid_s: float = 0.05
+    #: A window counts only when its lag's standard deviation is below this (s): standstills and
+    #: straight stretches at constant speed say nothing about the lag.
+    fix_lag_max_sigma_s: float = 0.25
+    #: Fixes needed in a window (a 1 Hz master gives 20 in a window).
+    fix_lag_min_fixes: int = 10
+    #: Fixes farther than this many robust σ from a window's first fit are dropped (NLOS).
+    fix_lag_outlier_sigmas: float = 3.0
+    #: Windows that counted before the lag is used, and the most recent ones kept for the median.
+    fix_lag_min_windows: int = 3
+    fix_lag_keep_windows: int = 15
+    #: The median of the windows leaves the prior only when it is this many standard errors away
+    #: (from the windows' MAD): a lag the walk cannot show clearly is not applied.
+    fix_lag_significance: float = 3.0
+    #: A physical lag (latency, smoothing, the body's shadow while walking) is the same from window
+    #: to window: windows that disagree by more than this (robust σ, s) show timing errors of the
+    #: path or the fixes that vary along the walk, not a lag, and the prior is kept.
+    fix_lag_max_spread_s: float = 0.15
+    #: A new lag is reported as an event when it moved by this much since the last report (s).
+    fix_lag_report_s: float = 0.02
     #: Range epochs: ranges within this time form one multilateration epoch (s).
     range_epoch_s: float = 0.02
     #: Use raw ranges in the EKF when they arrive ('auto'), or always fixes ('fixes').

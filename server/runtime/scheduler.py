@@ -395,7 +395,13 @@ class Runtime:
         if cp is None or cu is None or cp.offset_ns is None or cu.offset_ns is None:
             return
         off = float(cp.offset_ns - cu.offset_ns)
-        if p.clock_sent_ns is None or abs(off - p.clock_sent_ns) > CLOCK_RESEND_NS:
+        # A prior for gross offsets only (a clock not synchronised at all): smaller ones depend on
+        # how the data happened to arrive, and the tracker learns the fixes' lag from the data.
+        gross = self.settings.clock_prior_min_s * NS
+        if abs(off) < gross:
+            off = 0.0
+        resend = max(gross, CLOCK_RESEND_NS)
+        if p.clock_sent_ns is None or abs(off - p.clock_sent_ns) > resend:
             self._cmd(p, "clock", off)
             p.clock_sent_ns = off
 
