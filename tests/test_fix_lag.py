@@ -1,0 +1,120 @@
+"""The fixes' lag is learned from the data (tracker/lag.py), and delivery does not change the track."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from loggers import sim
+from tracker.lag import FixLag, LagWindow, combine_lags, estimate_lag
+from tracker.person import PersonTracker
+from tracker.settings import TrackerSettings
+from tracker.types import ImuChunk, TrackerOutput, UwbFixes
+
+S = TrackerSettings()
+NS = 1_000_000_000
+
+
+def _zigzag(seconds: float = 24.0, rate: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+    """A walk at 1.2 m/s turning 90° every 6 s: times (ns) and path (m)."""
+    t = np.arange(0.0, seconds, 1.0 / rate)
+    heading = (np.floor(t / 6.0) % 2) * (np.pi / 2)
+    v = 1.2 * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    xy = np.vstack([[0.0, 0.0], np.cumsum(v[:-1] / rate, axis=0)])
+    return (t * NS).astype(np.int64), xy
+
+
+def _fixes_of(t: np.ndarray, xy: np.ndarray, lag_s: float, rate: float, sigma: float, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    tf = np.arange(t[0] + 1.2 * NS, t[-1] - 1.2 * NS, int(NS / rate), dtype=np.int64)
+    ts = (t - t[0]).astype(float)
+    z = np.stack([np.interp((tf - t[0]) - lag_s * NS, ts, xy[:, c]) for c in range(2)], axis=1)
+    return tf, z + rng.normal(0.0, sigma, z.shape) + np.array([3.0, -2.0])
+
+
+def test_a_window_with_turns_recovers_the_lag_of_noisy_fixes():
+    t, xy = _zigzag()
+    tf, z = _fixes_of(t, xy, 0.4, rate=10.0, sigma=0.3)
+    w = estimate_lag(tf, z, t, xy, S)
+    assert w is not None
+    assert abs(w.tau_s - 0.4) < 3 * w.sigma_s + 0.02
+    assert w.sigma_s < S.fix_lag_max_sigma_s
+
+
+def test_standing_still_says_nothing_about_the_lag():
+    t = np.arange(0, 24 * NS, NS // 50, dtype=np.int64)
+    xy = np.zeros((len(t), 2))
+    tf, z = _fixes_of(t, xy, 0.4, rate=10.0, sigma=0.3)
+    w = estimate_lag(tf, z, t, xy, S)
+    assert w is None or w.sigma_s > S.fix_lag_max_sigma_s
+
+
+def test_the_lag_stays_at_the_prior_until_windows_agree_and_within_the_physical_range():
+    agree = [LagWindow(0.3 + 0.01 * k, 0.1, 100) for k in range(4)]
+    assert combine_lags(agree[:2], S) is None
+    assert abs(combine_lags(agree, S) - 0.315) < 1e-9  # type: ignore[operator]
+    scattered = [LagWindow(x, 0.1, 100) for x in (-0.4, 0.1, 0.5, 0.7)]
+    assert combine_lags(scattered, S) == S.fix_lag_prior_s
+    far = [LagWindow(1.4 + 0.01 * k, 0.1, 100) for k in range(4)]
+    assert combine_lags(far, S) == S.fix_lag_max_s
+
+
+def test_the_running_estimate_converges_within_a_minute_of_walking():
+    t, xy = _zigzag(seconds=70.0)
+    tf, z = _fixes_of(t, xy, 0.35, rate=10.0, sigma=0.3, seed=3)
+    lag = FixLag(S)
+    j = 0
+    for k in range(1, len(t)):
+        while j < len(tf) and tf[j] <= t[k]:
+            lag.add_fix(int(tf[j]), float(z[j, 0]), float(z[j, 1]))
+            j += 1
+        d = xy[k] - xy[k - 1]
+        lag.add_path(int(t[k]), float(d[0]), float(d[1]), True)
+    assert abs(lag.lag_s - 0.35) < 0.1
+    assert any(e.event == "fix_lag" for e in lag.events)
+
+
+@lru_cache(maxsize=2)
+def _rec(seed: int = 0):
+    return sim.simulate(sim.SCENARIOS["paper_loop"](seed), seed)
+
+
+def _poses(out: TrackerOutput) -> np.ndarray:
+    return np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"])
+
+
+def _deliver(rec, chunk_s: float, uwb_delay_windows: int) -> TrackerOutput:
+    """Feed the recording with phone chunks of ``chunk_s`` and each UWB batch held back by
+    ``uwb_delay_windows`` windows (a slower UWB path), draining after every message."""
+    tr = PersonTracker(None, rec.site)
+    out = TrackerOutput()
+    held: list[list[UwbFixes]] = []
+    for item in rec.stream(chunk_s):
+        if isinstance(item, ImuChunk):
+            tr.feed_imu(item)
+            out.extend(tr.drain())
+            continue
+        held.append([item])
+        if len(held) > uwb_delay_windows:
+            for f in held.pop(0):
+                tr.feed_uwb_fixes(f)
+                out.extend(tr.drain())
+    for batch in held:
+        for f in batch:
+            tr.feed_uwb_fixes(f)
+    tr.finish()
+    out.extend(tr.drain())
+    return out
+
+
+def test_delivery_speed_and_chunking_do_not_change_the_track():
+    """The same data delivered in other chunks and with the UWB path a little slower (up to the
+    tracker's reorder window) gives the same fused track."""
+    rec = _rec()
+    ref = _poses(_deliver(rec, 0.25, 0))
+    for chunk_s, delay in ((0.1, 0), (0.05, 1), (0.1, 2)):
+        got = _poses(_deliver(rec, chunk_s, delay))
+        assert got.shape == ref.shape
+        assert np.array_equal(got[:, 0], ref[:, 0])
+        assert float(np.max(np.hypot(got[:, 1] - ref[:, 1], got[:, 2] - ref[:, 2]))) < 0.02
