@@ -5,6 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+import pytest
 
 from loggers import sim
 from tracker.lag import FixLag, LagWindow, combine_lags, estimate_lag
@@ -12,7 +13,7 @@ from tracker.person import PersonTracker
 from tracker.settings import TrackerSettings
 from tracker.types import ImuChunk, TrackerOutput, UwbFixes
 
-S = TrackerSettings()
+S = TrackerSettings().replace(fix_lag_learn=True)
 NS = 1_000_000_000
 
 
@@ -84,10 +85,10 @@ def _poses(out: TrackerOutput) -> np.ndarray:
     return np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"])
 
 
-def _deliver(rec, chunk_s: float, uwb_delay_windows: int) -> TrackerOutput:
+def _deliver(rec, chunk_s: float, uwb_delay_windows: int, settings=None) -> TrackerOutput:
     """Feed the recording with phone chunks of ``chunk_s`` and each UWB batch held back by
     ``uwb_delay_windows`` windows (a slower UWB path), draining after every message."""
-    tr = PersonTracker(None, rec.site)
+    tr = PersonTracker(settings, rec.site)
     out = TrackerOutput()
     held: list[list[UwbFixes]] = []
     for item in rec.stream(chunk_s):
@@ -108,13 +109,14 @@ def _deliver(rec, chunk_s: float, uwb_delay_windows: int) -> TrackerOutput:
     return out
 
 
-def test_delivery_speed_and_chunking_do_not_change_the_track():
+@pytest.mark.parametrize("settings", [None, S], ids=["default", "lag_learned"])
+def test_delivery_speed_and_chunking_do_not_change_the_track(settings):
     """The same data delivered in other chunks and with the UWB path a little slower (up to the
     tracker's reorder window) gives the same fused track."""
     rec = _rec()
-    ref = _poses(_deliver(rec, 0.25, 0))
+    ref = _poses(_deliver(rec, 0.25, 0, settings))
     for chunk_s, delay in ((0.1, 0), (0.05, 1), (0.1, 2)):
-        got = _poses(_deliver(rec, chunk_s, delay))
+        got = _poses(_deliver(rec, chunk_s, delay, settings))
         assert got.shape == ref.shape
         assert np.array_equal(got[:, 0], ref[:, 0])
         assert float(np.max(np.hypot(got[:, 1] - ref[:, 1], got[:, 2] - ref[:, 2]))) < 0.02

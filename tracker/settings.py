@@ -250,8 +250,11 @@ class TrackerSettings:
     clock_min_beta_samples: int = 5
     #: Minimum speed for clock-offset learning (m/s).
     clock_min_speed: float = 0.5
-    #: The fixes' lag behind the walker (tracker/lag.py), learned from the data: on/off ...
-    fix_lag_learn: bool = True
+    #: The fixes' lag behind the walker (tracker/lag.py), learned from the data: on/off. Off by
+    #: default: on the 20 IPIN dev walks (fixes made without lag) it learns the timing errors of
+    #: the waypoint-linear fixes and the step segmentation and makes 10 Hz fixes worse (pooled
+    #: fused/fixes 0.755 against 0.71); judged on real walks, it is opt-in until it is not.
+    fix_lag_learn: bool = False
     #: ... its value until learned (s) ...
     fix_lag_prior_s: float = 0.0
     #: ... and its physical range (s): a master's latency and smoothing and the body's shadow make
@@ -281,7 +284,7 @@ class TrackerSettings:
     #: A physical lag (latency, smoothing, the body's shadow while walking) is the same from window
     #: to window: windows that disagree by more than this (robust σ, s) show timing errors of the
     #: path or the fixes that vary along the walk, not a lag, and the prior is kept.
-    fix_lag_max_spread_s: float = 0.15
+    fix_lag_max_spread_s: float = 0.08
     #: A new lag is reported as an event when it moved by this much since the last report (s).
     fix_lag_report_s: float = 0.02
     #: Range epochs: ranges within this time form one multilateration epoch (s).
