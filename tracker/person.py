@@ -464,6 +464,8 @@ class PersonTracker:
         if imu_t is None:
             return never
         h = imu_t - reorder
+        if uwb_t is not None and imu_seen is not None and imu_seen - uwb_t <= absent:
+            h = min(h, uwb_t)  # UWB active: wait until it has passed h too (it may come later)
         if self._front is not None:
             open_since = self._front.steps.open_since_ns()
             if open_since is not None:
