@@ -66,6 +66,12 @@ class Settings(BaseModel):
         "from this size on (s): a clock not synchronised at all. Below it, it is delivery jitter and "
         "spool delay, and changes with the delivery speed; the tracker learns the fixes' lag from the data",
     )
+    late_source_s: float = Field(
+        2.0,
+        gt=0,
+        description="a source whose data arrives this much (s) behind the person's other source is late "
+        "(a spool after a Wi-Fi outage): once it has caught up, the session is re-tracked from the store",
+    )
     session_margin_s: float = Field(
         5.0, description="UWB data this far outside a session's span belongs to it"
     )

@@ -39,7 +39,16 @@ from server.runtime.gauges import runtime_gauges
 from server.runtime.omlox import location
 from server.runtime.views import LastSeenTracker, PersonView
 from server.store import Store
-from tracker.types import ImuChunk, Pose, Site, TrackerOutput, TrackerSnapshot, UwbFixes, UwbRanges
+from tracker.types import (
+    ImuChunk,
+    Pose,
+    Site,
+    TrackerEvent,
+    TrackerOutput,
+    TrackerSnapshot,
+    UwbFixes,
+    UwbRanges,
+)
 from tracker.units import NS_PER_S as NS
 
 log = logging.getLogger("humantrack.runtime")
@@ -75,6 +84,9 @@ class _Person:
     local: TrackerLike | None = None  # the tracker object when it runs in this process
     phone_source: str | None = None  # the clock source of the person's phone
     clock_sent_ns: float | None = None  # the last phone-to-UWB clock offset given to the tracker
+    fed_max: dict[str, int] = field(default_factory=dict)  # kind -> newest data time fed (phone clock)
+    late: tuple[str, int] | None = None  # a late source: its kind and its oldest late time
+    retrack_due: bool = False  # the late source has caught up: re-track the session
 
     @property
     def tracker(self) -> TrackerLike | LastSeenTracker:
@@ -104,6 +116,7 @@ class Runtime:
         self._cmds: dict[int, list[Command]] = {}
         self._outstanding = 0  # drains sent, results not yet back
         self._replaying = False
+        self._retracking = False
         self._last_worker_check = 0.0
         self.site: Site | None = None
         self._inbox: queue.SimpleQueue[tuple[str, str, Any, int] | None] = queue.SimpleQueue()
@@ -120,7 +133,7 @@ class Runtime:
         self._last_flush = 0.0
         self.counters: dict[str, int] = {
             "late": 0, "fed_messages": 0, "poses": 0, "replayed_messages": 0, "tracker_errors": 0,
-            "worker_restarts": 0,
+            "worker_restarts": 0, "retracks": 0,
         }  # fmt: skip
         self.ready = threading.Event()
         self.error: BaseException | None = None
@@ -325,6 +338,8 @@ class Runtime:
                 fed = item
             if fed is not None:
                 self._drain(p, fed.received_ns)
+            if p.retrack_due:
+                self._retrack(p)
 
     def _handle(self, results: list[Result]) -> None:
         """File drained outputs (pending store writes, views, lag) and publish the live poses."""
@@ -358,6 +373,7 @@ class Runtime:
 
     def _feed(self, p: _Person, item: _Item) -> None:
         self.counters["fed_messages"] += 1
+        self._note_lateness(p, item)
         p.last_received_ns = max(p.last_received_ns or 0, item.received_ns)
         if item.kind == "phone":
             b: PhoneBatch = item.data
@@ -387,9 +403,81 @@ class Runtime:
                     anchors = tuple(a for a, k in zip(r.anchor, m, strict=True) if k)
                     self._cmd(p, "ranges", UwbRanges(r.t_ns[m], anchors, r.range_m[m]))
 
+    def _note_lateness(self, p: _Person, item: _Item) -> None:
+        """A source is late when its data arrives ``late_source_s`` behind the person's other
+        source (a phone's spool after a Wi-Fi outage, or a UWB master's). The tracker has then
+        gone on without it (PDR-only, or UWB-only); once the late source has caught up, the
+        session is re-tracked (:meth:`_retrack`)."""
+        if self._replaying or self._retracking:
+            return
+        t0, t1 = item.data.t_range()
+        if t0 is None or t1 is None:
+            return
+        if item.kind == "uwb":  # into the phone clock (the gross prior, if any)
+            shift = int(p.clock_sent_ns or 0)
+            t0, t1 = t0 - shift, t1 - shift
+        other = p.fed_max.get("uwb" if item.kind == "phone" else "phone")
+        late_ns = int(self.settings.late_source_s * NS)
+        if other is not None and p.late is None and t0 < other - late_ns:
+            p.late = (item.kind, t0)
+        p.fed_max[item.kind] = max(p.fed_max.get(item.kind, t1), t1)
+        if p.late is not None and p.late[0] == item.kind and (other is None or t1 >= other - late_ns):
+            p.retrack_due = True
+
+    def _retrack(self, p: _Person) -> None:
+        """Late data is in: the session's stored live track is replaced by a fresh tracker's, fed
+        everything stored for the session in data-time order (as ``humantrack track`` would), and
+        that tracker goes on live. The session's events say so (``retrack``, the late kind)."""
+        assert p.late is not None
+        kind, t_late = p.late
+        p.late, p.retrack_due = None, False
+        sid = p.session_id
+        person = next((x for x in self.store.persons() if x.id == p.id), None)
+        if sid is None or person is None:
+            return
+        self._send()
+        self._wait_results()  # every output of the old tracker is in p.pending
+        if p.pending_session == sid:
+            p.pending = TrackerOutput()
+        else:
+            self._flush_person(p)
+        self.store.clear_live(sid)
+        p.queues.clear()  # held messages are stored: they are fed below
+        items: list[_Item] = []
+        for b in self.store.phone_batches(sid):
+            _, t1 = b.t_range()
+            if t1 is not None:
+                items.append(_Item(t1, next(self._seq), "phone", b, b.received_ns))
+        if person.tag_id is not None:
+            info = self.store.session(sid)
+            t0 = (info.started_ns or 0) - int(self.settings.session_margin_s * NS)
+            for u in self.store.uwb_batches(person.tag_id, t0, None):
+                items.append(_Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns))
+        shift = int(p.clock_sent_ns or 0)
+        items.sort(key=lambda it: (it.key_ns - (shift if it.kind == "uwb" else 0), it.seq))
+        self._cmd(p, "forget", None)
+        self._cmd(p, "new", self.site)
+        if shift:  # the gross clock prior from before the late data (the late data skews it)
+            self._cmd(p, "clock", float(shift))
+        p.last_t, p.session_id = {}, None
+        self._retracking = True
+        try:
+            for item in items:  # drained after each message, as live and offline
+                self._feed(p, item)
+                self._drain(p, item.received_ns, replay=True)
+            self._send()
+        finally:
+            self._retracking = False
+        p.pending_session = sid
+        p.pending.events.append(TrackerEvent(t_late, "retrack", f"late {kind} data"))
+        self.counters["retracks"] += 1
+        log.info("person %s: late %s data; session %s re-tracked from the store", p.id, kind, sid)
+
     def _send_clock(self, p: _Person, uwb_source: str) -> None:
         """Tell the tracker the UWB master's clock minus the phone's: each is known against the
         server's receive times (server = source + offset), so master − phone = off_phone − off_uwb."""
+        if p.late is not None or self._retracking:
+            return  # late data skews the receive-time clocks: keep the prior as it was
         cp = self._clocks.get(p.phone_source) if p.phone_source else None
         cu = self._clocks.get(uwb_source)
         if cp is None or cu is None or cp.offset_ns is None or cu.offset_ns is None:

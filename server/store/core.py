@@ -135,6 +135,10 @@ class Store(StoreQueries, SafetyMethods):
         """Queue the runtime's new output of a person under the ``live`` variant (does not wait)."""
         return self._w().submit(lambda conn: tx.append_output(conn, person_id, session_id, LIVE, out))
 
+    def clear_live(self, session_id: str) -> concurrent.futures.Future[None]:
+        """Queue the deletion of a session's ``live`` output (the runtime re-tracks it; does not wait)."""
+        return self._w().submit(lambda conn: tx.delete_output(conn, session_id, LIVE))
+
     def wait_written(self) -> None:
         """Block until every write queued before this call is committed."""
         self._w().submit(lambda conn: None).result()

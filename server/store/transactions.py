@@ -159,6 +159,11 @@ def replace_variant(
     append_output(conn, person_id, session_id, variant, out)
 
 
+def delete_output(conn: sqlite3.Connection, session_id: str, variant: str) -> None:
+    """Delete a session's output stored under ``variant``."""
+    conn.execute("DELETE FROM outputs WHERE session_id = ? AND variant = ?", (session_id, variant))
+
+
 def put_reference(conn: sqlite3.Connection, session_id: str, name: str, text: str) -> None:
     """Store a reference for a session (its JSON text, replacing one of the same name)."""
     conn.execute(

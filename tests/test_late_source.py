@@ -1,0 +1,112 @@
+"""Served = offline: the runtime's track does not depend on delivery, even with one source minutes late.
+
+In-process: a store, a runtime with trackers in its own thread, a simulated walk cut into phone
+messages and UWB batches, delivered (a) in time order and (b) phone's first half, then the fixes'
+first half (a UWB master's spool after a Wi-Fi outage), then the rest. The stored session track
+must match ``run_tracker`` on the same data.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from loggers import sim
+from server.batches import PhoneBatch, UwbBatch
+from server.config import Settings
+from server.runtime import Runtime
+from server.store import Person, Store
+from tracker.person import run_tracker
+from tracker.types import ImuChunk, UwbFixes
+
+WINDOW_S = 0.25
+DELAY_NS = 50_000_000  # network delay of a message delivered live
+
+
+@lru_cache(maxsize=1)
+def _walk():
+    rec = sim.simulate(sim.SCENARIOS["paper_line"](0), 0)
+    phone: list[PhoneBatch] = []
+    uwb: list[UwbBatch] = []
+    sensors: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for item in rec.stream(WINDOW_S):
+        if isinstance(item, ImuChunk):
+            sensors[item.sensor] = (item.t_ns, item.xyz)
+            continue
+        assert isinstance(item, UwbFixes)
+        if sensors:
+            t1 = max(int(t[-1]) for t, _ in sensors.values())
+            phone.append(PhoneBatch("ph", "s1", len(phone), t1 + DELAY_NS, sensors))
+            sensors = {}
+        uwb.append(UwbBatch("tag", int(item.t_ns[-1]) + DELAY_NS, "master", f"u{len(uwb)}", item))
+    if sensors:
+        t1 = max(int(t[-1]) for t, _ in sensors.values())
+        phone.append(PhoneBatch("ph", "s1", len(phone), t1 + DELAY_NS, sensors))
+    return rec, phone, uwb
+
+
+def _offline(rec, phone: list[PhoneBatch]) -> np.ndarray:
+    chunks = [c for b in phone for c in b.chunks()]
+    out = run_tracker(chunks, fixes=rec.fixes, site=rec.site)
+    return np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"])
+
+
+def _served(tmp: Path, order: list[PhoneBatch | UwbBatch]):
+    rec, _, _ = _walk()
+    store = Store(tmp / "ht.sqlite").open()
+    try:
+        store.put_site(rec.site)
+        store.put_person(Person("w", device_id="ph", tag_id="tag"))
+        rt = Runtime(store, Settings(tracker_workers=0))
+        rt.start(rebuild=False)
+        rt.ready.wait(10)
+        for b in order:
+            if isinstance(b, PhoneBatch):
+                asyncio.run(store.ingest_phone(b, False))
+                rt.submit_phone("w", b)
+            else:
+                asyncio.run(store.ingest_uwb([b], False))
+                rt.submit_uwb("w", b)
+            time.sleep(0.002)
+        rt.stop()
+        store.wait_written()
+        out = store.session_output("s1")
+        return np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"]), out, rt.counters
+    finally:
+        store.close()
+
+
+def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
+    assert a.shape == b.shape
+    assert np.array_equal(a[:, 0], b[:, 0])
+    return float(np.max(np.hypot(a[:, 1] - b[:, 1], a[:, 2] - b[:, 2])))
+
+
+def _in_time_order(phone, uwb):
+    return sorted(phone + uwb, key=lambda b: b.t_range()[1])
+
+
+@pytest.mark.parametrize("case", ["in_order", "fixes_late"])
+def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_path, case):
+    rec, phone, uwb = _walk()
+    ref = _offline(rec, phone)
+    if case == "in_order":
+        order = _in_time_order(phone, uwb)
+    else:
+        # The master's first half arrives after the phone's: a spool after a Wi-Fi outage.
+        hp, hu = len(phone) // 2, len(uwb) // 2
+        t_mid = phone[hp - 1].received_ns
+        late = [UwbBatch(u.tag_id, t_mid + DELAY_NS, u.source, u.message_id, u.fixes) for u in uwb[:hu]]
+        order = phone[:hp] + late + _in_time_order(phone[hp:], uwb[hu:])
+    got, out, counters = _served(tmp_path, order)
+    assert _max_diff(got, ref) < 0.02
+    retracks = [e for e in out.events if e.event == "retrack"]
+    if case == "in_order":
+        assert not retracks and counters["retracks"] == 0
+    else:
+        assert [e.value for e in retracks] == ["late uwb data"] and counters["retracks"] == 1
