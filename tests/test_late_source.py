@@ -1,8 +1,9 @@
 """Served = offline: the runtime's track does not depend on delivery, even with one source minutes late.
 
 In-process: a store, a runtime with trackers in its own thread, a simulated walk cut into phone
-messages and UWB batches, delivered (a) in time order and (b) phone's first half, then the fixes'
-first half (a UWB master's spool after a Wi-Fi outage), then the rest. The stored session track
+messages and UWB batches, delivered (a) in time order, (b) the phone's first half, then the fixes'
+first half (a UWB master's spool after a Wi-Fi outage), then the rest, (c) the other way round.
+Without the re-track, (b) ends 25 m off. The stored session track
 must match ``run_tracker`` on the same data.
 """
 
@@ -91,15 +92,18 @@ def _in_time_order(phone, uwb):
     return sorted(phone + uwb, key=lambda b: b.t_range()[1])
 
 
-@pytest.mark.parametrize("case", ["in_order", "fixes_late"])
+@pytest.mark.parametrize("case", ["in_order", "fixes_late", "phone_late"])
 def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_path, case):
     rec, phone, uwb = _walk()
     ref = _offline(rec, phone)
+    hp, hu = len(phone) // 2, len(uwb) // 2
     if case == "in_order":
         order = _in_time_order(phone, uwb)
+    elif case == "phone_late":
+        # The phone's first half arrives after the master's (its spool after a Wi-Fi outage).
+        order = uwb[:hu] + phone[:hp] + _in_time_order(phone[hp:], uwb[hu:])
     else:
         # The master's first half arrives after the phone's: a spool after a Wi-Fi outage.
-        hp, hu = len(phone) // 2, len(uwb) // 2
         t_mid = phone[hp - 1].received_ns
         late = [UwbBatch(u.tag_id, t_mid + DELAY_NS, u.source, u.message_id, u.fixes) for u in uwb[:hu]]
         order = phone[:hp] + late + _in_time_order(phone[hp:], uwb[hu:])
@@ -109,4 +113,5 @@ def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_pat
     if case == "in_order":
         assert not retracks and counters["retracks"] == 0
     else:
-        assert [e.value for e in retracks] == ["late uwb data"] and counters["retracks"] == 1
+        kind = "uwb" if case == "fixes_late" else "phone"
+        assert [e.value for e in retracks] == [f"late {kind} data"] and counters["retracks"] == 1
