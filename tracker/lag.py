@@ -52,6 +52,8 @@ class LagWindow:
     tau_s: float
     sigma_s: float
     n: int
+    #: J(τ) / σ̂² on the grid (for pooling windows: a sum of χ² curves).
+    curve: tuple[float, ...] = ()
 
 
 def _fit_cost(r: NDArray[np.float64], A: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
@@ -118,7 +120,7 @@ def estimate_lag(
     tau = float(grid[i] + 0.5 * h * (j0 - j2) / (j0 - 2.0 * j1 + j2))
     jmin = j1 - curv * (tau - grid[i]) ** 2 / 2.0
     sig2 = max(jmin, 0.0) / max(2 * n - 5, 1)  # σ̂² per axis
-    return LagWindow(tau, math.sqrt(2.0 * sig2 / curv), n)
+    return LagWindow(tau, math.sqrt(2.0 * sig2 / curv), n, tuple((J / max(sig2, 1e-12)).tolist()))
 
 
 def combine_lags(windows: list[LagWindow], s: TrackerSettings) -> float | None:
@@ -131,6 +133,8 @@ def combine_lags(windows: list[LagWindow], s: TrackerSettings) -> float | None:
     Clipped to the physical range."""
     if len(windows) < s.fix_lag_min_windows:
         return None
+    if s.fix_lag_combine == "pooled" and all(w.curve for w in windows):
+        return _pooled(windows, s)
     tau = np.array([w.tau_s for w in windows])
     med = float(np.median(tau))
     spread = _MAD_TO_SIGMA * float(np.median(np.abs(tau - med)))
@@ -140,6 +144,19 @@ def combine_lags(windows: list[LagWindow], s: TrackerSettings) -> float | None:
     if abs(med - s.fix_lag_prior_s) <= s.fix_lag_significance * se:
         return s.fix_lag_prior_s
     return float(np.clip(med, s.fix_lag_min_s, s.fix_lag_max_s))
+
+
+def _pooled(windows: list[LagWindow], s: TrackerSettings) -> float:
+    """The lag minimising the sum of the windows' normalised costs Σ_w J_w(τ)/σ̂_w² (one least
+    squares over all windows); the prior when its minimum lies at the range's edge."""
+    grid = np.arange(s.fix_lag_min_s, s.fix_lag_max_s + 0.5 * s.fix_lag_grid_s, s.fix_lag_grid_s)
+    J = np.sum([np.asarray(w.curve) - min(w.curve) for w in windows], axis=0)
+    i = int(np.argmin(J))
+    if i == 0 or i == len(grid) - 1:
+        return s.fix_lag_prior_s
+    den = J[i - 1] - 2.0 * J[i] + J[i + 1]
+    tau = float(grid[i] + 0.5 * s.fix_lag_grid_s * (J[i - 1] - J[i + 1]) / den) if den > 0 else float(grid[i])
+    return float(np.clip(tau, s.fix_lag_min_s, s.fix_lag_max_s))
 
 
 class FixLag:
@@ -164,7 +181,9 @@ class FixLag:
 
     @property
     def lag_ns(self) -> int:
-        return int(round(self.lag_s * 1e9)) if self.s.fix_lag_learn else int(round(self.s.fix_lag_prior_s * 1e9))
+        return (
+            int(round(self.lag_s * 1e9)) if self.s.fix_lag_learn else int(round(self.s.fix_lag_prior_s * 1e9))
+        )
 
     def add_path(self, t: int, dx: float, dy: float, heading_known: bool) -> None:
         """The fused filter moved by (dx, dy) m up to phone time t ns. Without a heading the path
@@ -206,9 +225,7 @@ class FixLag:
         if f:
             a = np.array(f)
             t_fix = np.array([fx[0] for fx in f], dtype=np.int64)
-            est = estimate_lag(
-                t_fix, a[:, 1:3], np.fromiter(self._pt, np.int64), np.array(self._pxy), s
-            )
+            est = estimate_lag(t_fix, a[:, 1:3], np.fromiter(self._pt, np.int64), np.array(self._pxy), s)
             if est is not None and est.sigma_s <= s.fix_lag_max_sigma_s:
                 self.windows.append(est)
                 new = combine_lags(list(self.windows), s)

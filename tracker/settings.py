@@ -285,6 +285,9 @@ class TrackerSettings:
     #: to window: windows that disagree by more than this (robust σ, s) show timing errors of the
     #: path or the fixes that vary along the walk, not a lag, and the prior is kept.
     fix_lag_max_spread_s: float = 0.08
+    #: How windows are combined: 'median' (of their lags, with the tests above) or 'pooled' (one
+    #: least squares over all kept windows: the sum of their normalised cost curves).
+    fix_lag_combine: str = "median"
     #: A new lag is reported as an event when it moved by this much since the last report (s).
     fix_lag_report_s: float = 0.02
     #: Range epochs: ranges within this time form one multilateration epoch (s).
