@@ -60,11 +60,12 @@ class Settings(BaseModel):
     runtime_tick_s: float = Field(0.01, description="runtime worker wake-up period")
     clock_window: int = Field(200, description="messages over which a source's clock offset is estimated")
     clock_prior_min_s: float = Field(
-        2.0,
+        30.0,
         ge=0,
         description="the receive-time estimate of UWB master minus phone clock is given to trackers only "
-        "from this size on (s): a clock not synchronised at all. Below it, it is delivery jitter and "
-        "spool delay, and changes with the delivery speed; the tracker learns the fixes' lag from the data",
+        "from this size on (s): a clock not synchronised at all (a master counting from its boot, a time "
+        "zone). Phones and masters on NTP agree within a second; an offset of seconds from receive times "
+        "is a delivery delay (a fast replay, a spool), which must not change the track",
     )
     late_source_s: float = Field(
         2.0,

@@ -37,7 +37,7 @@ def _sent_offsets(master_ahead_ns: int) -> list[tuple[str, float]]:
 
 
 def test_a_gross_offset_is_master_minus_phone_from_both_clocks_against_the_server_sent_once():
-    assert _sent_offsets(7_000_000_000) == [("clock", 7e9)]
+    assert _sent_offsets(3600_000_000_000) == [("clock", 3600e9)]
 
 
 def test_an_offset_below_a_second_is_not_a_prior_the_tracker_learns_the_lag_from_the_data():

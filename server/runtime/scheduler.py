@@ -87,6 +87,7 @@ class _Person:
     fed_max: dict[str, int] = field(default_factory=dict)  # kind -> newest data time fed (phone clock)
     late: tuple[str, int] | None = None  # a late source: its kind and its oldest late time
     retrack_due: bool = False  # the late source has caught up: re-track the session
+    late_fed_wall: float = 0.0  # monotonic time the late source was last fed
 
     @property
     def tracker(self) -> TrackerLike | LastSeenTracker:
@@ -338,6 +339,8 @@ class Runtime:
                 fed = item
             if fed is not None:
                 self._drain(p, fed.received_ns)
+            if p.late is not None and time.monotonic() - p.late_fed_wall > self.settings.late_source_s:
+                p.retrack_due = True  # the late source's spool is over (it may end before the other)
             if p.retrack_due:
                 self._retrack(p)
 
@@ -407,7 +410,8 @@ class Runtime:
         """A source is late when its data arrives ``late_source_s`` behind the person's other
         source (a phone's spool after a Wi-Fi outage, or a UWB master's). The tracker has then
         gone on without it (PDR-only, or UWB-only); once the late source has caught up, the
-        session is re-tracked (:meth:`_retrack`)."""
+        session is re-tracked (:meth:`_retrack`); also when it has sent nothing for
+        ``late_source_s`` (its spool ended before the other source's data)."""
         if self._replaying or self._retracking:
             return
         t0, t1 = item.data.t_range()
@@ -421,6 +425,8 @@ class Runtime:
         if other is not None and p.late is None and t0 < other - late_ns:
             p.late = (item.kind, t0)
         p.fed_max[item.kind] = max(p.fed_max.get(item.kind, t1), t1)
+        if p.late is not None and p.late[0] == item.kind:
+            p.late_fed_wall = time.monotonic()
         if p.late is not None and p.late[0] == item.kind and (other is None or t1 >= other - late_ns):
             p.retrack_due = True
 
