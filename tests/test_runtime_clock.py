@@ -29,6 +29,7 @@ def _sent_offsets(master_ahead_ns: int) -> list[tuple[str, float]]:
         _clocks={"phone:a": phone, "uwb:m": master},
         _cmd=lambda p, op, arg: sent.append((op, arg)),
         settings=Settings(),
+        _retracking=False,
     )
     p = _Person("p", 0, phone_source="phone:a")
     Runtime._send_clock(fake, p, "uwb:m")  # type: ignore[arg-type]
