@@ -79,6 +79,20 @@ class Settings(BaseModel):
     reorder_window_s: float = Field(0.1, description="hold data this long to feed each tracker in time order")
     runtime_tick_s: float = Field(0.01, description="runtime worker wake-up period")
     clock_window: int = Field(200, description="messages over which a source's clock offset is estimated")
+    clock_prior_min_s: float = Field(
+        30.0,
+        ge=0,
+        description="the receive-time estimate of UWB master minus phone clock is given to trackers only "
+        "from this size on (s): a clock not synchronised at all (a master counting from its boot, a time "
+        "zone). Phones and masters on NTP agree within a second; an offset of seconds from receive times "
+        "is a delivery delay (a fast replay, a spool), which must not change the track",
+    )
+    late_source_s: float = Field(
+        2.0,
+        gt=0,
+        description="a source whose data arrives this much (s) behind the person's other source is late "
+        "(a spool after a Wi-Fi outage): once it has caught up, the session is re-tracked from the store",
+    )
     session_margin_s: float = Field(
         5.0, description="UWB data this far outside a session's span belongs to it"
     )
