@@ -35,8 +35,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import ekf
+from tracker.fix_update import (
+    GuardRun,
+    adapt_q_scale,
+    clock_offset_step,
+    covariance_matching_sigma,
+    fix_difference2,
+    fix_noise_from_differences,
+    guard_action,
+    guard_mean,
+    guard_reinit,
+    guard_reweight,
+    lockout_reinit,
+    position_update,
+    quality_factor,
+    run_spread,
+)
 from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, stride_axis
 from tracker.pdr import PdrFrontEnd
+from tracker.range_update import range_init, range_update
 from tracker.settings import TrackerSettings
 from tracker.steps import BetaLearner, RawStep, weinberg_length
 from tracker.types import (
@@ -54,7 +71,7 @@ from tracker.types import (
     UwbFixes,
     UwbRanges,
 )
-from tracker.uwb import fix_model, is_body_shadowed, multilaterate, range_model
+from tracker.uwb import multilaterate
 
 #: Samples that start the front end: their rate and mean (initial gravity).
 _START_SAMPLES = 64
@@ -224,8 +241,7 @@ class PersonTracker:
         self._delta_ref: float | None = None  # filter heading − walking axis (mod π)
         self._delta_off: list[float] = []  # deviations of the last strides from it
         # Fixes in a row whose innovation is outside their own noise (see _guard).
-        self._guard_run: list[tuple[int, NDArray[np.float64]]] = []
-        self._guard_reweighted = False
+        self._guard_run = GuardRun()
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist: deque[tuple[int, float, float, float]] = deque()  # phone t, x, y, sigma (accepted)
@@ -791,9 +807,11 @@ class PersonTracker:
 
     def _on_fix(self, t: int, x: float, y: float, q: float) -> None:
         self._emit_uwb(t, x, y)
-        sigma = self._uwb_sigma * self._quality_factor(q)
+        sigma = self._uwb_sigma * quality_factor(q, self.s)
         use_ranges = (
-            self.s.uwb_mode == "auto" and self._ranges_seen_t is not None and t - self._ranges_seen_t < 2e9
+            self.s.uwb_mode == "auto"
+            and self._ranges_seen_t is not None
+            and t - self._ranges_seen_t < self.s.ranges_recent_s * 1e9
         )
         z = np.array([x, y])
         f = self.fused
@@ -824,26 +842,15 @@ class PersonTracker:
             self._trim_hist(t)
             self._uwb_heading(t)
 
-    def _quality_factor(self, q: float) -> float:
-        """Scale of the fix noise from the master's quality figure (0-100, NaN unknown)."""
-        if not np.isfinite(q) or q <= 0:
-            return 1.0
-        return float(np.clip(math.sqrt(100.0 / q), 1.0, 3.0))
-
     def _position_update(self, f: _Filter, t: int, z: NDArray[np.float64], sigma: float) -> bool:
-        if f.heading_known:
-            h, H = fix_model(f.x, self.s.lever_arm_m)
-        else:
-            h, H = f.x[:2].copy(), np.array([[1.0, 0, 0], [0, 1.0, 0]])
-        R = np.eye(2) * sigma**2
-        res = z - h
-        u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_2d)
+        """Eq. 12 with one fix (:func:`tracker.fix_update.position_update`), then what it teaches."""
+        u, res, H = position_update(f.x, f.P, z, sigma, f.heading_known, self.s)
         self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
         self._adapt_q(t, u.d2)
         if self._guard(f, t, res, sigma):
             return True
         if self.s.uwb_sigma_source == "innovation":
-            self._learn_uwb_sigma(res, H @ f.P @ H.T, sigma)
+            self._uwb_sigma = covariance_matching_sigma(res, H @ f.P @ H.T, sigma, self._uwb_sigma, self.s)
         if not u.accepted:
             self._counts["uwb_gated"] += 1
             self._out.events.append(TrackerEvent(t, "uwb_gated", round(u.d2, 2)))
@@ -857,63 +864,27 @@ class PersonTracker:
         return True
 
     def _guard(self, f: _Filter, t: int, res: NDArray[np.float64], sigma: float) -> bool:
-        """Never worse than the fixes: the fused track may not stay outside the fixes' own
-        uncertainty for long.
-
-        A fix whose innovation lies outside its own noise ellipse (|ν|²/σ² > ``guard_chi2``, the
-        filter's covariance left out) extends a run; a fix inside ends it. A run of at least
-        ``guard_min_fixes`` fixes over ``guard_s`` whose innovations agree (their spread within
-        ``lockout_max_spread_m`` around their mean) means the PDR has gone wrong (a drifted
-        heading, a wrong β) with a covariance too small to let the fixes pull it back:
-
-        1. re-weight: the position variance grows by the mean innovation squared, the heading
-           variance to at least ``guard_heading_sigma``², the process-noise scale to its maximum,
-           and the fix is applied again (event ``guard`` ``reweight``);
-        2. if the run goes on for as long again, re-initialise the position at the run's mean fix
-           (event ``guard`` ``reinit``).
+        """Never worse than the fixes (:func:`tracker.fix_update.guard_action`): a consistent run of
+        fixes outside their own noise re-weights the filter (event ``guard`` ``reweight``), and if it
+        goes on, re-initialises it at the run's mean fix (``guard`` ``reinit``).
 
         Returns True when the fix was handled here (re-weighted or re-initialised)."""
         s = self.s
-        if s.guard_min_fixes <= 0:
+        action = guard_action(self._guard_run, t, res, sigma, s)
+        if action == "none":
             return False
-        if float(res @ res) / sigma**2 <= s.guard_chi2:
-            self._guard_run.clear()
-            self._guard_reweighted = False
-            return False
-        self._guard_run.append((t, res.copy()))
-        run = self._guard_run
-        if len(run) < s.guard_min_fixes or run[-1][0] - run[0][0] < s.guard_s * 1e9:
-            return False
-        r = np.array([v for _, v in run])
-        mean = r.mean(axis=0)
-        spread = float(np.sqrt(np.mean(np.sum((r - mean) ** 2, axis=1))))
-        if spread > max(s.lockout_max_spread_m, 2.0 * sigma):
-            del run[: len(run) // 2]  # scattered (NLOS): not a consistent offset
-            return False
-        if not self._guard_reweighted:
-            P = f.P.copy()
-            m2 = float(mean @ mean)
-            P[0, 0] += m2
-            P[1, 1] += m2
-            P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
-            f.P = P
+        mean = guard_mean(self._guard_run)
+        self._guard_run.fixes.clear()
+        self._counts["guard"] += 1
+        if action == "reweight":
             self._q_scale = s.q_scale_max
-            self._guard_reweighted = True
-            run.clear()
-            self._counts["guard"] += 1
+            self._guard_run.reweighted = True
             self._out.events.append(TrackerEvent(t, "guard", "reweight"))
-            # The fix again, with the re-weighted covariance (same linearisation point).
-            H = fix_model(f.x, s.lever_arm_m)[1] if f.heading_known else np.eye(2, 3)
-            u = ekf.update(f.x, f.P, res, H, np.eye(2) * sigma**2, None)
+            u = guard_reweight(f.x, f.P, mean, res, sigma, f.heading_known, s)
             f.x, f.P = u.x, u.P
             return True
-        x, y = (f.x[:2] + mean).tolist()
-        f.x = np.array([x, y, f.x[2]])
-        s2 = max(sigma, 0.3) ** 2
-        f.P = np.diag([s2, s2, max(f.P[2, 2], s.guard_heading_sigma**2)])
-        run.clear()
-        self._guard_reweighted = False
-        self._counts["guard"] += 1
+        f.x, f.P = guard_reinit(f.x, f.P, mean, sigma, s)
+        self._guard_run.reweighted = False
         self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "guard", "reinit"))
         return True
@@ -933,10 +904,7 @@ class PersonTracker:
         last, self._q_last_t = self._q_last_t, t
         if last is None or self._front is None or not self._front.moving_at(t):
             return
-        dt = min((t - last) / 1e9, 1.0)
-        above = 1.0 if d2 > 2.0 * math.log(2.0) else 0.0
-        ls = math.log(self._q_scale) + self.s.q_adapt_rate * dt * (above - 0.5)
-        self._q_scale = float(np.clip(math.exp(ls), 1.0, self.s.q_scale_max))
+        self._q_scale = adapt_q_scale(self._q_scale, (t - last) / 1e9, d2, self.s)
 
     def _fix_noise_known(self) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""
@@ -961,24 +929,10 @@ class PersonTracker:
             return
         if t - prev[0] > self.s.uwb_sigma_max_gap_s * 1e9:
             return
-        d2 = (x - prev[1] - disp[0]) ** 2 + (y - prev[2] - disp[1]) ** 2
-        self._fix_diff2.append(d2)
+        self._fix_diff2.append(fix_difference2(x, y, prev, disp))
         if len(self._fix_diff2) < self.s.uwb_sigma_min_pairs:
             return
-        sig2 = float(np.median(np.fromiter(self._fix_diff2, float))) / (4.0 * math.log(2.0))
-        self._uwb_sigma = float(np.clip(math.sqrt(sig2), self.s.uwb_sigma_min, self.s.uwb_sigma_max))
-
-    def _learn_uwb_sigma(self, res: NDArray[np.float64], HPH: NDArray[np.float64], sigma: float) -> None:
-        """Learn the UWB fix noise from the innovations, E[ννᵀ] = H P Hᵀ + R (covariance matching).
-        Every fix counts, gated ones too, each innovation clipped at 3 σ (Huber-like), so that the
-        gate cannot talk the estimate down."""
-        s_tot = math.sqrt(max(float(np.trace(HPH)) / 2.0 + sigma**2, 1e-6))
-        nu = float(np.hypot(res[0], res[1]))
-        nu = min(nu, 3.0 * math.sqrt(2.0) * s_tot)
-        r2 = nu**2 / 2.0 - float(np.trace(HPH)) / 2.0
-        lr = self.s.uwb_sigma_learn_rate
-        sig2 = (1 - lr) * self._uwb_sigma**2 + lr * max(r2, self.s.uwb_sigma_min**2)
-        self._uwb_sigma = float(np.clip(math.sqrt(sig2), self.s.uwb_sigma_min, self.s.uwb_sigma_max))
+        self._uwb_sigma = fix_noise_from_differences(self._fix_diff2, self.s)
 
     def _learn_clock(self, f: _Filter, res: NDArray[np.float64]) -> None:
         if not f.heading_known or self._front is None or not self._front.moving_at(int(f.t or 0)):
@@ -988,12 +942,7 @@ class PersonTracker:
         speed = self.snapshot_speed()
         if speed < self.s.clock_min_speed:
             return
-        v = speed * np.array([math.cos(f.x[2]), math.sin(f.x[2])])
-        e = -float(res @ v) / float(v @ v)
-        lim = self.s.clock_offset_max_s * 1e9
-        self.clock_offset_ns = float(
-            np.clip(self.clock_offset_ns + self.s.clock_learn_rate * e * 1e9, -lim, lim)
-        )
+        self.clock_offset_ns = clock_offset_step(self.clock_offset_ns, res, float(f.x[2]), speed, self.s)
 
     def snapshot_speed(self) -> float:
         """Walking speed (m/s): the step lengths of the last 3 s."""
@@ -1008,20 +957,11 @@ class PersonTracker:
         run = self._gated_run
         if len(run) < self.s.lockout_min_fixes or run[-1][0] - run[0][0] < self.s.lockout_s * 1e9:
             return
-        res = np.array([r for _, r, _ in run])
-        spread = float(np.sqrt(np.mean(np.sum((res - res.mean(axis=0)) ** 2, axis=1))))
-        if spread > self.s.lockout_max_spread_m:
+        if run_spread(np.array([r for _, r, _ in run])) > self.s.lockout_max_spread_m:
             # Inconsistent rejections (scattered NLOS): keep only the recent ones.
             del run[: len(run) // 2]
             return
-        z = run[-1][2]
-        x, y = float(z[0]), float(z[1])
-        if f.heading_known:
-            x += self.s.lever_arm_m * math.cos(f.x[2])
-            y += self.s.lever_arm_m * math.sin(f.x[2])
-        f.x = np.array([x, y, f.x[2]])
-        s2 = max(self._uwb_sigma, 0.3) ** 2
-        f.P = np.diag([s2, s2, max(f.P[2, 2], 0.3**2)])
+        f.x, f.P = lockout_reinit(run[-1][2], f.x, f.P, f.heading_known, self._uwb_sigma, self.s)
         run.clear()
         self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
@@ -1134,18 +1074,16 @@ class PersonTracker:
         t = int(t0u - self.clock_offset_ns)
         self._ranges_seen_t = t
         self._counts["ranges"] += len(epoch)
-        tag_z = self.site.tag_height_m if self.site is not None else 1.0
+        tag_z = self.site.tag_height_m if self.site is not None else self.s.default_tag_height_m
         ids = [a for _, a, _ in epoch]
         anchors = np.array([self._anchors[a] for a in ids])
         rng = np.array([r for _, _, r in epoch])
         f = self.fused
         if not f.ready:
             if len(epoch) >= 3:
-                res = multilaterate(anchors, rng, tag_z)
-                if res is not None and res.ok:
-                    f.x = np.array([res.xy[0], res.xy[1], 0.0])
-                    s2 = max(self._range_sigma, 0.2) ** 2 * 4
-                    f.P = np.diag([s2, s2, np.pi**2])
+                init = range_init(anchors, rng, tag_z, self._range_sigma, self.s)
+                if init is not None:
+                    f.x, f.P = init
                     f.t = t
                     f.ready = True
                     self._out.events.append(TrackerEvent(t, "reinit", "init"))
@@ -1156,47 +1094,21 @@ class PersonTracker:
         self._advance_filter(self.pdr, t)
         s = self.s
         for a, r in zip(ids, rng, strict=True):
-            anc = self._anchors[a]
-            pred, J = range_model(
-                f.x[:2], float(f.x[2]), anc, tag_z, s.lever_arm_m if f.heading_known else 0.0
+            ru = range_update(
+                f.x, f.P, self._anchors[a], r, tag_z, f.heading_known, self._range_sigma, self._shadow_bias, s
             )
-            if not f.heading_known:
-                J = J.copy()
-                J[2] = 0.0
-            var = self._range_sigma**2
-            bias = 0.0
-            shadowed = f.heading_known and bool(is_body_shadowed(f.x[:2], float(f.x[2]), anc[:2]))
-            if shadowed:
-                var *= s.shadow_variance_factor
-                bias = self._shadow_bias
-            res = np.array([r - bias - pred])
-            u = ekf.update(f.x, f.P, res, J[None, :], np.array([[var]]), s.gate_chi2_1d)
-            if not u.accepted:
+            if not ru.update.accepted:
                 self._counts["ranges_gated"] += 1
                 continue
-            lr = s.uwb_sigma_learn_rate
-            prior = float(J @ f.P @ J)
-            if shadowed:
-                self._shadow_bias = float(
-                    np.clip(self._shadow_bias + lr * float(res[0]), 0.0, s.shadow_bias_max)
-                )
-            else:
-                r2 = float(res[0] ** 2) - prior
-                self._range_sigma = float(
-                    np.clip(
-                        math.sqrt((1 - lr) * self._range_sigma**2 + lr * max(r2, s.uwb_sigma_min**2)),
-                        s.uwb_sigma_min,
-                        s.uwb_sigma_max,
-                    )
-                )
-            f.x, f.P = u.x, u.P
+            self._range_sigma, self._shadow_bias = ru.range_sigma, ru.shadow_bias
+            f.x, f.P = ru.update.x, ru.update.P
         if not self._fixes and len(epoch) >= 3:
             # No master fixes: the UWB-only track and the UWB history come from multilateration.
             res = multilaterate(anchors, rng, tag_z, x0=f.x[:2])
             if res is not None and res.ok:
                 x, y = float(res.xy[0]), float(res.xy[1])
                 self._emit_uwb(t, x, y)
-                self._uwb_hist.append((t, x, y, max(self._range_sigma, 0.05)))
+                self._uwb_hist.append((t, x, y, max(self._range_sigma, s.range_fix_sigma_min_m)))
                 self._trim_hist(t)
                 self._uwb_heading(t)
 

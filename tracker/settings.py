@@ -257,6 +257,86 @@ class TrackerSettings:
     #: Fixes farther than this outside the site's bounds are rejected (m).
     site_margin_m: float = 20.0
 
+    # --- constants of the shell (tracker/person.py) and its pure updates ---------------------------
+    #: Accelerometer samples that start the front end: their median interval gives the IMU rate
+    #: and their mean the initial gravity (at 50-200 Hz, a third to one second of data).
+    start_samples: int = 64
+    #: IMU rate assumed when the first samples give none (Hz), and the bounds of the measured one
+    #: (phones log at 10-500 Hz; outside that the timestamps are wrong, not the rate).
+    imu_rate_default_hz: float = 80.0
+    imu_rate_min_hz: float = 10.0
+    imu_rate_max_hz: float = 500.0
+    #: A gravity sample farther than this from a user-acceleration sample is not interpolated onto
+    #: it (s): gravity changes slowly (gravity_tau_s), so a longer gap than max_interp_gap_s is fine.
+    gravity_interp_gap_s: float = 1.0
+    #: Position variance of a filter before its first position (m²): "anywhere on the site".
+    unknown_position_var: float = 1e4
+    #: Covariance of a relative PDR start (no UWB at all): the origin and heading 0 are exact by
+    #: definition; a small variance per axis (m², m², rad²) keeps P positive definite.
+    relative_start_var: float = 0.01
+    #: Heading random walk without gyroscope data (rad per s of gap): half a radian per second
+    #: covers a person turning while the phone is silent.
+    no_imu_heading_rate_sigma: float = 0.5
+    #: Walking speed = the step lengths of this last window (s) divided by it ...
+    speed_window_s: float = 3.0
+    #: ... from the steps of this last history (s; longer than the window).
+    speed_history_s: float = 5.0
+    #: A master fix's quality figure that means "full quality" (the master reports 0-100), and the
+    #: largest noise scale a low quality gives: σ × √(full / q), in [1, this].
+    uwb_quality_full: float = 100.0
+    uwb_quality_factor_max: float = 3.0
+    #: Fixes are compared with ranges (mode 'auto': ranges preferred) while ranges have been seen
+    #: within this (s); master fixes are then only drawn and kept for the UWB course.
+    ranges_recent_s: float = 2.0
+    #: Covariance matching clips an innovation at this many of its own standard deviations
+    #: (Huber-like), so that outliers do not inflate the learned noise.
+    uwb_sigma_clip_sigmas: float = 3.0
+    #: The NIS controller counts at most this interval per fix (s): a long gap between fixes says
+    #: nothing about the consistency in between.
+    q_adapt_max_dt_s: float = 1.0
+    #: A re-initialisation (lock-out or guard) sets the position standard deviation to at least
+    #: this (m), and the lock-out sets the heading's to at least this (rad, ~17°).
+    reinit_sigma_min_m: float = 0.3
+    reinit_heading_sigma_min: float = 0.3
+    #: A guard run is consistent while its spread is within this many fix σ (or lockout_max_spread_m).
+    guard_spread_sigmas: float = 2.0
+    #: Blinker height when the site gives none (m): a phone or tag at the hip.
+    default_tag_height_m: float = 1.0
+    #: The first position from ranges: (this × max(σ_r, range_init_sigma_min_m))² per axis.
+    #: Multilateration from one epoch amplifies the range noise by the geometry (its DOP, ~2).
+    range_init_sigmas: float = 2.0
+    range_init_sigma_min_m: float = 0.2
+    #: Floor of the σ attached to a multilaterated UWB-only point (m): our own least squares is
+    #: never better than a few centimetres.
+    range_fix_sigma_min_m: float = 0.05
+    #: Accepted UWB positions kept for the UWB course and β chords (s).
+    uwb_history_s: float = 20.0
+    #: Low-rate UWB: the nearest accepted fix within this (s) stands for a chord end.
+    uwb_nearest_fix_s: float = 1.0
+    #: UWB rate assumed (Hz) until this many accepted fixes give one, and its floor (Hz).
+    uwb_rate_default_hz: float = 10.0
+    uwb_rate_min_fixes: int = 5
+    uwb_rate_min_hz: float = 0.2
+    #: At and above this UWB rate (Hz) each end of a UWB course needs two fixes; below, one is all
+    #: there is within a chord end.
+    uwb_heading_two_fix_rate_hz: float = 3.0
+    #: Floor of a UWB course's standard deviation (rad, ~3°): the walk itself wavers around the
+    #: chord by that much.
+    uwb_heading_sigma_floor: float = 0.05
+    #: A UWB course's variance is this × σ²: successive courses are half a window apart and share
+    #: the fixes of one end, so each fix enters two measurements; doubling the variance keeps its
+    #: information from being counted twice.
+    uwb_heading_variance_factor: float = 2.0
+    #: Mag-shift samples (magnetic minus GF heading) kept for the circular mean.
+    mag_shift_samples_max: int = 20
+    #: A change of the learned mag shift larger than this is reported as an event (rad, ~1°).
+    mag_shift_event_rad: float = 0.02
+    #: Fewest accelerometer samples of a stride for the mounting classification.
+    mount_min_samples: int = 8
+    #: The walking heading is a line through Θ over the last stride; with fewer samples than this
+    #: the raw θ is reported.
+    stride_heading_min_samples: int = 4
+
     def replace(self, **changes: Any) -> TrackerSettings:
         """A copy with ``changes``; unknown names raise TypeError naming them."""
         known = {f.name for f in fields(self)}

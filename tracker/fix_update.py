@@ -1,0 +1,232 @@
+"""UWB position fixes in the EKF, Section IV, Eq. 12, and what the fixes teach the filter.
+
+Pure functions; :class:`tracker.person.PersonTracker` keeps the state (a :class:`GuardRun`, the
+learned noise, the process-noise scale) and calls them:
+
+- ``position_update``: Eq. 12 with z = the fix and h(x) = the blinker's position (lever arm);
+- ``quality_factor``: the fix's standard deviation from the master's quality figure;
+- ``fix_noise_from_differences`` / ``covariance_matching_sigma``: the fix noise σ, learned;
+- ``adapt_q_scale``: the PDR process-noise scale that keeps the fixes' NIS χ²(2);
+- ``guard_action`` / ``guard_reweight`` / ``guard_reinit``: never worse than the fixes;
+- ``lockout_reinit``: gating must not lock the filter out;
+- ``clock_offset_step``: the clock offset from the innovation along the walk.
+
+Frames: GF (m, m, rad); times: phone clock (ns).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker import ekf
+from tracker.settings import TrackerSettings
+from tracker.uwb import fix_model
+
+#: H of a fix while the heading is unknown: the body centre, no lever arm.
+_H_POSITION = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+
+
+def position_update(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    z: NDArray[np.float64],
+    sigma: float,
+    heading_known: bool,
+    s: TrackerSettings,
+) -> tuple[ekf.Update, NDArray[np.float64], NDArray[np.float64]]:
+    """Eq. 12, Section IV: x ← x + K (z − h(x)), gated at ``gate_chi2_2d``, R = σ² I.
+
+    x: (3,) [m, m, rad] GF; P: (3, 3); z: (2,) the fix (m, GF); sigma: its standard deviation per
+    axis (m); heading_known: h(x) is the blinker ``lever_arm_m`` behind the centre (else the centre).
+    Returns (the update, the innovation ν = z − h(x) (2,) m, H (2, 3)).
+    """
+    if heading_known:
+        h, H = fix_model(x, s.lever_arm_m)
+    else:
+        h, H = x[:2].copy(), _H_POSITION
+    R = np.eye(2) * sigma**2  # R = σ² I
+    res = z - h  # ν = z − h(x)
+    return ekf.update(x, P, res, H, R, s.gate_chi2_2d), res, H
+
+
+def quality_factor(q: float, s: TrackerSettings) -> float:
+    """Scale of the fix noise from the master's quality figure: √(q_full / q), in [1, max].
+
+    q: the master's quality (0..``uwb_quality_full``, NaN or ≤ 0 unknown). Returns a factor ≥ 1.
+    """
+    if not np.isfinite(q) or q <= 0:
+        return 1.0
+    return float(np.clip(math.sqrt(s.uwb_quality_full / q), 1.0, s.uwb_quality_factor_max))
+
+
+def fix_difference2(x: float, y: float, prev: tuple[int, float, float], disp: NDArray[np.float64]) -> float:
+    """|d|², d = (z_k − z_{k−1}) − Δp_PDR: what the PDR cannot explain between two fixes.
+
+    x, y: this fix (m, GF); prev: (t ns, x, y) the previous fix; disp: (2,) the PDR displacement
+    since then (m, GF). Returns m².
+    """
+    return (x - prev[1] - disp[0]) ** 2 + (y - prev[2] - disp[1]) ** 2
+
+
+def fix_noise_from_differences(d2: Sequence[float], s: TrackerSettings) -> float:
+    """σ² = median(|d|²) / (4 ln 2): d is the difference of two fix errors (2σ² per axis), so
+    |d|²/(2σ²) is χ²(2) with median 2 ln 2. A median: NLOS outliers do not inflate it.
+
+    d2: the last ``uwb_sigma_window`` values of :func:`fix_difference2` (m²). Returns σ (m), bounded.
+    """
+    sig2 = float(np.median(np.fromiter(d2, float))) / (4.0 * math.log(2.0))
+    return float(np.clip(math.sqrt(sig2), s.uwb_sigma_min, s.uwb_sigma_max))
+
+
+def covariance_matching_sigma(
+    res: NDArray[np.float64], HPH: NDArray[np.float64], sigma: float, uwb_sigma: float, s: TrackerSettings
+) -> float:
+    """Covariance matching, E[ννᵀ] = H P Hᵀ + R: σ² ← (1−η) σ² + η (|ν|²/2 − tr(HPHᵀ)/2).
+
+    res: (2,) innovation (m); HPH: (2, 2) H P Hᵀ (m²); sigma: this fix's σ (m); uwb_sigma: the
+    learned σ (m). Each innovation is clipped at ``uwb_sigma_clip_sigmas`` of its own spread
+    (Huber-like), so that the gate cannot talk the estimate down. Returns the new σ (m), bounded.
+    """
+    s_tot = math.sqrt(max(float(np.trace(HPH)) / 2.0 + sigma**2, 1e-6))
+    nu = float(np.hypot(res[0], res[1]))
+    nu = min(nu, s.uwb_sigma_clip_sigmas * math.sqrt(2.0) * s_tot)
+    r2 = nu**2 / 2.0 - float(np.trace(HPH)) / 2.0
+    lr = s.uwb_sigma_learn_rate
+    sig2 = (1 - lr) * uwb_sigma**2 + lr * max(r2, s.uwb_sigma_min**2)
+    return float(np.clip(math.sqrt(sig2), s.uwb_sigma_min, s.uwb_sigma_max))
+
+
+def adapt_q_scale(q_scale: float, dt: float, d2: float, s: TrackerSettings) -> float:
+    """ln s ← ln s + η Δt (1[d² > 2 ln 2] − ½), s in [1, ``q_scale_max``].
+
+    A consistent 2-D innovation exceeds the median of χ²(2), 2 ln 2, half of the time; the scale
+    follows that quantile (stochastic approximation: outliers count only as "above").
+    q_scale: current scale (1); dt: time since the last fix (s, capped at ``q_adapt_max_dt_s``);
+    d2: the fix's NIS νᵀS⁻¹ν. Returns the new scale.
+    """
+    dt = min(dt, s.q_adapt_max_dt_s)
+    above = 1.0 if d2 > 2.0 * math.log(2.0) else 0.0
+    ls = math.log(q_scale) + s.q_adapt_rate * dt * (above - 0.5)
+    return float(np.clip(math.exp(ls), 1.0, s.q_scale_max))
+
+
+def clock_offset_step(
+    offset_ns: float, res: NDArray[np.float64], heading: float, speed: float, s: TrackerSettings
+) -> float:
+    """The fix is where the person was e seconds earlier: ν ≈ −v e, e = −ν·v / |v|².
+
+    offset_ns: UWB master minus phone clock (ns); res: (2,) innovation (m, GF); heading: θ (rad);
+    speed: walking speed (m/s). Returns the new offset (ns), moved by ``clock_learn_rate``·e and
+    bounded by ±``clock_offset_max_s``.
+    """
+    v = speed * np.array([math.cos(heading), math.sin(heading)])
+    e = -float(res @ v) / float(v @ v)
+    lim = s.clock_offset_max_s * 1e9
+    return float(np.clip(offset_ns + s.clock_learn_rate * e * 1e9, -lim, lim))
+
+
+def run_spread(res: NDArray[np.float64]) -> float:
+    """RMS distance of a run's innovations (N, 2) from their mean (m)."""
+    return float(np.sqrt(np.mean(np.sum((res - res.mean(axis=0)) ** 2, axis=1))))
+
+
+def lockout_reinit(
+    z: NDArray[np.float64],
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    heading_known: bool,
+    uwb_sigma: float,
+    s: TrackerSettings,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Re-initialise the position at the last refused fix z (2,) m: the body centre is
+    ``lever_arm_m`` ahead of the blinker; variances at least ``reinit_sigma_min_m``² and
+    ``reinit_heading_sigma_min``². x: (3,); P: (3, 3). Returns (x, P)."""
+    xx, yy = float(z[0]), float(z[1])
+    if heading_known:
+        xx += s.lever_arm_m * math.cos(x[2])
+        yy += s.lever_arm_m * math.sin(x[2])
+    xn = np.array([xx, yy, x[2]])
+    s2 = max(uwb_sigma, s.reinit_sigma_min_m) ** 2
+    return xn, np.diag([s2, s2, max(P[2, 2], s.reinit_heading_sigma_min**2)])
+
+
+@dataclass
+class GuardRun:
+    """The guard's state: fixes in a row outside their own noise (phone t ns, ν (2,) m), and
+    whether the filter has been re-weighted for this run."""
+
+    fixes: list[tuple[int, NDArray[np.float64]]] = field(default_factory=list)
+    reweighted: bool = False
+
+
+def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, s: TrackerSettings) -> str:
+    """Extend or end the guard's run with one fix, and say what to do.
+
+    A fix whose innovation lies outside its own noise ellipse (|ν|²/σ² > ``guard_chi2``) extends
+    the run; one inside ends it. A run of ``guard_min_fixes`` over ``guard_s`` whose innovations
+    agree (spread within max(``lockout_max_spread_m``, ``guard_spread_sigmas``·σ)) means the PDR has
+    gone wrong. t: phone time (ns); res: (2,) ν (m); sigma: fix σ (m).
+    Returns 'none', 'reweight' (first time) or 'reinit' (the run went on). Mutates ``run``.
+    """
+    if s.guard_min_fixes <= 0:
+        return "none"
+    if float(res @ res) / sigma**2 <= s.guard_chi2:
+        run.fixes.clear()
+        run.reweighted = False
+        return "none"
+    run.fixes.append((t, res.copy()))
+    f = run.fixes
+    if len(f) < s.guard_min_fixes or f[-1][0] - f[0][0] < s.guard_s * 1e9:
+        return "none"
+    r = np.array([v for _, v in f])
+    if run_spread(r) > max(s.lockout_max_spread_m, s.guard_spread_sigmas * sigma):
+        del f[: len(f) // 2]  # scattered (NLOS): not a consistent offset
+        return "none"
+    return "reinit" if run.reweighted else "reweight"
+
+
+def guard_mean(run: GuardRun) -> NDArray[np.float64]:
+    """Mean innovation of the guard's run (2,) m."""
+    return np.array([v for _, v in run.fixes]).mean(axis=0)
+
+
+def guard_reweight(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    mean: NDArray[np.float64],
+    res: NDArray[np.float64],
+    sigma: float,
+    heading_known: bool,
+    s: TrackerSettings,
+) -> ekf.Update:
+    """Re-weight: P_xx, P_yy += |ν̄|², P_θθ ≥ ``guard_heading_sigma``², then Eq. 12 again with the
+    same innovation ν (same linearisation point) and no gate.
+
+    x: (3,); P: (3, 3); mean: (2,) ν̄ of the run (m); res: (2,) this fix's ν (m); sigma: its σ (m).
+    """
+    P = P.copy()
+    m2 = float(mean @ mean)
+    P[0, 0] += m2
+    P[1, 1] += m2
+    P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+    H = fix_model(x, s.lever_arm_m)[1] if heading_known else np.eye(2, 3)
+    return ekf.update(x, P, res, H, np.eye(2) * sigma**2, None)
+
+
+def guard_reinit(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    mean: NDArray[np.float64],
+    sigma: float,
+    s: TrackerSettings,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Re-initialise at x + ν̄ (the run's mean fix); variances ≥ ``reinit_sigma_min_m``² and
+    ``guard_heading_sigma``². x: (3,); P: (3, 3); mean: (2,) m; sigma: fix σ (m)."""
+    xx, yy = (x[:2] + mean).tolist()
+    s2 = max(sigma, s.reinit_sigma_min_m) ** 2
+    return np.array([xx, yy, x[2]]), np.diag([s2, s2, max(P[2, 2], s.guard_heading_sigma**2)])
