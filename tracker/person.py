@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import ekf
+from tracker.beta import chord_needed, pdr_chord, window_beta
 from tracker.fix_update import (
     GuardRun,
     adapt_q_scale,
@@ -50,6 +51,14 @@ from tracker.fix_update import (
     position_update,
     quality_factor,
     run_spread,
+)
+from tracker.heading_update import (
+    course_update,
+    heading_init,
+    mag_shift_estimate,
+    mag_update,
+    stride_heading,
+    uwb_course,
 )
 from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, stride_axis
 from tracker.pdr import PdrFrontEnd
@@ -735,16 +744,9 @@ class PersonTracker:
             if trigger == "step" and self._front is not None and self._stride_ns:
                 th = self._front.theta
                 i0, i1 = np.searchsorted(th.t, [int(f.t) - self._stride_ns, int(f.t)])
-                if i1 - i0 > 3:
-                    # A line through Θ over the stride: the sway (one period) averages out, a
-                    # turn (the trend) does not lag.
+                if i1 - i0 >= self.s.stride_heading_min_samples:
                     tt = (th.t[i0:i1] - th.t[i1 - 1]).astype(np.float64) / 1e9
-                    vv = th.v[i0:i1, 0]
-                    tm, vm = tt.mean(), vv.mean()
-                    dt_ = tt - tm
-                    slope = float(dt_ @ (vv - vm)) / max(float(dt_ @ dt_), 1e-12)
-                    icpt = vm - slope * tm  # the line at t_end (tt = 0)
-                    heading = float(ekf.wrap(heading - (self._theta(int(f.t)) - float(icpt))))
+                    heading = stride_heading(heading, tt, th.v[i0:i1, 0], self._theta(int(f.t)))
         self._out.poses.append(
             Pose(
                 t_ns=int(f.t),
@@ -772,13 +774,10 @@ class PersonTracker:
             self._counts["mag_rejected"] += 1
             return
         z = ekf.wrap(yaw + self.mag_shift)
-        H = np.array([[0.0, 0.0, 1.0]])  # Eq. 9: C = [0 0 1]
-        R = np.array([[self.s.mag_heading_sigma**2 + spread**2]])
         for f in (self.fused, self.pdr):
             if not (f.ready and f.heading_known):
                 continue
-            res = np.array([ekf.wrap(z - f.x[2])])
-            u = ekf.update(f.x, f.P, res, H, R, self.s.gate_chi2_1d)
+            u = mag_update(f.x, f.P, z, spread, self.s)
             if u.accepted:
                 f.x, f.P = u.x, u.P
                 if f is self.fused:
@@ -1011,28 +1010,18 @@ class PersonTracker:
         need = 2 if self._uwb_rate() >= 3.0 else 1  # at 1-2 Hz one fix per end is all there is
         if pa is None or pb is None or pa[2] < need or pb[2] < need:
             return
-        d = pb[0] - pa[0]
-        chord = float(np.hypot(*d))
-        if chord < s.uwb_heading_min_chord_m:
+        course = uwb_course(pa[0], pa[1], pb[0], pb[1], self._theta(ta), self._theta(t), s)
+        if course is None:
             return
         self._last_heading_t = t
-        course = math.atan2(d[1], d[0])
-        # Carried from mid-stretch to t by the gyro.
-        z = ekf.wrap(course + self._theta(t) - 0.5 * (self._theta(t) + self._theta(ta)))
-        sig = math.sqrt((pa[1] ** 2 + pb[1] ** 2) / chord**2 + 0.05**2)
+        z, sig = course
         f = self.fused
         if self._front.magcal.stable:
             m = self._front.mag_heading(ta, t)
             if m is not None and m[1] < s.mag_gyro_consistency:
                 self._learn_mag_shift(t, ekf.wrap(z - m[0]))
         if not f.heading_known:
-            f.x = f.x.copy()
-            f.x[2] = z
-            P = f.P.copy()
-            P[2, :] = 0.0
-            P[:, 2] = 0.0
-            P[2, 2] = max(sig, s.heading_init_sigma_min) ** 2
-            f.P = P
+            f.x, f.P = heading_init(f.x, f.P, z, sig, s)
             f.heading_known = True
             self._out.events.append(TrackerEvent(t, "heading_init", round(z, 4)))
             if not self._pdr_anchored:
@@ -1040,25 +1029,16 @@ class PersonTracker:
                 self.pdr.t, self.pdr.ready, self.pdr.heading_known = f.t, True, True
                 self._pdr_anchored = True
             return
-        H = np.array([[0.0, 0.0, 1.0]])
-        u = ekf.update(
-            f.x, f.P, np.array([ekf.wrap(z - f.x[2])]), H, np.array([[2 * sig**2]]), s.gate_chi2_1d
-        )
+        u = course_update(f.x, f.P, z, sig, s)
         if u.accepted:
             f.x, f.P = u.x, u.P
 
     def _learn_mag_shift(self, t: int, shift_n: float) -> None:
         """Section IV: the constant shift between magnetic heading and the GF, learned from UWB."""
-        self._mag_shift_samples = (self._mag_shift_samples + [shift_n])[-20:]
-        a = np.array(self._mag_shift_samples)
-        if len(a) < self.s.mag_shift_min_samples:
-            return
-        c, sn = np.cos(a).mean(), np.sin(a).mean()
-        r = float(np.hypot(c, sn))
-        spread = math.sqrt(max(-2 * math.log(max(r, 1e-9)), 0.0))
-        if spread <= self.s.mag_shift_max_spread:
-            new = math.atan2(sn, c)
-            if self.mag_shift is None or abs(ekf.wrap(new - self.mag_shift)) > 0.02:
+        self._mag_shift_samples = (self._mag_shift_samples + [shift_n])[-self.s.mag_shift_samples_max :]
+        new = mag_shift_estimate(self._mag_shift_samples, self.s)
+        if new is not None:
+            if self.mag_shift is None or abs(ekf.wrap(new - self.mag_shift)) > self.s.mag_shift_event_rad:
                 self._out.events.append(TrackerEvent(t, "mag_shift", round(new, 4)))
             self.mag_shift = new
 
@@ -1131,38 +1111,31 @@ class PersonTracker:
                 del steps[:i]
                 return
         ta, tb = steps[0][0].t_start_ns, steps[-1][0].t_end_ns
-        q = np.array([max(r.a_max - r.a_min, 0.0) ** 0.25 for r, _ in steps])
-        th = np.array([m for _, m in steps])
-        pdr_chord = float(np.hypot(np.sum(q * np.cos(th)), np.sum(q * np.sin(th))))
+        chord_pdr = pdr_chord(steps)
         pa = self._uwb_pos(ta)
         if pa is None or not self._fix_noise_known():
             del steps[0]
             return
-        need = max(s.beta_min_chord_m, math.sqrt(2.0) * pa[1] / s.beta_max_rel_sigma)
-        if self.beta * pdr_chord < need:
+        if self.beta * chord_pdr < chord_needed(pa[1], s):
             if len(steps) > s.beta_max_window_steps:
                 del steps[0]
             return
-        self._beta_windows.append((ta, tb, pdr_chord, float(pa[0][0]), float(pa[0][1])))
+        self._beta_windows.append((ta, tb, chord_pdr, float(pa[0][0]), float(pa[0][1])))
         self._beta_window_sigma[(ta, tb)] = pa[1]
         steps.clear()
 
     def _evaluate_beta_windows(self, now: int) -> None:
         hw = int(self.s.chord_end_halfwidth_s * 1e9)
         while self._beta_windows and self._beta_windows[0][1] + hw <= now:
-            ta, tb, pdr_chord, xa, ya = self._beta_windows.popleft()
+            ta, tb, chord_pdr, xa, ya = self._beta_windows.popleft()
             sig_a = self._beta_window_sigma.pop((ta, tb), self._uwb_sigma)
             pb = self._uwb_pos(tb)
-            if pb is None or pdr_chord <= 0:
+            if pb is None or chord_pdr <= 0:
                 continue
-            # E|d + n|² = |d|² + 2(σ_a² + σ_b²) for end noises of σ per axis: the debiased chord.
-            chord2 = (pb[0][0] - xa) ** 2 + (pb[0][1] - ya) ** 2 - 2.0 * (sig_a**2 + pb[1] ** 2)
-            if chord2 <= 0.0:
+            sample = window_beta((xa, ya), sig_a, pb[0], pb[1], chord_pdr)
+            if sample is None:
                 continue
-            chord = math.sqrt(chord2)
-            beta_n = chord / pdr_chord
-            sig_rel = math.sqrt(sig_a**2 + pb[1] ** 2) / chord
-            if self.beta_learner.offer(beta_n, sig_rel):
+            if self.beta_learner.offer(*sample):
                 assert self.beta_learner.beta is not None
                 self.beta = self.beta_learner.beta
                 self._out.events.append(TrackerEvent(tb, "beta", round(self.beta, 4)))

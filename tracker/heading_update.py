@@ -1,0 +1,123 @@
+"""Heading corrections, Section IV, Eq. 9–11: the UWB course, the magnetometer, the stride heading.
+
+Pure functions; :class:`tracker.person.PersonTracker` decides when to call them. Frames: GF
+(x east, y north, θ from x counter-clockwise, rad); Θ is the gyro integral (rad, phone-time line).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker import ekf
+from tracker.settings import TrackerSettings
+
+#: H of a heading measurement: Eq. 9, C = [0 0 1].
+H_HEADING = np.array([[0.0, 0.0, 1.0]])
+
+
+def uwb_course(
+    pa: NDArray[np.float64],
+    sig_a: float,
+    pb: NDArray[np.float64],
+    sig_b: float,
+    theta_a: float,
+    theta_b: float,
+    s: TrackerSettings,
+) -> tuple[float, float] | None:
+    """Eq. 11, Section IV: the UWB course over a straight stretch, carried to its end by the gyro.
+
+    z = atan2(Δy, Δx) + Θ(t_b) − (Θ(t_a) + Θ(t_b))/2 (the chord's course is the heading at
+    mid-stretch); σ_z = √((σ_a² + σ_b²)/|Δ|² + ``uwb_heading_sigma_floor``²).
+    pa, pb: (2,) averaged UWB positions at the stretch's ends (m, GF); sig_a, sig_b: their standard
+    deviations (m); theta_a, theta_b: Θ at the ends (rad). Returns (z rad, σ_z rad), or None when
+    the chord is shorter than ``uwb_heading_min_chord_m``.
+    """
+    d = pb - pa
+    chord = float(np.hypot(*d))
+    if chord < s.uwb_heading_min_chord_m:
+        return None
+    course = math.atan2(d[1], d[0])
+    z = ekf.wrap(course + theta_b - 0.5 * (theta_b + theta_a))
+    sig = math.sqrt((sig_a**2 + sig_b**2) / chord**2 + s.uwb_heading_sigma_floor**2)
+    return z, sig
+
+
+def heading_init(
+    x: NDArray[np.float64], P: NDArray[np.float64], z: float, sig: float, s: TrackerSettings
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Section IV, initial pose: θ := z, uncorrelated, variance max(σ_z, ``heading_init_sigma_min``)².
+
+    x: (3,) [m, m, rad]; P: (3, 3); z: the UWB course (rad); sig: its σ (rad). Returns (x, P).
+    """
+    x = x.copy()
+    x[2] = z
+    P = P.copy()
+    P[2, :] = 0.0
+    P[:, 2] = 0.0
+    P[2, 2] = max(sig, s.heading_init_sigma_min) ** 2
+    return x, P
+
+
+def course_update(
+    x: NDArray[np.float64], P: NDArray[np.float64], z: float, sig: float, s: TrackerSettings
+) -> ekf.Update:
+    """Eq. 12 (heading row), Section IV: ν = wrap(z − θ), H = [0 0 1],
+    R = ``uwb_heading_variance_factor``·σ_z², gated at ``gate_chi2_1d``.
+
+    x: (3,); P: (3, 3); z: the UWB course (rad); sig: its σ (rad).
+    """
+    R = np.array([[s.uwb_heading_variance_factor * sig**2]])
+    return ekf.update(x, P, np.array([ekf.wrap(z - x[2])]), H_HEADING, R, s.gate_chi2_1d)
+
+
+def mag_update(
+    x: NDArray[np.float64], P: NDArray[np.float64], z: float, spread: float, s: TrackerSettings
+) -> ekf.Update:
+    """Eq. 9–10, Section III.D: ν = wrap(z − θ), C = [0 0 1], R = σ_mag² + spread², gated at
+    ``gate_chi2_1d``.
+
+    x: (3,); P: (3, 3); z: magnetic heading plus the learned shift (rad, GF);
+    spread: its disagreement with the gyro over the step (rad).
+    """
+    R = np.array([[s.mag_heading_sigma**2 + spread**2]])
+    return ekf.update(x, P, np.array([ekf.wrap(z - x[2])]), H_HEADING, R, s.gate_chi2_1d)
+
+
+def mag_shift_estimate(samples: Sequence[float], s: TrackerSettings) -> float | None:
+    """Section IV: the constant shift between magnetic heading and the GF, a circular mean.
+
+    samples: shifts z_UWB − ψ_mag (rad), the last ``mag_shift_samples_max``. Returns the mean
+    (rad) once there are ``mag_shift_min_samples`` and their circular spread √(−2 ln R̄) is within
+    ``mag_shift_max_spread``, else None.
+    """
+    a = np.array(samples)
+    if len(a) < s.mag_shift_min_samples:
+        return None
+    c, sn = np.cos(a).mean(), np.sin(a).mean()
+    r = float(np.hypot(c, sn))
+    spread = math.sqrt(max(-2 * math.log(max(r, 1e-9)), 0.0))
+    if spread > s.mag_shift_max_spread:
+        return None
+    return math.atan2(sn, c)
+
+
+def stride_heading(
+    heading: float, tt: NDArray[np.float64], vv: NDArray[np.float64], theta_now: float
+) -> float:
+    """The walking direction: θ minus the pelvis sway, a line through Θ over the last stride.
+
+    θ sways at the stride frequency; a least-squares line through Θ(t) over one stride averages the
+    sway (one period) out and keeps a turn (the trend) without lag:
+    θ_walk = θ − (Θ(now) − line(now)).
+    heading: θ (rad); tt: (N,) times relative to now (s, ≤ 0); vv: (N,) Θ at them (rad);
+    theta_now: Θ(now) (rad). Returns rad, wrapped.
+    """
+    tm, vm = tt.mean(), vv.mean()
+    dt_ = tt - tm
+    slope = float(dt_ @ (vv - vm)) / max(float(dt_ @ dt_), 1e-12)
+    icpt = vm - slope * tm  # the line at now (tt = 0)
+    return float(ekf.wrap(heading - (theta_now - float(icpt))))
