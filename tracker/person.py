@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,6 +63,15 @@ from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, st
 from tracker.pdr import PdrFrontEnd
 from tracker.range_update import range_init, range_update
 from tracker.settings import TrackerSettings
+from tracker.step_update import (
+    FilterState,
+    PendingStep,
+    heading_sigma,
+    position_noise,
+    predict,
+    step_fraction,
+    step_sigma,
+)
 from tracker.steps import BetaLearner, RawStep, weinberg_length
 from tracker.types import (
     MOTION,
@@ -155,30 +163,6 @@ def _interp_rows(
     return out
 
 
-@dataclass
-class _PendingStep:
-    raw: RawStep
-    length: float | None = None
-    done: float = 0.0  # fraction of the displacement already applied by the fused filter
-    pdr_done: float = 0.0  # ... and by the PDR-only filter
-
-    @property
-    def apply_t(self) -> int:
-        """When the filter applies the step: its end, or when a late step was found."""
-        return self.raw.t_end_ns if self.raw.found_ns is None else max(self.raw.found_ns, self.raw.t_end_ns)
-
-
-@dataclass
-class _Filter:
-    """One EKF: state, covariance and the time it refers to."""
-
-    x: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    P: NDArray[np.float64] = field(default_factory=lambda: np.diag([1e4, 1e4, np.pi**2]))
-    t: int | None = None
-    ready: bool = False  # position set
-    heading_known: bool = False
-
-
 class PersonTracker:
     """The online tracker of one person. See the module docstring.
 
@@ -226,12 +210,12 @@ class PersonTracker:
         self._released_t: int | None = None  # phone time up to which IMU samples are processed
         self._imu_last_t: int | None = None
         self._uwb_last_t: int | None = None  # phone-clock time of the newest UWB datum
-        self._steps: deque[_PendingStep] = deque()
+        self._steps: deque[PendingStep] = deque()
         self._fixes: deque[tuple[int, float, float, float]] = deque()  # UWB clock
         self._ranges: deque[tuple[int, str, float]] = deque()  # UWB clock
         self._out = TrackerOutput()
-        self.fused = _Filter()
-        self.pdr = _Filter()
+        self.fused = FilterState.unknown(self.s)
+        self.pdr = FilterState.unknown(self.s)
         self._pdr_anchored = False
         self.beta_learner = BetaLearner(self.s)
         self.beta = self.s.beta_prior
@@ -464,7 +448,7 @@ class PersonTracker:
         self._out.events.extend(self._front.process_mag(tm, vm))
         self._out.events.extend(fe.events)
         for st in fe.steps:
-            self._steps.append(_PendingStep(st))
+            self._steps.append(PendingStep(st))
 
     # -- the filter's horizon ------------------------------------------------------------------
     def _horizon(self) -> int:
@@ -530,12 +514,12 @@ class PersonTracker:
         th = self._front.theta
         return len(th.t) > 0 and th.t[0] <= t0 and t1 <= th.t[-1] + int(self.s.max_interp_gap_s * 1e9)
 
-    def _length(self, ps: _PendingStep) -> float:
+    def _length(self, ps: PendingStep) -> float:
         if ps.length is None:
             ps.length = weinberg_length(self.beta, ps.raw.a_max, ps.raw.a_min)
         return ps.length
 
-    def _advance_filter(self, f: _Filter, t: int, displacement: bool = True) -> None:
+    def _advance_filter(self, f: FilterState, t: int, displacement: bool = True) -> None:
         """Predict filter ``f`` to time t: heading by Θ, position by the pending step's share."""
         if f.t is None:
             f.t = t
@@ -555,57 +539,30 @@ class PersonTracker:
                 if not (cand.raw.bridged and f is self.fused):
                     ps = cand
                     break
-        if ps is not None:
-            r = ps.raw
-            if r.found_ns is not None:
-                frac = 1.0 if t >= ps.apply_t else 0.0
-            elif r.t_start_ns < t:
-                frac = min(1.0, (t - r.t_start_ns) / max(r.t_end_ns - r.t_start_ns, 1))
+        frac = step_fraction(ps, t) if ps is not None else None
+        if ps is not None and frac is not None:
+            share = max(frac - (ps.done if f is self.fused else ps.pdr_done), 0.0)
+            ds = self._length(ps) * share  # Eq. 8 is linear in Δs: this interval's share
+            sigma_ds = step_sigma(ds, self._q_scale, self.s)
+            if f is self.fused:
+                ps.done = frac
             else:
-                frac = None
-            if frac is not None:
-                share = max(frac - (ps.done if f is self.fused else ps.pdr_done), 0.0)
-                L = self._length(ps)
-                ds = L * share
-                sigma_ds = self.s.step_length_sigma_ratio * ds * math.sqrt(self._q_scale)
-                if f is self.fused:
-                    ps.done = frac
-                else:
-                    ps.pdr_done = frac
-        sig_th = self.s.gyro_heading_noise * math.sqrt(dt * self._q_scale) if covered else 0.5 * dt
-        if f.heading_known:
-            if f is self.fused and ds:
-                thm = float(f.x[2]) + 0.5 * dtheta
-                self._disp_since_fix += (ds * math.cos(thm), ds * math.sin(thm))
-            f.x, f.P = ekf.predict(f.x, f.P, ds, dtheta, sigma_ds, sig_th)
-        else:
-            # Heading unknown: a step says how far, not where; the position diffuses by it.
-            f.x = f.x.copy()
-            f.x[2] = ekf.wrap(float(f.x[2] + dtheta))
-            f.P = ekf.diffuse(f.P, ds**2, sig_th**2)
+                ps.pdr_done = frac
+        sig_th = heading_sigma(dt, covered, self._q_scale, self.s)
+        if f.heading_known and f is self.fused and ds:
+            thm = float(f.x[2]) + 0.5 * dtheta
+            self._disp_since_fix += (ds * math.cos(thm), ds * math.sin(thm))
+        f.x, f.P = predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th)
         moving = self._front is not None and self._front.moving_at(t)
         last_step = self._front.last_step_end_before(t) if self._front is not None else None
         stepless = last_step is None or t - last_step > self.s.stepless_motion_s * 1e9
-        if not covered:
-            q = self.s.no_imu_position_noise**2 * dt
-        elif moving and (stepless or not f.heading_known):
-            # Moving, but no step says where (heading unknown) or no step is detected: the person
-            # may walk at any walking speed.
-            q = self.s.no_imu_position_noise**2 * dt
-        elif moving:
-            mpn = (
-                self.s.motion_position_noise_handheld
-                if self.mount_mode in HANDHELD_MODES
-                else self.s.motion_position_noise
-            )
-            q = mpn**2 * dt * self._q_scale
-        else:
-            q = self.s.still_position_noise**2 * dt
+        handheld = self.mount_mode in HANDHELD_MODES
+        q = position_noise(dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, self.s)
         f.P = ekf.diffuse(f.P, q, 0.0)
         f.t = t
 
     # -- steps -------------------------------------------------------------------------------------
-    def _on_step(self, ps: _PendingStep) -> None:
+    def _on_step(self, ps: PendingStep) -> None:
         r = ps.raw
         # Put it back at the head so that _advance_filter applies its remaining share.
         self._steps.appendleft(ps)
@@ -725,13 +682,13 @@ class PersonTracker:
             return
         for f in (self.fused, self.pdr):
             f.x = np.zeros(3)
-            f.P = np.diag([0.01, 0.01, 0.01])
+            f.P = np.diag([self.s.relative_start_var] * 3)
             f.t = t
             f.ready = True
             f.heading_known = True
         self._relative = True
 
-    def _emit(self, f: _Filter, source: str, trigger: str, L: float = float("nan")) -> None:
+    def _emit(self, f: FilterState, source: str, trigger: str, L: float = float("nan")) -> None:
         if not f.ready or f.t is None:
             return
         # A step is motion, also one found late, after the change to standing still.
@@ -841,7 +798,7 @@ class PersonTracker:
             self._trim_hist(t)
             self._uwb_heading(t)
 
-    def _position_update(self, f: _Filter, t: int, z: NDArray[np.float64], sigma: float) -> bool:
+    def _position_update(self, f: FilterState, t: int, z: NDArray[np.float64], sigma: float) -> bool:
         """Eq. 12 with one fix (:func:`tracker.fix_update.position_update`), then what it teaches."""
         u, res, H = position_update(f.x, f.P, z, sigma, f.heading_known, self.s)
         self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
@@ -862,7 +819,7 @@ class PersonTracker:
         f.x, f.P = u.x, u.P
         return True
 
-    def _guard(self, f: _Filter, t: int, res: NDArray[np.float64], sigma: float) -> bool:
+    def _guard(self, f: FilterState, t: int, res: NDArray[np.float64], sigma: float) -> bool:
         """Never worse than the fixes (:func:`tracker.fix_update.guard_action`): a consistent run of
         fixes outside their own noise re-weights the filter (event ``guard`` ``reweight``), and if it
         goes on, re-initialises it at the run's mean fix (``guard`` ``reinit``).
@@ -933,7 +890,7 @@ class PersonTracker:
             return
         self._uwb_sigma = fix_noise_from_differences(self._fix_diff2, self.s)
 
-    def _learn_clock(self, f: _Filter, res: NDArray[np.float64]) -> None:
+    def _learn_clock(self, f: FilterState, res: NDArray[np.float64]) -> None:
         if not f.heading_known or self._front is None or not self._front.moving_at(int(f.t or 0)):
             return
         if len(self.beta_learner.samples) < self.s.clock_min_beta_samples:
@@ -950,7 +907,7 @@ class PersonTracker:
         dist = sum(length for t, length in self._recent_steps if t >= self.fused.t - 3e9)
         return dist / 3.0
 
-    def _check_lockout(self, f: _Filter, t: int) -> None:
+    def _check_lockout(self, f: FilterState, t: int) -> None:
         """Gating must not lock the filter out: consistent UWB that keeps being refused means the
         filter is lost; it re-initialises its position from UWB."""
         run = self._gated_run

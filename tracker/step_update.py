@@ -1,0 +1,123 @@
+"""The prediction between corrections, Section IV, Eq. 8: heading by Θ, position by the step's share.
+
+Pure functions and the small state records of the filter; :class:`tracker.person.PersonTracker`
+keeps the records and calls the functions. A step's displacement is applied in pieces (Eq. 8 is
+linear in Δs), so that a UWB fix inside a step meets the position at its own time.
+Frames: GF (m, m, rad); times: phone clock (ns).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker import ekf
+from tracker.settings import TrackerSettings
+from tracker.steps import RawStep
+
+
+@dataclass
+class FilterState:
+    """One EKF: state x = [x, y, θ] (m, m, rad, GF), covariance P (3, 3), the time it refers to
+    (phone ns), whether the position is set and the heading known."""
+
+    x: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    P: NDArray[np.float64] = field(default_factory=lambda: np.diag([1e4, 1e4, np.pi**2]))
+    t: int | None = None
+    ready: bool = False  # position set
+    heading_known: bool = False
+
+    @classmethod
+    def unknown(cls, s: TrackerSettings) -> FilterState:
+        """Before the first position: anywhere (``unknown_position_var``), heading unknown (π²)."""
+        return cls(P=np.diag([s.unknown_position_var, s.unknown_position_var, np.pi**2]))
+
+
+@dataclass
+class PendingStep:
+    """A detected step while the filters apply it: its length once β is applied, and the fraction
+    of its displacement each filter (fused, PDR-only) has already applied."""
+
+    raw: RawStep
+    length: float | None = None
+    done: float = 0.0  # fraction of the displacement already applied by the fused filter
+    pdr_done: float = 0.0  # ... and by the PDR-only filter
+
+    @property
+    def apply_t(self) -> int:
+        """When the filter applies the step: its end, or when a late step was found."""
+        return self.raw.t_end_ns if self.raw.found_ns is None else max(self.raw.found_ns, self.raw.t_end_ns)
+
+
+def step_fraction(ps: PendingStep, t: int) -> float | None:
+    """Fraction of step ``ps`` walked by phone time t (ns): linear in time within the step (Eq. 8
+    is linear in Δs); a step found late counts whole at its apply time. None: not begun."""
+    r = ps.raw
+    if r.found_ns is not None:
+        return 1.0 if t >= ps.apply_t else 0.0
+    if r.t_start_ns < t:
+        return min(1.0, (t - r.t_start_ns) / max(r.t_end_ns - r.t_start_ns, 1))
+    return None
+
+
+def heading_sigma(dt: float, covered: bool, q_scale: float, s: TrackerSettings) -> float:
+    """σ_Δθ (rad) over dt (s): ``gyro_heading_noise``·√(dt·scale) with gyroscope data, else
+    ``no_imu_heading_rate_sigma``·dt."""
+    return s.gyro_heading_noise * math.sqrt(dt * q_scale) if covered else s.no_imu_heading_rate_sigma * dt
+
+
+def predict(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    heading_known: bool,
+    ds: float,
+    dtheta: float,
+    sigma_ds: float,
+    sigma_th: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eq. 8 (:func:`tracker.ekf.predict`) when the heading is known; else θ += Δθ and the position
+    diffuses by Δs² (a step says how far, not where).
+
+    x: (3,) [m, m, rad]; P: (3, 3); ds: displacement Δs (m); dtheta: Θ change (rad);
+    sigma_ds, sigma_th: their standard deviations (m, rad). Returns (x, P).
+    """
+    if heading_known:
+        return ekf.predict(x, P, ds, dtheta, sigma_ds, sigma_th)
+    x = x.copy()
+    x[2] = ekf.wrap(float(x[2] + dtheta))
+    return x, ekf.diffuse(P, ds**2, sigma_th**2)
+
+
+def position_noise(
+    dt: float,
+    covered: bool,
+    moving: bool,
+    stepless: bool,
+    heading_known: bool,
+    handheld: bool,
+    q_scale: float,
+    s: TrackerSettings,
+) -> float:
+    """Position random-walk variance q (m²) added over dt (s), on top of the step's noise.
+
+    - no gyroscope data, or moving while no step says where (heading unknown or no step detected
+      for ``stepless_motion_s``): ``no_imu_position_noise``²·dt (any walking speed);
+    - moving: ``motion_position_noise`` (``_handheld`` in a hand)²·dt·scale;
+    - still: ``still_position_noise``²·dt.
+    """
+    if not covered:
+        return s.no_imu_position_noise**2 * dt
+    if moving and (stepless or not heading_known):
+        return s.no_imu_position_noise**2 * dt
+    if moving:
+        mpn = s.motion_position_noise_handheld if handheld else s.motion_position_noise
+        return mpn**2 * dt * q_scale
+    return s.still_position_noise**2 * dt
+
+
+def step_sigma(ds: float, q_scale: float, s: TrackerSettings) -> float:
+    """σ_Δs (m) of a displacement ds (m): ``step_length_sigma_ratio``·Δs·√scale (Eq. 8's Q)."""
+    return s.step_length_sigma_ratio * ds * math.sqrt(q_scale)
