@@ -61,6 +61,7 @@ from tracker.heading_update import (
 )
 from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, stride_axis
 from tracker.pdr import PdrFrontEnd
+from tracker.phone_streams import PhoneStreams, imu_rate
 from tracker.range_update import range_init, range_update
 from tracker.settings import TrackerSettings
 from tracker.step_update import (
@@ -90,78 +91,6 @@ from tracker.types import (
 )
 from tracker.uwb import multilaterate
 
-#: Samples that start the front end: their rate and mean (initial gravity).
-_START_SAMPLES = 64
-
-
-class _Stream:
-    """Buffered samples of one phone sensor (time order enforced, non-finite dropped)."""
-
-    def __init__(self, zero_is_invalid: bool = False) -> None:
-        self.t = np.zeros(0, dtype=np.int64)
-        self.v = np.zeros((0, 3))
-        self.last_t: int | None = None
-        self.zero_is_invalid = zero_is_invalid
-
-    def add(self, t: NDArray[np.int64], v: NDArray[np.float64]) -> tuple[int, int]:
-        """Append; returns (dropped non-finite or all-zero, dropped backwards)."""
-        # A specific force of exactly (0, 0, 0) is a logging artefact (an Oxford trace starts with
-        # one), not data: a phone at rest or walking always feels gravity.
-        ok = np.isfinite(v).all(axis=1)
-        if self.zero_is_invalid:
-            ok &= (v != 0.0).any(axis=1)
-        bad = len(ok) - int(np.count_nonzero(ok))
-        if bad:
-            t, v = t[ok], v[ok]
-        if len(t) == 0:
-            return bad, 0
-        back = 0
-        floor = self.last_t if self.last_t is not None else np.iinfo(np.int64).min
-        if not (t[0] > floor and (len(t) == 1 or bool(np.all(t[1:] > t[:-1])))):
-            # Keep only samples strictly after the last one (a stream going backwards is refused).
-            run_max = np.maximum.accumulate(np.concatenate([[floor], t]))[:-1]
-            fwd = t > run_max
-            back = int((~fwd).sum())
-            t, v = t[fwd], v[fwd]
-        if len(t):
-            self.t = np.concatenate([self.t, t])
-            self.v = np.vstack([self.v, v])
-            self.last_t = int(t[-1])
-        return bad, back
-
-    def take(self, upto: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """Remove and return the samples with t <= upto."""
-        i = int(np.searchsorted(self.t, upto, side="right"))
-        t, v = self.t[:i], self.v[:i]
-        self.t, self.v = self.t[i:], self.v[i:]
-        return t, v
-
-    def trim_before(self, t_ns: int) -> None:
-        """Drop samples older than t_ns, but keep one before it (for interpolation)."""
-        i = int(np.searchsorted(self.t, t_ns)) - 1
-        if i > 0:
-            self.t, self.v = self.t[i:], self.v[i:]
-
-
-def _interp_rows(
-    t: NDArray[np.int64], ts: NDArray[np.int64], vs: NDArray[np.float64], max_gap_ns: int
-) -> NDArray[np.float64]:
-    """Interpolate (M, 3) samples at times ts onto t; NaN where no sample lies within max_gap_ns."""
-    out = np.full((len(t), 3), np.nan)
-    if len(ts) == 0 or len(t) == 0:
-        return out
-    base = ts[0]
-    tf = (t - base).astype(np.float64)
-    tsf = (ts - base).astype(np.float64)
-    for c in range(3):
-        out[:, c] = np.interp(tf, tsf, vs[:, c])
-    j = np.searchsorted(ts, t)
-    left = ts[np.clip(j - 1, 0, len(ts) - 1)]
-    right = ts[np.clip(j, 0, len(ts) - 1)]
-    near = np.minimum(np.abs(t - left), np.abs(right - t))
-    out[near > max_gap_ns] = np.nan
-    return out
-
 
 class PersonTracker:
     """The online tracker of one person. See the module docstring.
@@ -178,13 +107,7 @@ class PersonTracker:
         self._anchors = site.anchor_xyz() if site is not None else {}
         self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
         self.clock_offset_ns = float(clock_offset_ns)
-        self._streams = {
-            "totalacceleration": _Stream(zero_is_invalid=True),
-            "accelerometer": _Stream(),
-            "gravity": _Stream(zero_is_invalid=True),
-            "gyroscope": _Stream(),
-            "magnetometer": _Stream(),
-        }
+        self._phone = PhoneStreams(self.s)
         self._counts: dict[str, int] = {
             "imu_samples": 0,
             "imu_dropped_nonfinite": 0,
@@ -251,7 +174,6 @@ class PersonTracker:
         self._finished = False
         self._dirty = False
         self._uwb_first_t: int | None = None
-        self._imu_first_t: int | None = None
         self._step_durs: list[int] = []  # durations of the last two steps (a stride)
         self._stride_ns = 0
         self._relative = False  # tracks started at the origin because no UWB had been seen
@@ -262,7 +184,7 @@ class PersonTracker:
     # ------------------------------------------------------------------------------------------
     def feed_imu(self, chunk: ImuChunk) -> None:
         """Phone samples of one sensor (any chunk size; each sensor's stream in time order)."""
-        bad, back = self._streams[chunk.sensor].add(chunk.t_ns, chunk.xyz)
+        bad, back = self._phone.add(chunk.sensor, chunk.t_ns, chunk.xyz)
         self._counts["imu_dropped_nonfinite"] += bad
         self._counts["imu_dropped_backwards"] += back
         self._dirty = True
@@ -377,13 +299,6 @@ class PersonTracker:
             self._uwb_first_t = t
         self._uwb_last_t = t if self._uwb_last_t is None else max(self._uwb_last_t, t)
 
-    def _acc_source(self) -> str | None:
-        if self._streams["totalacceleration"].last_t is not None:
-            return "totalacceleration"
-        if self._streams["accelerometer"].last_t is not None and self._streams["gravity"].last_t is not None:
-            return "accelerometer"
-        return None
-
     def _advance(self) -> None:
         if not self._dirty:
             return
@@ -392,59 +307,18 @@ class PersonTracker:
         self._run_filter()
 
     def _release_imu(self) -> None:
-        src = self._acc_source()
-        if src is None:
+        """Run the phone samples every stream has passed through the PDR front end (Section III)."""
+        rel = self._phone.release(self._finished, self._front is not None)
+        if rel is None:
             return
-        streams = self._streams
-        needed = [src] + (["gravity"] if src == "accelerometer" else [])
-        latest = max(s.last_t for s in streams.values() if s.last_t is not None)
-        absent_ns = int(self.s.sensor_absent_s * 1e9)
-        if self._imu_first_t is None:
-            self._imu_first_t = min(s.t[0] for s in streams.values() if len(s.t))
-        if self._finished:
-            upto = np.iinfo(np.int64).max
-        else:
-            upto = min(streams[n].last_t for n in needed)
-            for name in ("gyroscope", "magnetometer"):
-                last = streams[name].last_t
-                if last is None:
-                    # Not seen yet: it may still come (sensors arrive in separate messages);
-                    # wait for it up to sensor_absent_s of data from the first sample.
-                    if latest < self._imu_first_t + absent_ns:
-                        return
-                elif last >= latest - absent_ns:
-                    upto = min(upto, last)
-        if (
-            self._front is None
-            and not self._finished
-            and int(np.searchsorted(streams[src].t, upto, side="right")) < _START_SAMPLES
-        ):
-            return  # the first samples give the rate and the initial gravity
-        t, acc = streams[src].take(upto)
-        if src == "accelerometer" and len(t):
-            g = streams["gravity"]
-            grav = _interp_rows(t, g.t, g.v, int(1e9))
-            acc = acc + np.nan_to_num(grav, nan=0.0)
-            ok = np.isfinite(grav).all(axis=1)
-            t, acc = t[ok], acc[ok]
-        if len(t) == 0:
-            return
+        t, acc = rel
         if self._front is None:
-            dt = np.diff(t[:_START_SAMPLES])
-            dt = dt[dt > 0]
-            rate = 1e9 / float(np.median(dt)) if len(dt) else 80.0
-            self._front = PdrFrontEnd(self.s, float(np.clip(rate, 10.0, 500.0)))
-            self._front.gravity.reset_to(acc[:_START_SAMPLES].mean(axis=0))
-        max_gap = int(self.s.max_interp_gap_s * 1e9)
-        gs = streams["gyroscope"]
-        gyro = _interp_rows(t, gs.t, gs.v, max_gap)
-        fe = self._front.process(t, acc, gyro)
+            self._front = PdrFrontEnd(self.s, imu_rate(t, self.s))
+            self._front.gravity.reset_to(acc[: self.s.start_samples].mean(axis=0))
+        fe = self._front.process(t, acc, self._phone.gyro_at(t))
         self._imu_last_t = int(t[-1])
         self._released_t = int(t[-1])
-        for name in ("gyroscope", "gravity"):
-            streams[name].trim_before(int(t[-1]) - max_gap)
-        ms = streams["magnetometer"]
-        tm, vm = ms.take(int(t[-1]))
+        tm, vm = self._phone.done_upto(int(t[-1]))
         self._out.events.extend(self._front.process_mag(tm, vm))
         self._out.events.extend(fe.events)
         for st in fe.steps:
@@ -459,8 +333,7 @@ class PersonTracker:
         absent = int(self.s.imu_absent_s * 1e9)
         never = np.iinfo(np.int64).min
         uwb_t = self._uwb_last_t
-        seen = [st.last_t for st in self._streams.values() if st.last_t is not None]
-        imu_seen = max(seen) if seen else None
+        imu_seen = self._phone.last_seen()
         if uwb_t is not None and (
             (imu_seen is None and self._uwb_first_t is not None and uwb_t - self._uwb_first_t > absent)
             or (imu_seen is not None and uwb_t - imu_seen > absent)
