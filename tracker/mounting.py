@@ -20,6 +20,7 @@ to the other hand. Two pure functions look at one stride (two steps) of samples:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,3 +80,61 @@ def classify_mount(up_mean: NDArray[np.float64], gyro_rms: float, swing_rms: flo
 def axis_difference(a: float, b: float) -> float:
     """a − b for axes (angles modulo π), in [−π/2, π/2)."""
     return (a - b + math.pi / 2) % math.pi - math.pi / 2
+
+
+@dataclass
+class MountState:
+    """What the tracker knows of the phone's carriage: the confirmed mode (None before one), the
+    candidate mode and how many strides in a row agreed on it, δ_ref = θ − walking axis (mod π,
+    rad) and the deviations from it of the last strides (rad)."""
+
+    mode: str | None = None
+    candidate: tuple[str, int] = ("", 0)
+    delta_ref: float | None = None
+    delta_off: list[float] = field(default_factory=list)
+
+
+def mode_step(state: MountState, mode: str, confirm_strides: int) -> tuple[bool, str | None]:
+    """One stride's mode (:func:`classify_mount`) into the state: the mode changes after
+    ``confirm_strides`` strides that agree, and δ is then learned afresh.
+
+    Returns (changed, the previous mode). Mutates ``state``.
+    """
+    cand, n = state.candidate
+    n = n + 1 if mode == cand else 1
+    state.candidate = (mode, n)
+    if mode == state.mode or n < confirm_strides:
+        return False, state.mode
+    old = state.mode
+    state.mode = mode
+    state.delta_ref = None
+    state.delta_off.clear()
+    return True, old
+
+
+def rotation_step(
+    state: MountState, delta: float, rotation_rad: float, axis_weight: float, confirm_strides: int
+) -> float | None:
+    """One stride's δ = θ − walking axis (mod π, rad) into the state.
+
+    δ within ``rotation_rad`` of δ_ref moves δ_ref by ``axis_weight`` of the difference (a running
+    mean); ``confirm_strides`` strides in a row beyond it mean the phone was turned in the hand:
+    returns that rotation (rad, the axial mean ½·atan2(Σ sin 2d, Σ cos 2d)) and forgets δ_ref.
+    Else None. Mutates ``state``.
+    """
+    if state.delta_ref is None:
+        state.delta_ref = delta
+        return None
+    off = axis_difference(delta, state.delta_ref)
+    if abs(off) <= rotation_rad:
+        state.delta_off.clear()
+        state.delta_ref = state.delta_ref + axis_weight * off
+        return None
+    state.delta_off.append(off)
+    if len(state.delta_off) < confirm_strides:
+        return None
+    c = float(np.mean(np.cos(2 * np.array(state.delta_off))))
+    sn = float(np.mean(np.sin(2 * np.array(state.delta_off))))
+    state.delta_off.clear()
+    state.delta_ref = None
+    return 0.5 * math.atan2(sn, c)

@@ -59,7 +59,7 @@ from tracker.heading_update import (
     stride_heading,
     uwb_course,
 )
-from tracker.mounting import HANDHELD_MODES, axis_difference, classify_mount, stride_axis
+from tracker.mounting import HANDHELD_MODES, MountState, classify_mount, mode_step, rotation_step, stride_axis
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
 from tracker.range_update import range_init, range_update
@@ -152,10 +152,7 @@ class PersonTracker:
         self._q_last_t: int | None = None
         # Carrying mode and the phone's rotation relative to the walking direction (_mount_stride).
         self._stride_parity = 0
-        self.mount_mode: str | None = None
-        self._mount_candidate: tuple[str, int] = ("", 0)
-        self._delta_ref: float | None = None  # filter heading − walking axis (mod π)
-        self._delta_off: list[float] = []  # deviations of the last strides from it
+        self._mount = MountState()
         # Fixes in a row whose innovation is outside their own noise (see _guard).
         self._guard_run = GuardRun()
         self._range_sigma = self.s.range_sigma_init
@@ -494,7 +491,7 @@ class PersonTracker:
         if fe is None:
             return
         i0, i1 = np.searchsorted(fe.acc.t, [t - self._stride_ns, t + 1])
-        if i1 - i0 < 8:
+        if i1 - i0 < s.mount_min_samples:
             return
         tt = fe.acc.t[i0:i1]
         acc = fe.acc.v[i0:i1]
@@ -503,17 +500,10 @@ class PersonTracker:
         gy = fe.gyro.v[g0:g1]
         gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
         mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
-        cand, n = self._mount_candidate
-        n = n + 1 if mode == cand else 1
-        self._mount_candidate = (mode, n)
-        if mode != self.mount_mode and n >= s.mount_confirm_strides:
-            changed = self.mount_mode is not None
-            cand_old = self.mount_mode
-            self.mount_mode = mode
+        new, old = mode_step(self._mount, mode, s.mount_confirm_strides)
+        if new:
             self._out.events.append(TrackerEvent(t, "mount", mode))
-            self._delta_ref = None
-            self._delta_off.clear()
-            if changed and f.heading_known and "swinging" in (mode, cand_old):
+            if old is not None and f.heading_known and "swinging" in (mode, old):
                 P = f.P.copy()
                 P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
                 f.P = P
@@ -526,28 +516,22 @@ class PersonTracker:
         if ax is None or ax[1] < s.mount_axis_min_ratio:
             return
         delta = float(f.x[2]) % math.pi - ax[0]
-        if self._delta_ref is None:
-            self._delta_ref = delta
+        rot = rotation_step(
+            self._mount, delta, s.mount_rotation_rad, s.mount_axis_weight, s.mount_confirm_strides
+        )
+        if rot is None:
             return
-        off = axis_difference(delta, self._delta_ref)
-        if abs(off) <= s.mount_rotation_rad:
-            self._delta_off.clear()
-            self._delta_ref = self._delta_ref + s.mount_axis_weight * off
-            return
-        self._delta_off.append(off)
-        if len(self._delta_off) < s.mount_confirm_strides:
-            return
-        c = float(np.mean(np.cos(2 * np.array(self._delta_off))))
-        sn = float(np.mean(np.sin(2 * np.array(self._delta_off))))
-        rot = 0.5 * math.atan2(sn, c)
-        self._delta_off.clear()
-        self._delta_ref = None
         # The axis is known modulo π and blurs in turns: the rotation is not applied, the heading
         # is opened for the fixes to re-learn (they do within a few fixes).
         P = f.P.copy()
         P[2, 2] = max(P[2, 2], rot**2, s.guard_heading_sigma**2)
         f.P = P
         self._out.events.append(TrackerEvent(t, "mount", f"rotated {math.degrees(rot):.0f} deg"))
+
+    @property
+    def mount_mode(self) -> str | None:
+        """The carrying mode detected (:func:`tracker.mounting.classify_mount`), None before one."""
+        return self._mount.mode
 
     def _ensure_started(self, t: int) -> None:
         """With no UWB at all, the tracks start at the origin with heading 0 (relative PDR)."""
