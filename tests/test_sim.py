@@ -390,14 +390,9 @@ class Recorder:
         self.log: list[tuple[str, int, int]] = []
         self.finished = False
 
-    def feed_imu(self, c: ImuChunk) -> None:
-        self.log.append(("imu", int(c.t_ns[0]), int(c.t_ns[-1])))
-
-    def feed_uwb_fixes(self, f: UwbFixes) -> None:
-        self.log.append(("fixes", int(f.t_ns[0]), int(f.t_ns[-1])))
-
-    def feed_uwb_ranges(self, r: UwbRanges) -> None:
-        self.log.append(("ranges", int(r.t_ns[0]), int(r.t_ns[-1])))
+    def feed(self, item: ImuChunk | UwbFixes | UwbRanges) -> None:
+        kind = "imu" if isinstance(item, ImuChunk) else "fixes" if isinstance(item, UwbFixes) else "ranges"
+        self.log.append((kind, int(item.t_ns[0]), int(item.t_ns[-1])))
 
     def drain(self):  # noqa: ANN201
         from tracker.types import TrackerOutput

@@ -3,7 +3,7 @@
 Feed phone chunks and UWB fixes or ranges in any chunking; drain poses, steps and events.
 
     tr = PersonTracker(TrackerSettings(), site)
-    tr.feed_imu(ImuChunk("totalacceleration", t, xyz)); tr.feed_uwb_fixes(fixes)
+    tr.feed(ImuChunk("totalacceleration", t, xyz)); tr.feed(fixes)
     out = tr.drain()           # poses 'fused' and 'pdr' per step, 'uwb' per fix; steps; events
     tr.finish(); out = tr.drain()
 
@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from tracker import ekf
 from tracker.beta import chord_needed, pdr_chord, window_beta
+from tracker.feeding import FeedItem, feed_all, offline_order
 from tracker.fix_update import (
     GuardRun,
     adapt_q_scale,
@@ -179,6 +180,17 @@ class PersonTracker:
     # ------------------------------------------------------------------------------------------
     # feeding
     # ------------------------------------------------------------------------------------------
+    def feed(self, item: FeedItem) -> None:
+        """Buffer one item: phone samples of one sensor, UWB master fixes or raw anchor ranges."""
+        if isinstance(item, ImuChunk):
+            self.feed_imu(item)
+        elif isinstance(item, UwbFixes):
+            self.feed_uwb_fixes(item)
+        elif isinstance(item, UwbRanges):
+            self.feed_uwb_ranges(item)
+        else:
+            raise TypeError(f"cannot feed a {type(item).__name__} to a PersonTracker")
+
     def feed_imu(self, chunk: ImuChunk) -> None:
         """Phone samples of one sensor (any chunk size; each sensor's stream in time order)."""
         bad, back = self._phone.add(chunk.sensor, chunk.t_ns, chunk.xyz)
@@ -955,18 +967,6 @@ class PersonTracker:
                 self._out.events.append(TrackerEvent(tb, "beta", round(self.beta, 4)))
 
 
-def _time_slices(t: NDArray[np.int64], step_ns: int = 250_000_000) -> list[slice]:
-    """Non-empty slices of the sorted times ``t`` in windows of ``step_ns`` (a live delivery's
-    batches)."""
-    edges = np.arange(int(t[0]), int(t[-1]) + step_ns, step_ns)
-    out, lo = [], 0
-    for hi in np.searchsorted(t, edges[1:], side="right"):
-        if hi > lo:
-            out.append(slice(lo, int(hi)))
-            lo = int(hi)
-    return out
-
-
 def run_tracker(
     chunks: Iterable[ImuChunk],
     fixes: UwbFixes | None = None,
@@ -976,38 +976,8 @@ def run_tracker(
     clock_offset_ns: int = 0,
 ) -> TrackerOutput:
     """Run a whole recording through a PersonTracker (offline): IMU chunks in time order, UWB
-    interleaved by time. Returns everything it emitted."""
-    tr = PersonTracker(settings, site, clock_offset_ns)
-    chunks = list(chunks)
-    items: list[tuple[int, int, object]] = []
-    for i, c in enumerate(chunks):
-        if len(c):
-            items.append((int(c.t_ns[-1]), 0, i))
-    uwb_items: list[tuple[int, int, object]] = []
-    if fixes is not None and len(fixes):
-        for sl in _time_slices(fixes.t_ns):
-            f = UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl])
-            uwb_items.append((int(f.t_ns[-1]), 1, f))
-    if ranges is not None and len(ranges):
-        order = np.argsort(ranges.t_ns, kind="stable")
-        t = ranges.t_ns[order]
-        a = tuple(ranges.anchor[i] for i in order)
-        r = ranges.range_m[order]
-        for sl in _time_slices(t):
-            uwb_items.append((int(t[sl.stop - 1]), 2, UwbRanges(t[sl], a[sl], r[sl])))
-    allitems = sorted(items + uwb_items, key=lambda it: (it[0], it[1]))
-    out = TrackerOutput()
-    for _, kind, obj in allitems:
-        if kind == 0:
-            tr.feed_imu(chunks[obj])  # type: ignore[index]
-        elif kind == 1:
-            tr.feed_uwb_fixes(obj)  # type: ignore[arg-type]
-        else:
-            tr.feed_uwb_ranges(obj)  # type: ignore[arg-type]
-        out.extend(tr.drain())
-    tr.finish()
-    out.extend(tr.drain())
-    return out
+    interleaved by time (:func:`tracker.feeding.offline_order`). Returns everything it emitted."""
+    return feed_all(PersonTracker(settings, site, clock_offset_ns), offline_order(chunks, fixes, ranges))
 
 
 __all__ = ["PersonTracker", "run_tracker", "MOTION", "STILL"]

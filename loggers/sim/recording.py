@@ -7,13 +7,14 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from loggers.sim.helpers import _wrap
 from loggers.sim.params import Scenario
+from tracker.feeding import Feedable, feed_all
 from tracker.types import (
     ImuChunk,
     Site,
@@ -111,14 +112,6 @@ class AnchorRanges:
         return [(a, b, float(r)) for a, b, r in zip(self.a, self.b, self.range_m, strict=True)]
 
 
-class _Tracker(Protocol):
-    def feed_imu(self, chunk: ImuChunk) -> Any: ...
-    def feed_uwb_fixes(self, fixes: UwbFixes) -> Any: ...
-    def feed_uwb_ranges(self, ranges: UwbRanges) -> Any: ...
-    def drain(self) -> TrackerOutput: ...
-    def finish(self) -> Any: ...
-
-
 @dataclass(frozen=True, eq=False)
 class Recording:
     """One simulated session: what the devices delivered, and the truth behind it.
@@ -210,22 +203,11 @@ class Recording:
                     start[i] = b
 
     def feed(
-        self, tracker: _Tracker, chunk_s: float = 0.25, fixes: bool = True, ranges: bool = False
+        self, tracker: Feedable, chunk_s: float = 0.25, fixes: bool = True, ranges: bool = False
     ) -> TrackerOutput:
         """Feed a ``PersonTracker`` the whole session live (see :meth:`stream`), finish it, and
         return everything it emitted."""
-        out = TrackerOutput()
-        for item in self.stream(chunk_s, fixes=fixes, ranges=ranges):
-            if isinstance(item, ImuChunk):
-                tracker.feed_imu(item)
-            elif isinstance(item, UwbFixes):
-                tracker.feed_uwb_fixes(item)
-            else:
-                tracker.feed_uwb_ranges(item)
-            out.extend(tracker.drain())
-        tracker.finish()
-        out.extend(tracker.drain())
-        return out
+        return feed_all(tracker, self.stream(chunk_s, fixes=fixes, ranges=ranges))
 
     def truth_at(self, t_ns: NDArray[np.int64] | int) -> tuple[Any, Any, Any]:
         """Body-centre (x, y, heading) at phone-clock times (interpolated; heading in (−π, π])."""

@@ -103,12 +103,7 @@ def core_throughput(
         c0, t0 = time.process_time(), time.perf_counter()
         steps = 0
         for item in items:
-            if isinstance(item, ImuChunk):
-                tr.feed_imu(item)
-            elif isinstance(item, UwbFixes):
-                tr.feed_uwb_fixes(item)
-            else:
-                tr.feed_uwb_ranges(item)
+            tr.feed(item)
             steps += len(tr.drain().steps)
         tr.finish()
         steps += len(tr.drain().steps)

@@ -32,7 +32,7 @@ from server.reports.model import (
     VariantData,
 )
 from tracker.settings import TrackerSettings
-from tracker.types import TrackerOutput, UwbFixes, UwbRanges
+from tracker.types import TrackerOutput
 from tracker.units import NS_PER_S as NS
 
 #: Reference name under which the session's ground truth is stored.
@@ -115,57 +115,15 @@ class Processed:
     magcal_state: dict[str, Any] | None
 
 
-#: run_tracker hands UWB data to the tracker in pieces of this length (tracker/person.py).
-UWB_PIECE_NS = 250_000_000
-
-
-def _feed_order(inputs: Any) -> list[tuple[int, int, Any]]:
-    """(time, kind, item) in the order :func:`tracker.person.run_tracker` feeds a recording: every
-    IMU chunk keyed by its last sample, UWB fixes and ranges cut into UWB_PIECE_NS pieces keyed by
-    their last datum, sorted by (time, kind). Kept identical to run_tracker (a test checks it) so
-    that a re-processed variant equals ``run_tracker`` on the same data."""
-    items: list[tuple[int, int, Any]] = [(int(c.t_ns[-1]), 0, c) for c in inputs.chunks if len(c)]
-    fixes, ranges = inputs.fixes, inputs.ranges
-    if fixes is not None and len(fixes):
-        edges = np.arange(int(fixes.t_ns[0]), int(fixes.t_ns[-1]) + UWB_PIECE_NS, UWB_PIECE_NS)
-        lo = 0
-        for hi in np.searchsorted(fixes.t_ns, edges[1:], side="right"):
-            if hi > lo:
-                sl = slice(lo, int(hi))
-                piece = UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl])
-                items.append((int(fixes.t_ns[hi - 1]), 1, piece))
-                lo = int(hi)
-    if ranges is not None and len(ranges):
-        order = np.argsort(ranges.t_ns, kind="stable")
-        t, r = ranges.t_ns[order], ranges.range_m[order]
-        a = tuple(ranges.anchor[i] for i in order)
-        edges = np.arange(int(t[0]), int(t[-1]) + UWB_PIECE_NS, UWB_PIECE_NS)
-        lo = 0
-        for hi in np.searchsorted(t, edges[1:], side="right"):
-            if hi > lo:
-                items.append((int(t[hi - 1]), 2, UwbRanges(t[lo:hi], a[lo:hi], r[lo:hi])))
-                lo = int(hi)
-    return sorted(items, key=lambda it: (it[0], it[1]))
-
-
 def process_inputs(inputs: Any, settings: TrackerSettings) -> Processed:
     """Run stored raw data (``server.store.SessionInputs``) through a fresh PersonTracker, offline,
     exactly as :func:`tracker.person.run_tracker` does, keeping the tracker to read its counters and
     magnetometer calibration (run_tracker returns the output only)."""
+    from tracker.feeding import feed_all, offline_order
     from tracker.person import PersonTracker
 
     tr = PersonTracker(settings, inputs.site)
-    out = TrackerOutput()
-    for _, kind, item in _feed_order(inputs):
-        if kind == 0:
-            tr.feed_imu(item)
-        elif kind == 1:
-            tr.feed_uwb_fixes(item)
-        else:
-            tr.feed_uwb_ranges(item)
-        out.extend(tr.drain())
-    tr.finish()
-    out.extend(tr.drain())
+    out = feed_all(tr, offline_order(inputs.chunks, inputs.fixes, inputs.ranges))
     counters = tr.snapshot().counters
     return Processed(out, {str(k): int(v) for k, v in counters.items()}, _plain(tr.magcal_state()))
 

@@ -32,9 +32,7 @@ WORKER_WAIT_S = 120.0
 class TrackerLike(Protocol):
     """What the runtime needs of a tracker (``tracker.person.PersonTracker``)."""
 
-    def feed_imu(self, chunk: ImuChunk) -> None: ...
-    def feed_uwb_fixes(self, fixes: UwbFixes) -> None: ...
-    def feed_uwb_ranges(self, ranges: UwbRanges) -> None: ...
+    def feed(self, item: ImuChunk | UwbFixes | UwbRanges) -> None: ...
     def drain(self) -> TrackerOutput: ...
     def snapshot(self) -> TrackerSnapshot: ...
 
@@ -83,12 +81,8 @@ def run_commands(
                 trackers[pid] = factory(arg)
             elif op == "forget":
                 trackers.pop(pid, None)
-            elif op == "imu":
-                trackers[pid].feed_imu(arg)
-            elif op == "fixes":
-                trackers[pid].feed_uwb_fixes(arg)
-            elif op == "ranges":
-                trackers[pid].feed_uwb_ranges(arg)
+            elif op in ("imu", "fixes", "ranges"):
+                trackers[pid].feed(arg)
             elif op == "clock":
                 # UWB master clock minus phone clock, from both clocks against the server's.
                 trackers[pid].clock_offset_ns = float(arg)

@@ -1,0 +1,76 @@
+"""Feeding a tracker: one item of any kind (:data:`FeedItem`), and a whole recording offline.
+
+Every consumer (``humantrack track``, the simulator's live delivery, a stored session's report, the
+benchmarks) hands a :class:`tracker.person.PersonTracker` its data through ``feed(item)`` and
+drains after each item: :func:`feed_all`. :func:`offline_order` is the order in which a whole
+recording is fed offline: every IMU chunk keyed by its last sample, UWB fixes and ranges cut into
+:data:`OFFLINE_UWB_PIECE_NS` pieces keyed by their last datum, sorted by (time, kind).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker.types import ImuChunk, TrackerOutput, UwbFixes, UwbRanges
+
+#: What a tracker is fed: phone samples of one sensor, UWB master fixes, or raw anchor ranges.
+FeedItem = ImuChunk | UwbFixes | UwbRanges
+
+#: Offline, UWB data is handed over in pieces of this length (ns), as a live delivery would batch
+#: it (a quarter second: the runtime's delivery window), so that offline and live runs agree.
+OFFLINE_UWB_PIECE_NS = 250_000_000
+
+
+class Feedable(Protocol):
+    """What :func:`feed_all` needs of a tracker."""
+
+    def feed(self, item: FeedItem) -> Any: ...
+    def drain(self) -> TrackerOutput: ...
+    def finish(self) -> Any: ...
+
+
+def time_slices(t: NDArray[np.int64], step_ns: int = OFFLINE_UWB_PIECE_NS) -> list[slice]:
+    """Non-empty slices of the sorted times ``t`` (ns) in windows of ``step_ns`` from t[0]."""
+    edges = np.arange(int(t[0]), int(t[-1]) + step_ns, step_ns)
+    out, lo = [], 0
+    for hi in np.searchsorted(t, edges[1:], side="right"):
+        if hi > lo:
+            out.append(slice(lo, int(hi)))
+            lo = int(hi)
+    return out
+
+
+def offline_order(
+    chunks: Iterable[ImuChunk], fixes: UwbFixes | None = None, ranges: UwbRanges | None = None
+) -> list[FeedItem]:
+    """A whole recording as a feed: IMU chunks (phone clock, in time order) and UWB pieces (master
+    clock), interleaved by the time of their last datum, IMU first at equal times."""
+    items: list[tuple[int, int, FeedItem]] = [(int(c.t_ns[-1]), 0, c) for c in chunks if len(c)]
+    if fixes is not None and len(fixes):
+        for sl in time_slices(fixes.t_ns):
+            f = UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl])
+            items.append((int(f.t_ns[-1]), 1, f))
+    if ranges is not None and len(ranges):
+        order = np.argsort(ranges.t_ns, kind="stable")
+        t = ranges.t_ns[order]
+        a = tuple(ranges.anchor[i] for i in order)
+        r = ranges.range_m[order]
+        for sl in time_slices(t):
+            items.append((int(t[sl.stop - 1]), 2, UwbRanges(t[sl], a[sl], r[sl])))
+    return [item for _, _, item in sorted(items, key=lambda it: (it[0], it[1]))]
+
+
+def feed_all(tracker: Feedable, items: Iterable[FeedItem]) -> TrackerOutput:
+    """Feed every item, draining after each (as a live server does), then finish; returns
+    everything the tracker emitted."""
+    out = TrackerOutput()
+    for item in items:
+        tracker.feed(item)
+        out.extend(tracker.drain())
+    tracker.finish()
+    out.extend(tracker.drain())
+    return out
