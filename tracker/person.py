@@ -91,6 +91,7 @@ from tracker.types import (
     UwbRanges,
 )
 from tracker.uwb import multilaterate
+from tracker.uwb_history import UwbHistory
 
 
 class PersonTracker:
@@ -158,7 +159,7 @@ class PersonTracker:
         self._guard_run = GuardRun()
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
-        self._uwb_hist: deque[tuple[int, float, float, float]] = deque()  # phone t, x, y, sigma (accepted)
+        self._uwb_hist = UwbHistory(self.s)
         self._beta_steps: list[tuple[RawStep, float]] = []  # (step, Θ at mid-step)
         self._beta_windows: deque[tuple[int, int, float, float, float]] = deque()
         self._last_heading_t: int | None = None
@@ -651,20 +652,20 @@ class PersonTracker:
             f.P = np.diag([sigma**2, sigma**2, np.pi**2])
             f.t = t
             f.ready = True
-            self._uwb_hist.append((t, x, y, sigma))
+            self._uwb_hist.add(t, x, y, sigma)
             self._out.events.append(TrackerEvent(t, "reinit", "init"))
             return
         self._advance_filter(f, t)
         self._advance_filter(self.pdr, t)
         if use_ranges:
-            self._uwb_hist.append((t, x, y, sigma))
-            self._trim_hist(t)
+            self._uwb_hist.add(t, x, y, sigma)
+            self._uwb_hist.trim(t)
             return
         self._learn_fix_noise(t, x, y)
         accepted = self._position_update(f, t, z, sigma)
         if accepted:
-            self._uwb_hist.append((t, x, y, sigma))
-            self._trim_hist(t)
+            self._uwb_hist.add(t, x, y, sigma)
+            self._uwb_hist.trim(t)
             self._uwb_heading(t)
 
     def _position_update(self, f: FilterState, t: int, z: NDArray[np.float64], sigma: float) -> bool:
@@ -791,33 +792,6 @@ class PersonTracker:
         self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
 
-    def _trim_hist(self, t: int) -> None:
-        while self._uwb_hist and self._uwb_hist[0][0] < t - 20e9:
-            self._uwb_hist.popleft()
-
-    def _uwb_pos(self, t: int) -> tuple[NDArray[np.float64], float, int] | None:
-        """Average accepted UWB position around time t: (xy, sigma of the mean, n)."""
-        if not self._uwb_hist:
-            return None
-        hw = int(max(self.s.chord_end_halfwidth_s, 1.0 / self._uwb_rate()) * 1e9)
-        pts = [(x, y, s) for (tt, x, y, s) in self._uwb_hist if abs(tt - t) <= hw]
-        if not pts:
-            # Low-rate UWB: the nearest fix within one second.
-            best = min(self._uwb_hist, key=lambda h: abs(h[0] - t))
-            if abs(best[0] - t) > 1e9:
-                return None
-            pts = [(best[1], best[2], best[3])]
-        a = np.array(pts)
-        return a[:, :2].mean(axis=0), float(np.sqrt(np.mean(a[:, 2] ** 2) / len(a))), len(a)
-
-    def _uwb_rate(self) -> float:
-        """UWB fixes per second, from the accepted history (10 Hz until there is one)."""
-        h = self._uwb_hist
-        if len(h) < 5:
-            return 10.0
-        span = (h[-1][0] - h[0][0]) / 1e9
-        return max((len(h) - 1) / span, 0.2) if span > 0 else 10.0
-
     def _uwb_heading(self, t: int) -> None:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
         initialisation, Section IV)."""
@@ -831,9 +805,9 @@ class PersonTracker:
             return
         if abs(self._theta(t) - self._theta(ta)) > s.uwb_heading_max_turn:
             return
-        pa = self._uwb_pos(ta)
-        pb = self._uwb_pos(t)
-        need = 2 if self._uwb_rate() >= 3.0 else 1  # at 1-2 Hz one fix per end is all there is
+        pa = self._uwb_hist.position(ta)
+        pb = self._uwb_hist.position(t)
+        need = 2 if self._uwb_hist.rate() >= s.uwb_heading_two_fix_rate_hz else 1
         if pa is None or pb is None or pa[2] < need or pb[2] < need:
             return
         course = uwb_course(pa[0], pa[1], pb[0], pb[1], self._theta(ta), self._theta(t), s)
@@ -914,8 +888,8 @@ class PersonTracker:
             if res is not None and res.ok:
                 x, y = float(res.xy[0]), float(res.xy[1])
                 self._emit_uwb(t, x, y)
-                self._uwb_hist.append((t, x, y, max(self._range_sigma, s.range_fix_sigma_min_m)))
-                self._trim_hist(t)
+                self._uwb_hist.add(t, x, y, max(self._range_sigma, s.range_fix_sigma_min_m))
+                self._uwb_hist.trim(t)
                 self._uwb_heading(t)
 
     # -- β (Eq. 5) ---------------------------------------------------------------------------------
@@ -938,7 +912,7 @@ class PersonTracker:
                 return
         ta, tb = steps[0][0].t_start_ns, steps[-1][0].t_end_ns
         chord_pdr = pdr_chord(steps)
-        pa = self._uwb_pos(ta)
+        pa = self._uwb_hist.position(ta)
         if pa is None or not self._fix_noise_known():
             del steps[0]
             return
@@ -955,7 +929,7 @@ class PersonTracker:
         while self._beta_windows and self._beta_windows[0][1] + hw <= now:
             ta, tb, chord_pdr, xa, ya = self._beta_windows.popleft()
             sig_a = self._beta_window_sigma.pop((ta, tb), self._uwb_sigma)
-            pb = self._uwb_pos(tb)
+            pb = self._uwb_hist.position(tb)
             if pb is None or chord_pdr <= 0:
                 continue
             sample = window_beta((xa, ya), sig_a, pb[0], pb[1], chord_pdr)

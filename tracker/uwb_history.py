@@ -1,0 +1,60 @@
+"""The accepted UWB positions of the last seconds: chord ends for the UWB course (Eq. 11) and for
+β (Eq. 5), and the UWB rate.
+
+A small state record with its queries; :class:`tracker.person.PersonTracker` adds the fixes it
+accepted (phone clock, GF metres) and asks for averaged positions at the ends of a stretch.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker.settings import TrackerSettings
+
+
+class UwbHistory:
+    """Accepted UWB positions (phone t ns, x m, y m, σ m), the last ``uwb_history_s``."""
+
+    def __init__(self, settings: TrackerSettings) -> None:
+        self.s = settings
+        self.points: deque[tuple[int, float, float, float]] = deque()
+
+    def __bool__(self) -> bool:
+        return bool(self.points)
+
+    def add(self, t: int, x: float, y: float, sigma: float) -> None:
+        """One accepted position: phone time (ns), GF position (m), its σ per axis (m)."""
+        self.points.append((t, x, y, sigma))
+
+    def trim(self, t: int) -> None:
+        """Forget positions older than ``uwb_history_s`` before t (ns)."""
+        while self.points and self.points[0][0] < t - self.s.uwb_history_s * 1e9:
+            self.points.popleft()
+
+    def rate(self) -> float:
+        """UWB fixes per second (Hz), from the history: ``uwb_rate_default_hz`` until it holds
+        ``uwb_rate_min_fixes``, at least ``uwb_rate_min_hz``."""
+        h, s = self.points, self.s
+        if len(h) < s.uwb_rate_min_fixes:
+            return s.uwb_rate_default_hz
+        span = (h[-1][0] - h[0][0]) / 1e9
+        return max((len(h) - 1) / span, s.uwb_rate_min_hz) if span > 0 else s.uwb_rate_default_hz
+
+    def position(self, t: int) -> tuple[NDArray[np.float64], float, int] | None:
+        """The average accepted position around t (ns), within max(``chord_end_halfwidth_s``, one
+        fix interval): ((2,) m GF, σ of the mean √(mean σ²/n) m, n). Low-rate UWB: the nearest fix
+        within ``uwb_nearest_fix_s``. None when there is none."""
+        if not self.points:
+            return None
+        hw = int(max(self.s.chord_end_halfwidth_s, 1.0 / self.rate()) * 1e9)
+        pts = [(x, y, s) for (tt, x, y, s) in self.points if abs(tt - t) <= hw]
+        if not pts:
+            best = min(self.points, key=lambda h: abs(h[0] - t))
+            if abs(best[0] - t) > self.s.uwb_nearest_fix_s * 1e9:
+                return None
+            pts = [(best[1], best[2], best[3])]
+        a = np.array(pts)
+        return a[:, :2].mean(axis=0), float(np.sqrt(np.mean(a[:, 2] ** 2) / len(a))), len(a)
