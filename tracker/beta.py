@@ -8,7 +8,9 @@ Frames: GF (m); headings θ (rad).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,3 +53,71 @@ def window_beta(
         return None
     chord = math.sqrt(chord2)
     return chord / chord_pdr, math.sqrt(sig_a**2 + sig_b**2) / chord
+
+
+#: A UWB position query: phone time (ns) -> ((2,) m GF, σ m, n) or None (:class:`UwbHistory`).
+PositionAt = Callable[[int], "tuple[NDArray[np.float64], float, int] | None"]
+
+
+@dataclass
+class BetaWindows:
+    """The β windows' state: the steps of the window being collected (step, Θ at mid-step rad),
+    and the closed windows waiting for the UWB position at their end
+    (t_a ns, t_b ns, PDR chord m/β, x_a m, y_a m) with σ_a (m) by (t_a, t_b)."""
+
+    steps: list[tuple[RawStep, float]] = field(default_factory=list)
+    closed: deque[tuple[int, int, float, float, float]] = field(default_factory=deque)
+    sigma_a: dict[tuple[int, int], float] = field(default_factory=dict)
+
+
+def close_window(
+    w: BetaWindows, pos_at: PositionAt, noise_known: bool, beta: float, s: TrackerSettings
+) -> None:
+    """Close a β window once it is long enough for its UWB chord to measure β (Eq. 5).
+
+    The length is judged on the PDR's own chord (β·Σq·u(θ)), never on the UWB chord: choosing
+    windows by their noisy UWB chord would keep the ones that noise lengthened and bias β up (at
+    1 Hz fixes with 1 m noise by 30 %). A window needs ``beta_window_steps`` steps close to each
+    other (``beta_max_step_gap_s``) and a PDR chord of :func:`chord_needed`, so noisy fixes make
+    longer windows. pos_at: UWB position query; noise_known: the fix noise has been learned;
+    beta: the current β. Mutates ``w``.
+    """
+    steps = w.steps
+    if len(steps) < s.beta_window_steps:
+        return
+    # A window must be one continuous walk: steps close to each other.
+    for i in range(1, len(steps)):
+        if steps[i][0].t_start_ns - steps[i - 1][0].t_end_ns > s.beta_max_step_gap_s * 1e9:
+            del steps[:i]
+            return
+    ta, tb = steps[0][0].t_start_ns, steps[-1][0].t_end_ns
+    chord_pdr = pdr_chord(steps)
+    pa = pos_at(ta)
+    if pa is None or not noise_known:
+        del steps[0]
+        return
+    if beta * chord_pdr < chord_needed(pa[1], s):
+        if len(steps) > s.beta_max_window_steps:
+            del steps[0]
+        return
+    w.closed.append((ta, tb, chord_pdr, float(pa[0][0]), float(pa[0][1])))
+    w.sigma_a[(ta, tb)] = pa[1]
+    steps.clear()
+
+
+def due_samples(
+    w: BetaWindows, now: int, pos_at: PositionAt, sigma_default: float, s: TrackerSettings
+) -> Iterator[tuple[int, tuple[float, float]]]:
+    """The closed windows whose end is ``chord_end_halfwidth_s`` behind now (ns): (t_b ns,
+    :func:`window_beta` sample) for each that gives one. sigma_default: σ_a (m) of a window that
+    has none. Mutates ``w``."""
+    hw = int(s.chord_end_halfwidth_s * 1e9)
+    while w.closed and w.closed[0][1] + hw <= now:
+        ta, tb, chord_pdr, xa, ya = w.closed.popleft()
+        sig_a = w.sigma_a.pop((ta, tb), sigma_default)
+        pb = pos_at(tb)
+        if pb is None or chord_pdr <= 0:
+            continue
+        sample = window_beta((xa, ya), sig_a, pb[0], pb[1], chord_pdr)
+        if sample is not None:
+            yield tb, sample

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import ekf
-from tracker.beta import chord_needed, pdr_chord, window_beta
+from tracker.beta import BetaWindows, close_window, due_samples
 from tracker.feeding import FeedItem, feed_all, offline_order
 from tracker.fix_update import (
     GuardRun,
@@ -74,7 +74,7 @@ from tracker.step_update import (
     step_fraction,
     step_sigma,
 )
-from tracker.steps import BetaLearner, RawStep, weinberg_length
+from tracker.steps import BetaLearner, weinberg_length
 from tracker.types import (
     MOTION,
     STILL,
@@ -160,8 +160,7 @@ class PersonTracker:
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist = UwbHistory(self.s)
-        self._beta_steps: list[tuple[RawStep, float]] = []  # (step, Θ at mid-step)
-        self._beta_windows: deque[tuple[int, int, float, float, float]] = deque()
+        self._beta = BetaWindows()
         self._last_heading_t: int | None = None
         self._mag_shift_samples: list[float] = []
         self.mag_shift: float | None = None
@@ -176,7 +175,6 @@ class PersonTracker:
         self._step_durs: list[int] = []  # durations of the last two steps (a stride)
         self._stride_ns = 0
         self._relative = False  # tracks started at the origin because no UWB had been seen
-        self._beta_window_sigma: dict[tuple[int, int], float] = {}
 
     # ------------------------------------------------------------------------------------------
     # feeding
@@ -480,11 +478,11 @@ class PersonTracker:
                 self.fused.heading_known,
             )
         if not r.bridged:
-            self._beta_steps.append((r, 0.5 * (th0 + th1)))
+            self._beta.steps.append((r, 0.5 * (th0 + th1)))
         if not r.bridged:  # an estimated step in an IMU gap is counted, not drawn
             self._emit(self.fused, "fused", "step", L)
             self._emit(self.pdr, "pdr", "step", L)
-        self._maybe_close_beta_window()
+        close_window(self._beta, self._uwb_hist.position, self._fix_noise_known(), self.beta, self.s)
 
     def _mount_stride(self, t: int) -> None:
         """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
@@ -893,48 +891,9 @@ class PersonTracker:
                 self._uwb_heading(t)
 
     # -- β (Eq. 5) ---------------------------------------------------------------------------------
-    def _maybe_close_beta_window(self) -> None:
-        """Close a β window once it is long enough for its UWB chord to measure β.
-
-        The length is judged on the PDR's own chord (β·Σq·u(θ)), never on the UWB chord: choosing
-        windows by their noisy UWB chord would keep the ones that noise lengthened and bias β up
-        (at 1 Hz fixes with 1 m noise by 30 %). A window needs ``beta_window_steps`` steps and a
-        PDR chord of at least ``beta_min_chord_m`` and √2·σ_end / ``beta_max_rel_sigma`` (σ_end: the
-        noise of the averaged fixes at its start), so noisy fixes make longer windows."""
-        s = self.s
-        steps = self._beta_steps
-        if len(steps) < s.beta_window_steps:
-            return
-        # A window must be one continuous walk: steps close to each other.
-        for i in range(1, len(steps)):
-            if steps[i][0].t_start_ns - steps[i - 1][0].t_end_ns > self.s.beta_max_step_gap_s * 1e9:
-                del steps[:i]
-                return
-        ta, tb = steps[0][0].t_start_ns, steps[-1][0].t_end_ns
-        chord_pdr = pdr_chord(steps)
-        pa = self._uwb_hist.position(ta)
-        if pa is None or not self._fix_noise_known():
-            del steps[0]
-            return
-        if self.beta * chord_pdr < chord_needed(pa[1], s):
-            if len(steps) > s.beta_max_window_steps:
-                del steps[0]
-            return
-        self._beta_windows.append((ta, tb, chord_pdr, float(pa[0][0]), float(pa[0][1])))
-        self._beta_window_sigma[(ta, tb)] = pa[1]
-        steps.clear()
-
     def _evaluate_beta_windows(self, now: int) -> None:
-        hw = int(self.s.chord_end_halfwidth_s * 1e9)
-        while self._beta_windows and self._beta_windows[0][1] + hw <= now:
-            ta, tb, chord_pdr, xa, ya = self._beta_windows.popleft()
-            sig_a = self._beta_window_sigma.pop((ta, tb), self._uwb_sigma)
-            pb = self._uwb_hist.position(tb)
-            if pb is None or chord_pdr <= 0:
-                continue
-            sample = window_beta((xa, ya), sig_a, pb[0], pb[1], chord_pdr)
-            if sample is None:
-                continue
+        """β samples from the windows whose end has passed (:func:`tracker.beta.due_samples`)."""
+        for tb, sample in due_samples(self._beta, now, self._uwb_hist.position, self._uwb_sigma, self.s):
             if self.beta_learner.offer(*sample):
                 assert self.beta_learner.beta is not None
                 self.beta = self.beta_learner.beta
