@@ -74,8 +74,14 @@ def fix_difference2(x: float, y: float, prev: tuple[int, float, float], disp: ND
 
 
 def fix_noise_from_differences(d2: Sequence[float], s: TrackerSettings) -> float:
-    """σ² = median(|d|²) / (4 ln 2): d is the difference of two fix errors (2σ² per axis), so
-    |d|²/(2σ²) is χ²(2) with median 2 ln 2. A median: NLOS outliers do not inflate it.
+    """σ² = median(|d|²) / (4 ln 2), the fix noise from what the PDR cannot explain (Section IV's R).
+
+    d = (z_k − z_{k−1}) − Δp_PDR over the same interval: the PDR's displacement between two close
+    fixes is good to centimetres (its heading and scale errors grow with distance, and a fix
+    interval is a step or less), so d is the difference of two fix errors, 2σ² per axis, and
+    |d|²/(2σ²) is χ²(2) with median 2 ln 2. A median: NLOS outliers do not inflate it. Unlike
+    covariance matching of the innovations, the filter's own error (a drifted heading, a wrong β)
+    never enters: the learned noise cannot absorb PDR errors, and the fixes keep their pull.
 
     d2: the last ``uwb_sigma_window`` values of :func:`fix_difference2` (m²). Returns σ (m), bounded.
     """
@@ -102,10 +108,15 @@ def covariance_matching_sigma(
 
 
 def adapt_q_scale(q_scale: float, dt: float, d2: float, s: TrackerSettings) -> float:
-    """ln s ← ln s + η Δt (1[d² > 2 ln 2] − ½), s in [1, ``q_scale_max``].
+    """ln s ← ln s + η Δt (1[d² > 2 ln 2] − ½), s in [1, ``q_scale_max``]: the scale of Eq. 8's Q.
 
-    A consistent 2-D innovation exceeds the median of χ²(2), 2 ln 2, half of the time; the scale
-    follows that quantile (stochastic approximation: outliers count only as "above").
+    A robust consistency controller. With the fix noise R learned apart
+    (:func:`fix_noise_from_differences`), an NIS νᵀS⁻¹ν that is too large says that P, the PDR's
+    covariance, is too small: a hand-held phone sways, its heading meets magnetic disturbance and
+    the hand's turns, steps are missed or split. A consistent 2-D innovation exceeds the median of
+    χ²(2), 2 ln 2, half of the time; the scale of the heading, step-length and walking position
+    noise follows that quantile (stochastic approximation: outliers count only as "above"); 1 is
+    the sensor-level noise of the settings.
     q_scale: current scale (1); dt: time since the last fix (s, capped at ``q_adapt_max_dt_s``);
     d2: the fix's NIS νᵀS⁻¹ν. Returns the new scale.
     """

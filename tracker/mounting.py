@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -138,3 +139,24 @@ def rotation_step(
     state.delta_off.clear()
     state.delta_ref = None
     return 0.5 * math.atan2(sn, c)
+
+
+def stride_samples(
+    fe: Any, t: int, stride_ns: int, min_samples: int
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], float] | None:
+    """The last stride's samples from the PDR front end (:class:`tracker.pdr.PdrFrontEnd`):
+    times (N,) ns, specific force (N, 3) m/s² and "up" (N, 3) unit, both phone frame, and the
+    gyroscope's RMS rate over it (rad/s). None with fewer than ``min_samples`` samples.
+
+    t: the stride's end (phone ns); stride_ns: its duration (ns).
+    """
+    i0, i1 = np.searchsorted(fe.acc.t, [t - stride_ns, t + 1])
+    if i1 - i0 < min_samples:
+        return None
+    tt = fe.acc.t[i0:i1]
+    acc = fe.acc.v[i0:i1]
+    up = np.stack([np.asarray(fe.up.at(tt, c), dtype=float) for c in range(3)], axis=1)
+    g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
+    gy = fe.gyro.v[g0:g1]
+    gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
+    return tt, acc, up, gyro_rms

@@ -60,7 +60,15 @@ from tracker.heading_update import (
     stride_heading,
     uwb_course,
 )
-from tracker.mounting import HANDHELD_MODES, MountState, classify_mount, mode_step, rotation_step, stride_axis
+from tracker.mounting import (
+    HANDHELD_MODES,
+    MountState,
+    classify_mount,
+    mode_step,
+    rotation_step,
+    stride_axis,
+    stride_samples,
+)
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
 from tracker.range_update import range_init, range_update
@@ -487,29 +495,21 @@ class PersonTracker:
     def _mount_stride(self, t: int) -> None:
         """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
 
-        - The mode (:func:`tracker.mounting.classify_mount`) changes after ``mount_confirm_strides``
-          strides that agree (event ``mount``, the new mode). Into or out of 'swinging', the
-          phone's mean yaw relative to the walk is new: the heading's variance grows to
-          ``guard_heading_sigma``² and the fixes re-learn it (a tilt alone changes nothing: Θ is
-          the rate about the vertical, whatever the tilt).
-        - δ = θ − walking axis (mod π, :func:`tracker.mounting.stride_axis`) is constant while
-          the phone keeps its place. When it departs from its running mean by more than
-          ``mount_rotation_rad`` for ``mount_confirm_strides`` strides, the phone was turned in the
-          hand by that much (event ``mount`` ``rotated N deg``): the heading's variance grows to
-          cover it, so that the fixes correct it at once instead of being gated.
+        - A new mode (:func:`tracker.mounting.mode_step`, event ``mount``) into or out of
+          'swinging' gives the phone a new mean yaw relative to the walk: the heading's variance
+          grows to ``guard_heading_sigma``² and the fixes re-learn it (a tilt alone changes nothing:
+          Θ is the rate about the vertical, whatever the tilt).
+        - A turn of the phone in the hand (:func:`tracker.mounting.rotation_step`, event ``mount``
+          ``rotated N deg``): the heading's variance grows to cover it, so that the fixes correct
+          it at once instead of being gated.
         """
         fe, s, f = self._front, self.s, self.fused
         if fe is None:
             return
-        i0, i1 = np.searchsorted(fe.acc.t, [t - self._stride_ns, t + 1])
-        if i1 - i0 < s.mount_min_samples:
+        stride = stride_samples(fe, t, self._stride_ns, s.mount_min_samples)
+        if stride is None:
             return
-        tt = fe.acc.t[i0:i1]
-        acc = fe.acc.v[i0:i1]
-        up = np.stack([np.asarray(fe.up.at(tt, c), dtype=float) for c in range(3)], axis=1)
-        g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
-        gy = fe.gyro.v[g0:g1]
-        gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
+        tt, acc, up, gyro_rms = stride
         mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
         new, old = mode_step(self._mount, mode, s.mount_confirm_strides)
         if new:
@@ -714,15 +714,8 @@ class PersonTracker:
         return True
 
     def _adapt_q(self, t: int, d2: float) -> None:
-        """Adapt the PDR's process noise to the fixes' NIS (a robust consistency controller).
-
-        With the fix noise R learned apart (``_learn_fix_noise``), an NIS νᵀS⁻¹ν that is too large
-        says that P, the PDR's covariance, is too small: a hand-held phone sways, its heading meets
-        magnetic disturbance and the hand's turns, steps are missed or split. A consistent 2-D
-        innovation exceeds the median of χ²(2), 2 ln 2, half of the time; the scale s of the
-        heading, step-length and walking position noise follows that quantile (stochastic
-        approximation, outliers count only as "above"): ln s += η Δt (1[d² > 2 ln 2] − ½), with
-        s in [1, ``q_scale_max``] (1: the sensor-level noise of the settings)."""
+        """The PDR's process-noise scale from the fixes' NIS while walking with a known heading
+        (:func:`tracker.fix_update.adapt_q_scale`)."""
         if not self.fused.heading_known or not self.s.q_adapt_rate:
             return
         last, self._q_last_t = self._q_last_t, t
@@ -735,15 +728,9 @@ class PersonTracker:
         return self.s.uwb_sigma_source != "pdr_diff" or len(self._fix_diff2) >= self.s.uwb_sigma_min_pairs
 
     def _learn_fix_noise(self, t: int, x: float, y: float) -> None:
-        """Learn the fix noise from what the PDR cannot explain (``uwb_sigma_source`` 'pdr_diff').
-
-        d = (z_k − z_{k−1}) − Δp_PDR over the same interval: the PDR's displacement between two
-        close fixes is good to centimetres (its heading and scale errors grow with distance, and a
-        fix interval is a step or less), so d is the difference of two fix errors, 2σ² per axis.
-        |d|² / (2σ²) is χ²(2), median 2 ln 2: σ² = median(|d|²) / (4 ln 2) over the last
-        ``uwb_sigma_window`` fixes (a median: NLOS outliers do not inflate it). Unlike covariance
-        matching of the innovations, the filter's own error (a drifted heading, a wrong β) never
-        enters: the learned noise cannot absorb PDR errors, and the fixes keep their pull."""
+        """Learn the fix noise from what the PDR cannot explain (``uwb_sigma_source`` 'pdr_diff'):
+        :func:`tracker.fix_update.fix_noise_from_differences` over fixes ``uwb_sigma_max_gap_s``
+        apart or closer."""
         f = self.fused
         prev = self._prev_fix
         disp = self._disp_since_fix
