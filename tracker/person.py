@@ -72,6 +72,7 @@ from tracker.mounting import (
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
 from tracker.range_update import range_init, range_update
+from tracker.schedule import horizon
 from tracker.settings import TrackerSettings
 from tracker.step_update import (
     FilterState,
@@ -100,6 +101,15 @@ from tracker.types import (
 )
 from tracker.uwb import multilaterate
 from tracker.uwb_history import UwbHistory
+from tracker.uwb_intake import queue_fixes, queue_ranges
+
+#: The tracker's own counters (the front end adds its own: samples, gaps, magnetometer readings).
+COUNTERS = (
+    *("imu_samples", "imu_dropped_nonfinite", "imu_dropped_backwards", "imu_gaps", "mag_samples"),
+    *("mag_rejected", "steps", "uwb_fixes", "uwb_dropped_nonfinite", "uwb_outside_site", "uwb_gated"),
+    *("uwb_late", "ranges", "ranges_gated", "ranges_unknown_anchor", "reinit", "guard", "mag_updates"),
+    "mag_gated",
+)
 
 
 class PersonTracker:
@@ -118,27 +128,7 @@ class PersonTracker:
         self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
         self.clock_offset_ns = float(clock_offset_ns)
         self._phone = PhoneStreams(self.s)
-        self._counts: dict[str, int] = {
-            "imu_samples": 0,
-            "imu_dropped_nonfinite": 0,
-            "imu_dropped_backwards": 0,
-            "imu_gaps": 0,
-            "mag_samples": 0,
-            "mag_rejected": 0,
-            "steps": 0,
-            "uwb_fixes": 0,
-            "uwb_dropped_nonfinite": 0,
-            "uwb_outside_site": 0,
-            "uwb_gated": 0,
-            "uwb_late": 0,
-            "ranges": 0,
-            "ranges_gated": 0,
-            "ranges_unknown_anchor": 0,
-            "reinit": 0,
-            "guard": 0,
-            "mag_updates": 0,
-            "mag_gated": 0,
-        }
+        self._counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self._front: PdrFrontEnd | None = None
         self._released_t: int | None = None  # phone time up to which IMU samples are processed
         self._imu_last_t: int | None = None
@@ -207,36 +197,14 @@ class PersonTracker:
 
     def feed_uwb_fixes(self, fixes: UwbFixes) -> None:
         """UWB master positions (GF, master clock). Non-finite and far-off-site fixes are refused."""
-        ok = np.isfinite(fixes.x) & np.isfinite(fixes.y)
-        self._counts["uwb_dropped_nonfinite"] += int((~ok).sum())
-        q = np.where(np.isfinite(fixes.quality), fixes.quality, np.nan)
-        for t, x, y, qq in zip(fixes.t_ns[ok], fixes.x[ok], fixes.y[ok], q[ok], strict=True):
-            if self._bounds is not None:
-                x0, y0, x1, y1 = self._bounds
-                if not (x0 <= x <= x1 and y0 <= y <= y1):
-                    self._counts["uwb_outside_site"] += 1
-                    continue
-            if self._fixes and t < self._fixes[-1][0]:
-                self._counts["uwb_late"] += 1
-                continue
-            self._fixes.append((int(t), float(x), float(y), float(qq)))
-            self._note_uwb_time(int(t))
+        for t in queue_fixes(fixes, self._bounds, self._fixes, self._counts):
+            self._note_uwb_time(t)
         self._dirty = True
 
     def feed_uwb_ranges(self, ranges: UwbRanges) -> None:
         """Raw anchor ranges (master clock). Ranges to anchors the site does not know are counted."""
-        for t, a, r in zip(ranges.t_ns, ranges.anchor, ranges.range_m, strict=True):
-            if not np.isfinite(r) or r < 0:
-                self._counts["uwb_dropped_nonfinite"] += 1
-                continue
-            if a not in self._anchors:
-                self._counts["ranges_unknown_anchor"] += 1
-                continue
-            if self._ranges and t < self._ranges[-1][0]:
-                self._counts["uwb_late"] += 1
-                continue
-            self._ranges.append((int(t), str(a), float(r)))
-            self._note_uwb_time(int(t))
+        for t in queue_ranges(ranges, self._anchors, self._ranges, self._counts):
+            self._note_uwb_time(t)
         self._dirty = True
 
     def finish(self) -> None:
@@ -343,29 +311,16 @@ class PersonTracker:
     # -- the filter's horizon ------------------------------------------------------------------
     def _horizon(self) -> int:
         """Phone time up to which the filter may process steps and UWB data."""
-        if self._finished:
-            return np.iinfo(np.int64).max
-        reorder = int(self.s.reorder_window_s * 1e9)
-        absent = int(self.s.imu_absent_s * 1e9)
-        never = np.iinfo(np.int64).min
-        uwb_t = self._uwb_last_t
-        imu_seen = self._phone.last_seen()
-        if uwb_t is not None and (
-            (imu_seen is None and self._uwb_first_t is not None and uwb_t - self._uwb_first_t > absent)
-            or (imu_seen is not None and uwb_t - imu_seen > absent)
-        ):
-            # No phone (yet, or any more): UWB alone.
-            return uwb_t - reorder
-        imu_t = self._released_t
-        if imu_t is None:
-            return never
-        h = imu_t - reorder
-        if self._front is not None:
-            open_since = self._front.steps.open_since_ns()
-            if open_since is not None:
-                hold = int(self.s.max_uwb_hold_s * 1e9)
-                h = min(h, max(open_since - 1, imu_t - hold))
-        return h
+        open_since = self._front.steps.open_since_ns() if self._front is not None else None
+        return horizon(
+            self._finished,
+            self._uwb_first_t,
+            self._uwb_last_t,
+            self._phone.last_seen(),
+            self._released_t,
+            open_since,
+            self.s,
+        )
 
     def _run_filter(self) -> None:
         horizon = self._horizon()
