@@ -33,56 +33,12 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker import ekf
-from tracker.beta import BetaWindows, close_window, due_samples
+from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
 from tracker.feeding import FeedItem, feed_all, offline_order
-from tracker.fix_update import (
-    GuardRun,
-    adapt_q_scale,
-    clock_offset_step,
-    covariance_matching_sigma,
-    fix_difference2,
-    fix_noise_from_differences,
-    guard_action,
-    guard_mean,
-    guard_reinit,
-    guard_reweight,
-    lockout_reinit,
-    position_update,
-    quality_factor,
-    run_spread,
-)
-from tracker.heading_update import (
-    course_update,
-    heading_init,
-    mag_shift_estimate,
-    mag_update,
-    stride_heading,
-    uwb_course,
-)
-from tracker.mounting import (
-    HANDHELD_MODES,
-    MountState,
-    classify_mount,
-    mode_step,
-    rotation_step,
-    stride_axis,
-    stride_samples,
-)
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
-from tracker.range_update import range_init, range_update
-from tracker.schedule import horizon
 from tracker.settings import TrackerSettings
-from tracker.step_update import (
-    FilterState,
-    PendingStep,
-    heading_sigma,
-    position_noise,
-    predict,
-    step_fraction,
-    step_sigma,
-)
+from tracker.step_update import FilterState, PendingStep
 from tracker.steps import BetaLearner, weinberg_length
 from tracker.types import (
     MOTION,
@@ -152,13 +108,13 @@ class PersonTracker:
         self._q_last_t: int | None = None
         # Carrying mode and the phone's rotation relative to the walking direction (_mount_stride).
         self._stride_parity = 0
-        self._mount = MountState()
+        self._mount = mounting.MountState()
         # Fixes in a row whose innovation is outside their own noise (see _guard).
-        self._guard_run = GuardRun()
+        self._guard_run = fix_update.GuardRun()
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist = UwbHistory(self.s)
-        self._beta = BetaWindows()
+        self._beta = beta.BetaWindows()
         self._last_heading_t: int | None = None
         self._mag_shift_samples: list[float] = []
         self.mag_shift: float | None = None
@@ -312,7 +268,7 @@ class PersonTracker:
     def _horizon(self) -> int:
         """Phone time up to which the filter may process steps and UWB data."""
         open_since = self._front.steps.open_since_ns() if self._front is not None else None
-        return horizon(
+        return schedule.horizon(
             self._finished,
             self._uwb_first_t,
             self._uwb_last_t,
@@ -383,25 +339,27 @@ class PersonTracker:
                 if not (cand.raw.bridged and f is self.fused):
                     ps = cand
                     break
-        frac = step_fraction(ps, t) if ps is not None else None
+        frac = step_update.step_fraction(ps, t) if ps is not None else None
         if ps is not None and frac is not None:
             share = max(frac - (ps.done if f is self.fused else ps.pdr_done), 0.0)
             ds = self._length(ps) * share  # Eq. 8 is linear in Δs: this interval's share
-            sigma_ds = step_sigma(ds, self._q_scale, self.s)
+            sigma_ds = step_update.step_sigma(ds, self._q_scale, self.s)
             if f is self.fused:
                 ps.done = frac
             else:
                 ps.pdr_done = frac
-        sig_th = heading_sigma(dt, covered, self._q_scale, self.s)
+        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, self.s)
         if f.heading_known and f is self.fused and ds:
             thm = float(f.x[2]) + 0.5 * dtheta
             self._disp_since_fix += (ds * math.cos(thm), ds * math.sin(thm))
-        f.x, f.P = predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th)
+        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th)
         moving = self._front is not None and self._front.moving_at(t)
         last_step = self._front.last_step_end_before(t) if self._front is not None else None
         stepless = last_step is None or t - last_step > self.s.stepless_motion_s * 1e9
-        handheld = self.mount_mode in HANDHELD_MODES
-        q = position_noise(dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, self.s)
+        handheld = self.mount_mode in mounting.HANDHELD_MODES
+        q = step_update.position_noise(
+            dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, self.s
+        )
         f.P = ekf.diffuse(f.P, q, 0.0)
         f.t = t
 
@@ -445,7 +403,7 @@ class PersonTracker:
         if not r.bridged:  # an estimated step in an IMU gap is counted, not drawn
             self._emit(self.fused, "fused", "step", L)
             self._emit(self.pdr, "pdr", "step", L)
-        close_window(self._beta, self._uwb_hist.position, self._fix_noise_known(), self.beta, self.s)
+        beta.close_window(self._beta, self._uwb_hist.position, self._fix_noise_known(), self.beta, self.s)
 
     def _mount_stride(self, t: int) -> None:
         """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
@@ -461,12 +419,12 @@ class PersonTracker:
         fe, s, f = self._front, self.s, self.fused
         if fe is None:
             return
-        stride = stride_samples(fe, t, self._stride_ns, s.mount_min_samples)
+        stride = mounting.stride_samples(fe, t, self._stride_ns, s.mount_min_samples)
         if stride is None:
             return
         tt, acc, up, gyro_rms = stride
-        mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
-        new, old = mode_step(self._mount, mode, s.mount_confirm_strides)
+        mode = mounting.classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
+        new, old = mounting.mode_step(self._mount, mode, s.mount_confirm_strides)
         if new:
             self._out.events.append(TrackerEvent(t, "mount", mode))
             if old is not None and f.heading_known and "swinging" in (mode, old):
@@ -478,11 +436,11 @@ class PersonTracker:
         th = np.asarray(fe.theta.at(tt), dtype=float)
         if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
             return  # in a turn the centripetal acceleration tilts the axis
-        ax = stride_axis(acc, up, th)
+        ax = mounting.stride_axis(acc, up, th)
         if ax is None or ax[1] < s.mount_axis_min_ratio:
             return
         delta = float(f.x[2]) % math.pi - ax[0]
-        rot = rotation_step(
+        rot = mounting.rotation_step(
             self._mount, delta, s.mount_rotation_rad, s.mount_axis_weight, s.mount_confirm_strides
         )
         if rot is None:
@@ -526,7 +484,9 @@ class PersonTracker:
                 i0, i1 = np.searchsorted(th.t, [int(f.t) - self._stride_ns, int(f.t)])
                 if i1 - i0 >= self.s.stride_heading_min_samples:
                     tt = (th.t[i0:i1] - th.t[i1 - 1]).astype(np.float64) / 1e9
-                    heading = stride_heading(heading, tt, th.v[i0:i1, 0], self._theta(int(f.t)))
+                    heading = heading_update.stride_heading(
+                        heading, tt, th.v[i0:i1, 0], self._theta(int(f.t))
+                    )
         self._out.poses.append(
             Pose(
                 t_ns=int(f.t),
@@ -557,7 +517,7 @@ class PersonTracker:
         for f in (self.fused, self.pdr):
             if not (f.ready and f.heading_known):
                 continue
-            u = mag_update(f.x, f.P, z, spread, self.s)
+            u = heading_update.mag_update(f.x, f.P, z, spread, self.s)
             if u.accepted:
                 f.x, f.P = u.x, u.P
                 if f is self.fused:
@@ -586,7 +546,7 @@ class PersonTracker:
 
     def _on_fix(self, t: int, x: float, y: float, q: float) -> None:
         self._emit_uwb(t, x, y)
-        sigma = self._uwb_sigma * quality_factor(q, self.s)
+        sigma = self._uwb_sigma * fix_update.quality_factor(q, self.s)
         use_ranges = (
             self.s.uwb_mode == "auto"
             and self._ranges_seen_t is not None
@@ -623,13 +583,15 @@ class PersonTracker:
 
     def _position_update(self, f: FilterState, t: int, z: NDArray[np.float64], sigma: float) -> bool:
         """Eq. 12 with one fix (:func:`tracker.fix_update.position_update`), then what it teaches."""
-        u, res, H = position_update(f.x, f.P, z, sigma, f.heading_known, self.s)
+        u, res, H = fix_update.position_update(f.x, f.P, z, sigma, f.heading_known, self.s)
         self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
         self._adapt_q(t, u.d2)
         if self._guard(f, t, res, sigma):
             return True
         if self.s.uwb_sigma_source == "innovation":
-            self._uwb_sigma = covariance_matching_sigma(res, H @ f.P @ H.T, sigma, self._uwb_sigma, self.s)
+            self._uwb_sigma = fix_update.covariance_matching_sigma(
+                res, H @ f.P @ H.T, sigma, self._uwb_sigma, self.s
+            )
         if not u.accepted:
             self._counts["uwb_gated"] += 1
             self._out.events.append(TrackerEvent(t, "uwb_gated", round(u.d2, 2)))
@@ -649,20 +611,20 @@ class PersonTracker:
 
         Returns True when the fix was handled here (re-weighted or re-initialised)."""
         s = self.s
-        action = guard_action(self._guard_run, t, res, sigma, s)
+        action = fix_update.guard_action(self._guard_run, t, res, sigma, s)
         if action == "none":
             return False
-        mean = guard_mean(self._guard_run)
+        mean = fix_update.guard_mean(self._guard_run)
         self._guard_run.fixes.clear()
         self._counts["guard"] += 1
         if action == "reweight":
             self._q_scale = s.q_scale_max
             self._guard_run.reweighted = True
             self._out.events.append(TrackerEvent(t, "guard", "reweight"))
-            u = guard_reweight(f.x, f.P, mean, res, sigma, f.heading_known, s)
+            u = fix_update.guard_reweight(f.x, f.P, mean, res, sigma, f.heading_known, s)
             f.x, f.P = u.x, u.P
             return True
-        f.x, f.P = guard_reinit(f.x, f.P, mean, sigma, s)
+        f.x, f.P = fix_update.guard_reinit(f.x, f.P, mean, sigma, s)
         self._guard_run.reweighted = False
         self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "guard", "reinit"))
@@ -676,7 +638,7 @@ class PersonTracker:
         last, self._q_last_t = self._q_last_t, t
         if last is None or self._front is None or not self._front.moving_at(t):
             return
-        self._q_scale = adapt_q_scale(self._q_scale, (t - last) / 1e9, d2, self.s)
+        self._q_scale = fix_update.adapt_q_scale(self._q_scale, (t - last) / 1e9, d2, self.s)
 
     def _fix_noise_known(self) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""
@@ -695,10 +657,10 @@ class PersonTracker:
             return
         if t - prev[0] > self.s.uwb_sigma_max_gap_s * 1e9:
             return
-        self._fix_diff2.append(fix_difference2(x, y, prev, disp))
+        self._fix_diff2.append(fix_update.fix_difference2(x, y, prev, disp))
         if len(self._fix_diff2) < self.s.uwb_sigma_min_pairs:
             return
-        self._uwb_sigma = fix_noise_from_differences(self._fix_diff2, self.s)
+        self._uwb_sigma = fix_update.fix_noise_from_differences(self._fix_diff2, self.s)
 
     def _learn_clock(self, f: FilterState, res: NDArray[np.float64]) -> None:
         if not f.heading_known or self._front is None or not self._front.moving_at(int(f.t or 0)):
@@ -708,7 +670,9 @@ class PersonTracker:
         speed = self.snapshot_speed()
         if speed < self.s.clock_min_speed:
             return
-        self.clock_offset_ns = clock_offset_step(self.clock_offset_ns, res, float(f.x[2]), speed, self.s)
+        self.clock_offset_ns = fix_update.clock_offset_step(
+            self.clock_offset_ns, res, float(f.x[2]), speed, self.s
+        )
 
     def snapshot_speed(self) -> float:
         """Walking speed (m/s): the step lengths of the last 3 s."""
@@ -723,11 +687,11 @@ class PersonTracker:
         run = self._gated_run
         if len(run) < self.s.lockout_min_fixes or run[-1][0] - run[0][0] < self.s.lockout_s * 1e9:
             return
-        if run_spread(np.array([r for _, r, _ in run])) > self.s.lockout_max_spread_m:
+        if fix_update.run_spread(np.array([r for _, r, _ in run])) > self.s.lockout_max_spread_m:
             # Inconsistent rejections (scattered NLOS): keep only the recent ones.
             del run[: len(run) // 2]
             return
-        f.x, f.P = lockout_reinit(run[-1][2], f.x, f.P, f.heading_known, self._uwb_sigma, self.s)
+        f.x, f.P = fix_update.lockout_reinit(run[-1][2], f.x, f.P, f.heading_known, self._uwb_sigma, self.s)
         run.clear()
         self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
@@ -750,7 +714,7 @@ class PersonTracker:
         need = 2 if self._uwb_hist.rate() >= s.uwb_heading_two_fix_rate_hz else 1
         if pa is None or pb is None or pa[2] < need or pb[2] < need:
             return
-        course = uwb_course(pa[0], pa[1], pb[0], pb[1], self._theta(ta), self._theta(t), s)
+        course = heading_update.uwb_course(pa[0], pa[1], pb[0], pb[1], self._theta(ta), self._theta(t), s)
         if course is None:
             return
         self._last_heading_t = t
@@ -761,7 +725,7 @@ class PersonTracker:
             if m is not None and m[1] < s.mag_gyro_consistency:
                 self._learn_mag_shift(t, ekf.wrap(z - m[0]))
         if not f.heading_known:
-            f.x, f.P = heading_init(f.x, f.P, z, sig, s)
+            f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, s)
             f.heading_known = True
             self._out.events.append(TrackerEvent(t, "heading_init", round(z, 4)))
             if not self._pdr_anchored:
@@ -769,14 +733,14 @@ class PersonTracker:
                 self.pdr.t, self.pdr.ready, self.pdr.heading_known = f.t, True, True
                 self._pdr_anchored = True
             return
-        u = course_update(f.x, f.P, z, sig, s)
+        u = heading_update.course_update(f.x, f.P, z, sig, s)
         if u.accepted:
             f.x, f.P = u.x, u.P
 
     def _learn_mag_shift(self, t: int, shift_n: float) -> None:
         """Section IV: the constant shift between magnetic heading and the GF, learned from UWB."""
         self._mag_shift_samples = (self._mag_shift_samples + [shift_n])[-self.s.mag_shift_samples_max :]
-        new = mag_shift_estimate(self._mag_shift_samples, self.s)
+        new = heading_update.mag_shift_estimate(self._mag_shift_samples, self.s)
         if new is not None:
             if self.mag_shift is None or abs(ekf.wrap(new - self.mag_shift)) > self.s.mag_shift_event_rad:
                 self._out.events.append(TrackerEvent(t, "mag_shift", round(new, 4)))
@@ -801,7 +765,7 @@ class PersonTracker:
         f = self.fused
         if not f.ready:
             if len(epoch) >= 3:
-                init = range_init(anchors, rng, tag_z, self._range_sigma, self.s)
+                init = range_update.range_init(anchors, rng, tag_z, self._range_sigma, self.s)
                 if init is not None:
                     f.x, f.P = init
                     f.t = t
@@ -814,7 +778,7 @@ class PersonTracker:
         self._advance_filter(self.pdr, t)
         s = self.s
         for a, r in zip(ids, rng, strict=True):
-            ru = range_update(
+            ru = range_update.range_update(
                 f.x, f.P, self._anchors[a], r, tag_z, f.heading_known, self._range_sigma, self._shadow_bias, s
             )
             if not ru.update.accepted:
@@ -835,7 +799,7 @@ class PersonTracker:
     # -- β (Eq. 5) ---------------------------------------------------------------------------------
     def _evaluate_beta_windows(self, now: int) -> None:
         """β samples from the windows whose end has passed (:func:`tracker.beta.due_samples`)."""
-        for tb, sample in due_samples(self._beta, now, self._uwb_hist.position, self._uwb_sigma, self.s):
+        for tb, sample in beta.due_samples(self._beta, now, self._uwb_hist.position, self._uwb_sigma, self.s):
             if self.beta_learner.offer(*sample):
                 assert self.beta_learner.beta is not None
                 self.beta = self.beta_learner.beta
