@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker.frames import horizontal_basis, reference_axis, unit_rows
+from tracker.settings import TrackerSettings
 
 
 def stride_axis(
@@ -160,3 +161,57 @@ def stride_samples(
     gy = fe.gyro.v[g0:g1]
     gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
     return tt, acc, up, gyro_rms
+
+
+def on_stride(
+    state: MountState,
+    fe: Any,
+    t: int,
+    stride_ns: int,
+    heading: float,
+    P: NDArray[np.float64],
+    heading_known: bool,
+    s: TrackerSettings,
+) -> tuple[NDArray[np.float64], list[str]]:
+    """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
+
+    - A new mode (:func:`mode_step`) into or out of 'swinging' gives the phone a new mean yaw
+      relative to the walk: the heading's variance grows to ``guard_heading_sigma``² and the fixes
+      re-learn it (a tilt alone changes nothing: Θ is the rate about the vertical, whatever the tilt).
+    - A turn of the phone in the hand (:func:`rotation_step`, on δ = θ − :func:`stride_axis`, away
+      from turns of more than ``mount_axis_max_turn``): the heading's variance grows to cover it,
+      so that the fixes correct it at once instead of being gated. The axis is known modulo π and
+      blurs in turns: the rotation is not applied, the heading is opened for the fixes to re-learn.
+
+    fe: the PDR front end; t: the stride's end (phone ns); stride_ns: its duration (ns); heading:
+    the filter's θ (rad, GF); P: (3, 3) its covariance. Mutates ``state``. Returns (P, the values
+    of the ``mount`` events: the new mode, or 'rotated N deg').
+    """
+    events: list[str] = []
+    stride = stride_samples(fe, t, stride_ns, s.mount_min_samples)
+    if stride is None:
+        return P, events
+    tt, acc, up, gyro_rms = stride
+    mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
+    new, old = mode_step(state, mode, s.mount_confirm_strides)
+    if new:
+        events.append(mode)
+        if old is not None and heading_known and "swinging" in (mode, old):
+            P = P.copy()
+            P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+    if not heading_known or mode == "swinging" or not s.mount_rotation_rad:
+        return P, events
+    th = np.asarray(fe.theta.at(tt), dtype=float)
+    if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
+        return P, events  # in a turn the centripetal acceleration tilts the axis
+    ax = stride_axis(acc, up, th)
+    if ax is None or ax[1] < s.mount_axis_min_ratio:
+        return P, events
+    delta = heading % math.pi - ax[0]
+    rot = rotation_step(state, delta, s.mount_rotation_rad, s.mount_axis_weight, s.mount_confirm_strides)
+    if rot is None:
+        return P, events
+    P = P.copy()
+    P[2, 2] = max(P[2, 2], rot**2, s.guard_heading_sigma**2)
+    events.append(f"rotated {math.degrees(rot):.0f} deg")
+    return P, events

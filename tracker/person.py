@@ -406,51 +406,15 @@ class PersonTracker:
         beta.close_window(self._beta, self._uwb_hist.position, self._fix_noise_known(), self.beta, self.s)
 
     def _mount_stride(self, t: int) -> None:
-        """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
-
-        - A new mode (:func:`tracker.mounting.mode_step`, event ``mount``) into or out of
-          'swinging' gives the phone a new mean yaw relative to the walk: the heading's variance
-          grows to ``guard_heading_sigma``² and the fixes re-learn it (a tilt alone changes nothing:
-          Θ is the rate about the vertical, whatever the tilt).
-        - A turn of the phone in the hand (:func:`tracker.mounting.rotation_step`, event ``mount``
-          ``rotated N deg``): the heading's variance grows to cover it, so that the fixes correct
-          it at once instead of being gated.
-        """
-        fe, s, f = self._front, self.s, self.fused
-        if fe is None:
+        """Once per stride: the carrying mode and the phone's rotation in the hand
+        (:func:`tracker.mounting.on_stride`, events ``mount``)."""
+        if self._front is None:
             return
-        stride = mounting.stride_samples(fe, t, self._stride_ns, s.mount_min_samples)
-        if stride is None:
-            return
-        tt, acc, up, gyro_rms = stride
-        mode = mounting.classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
-        new, old = mounting.mode_step(self._mount, mode, s.mount_confirm_strides)
-        if new:
-            self._out.events.append(TrackerEvent(t, "mount", mode))
-            if old is not None and f.heading_known and "swinging" in (mode, old):
-                P = f.P.copy()
-                P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
-                f.P = P
-        if not f.heading_known or mode == "swinging" or not s.mount_rotation_rad:
-            return
-        th = np.asarray(fe.theta.at(tt), dtype=float)
-        if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
-            return  # in a turn the centripetal acceleration tilts the axis
-        ax = mounting.stride_axis(acc, up, th)
-        if ax is None or ax[1] < s.mount_axis_min_ratio:
-            return
-        delta = float(f.x[2]) % math.pi - ax[0]
-        rot = mounting.rotation_step(
-            self._mount, delta, s.mount_rotation_rad, s.mount_axis_weight, s.mount_confirm_strides
+        f = self.fused
+        f.P, events = mounting.on_stride(
+            self._mount, self._front, t, self._stride_ns, float(f.x[2]), f.P, f.heading_known, self.s
         )
-        if rot is None:
-            return
-        # The axis is known modulo π and blurs in turns: the rotation is not applied, the heading
-        # is opened for the fixes to re-learn (they do within a few fixes).
-        P = f.P.copy()
-        P[2, 2] = max(P[2, 2], rot**2, s.guard_heading_sigma**2)
-        f.P = P
-        self._out.events.append(TrackerEvent(t, "mount", f"rotated {math.degrees(rot):.0f} deg"))
+        self._out.events.extend(TrackerEvent(t, "mount", v) for v in events)
 
     @property
     def mount_mode(self) -> str | None:
