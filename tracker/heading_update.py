@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,3 +122,16 @@ def stride_heading(
     slope = float(dt_ @ (vv - vm)) / max(float(dt_ @ dt_), 1e-12)
     icpt = vm - slope * tm  # the line at now (tt = 0)
     return float(ekf.wrap(heading - (theta_now - float(icpt))))
+
+
+def walking_heading(
+    heading: float, theta: Any, t: int, stride_ns: int, theta_now: float, s: TrackerSettings
+) -> float:
+    """The reported heading at a step's end t (ns): :func:`stride_heading` over the last stride
+    (``stride_ns``) of the Θ series ``theta`` (``.t`` ns, ``.v`` (N, 1) rad), or θ itself with fewer
+    than ``stride_heading_min_samples`` samples. heading: θ (rad); theta_now: Θ(t) (rad)."""
+    i0, i1 = np.searchsorted(theta.t, [t - stride_ns, t])
+    if i1 - i0 < s.stride_heading_min_samples:
+        return heading
+    tt = (theta.t[i0:i1] - theta.t[i1 - 1]).astype(np.float64) / 1e9
+    return stride_heading(heading, tt, theta.v[i0:i1, 0], theta_now)

@@ -7,15 +7,12 @@ Feed phone chunks and UWB fixes or ranges in any chunking; drain poses, steps an
     out = tr.drain()           # poses 'fused' and 'pdr' per step, 'uwb' per fix; steps; events
     tr.finish(); out = tr.drain()
 
-How the time lines meet:
-- phone sensors are merged on the accelerometer's time line (gyroscope and magnetometer
-  interpolated), released once every active sensor stream has passed them;
-- UWB times are mapped into the phone clock with the estimated clock offset (UWB master minus
-  phone; a prior from the caller, refined online from the innovations along the walking direction);
-- the filter consumes steps and UWB data in time order, ``reorder_window_s`` behind the phone data,
-  and holds a UWB fix until the step that contains it is known, so that the fix is compared with
-  the position at its own time: the step's displacement is applied in pieces (Eq. 8 is linear in Δs);
-- if the phone stops, UWB is processed on its own after ``imu_absent_s``.
+How the time lines meet: :mod:`tracker.schedule` (phone samples merged by
+:mod:`tracker.phone_streams`; UWB in the phone clock through the clock offset; steps and UWB
+consumed in time order, a fix held until its step is known: Eq. 8 is applied in pieces).
+The pure updates: :mod:`tracker.step_update` (Eq. 8), :mod:`tracker.fix_update` and
+:mod:`tracker.range_update` (Eq. 12), :mod:`tracker.heading_update` (Eq. 9–11), :mod:`tracker.beta`
+(Eq. 5), :mod:`tracker.mounting`; this class keeps the state and calls them in time order.
 
 Heading: Θ, the gyro integral over every sample, drives the heading between corrections. The heading
 is unknown until the UWB course over a straight stretch gives it (Section IV: initial pose from UWB);
@@ -386,7 +383,7 @@ class PersonTracker:
             self._stride_parity ^= 1
             if self._stride_ns and self._stride_parity == 0:
                 self._mount_stride(r.t_end_ns)
-        while self._recent_steps and self._recent_steps[0][0] < r.t_end_ns - 5e9:
+        while self._recent_steps and self._recent_steps[0][0] < r.t_end_ns - self.s.speed_history_s * 1e9:
             self._recent_steps.popleft()
         self._out.steps.append(step)
         self._out.events.append(TrackerEvent(r.t_end_ns, "step", round(L, 4)))
@@ -444,13 +441,9 @@ class PersonTracker:
             # walking direction) is its average over the last stride (two steps).
             heading = float(f.x[2])
             if trigger == "step" and self._front is not None and self._stride_ns:
-                th = self._front.theta
-                i0, i1 = np.searchsorted(th.t, [int(f.t) - self._stride_ns, int(f.t)])
-                if i1 - i0 >= self.s.stride_heading_min_samples:
-                    tt = (th.t[i0:i1] - th.t[i1 - 1]).astype(np.float64) / 1e9
-                    heading = heading_update.stride_heading(
-                        heading, tt, th.v[i0:i1, 0], self._theta(int(f.t))
-                    )
+                heading = heading_update.walking_heading(
+                    heading, self._front.theta, int(f.t), self._stride_ns, self._theta(int(f.t)), self.s
+                )
         self._out.poses.append(
             Pose(
                 t_ns=int(f.t),
@@ -639,11 +632,12 @@ class PersonTracker:
         )
 
     def snapshot_speed(self) -> float:
-        """Walking speed (m/s): the step lengths of the last 3 s."""
+        """Walking speed (m/s): the step lengths of the last ``speed_window_s``."""
         if not self._recent_steps or self.fused.t is None:
             return 0.0
-        dist = sum(length for t, length in self._recent_steps if t >= self.fused.t - 3e9)
-        return dist / 3.0
+        w = self.s.speed_window_s
+        dist = sum(length for t, length in self._recent_steps if t >= self.fused.t - w * 1e9)
+        return dist / w
 
     def _check_lockout(self, f: FilterState, t: int) -> None:
         """Gating must not lock the filter out: consistent UWB that keeps being refused means the
