@@ -17,6 +17,7 @@ Frames: GF (m, m, rad); times: phone clock (ns).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -241,3 +242,41 @@ def guard_reinit(
     xx, yy = (x[:2] + mean).tolist()
     s2 = max(sigma, s.reinit_sigma_min_m) ** 2
     return np.array([xx, yy, x[2]]), np.diag([s2, s2, max(P[2, 2], s.guard_heading_sigma**2)])
+
+
+@dataclass
+class FixNoise:
+    """The fix-noise learner's state: the previous fix (phone t ns, x m, y m), the fused PDR
+    displacement since it (2,) m GF, and the last |d|² (m², at most ``uwb_sigma_window``)."""
+
+    diff2: deque[float]
+    prev: tuple[int, float, float] | None = None
+    disp: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+
+    @classmethod
+    def new(cls, s: TrackerSettings) -> FixNoise:
+        return cls(deque(maxlen=s.uwb_sigma_window))
+
+    def known(self, s: TrackerSettings) -> bool:
+        """The fix noise has been learned (not the initial guess) or is learned otherwise."""
+        return s.uwb_sigma_source != "pdr_diff" or len(self.diff2) >= s.uwb_sigma_min_pairs
+
+
+def learn_fix_noise(
+    state: FixNoise, t: int, x: float, y: float, heading_known: bool, s: TrackerSettings
+) -> float | None:
+    """One fix into the learner (``uwb_sigma_source`` 'pdr_diff'): |d|² of :func:`fix_difference2`
+    for fixes ``uwb_sigma_max_gap_s`` apart or closer with a known heading, and once there are
+    ``uwb_sigma_min_pairs``, σ from :func:`fix_noise_from_differences` (m; None: not yet).
+    t: phone time (ns); x, y: the fix (m, GF). Mutates ``state``."""
+    prev, disp = state.prev, state.disp
+    state.prev = (t, x, y)
+    state.disp = np.zeros(2)
+    if s.uwb_sigma_source != "pdr_diff" or prev is None or not heading_known:
+        return None
+    if t - prev[0] > s.uwb_sigma_max_gap_s * 1e9:
+        return None
+    state.diff2.append(fix_difference2(x, y, prev, disp))
+    if len(state.diff2) < s.uwb_sigma_min_pairs:
+        return None
+    return fix_noise_from_differences(state.diff2, s)

@@ -97,9 +97,7 @@ class PersonTracker:
         self.beta = self.s.beta_prior
         self._uwb_sigma = self.s.uwb_sigma_init
         # Fix noise from what the PDR cannot explain: fix-to-fix displacement minus the PDR's.
-        self._disp_since_fix = np.zeros(2)
-        self._prev_fix: tuple[int, float, float] | None = None
-        self._fix_diff2: deque[float] = deque(maxlen=self.s.uwb_sigma_window)
+        self._fix_noise = fix_update.FixNoise.new(self.s)
         # PDR process-noise scale, adapted so that the fixes' NIS stays χ²(2) (see _adapt_q).
         self._q_scale = 1.0
         self._q_last_t: int | None = None
@@ -348,7 +346,7 @@ class PersonTracker:
         sig_th = step_update.heading_sigma(dt, covered, self._q_scale, self.s)
         if f.heading_known and f is self.fused and ds:
             thm = float(f.x[2]) + 0.5 * dtheta
-            self._disp_since_fix += (ds * math.cos(thm), ds * math.sin(thm))
+            self._fix_noise.disp += (ds * math.cos(thm), ds * math.sin(thm))
         f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th)
         moving = self._front is not None and self._front.moving_at(t)
         last_step = self._front.last_step_end_before(t) if self._front is not None else None
@@ -400,7 +398,9 @@ class PersonTracker:
         if not r.bridged:  # an estimated step in an IMU gap is counted, not drawn
             self._emit(self.fused, "fused", "step", L)
             self._emit(self.pdr, "pdr", "step", L)
-        beta.close_window(self._beta, self._uwb_hist.position, self._fix_noise_known(), self.beta, self.s)
+        beta.close_window(
+            self._beta, self._uwb_hist.position, self._fix_noise.known(self.s), self.beta, self.s
+        )
 
     def _mount_stride(self, t: int) -> None:
         """Once per stride: the carrying mode and the phone's rotation in the hand
@@ -597,27 +597,11 @@ class PersonTracker:
             return
         self._q_scale = fix_update.adapt_q_scale(self._q_scale, (t - last) / 1e9, d2, self.s)
 
-    def _fix_noise_known(self) -> bool:
-        """The fix noise has been learned (not the initial guess) or is learned otherwise."""
-        return self.s.uwb_sigma_source != "pdr_diff" or len(self._fix_diff2) >= self.s.uwb_sigma_min_pairs
-
     def _learn_fix_noise(self, t: int, x: float, y: float) -> None:
-        """Learn the fix noise from what the PDR cannot explain (``uwb_sigma_source`` 'pdr_diff'):
-        :func:`tracker.fix_update.fix_noise_from_differences` over fixes ``uwb_sigma_max_gap_s``
-        apart or closer."""
-        f = self.fused
-        prev = self._prev_fix
-        disp = self._disp_since_fix
-        self._prev_fix = (t, x, y)
-        self._disp_since_fix = np.zeros(2)
-        if self.s.uwb_sigma_source != "pdr_diff" or prev is None or not f.heading_known:
-            return
-        if t - prev[0] > self.s.uwb_sigma_max_gap_s * 1e9:
-            return
-        self._fix_diff2.append(fix_update.fix_difference2(x, y, prev, disp))
-        if len(self._fix_diff2) < self.s.uwb_sigma_min_pairs:
-            return
-        self._uwb_sigma = fix_update.fix_noise_from_differences(self._fix_diff2, self.s)
+        """The fix noise from what the PDR cannot explain (:func:`tracker.fix_update.learn_fix_noise`)."""
+        sigma = fix_update.learn_fix_noise(self._fix_noise, t, x, y, self.fused.heading_known, self.s)
+        if sigma is not None:
+            self._uwb_sigma = sigma
 
     def _learn_clock(self, f: FilterState, res: NDArray[np.float64]) -> None:
         if not f.heading_known or self._front is None or not self._front.moving_at(int(f.t or 0)):
@@ -717,12 +701,11 @@ class PersonTracker:
         self._ranges_seen_t = t
         self._counts["ranges"] += len(epoch)
         tag_z = self.site.tag_height_m if self.site is not None else self.s.default_tag_height_m
-        ids = [a for _, a, _ in epoch]
-        anchors = np.array([self._anchors[a] for a in ids])
+        anchors = np.array([self._anchors[a] for _, a, _ in epoch])
         rng = np.array([r for _, _, r in epoch])
         f = self.fused
         if not f.ready:
-            if len(epoch) >= 3:
+            if len(epoch) >= self.s.range_min_anchors:
                 init = range_update.range_init(anchors, rng, tag_z, self._range_sigma, self.s)
                 if init is not None:
                     f.x, f.P = init
@@ -735,16 +718,11 @@ class PersonTracker:
         self._advance_filter(f, t)
         self._advance_filter(self.pdr, t)
         s = self.s
-        for a, r in zip(ids, rng, strict=True):
-            ru = range_update.range_update(
-                f.x, f.P, self._anchors[a], r, tag_z, f.heading_known, self._range_sigma, self._shadow_bias, s
-            )
-            if not ru.update.accepted:
-                self._counts["ranges_gated"] += 1
-                continue
-            self._range_sigma, self._shadow_bias = ru.range_sigma, ru.shadow_bias
-            f.x, f.P = ru.update.x, ru.update.P
-        if not self._fixes and len(epoch) >= 3:
+        f.x, f.P, self._range_sigma, self._shadow_bias, gated = range_update.epoch_update(
+            f.x, f.P, anchors, rng, tag_z, f.heading_known, self._range_sigma, self._shadow_bias, s
+        )
+        self._counts["ranges_gated"] += gated
+        if not self._fixes and len(epoch) >= self.s.range_min_anchors:
             # No master fixes: the UWB-only track and the UWB history come from multilateration.
             res = multilaterate(anchors, rng, tag_z, x0=f.x[:2])
             if res is not None and res.ok:

@@ -95,3 +95,30 @@ def range_init(
         return None
     s2 = max(range_sigma, s.range_init_sigma_min_m) ** 2 * s.range_init_sigmas**2
     return np.array([res.xy[0], res.xy[1], 0.0]), np.diag([s2, s2, np.pi**2])
+
+
+def epoch_update(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    anchors: NDArray[np.float64],
+    ranges: NDArray[np.float64],
+    tag_z: float,
+    heading_known: bool,
+    range_sigma: float,
+    shadow_bias: float,
+    s: TrackerSettings,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float, int]:
+    """One epoch of ranges, one scalar :func:`range_update` per anchor in turn (Eq. 12).
+
+    anchors: (N, 3) m GF; ranges: (N,) m; the rest as in :func:`range_update`.
+    Returns (x, P, range σ, shadow bias, the number of ranges gated).
+    """
+    gated = 0
+    for anc, r in zip(anchors, ranges, strict=True):
+        ru = range_update(x, P, anc, r, tag_z, heading_known, range_sigma, shadow_bias, s)
+        if not ru.update.accepted:
+            gated += 1
+            continue
+        range_sigma, shadow_bias = ru.range_sigma, ru.shadow_bias
+        x, P = ru.update.x, ru.update.P
+    return x, P, range_sigma, shadow_bias, gated

@@ -302,6 +302,8 @@ class TrackerSettings:
     guard_spread_sigmas: float = 2.0
     #: Blinker height when the site gives none (m): a phone or tag at the hip.
     default_tag_height_m: float = 1.0
+    #: Ranges an epoch needs for a multilaterated position (a 2-D position from ranges needs 3).
+    range_min_anchors: int = 3
     #: The first position from ranges: (this × max(σ_r, range_init_sigma_min_m))² per axis.
     #: Multilateration from one epoch amplifies the range noise by the geometry (its DOP, ~2).
     range_init_sigmas: float = 2.0
