@@ -102,7 +102,6 @@ class PersonTracker:
         self._q_scale = 1.0
         self._q_last_t: int | None = None
         # Carrying mode and the phone's rotation relative to the walking direction (_mount_stride).
-        self._stride_parity = 0
         self._mount = mounting.MountState()
         # Fixes in a row whose innovation is outside their own noise (see _guard).
         self._guard_run = fix_update.GuardRun()
@@ -121,8 +120,7 @@ class PersonTracker:
         self._finished = False
         self._dirty = False
         self._uwb_first_t: int | None = None
-        self._step_durs: list[int] = []  # durations of the last two steps (a stride)
-        self._stride_ns = 0
+        self._stride = step_update.StrideClock()
         self._relative = False  # tracks started at the origin because no UWB had been seen
 
     # ------------------------------------------------------------------------------------------
@@ -324,27 +322,11 @@ class PersonTracker:
         dt = (t - f.t) / 1e9
         covered = self._imu_covers(f.t, t)
         dtheta = self._theta(t) - self._theta(f.t) if covered else 0.0
-        ds = 0.0
-        sigma_ds = 0.0
-        # The pending step whose share moves this filter: estimated (bridged) steps move only the
-        # PDR-only track.
-        ps = None
-        if displacement:
-            for cand in self._steps:
-                if not (cand.raw.bridged and f is self.fused):
-                    ps = cand
-                    break
-        frac = step_update.step_fraction(ps, t) if ps is not None else None
-        if ps is not None and frac is not None:
-            share = max(frac - (ps.done if f is self.fused else ps.pdr_done), 0.0)
-            ds = self._length(ps) * share  # Eq. 8 is linear in Δs: this interval's share
-            sigma_ds = step_update.step_sigma(ds, self._q_scale, self.s)
-            if f is self.fused:
-                ps.done = frac
-            else:
-                ps.pdr_done = frac
+        fused = f is self.fused
+        ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
+        sigma_ds = step_update.step_sigma(ds, self._q_scale, self.s)
         sig_th = step_update.heading_sigma(dt, covered, self._q_scale, self.s)
-        if f.heading_known and f is self.fused and ds:
+        if f.heading_known and fused and ds:
             thm = float(f.x[2]) + 0.5 * dtheta
             self._fix_noise.disp += (ds * math.cos(thm), ds * math.sin(thm))
         f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th)
@@ -375,24 +357,15 @@ class PersonTracker:
         self._counts["steps"] += 1
         self._last_step_len = L
         self._recent_steps.append((r.t_end_ns, L))
-        if r.found_ns is None:
-            self._step_durs = (self._step_durs + [r.t_end_ns - r.t_start_ns])[-2:]
-            self._stride_ns = int(sum(self._step_durs)) if len(self._step_durs) == 2 else 0
-            self._stride_parity ^= 1
-            if self._stride_ns and self._stride_parity == 0:
-                self._mount_stride(r.t_end_ns)
+        if r.found_ns is None and self._stride.add(r.t_end_ns - r.t_start_ns):
+            self._mount_stride(r.t_end_ns)
         while self._recent_steps and self._recent_steps[0][0] < r.t_end_ns - self.s.speed_history_s * 1e9:
             self._recent_steps.popleft()
         self._out.steps.append(step)
         self._out.events.append(TrackerEvent(r.t_end_ns, "step", round(L, 4)))
         self._mag_update(r.t_start_ns, r.t_end_ns)
         if not self._pdr_anchored:
-            self.pdr.x, self.pdr.P = self.fused.x.copy(), self.fused.P.copy()
-            self.pdr.t, self.pdr.ready, self.pdr.heading_known = (
-                self.fused.t,
-                self.fused.ready,
-                self.fused.heading_known,
-            )
+            self.pdr.copy_from(self.fused)
         if not r.bridged:
             self._beta.steps.append((r, 0.5 * (th0 + th1)))
         if not r.bridged:  # an estimated step in an IMU gap is counted, not drawn
@@ -409,7 +382,7 @@ class PersonTracker:
             return
         f = self.fused
         f.P, events = mounting.on_stride(
-            self._mount, self._front, t, self._stride_ns, float(f.x[2]), f.P, f.heading_known, self.s
+            self._mount, self._front, t, self._stride.stride_ns, float(f.x[2]), f.P, f.heading_known, self.s
         )
         self._out.events.extend(TrackerEvent(t, "mount", v) for v in events)
 
@@ -440,24 +413,16 @@ class PersonTracker:
             # θ is the pelvis yaw, which sways at the stride frequency; the person's heading (the
             # walking direction) is its average over the last stride (two steps).
             heading = float(f.x[2])
-            if trigger == "step" and self._front is not None and self._stride_ns:
+            if trigger == "step" and self._front is not None and self._stride.stride_ns:
                 heading = heading_update.walking_heading(
-                    heading, self._front.theta, int(f.t), self._stride_ns, self._theta(int(f.t)), self.s
+                    heading,
+                    self._front.theta,
+                    int(f.t),
+                    self._stride.stride_ns,
+                    self._theta(int(f.t)),
+                    self.s,
                 )
-        self._out.poses.append(
-            Pose(
-                t_ns=int(f.t),
-                x=float(f.x[0]),
-                y=float(f.x[1]),
-                heading=heading,
-                source=source,
-                activity=act,
-                step_length=L,
-                beta=self.beta,
-                cov=f.P.copy(),
-                trigger=trigger,
-            )
-        )
+        self._out.poses.append(f.pose(source, trigger, act, heading, L, self.beta))
 
     # -- magnetometer (Eq. 9-10) -------------------------------------------------------------------
     def _mag_update(self, t0: int, t1: int) -> None:
@@ -671,8 +636,7 @@ class PersonTracker:
             f.heading_known = True
             self._out.events.append(TrackerEvent(t, "heading_init", round(z, 4)))
             if not self._pdr_anchored:
-                self.pdr.x, self.pdr.P = f.x.copy(), f.P.copy()
-                self.pdr.t, self.pdr.ready, self.pdr.heading_known = f.t, True, True
+                self.pdr.copy_from(f)  # f is ready: its position came first
                 self._pdr_anchored = True
             return
         u = heading_update.course_update(f.x, f.P, z, sig, s)

@@ -9,6 +9,7 @@ Frames: GF (m, m, rad); times: phone clock (ns).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +18,7 @@ from numpy.typing import NDArray
 from tracker import ekf
 from tracker.settings import TrackerSettings
 from tracker.steps import RawStep
+from tracker.types import Pose
 
 
 @dataclass
@@ -34,6 +36,29 @@ class FilterState:
     def unknown(cls, s: TrackerSettings) -> FilterState:
         """Before the first position: anywhere (``unknown_position_var``), heading unknown (π²)."""
         return cls(P=np.diag([s.unknown_position_var, s.unknown_position_var, np.pi**2]))
+
+    def copy_from(self, other: FilterState) -> None:
+        """Take the other filter's state (the PDR-only track anchored at the fused one)."""
+        self.x, self.P = other.x.copy(), other.P.copy()
+        self.t, self.ready, self.heading_known = other.t, other.ready, other.heading_known
+
+    def pose(
+        self, source: str, trigger: str, activity: str, heading: float, step_length: float, beta: float
+    ) -> Pose:
+        """This filter's output at its time: position (m, GF), the heading reported (rad), its
+        covariance, and what the caller knows (source, trigger, activity, step length m, β)."""
+        return Pose(
+            t_ns=int(self.t or 0),
+            x=float(self.x[0]),
+            y=float(self.x[1]),
+            heading=heading,
+            source=source,
+            activity=activity,
+            step_length=step_length,
+            beta=beta,
+            cov=self.P.copy(),
+            trigger=trigger,
+        )
 
 
 @dataclass
@@ -121,3 +146,39 @@ def position_noise(
 def step_sigma(ds: float, q_scale: float, s: TrackerSettings) -> float:
     """σ_Δs (m) of a displacement ds (m): ``step_length_sigma_ratio``·Δs·√scale (Eq. 8's Q)."""
     return s.step_length_sigma_ratio * ds * math.sqrt(q_scale)
+
+
+def take_step_share(
+    steps: Iterable[PendingStep], t: int, fused: bool, length_of: Callable[[PendingStep], float]
+) -> float:
+    """Δs (m) the filter moves by up to phone time t (ns): the share of the first pending step it
+    has not yet applied (Eq. 8 is linear in Δs). Estimated (bridged) steps move only the PDR-only
+    track (fused False). length_of: the step's length (m, Eq. 4). Marks the share as applied."""
+    ps = next((c for c in steps if not (c.raw.bridged and fused)), None)
+    frac = step_fraction(ps, t) if ps is not None else None
+    if ps is None or frac is None:
+        return 0.0
+    share = max(frac - (ps.done if fused else ps.pdr_done), 0.0)
+    ds = length_of(ps) * share
+    if fused:
+        ps.done = frac
+    else:
+        ps.pdr_done = frac
+    return ds
+
+
+@dataclass
+class StrideClock:
+    """The last two detected steps' durations (ns), the stride they make (ns, 0 until two), and
+    which step of the stride the last one was."""
+
+    durs: list[int] = field(default_factory=list)
+    stride_ns: int = 0
+    parity: int = 0
+
+    def add(self, dur_ns: int) -> bool:
+        """One detected step of dur_ns; True at the end of each complete stride (every second step)."""
+        self.durs = (self.durs + [dur_ns])[-2:]
+        self.stride_ns = int(sum(self.durs)) if len(self.durs) == 2 else 0
+        self.parity ^= 1
+        return bool(self.stride_ns) and self.parity == 0
