@@ -453,18 +453,7 @@ class PersonTracker:
         self._counts["uwb_fixes"] += 1
         self._last_uwb_xy = (x, y)
         act = self._front.activity_label if self._front else UNKNOWN
-        self._out.poses.append(
-            Pose(
-                t_ns=t,
-                x=x,
-                y=y,
-                heading=float("nan"),
-                source="uwb",
-                activity=act,
-                beta=self.beta,
-                trigger="uwb",
-            )
-        )
+        self._out.poses.append(Pose(t, x, y, float("nan"), "uwb", act, beta=self.beta, trigger="uwb"))
 
     def _on_fix(self, t: int, x: float, y: float, q: float) -> None:
         self._emit_uwb(t, x, y)
@@ -657,10 +646,7 @@ class PersonTracker:
         """One epoch of ranges (same master time within range_epoch_s): UWB-only multilateration
         and, in 'auto' mode, one scalar EKF update per anchor."""
         t0u = self._ranges[0][0]
-        win = int(self.s.range_epoch_s * 1e9)
-        epoch = []
-        while self._ranges and self._ranges[0][0] - t0u <= win:
-            epoch.append(self._ranges.popleft())
+        epoch = range_update.pop_epoch(self._ranges, int(self.s.range_epoch_s * 1e9))
         t = int(t0u - self.clock_offset_ns)
         self._ranges_seen_t = t
         self._counts["ranges"] += len(epoch)

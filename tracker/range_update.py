@@ -7,6 +7,7 @@ bias and calls them once per anchor of a range epoch. Frames: GF (m, m, rad).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,3 +123,13 @@ def epoch_update(
         range_sigma, shadow_bias = ru.range_sigma, ru.shadow_bias
         x, P = ru.update.x, ru.update.P
     return x, P, range_sigma, shadow_bias, gated
+
+
+def pop_epoch(queue: deque[tuple[int, str, float]], window_ns: int) -> list[tuple[int, str, float]]:
+    """Take one epoch from the range queue (t ns master clock, anchor, m): the ranges within
+    window_ns (``range_epoch_s``) of the first one."""
+    t0 = queue[0][0]
+    epoch = []
+    while queue and queue[0][0] - t0 <= window_ns:
+        epoch.append(queue.popleft())
+    return epoch
