@@ -147,6 +147,19 @@ def run_spread(res: NDArray[np.float64]) -> float:
     return float(np.sqrt(np.mean(np.sum((res - res.mean(axis=0)) ** 2, axis=1))))
 
 
+def lockout_due(run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]], s: TrackerSettings) -> bool:
+    """Gating must not lock the filter out: True when the refused fixes in a row (phone t ns,
+    ν (2,) m, z (2,) m) are at least ``lockout_min_fixes`` over ``lockout_s`` and consistent (spread
+    within ``lockout_max_spread_m``). Inconsistent rejections (scattered NLOS) keep only the recent
+    half of the run. Mutates ``run``."""
+    if len(run) < s.lockout_min_fixes or run[-1][0] - run[0][0] < s.lockout_s * 1e9:
+        return False
+    if run_spread(np.array([r for _, r, _ in run])) > s.lockout_max_spread_m:
+        del run[: len(run) // 2]
+        return False
+    return True
+
+
 def lockout_reinit(
     z: NDArray[np.float64],
     x: NDArray[np.float64],
@@ -280,3 +293,32 @@ def learn_fix_noise(
     if len(state.diff2) < s.uwb_sigma_min_pairs:
         return None
     return fix_noise_from_differences(state.diff2, s)
+
+
+def guard(
+    run: GuardRun,
+    t: int,
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    res: NDArray[np.float64],
+    sigma: float,
+    heading_known: bool,
+    s: TrackerSettings,
+) -> tuple[str, NDArray[np.float64], NDArray[np.float64]]:
+    """Never worse than the fixes: one fix through the guard (:func:`guard_action`), and the
+    re-weighting (:func:`guard_reweight`) or re-initialisation (:func:`guard_reinit`) it calls for.
+
+    t: phone time (ns); x: (3,); P: (3, 3); res: (2,) the fix's ν (m); sigma: its σ (m).
+    Returns (the action: 'none', 'reweight' or 'reinit', x, P). Mutates ``run``.
+    """
+    action = guard_action(run, t, res, sigma, s)
+    if action == "none":
+        return action, x, P
+    mean = guard_mean(run)
+    run.fixes.clear()
+    run.reweighted = action == "reweight"
+    if action == "reweight":
+        u = guard_reweight(x, P, mean, res, sigma, heading_known, s)
+        return action, u.x, u.P
+    x, P = guard_reinit(x, P, mean, sigma, s)
+    return action, x, P

@@ -516,29 +516,20 @@ class PersonTracker:
         return True
 
     def _guard(self, f: FilterState, t: int, res: NDArray[np.float64], sigma: float) -> bool:
-        """Never worse than the fixes (:func:`tracker.fix_update.guard_action`): a consistent run of
-        fixes outside their own noise re-weights the filter (event ``guard`` ``reweight``), and if it
-        goes on, re-initialises it at the run's mean fix (``guard`` ``reinit``).
-
-        Returns True when the fix was handled here (re-weighted or re-initialised)."""
+        """Never worse than the fixes (:func:`tracker.fix_update.guard`): a consistent run of fixes
+        outside their own noise re-weights the filter (event ``guard`` ``reweight``; the process
+        noise scale to its maximum), and if it goes on, re-initialises it (``guard`` ``reinit``).
+        Returns True when the fix was handled here."""
         s = self.s
-        action = fix_update.guard_action(self._guard_run, t, res, sigma, s)
+        action, f.x, f.P = fix_update.guard(self._guard_run, t, f.x, f.P, res, sigma, f.heading_known, s)
         if action == "none":
             return False
-        mean = fix_update.guard_mean(self._guard_run)
-        self._guard_run.fixes.clear()
         self._counts["guard"] += 1
         if action == "reweight":
             self._q_scale = s.q_scale_max
-            self._guard_run.reweighted = True
-            self._out.events.append(TrackerEvent(t, "guard", "reweight"))
-            u = fix_update.guard_reweight(f.x, f.P, mean, res, sigma, f.heading_known, s)
-            f.x, f.P = u.x, u.P
-            return True
-        f.x, f.P = fix_update.guard_reinit(f.x, f.P, mean, sigma, s)
-        self._guard_run.reweighted = False
-        self._counts["reinit"] += 1
-        self._out.events.append(TrackerEvent(t, "guard", "reinit"))
+        else:
+            self._counts["reinit"] += 1
+        self._out.events.append(TrackerEvent(t, "guard", action))
         return True
 
     def _adapt_q(self, t: int, d2: float) -> None:
@@ -578,17 +569,13 @@ class PersonTracker:
         return dist / w
 
     def _check_lockout(self, f: FilterState, t: int) -> None:
-        """Gating must not lock the filter out: consistent UWB that keeps being refused means the
-        filter is lost; it re-initialises its position from UWB."""
-        run = self._gated_run
-        if len(run) < self.s.lockout_min_fixes or run[-1][0] - run[0][0] < self.s.lockout_s * 1e9:
+        """Gating must not lock the filter out (:func:`tracker.fix_update.lockout_due`): consistent
+        UWB that keeps being refused means the filter is lost; it re-initialises from UWB."""
+        if not fix_update.lockout_due(self._gated_run, self.s):
             return
-        if fix_update.run_spread(np.array([r for _, r, _ in run])) > self.s.lockout_max_spread_m:
-            # Inconsistent rejections (scattered NLOS): keep only the recent ones.
-            del run[: len(run) // 2]
-            return
-        f.x, f.P = fix_update.lockout_reinit(run[-1][2], f.x, f.P, f.heading_known, self._uwb_sigma, self.s)
-        run.clear()
+        z = self._gated_run[-1][2]
+        f.x, f.P = fix_update.lockout_reinit(z, f.x, f.P, f.heading_known, self._uwb_sigma, self.s)
+        self._gated_run.clear()
         self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
 
@@ -598,7 +585,10 @@ class PersonTracker:
         s = self.s
         if self._front is None or not self._front.moving_at(t):
             return
-        if self._last_heading_t is not None and t - self._last_heading_t < s.uwb_heading_window_s * 0.5e9:
+        if (
+            self._last_heading_t is not None
+            and t - self._last_heading_t < s.uwb_heading_window_s * s.uwb_heading_spacing * 1e9
+        ):
             return
         ta = t - int(s.uwb_heading_window_s * 1e9)
         if not self._imu_covers(ta, t):

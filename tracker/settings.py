@@ -325,9 +325,11 @@ class TrackerSettings:
     #: Floor of a UWB course's standard deviation (rad, ~3°): the walk itself wavers around the
     #: chord by that much.
     uwb_heading_sigma_floor: float = 0.05
-    #: A UWB course's variance is this × σ²: successive courses are half a window apart and share
-    #: the fixes of one end, so each fix enters two measurements; doubling the variance keeps its
-    #: information from being counted twice.
+    #: A new UWB course is measured at most every this fraction of uwb_heading_window_s.
+    uwb_heading_spacing: float = 0.5
+    #: A UWB course's variance is this × σ²: successive courses are uwb_heading_spacing (half) a
+    #: window apart and share the fixes of one end, so each fix enters two measurements; doubling
+    #: the variance keeps its information from being counted twice.
     uwb_heading_variance_factor: float = 2.0
     #: Mag-shift samples (magnetic minus GF heading) kept for the circular mean.
     mag_shift_samples_max: int = 20
