@@ -20,11 +20,14 @@ to the other hand. Two pure functions look at one stride (two steps) of samples:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tracker.frames import horizontal_basis, reference_axis, unit_rows
+from tracker.settings import TrackerSettings
 
 
 def stride_axis(
@@ -79,3 +82,136 @@ def classify_mount(up_mean: NDArray[np.float64], gyro_rms: float, swing_rms: flo
 def axis_difference(a: float, b: float) -> float:
     """a − b for axes (angles modulo π), in [−π/2, π/2)."""
     return (a - b + math.pi / 2) % math.pi - math.pi / 2
+
+
+@dataclass
+class MountState:
+    """What the tracker knows of the phone's carriage: the confirmed mode (None before one), the
+    candidate mode and how many strides in a row agreed on it, δ_ref = θ − walking axis (mod π,
+    rad) and the deviations from it of the last strides (rad)."""
+
+    mode: str | None = None
+    candidate: tuple[str, int] = ("", 0)
+    delta_ref: float | None = None
+    delta_off: list[float] = field(default_factory=list)
+
+
+def mode_step(state: MountState, mode: str, confirm_strides: int) -> tuple[bool, str | None]:
+    """One stride's mode (:func:`classify_mount`) into the state: the mode changes after
+    ``confirm_strides`` strides that agree, and δ is then learned afresh.
+
+    Returns (changed, the previous mode). Mutates ``state``.
+    """
+    cand, n = state.candidate
+    n = n + 1 if mode == cand else 1
+    state.candidate = (mode, n)
+    if mode == state.mode or n < confirm_strides:
+        return False, state.mode
+    old = state.mode
+    state.mode = mode
+    state.delta_ref = None
+    state.delta_off.clear()
+    return True, old
+
+
+def rotation_step(
+    state: MountState, delta: float, rotation_rad: float, axis_weight: float, confirm_strides: int
+) -> float | None:
+    """One stride's δ = θ − walking axis (mod π, rad) into the state.
+
+    δ within ``rotation_rad`` of δ_ref moves δ_ref by ``axis_weight`` of the difference (a running
+    mean); ``confirm_strides`` strides in a row beyond it mean the phone was turned in the hand:
+    returns that rotation (rad, the axial mean ½·atan2(Σ sin 2d, Σ cos 2d)) and forgets δ_ref.
+    Else None. Mutates ``state``.
+    """
+    if state.delta_ref is None:
+        state.delta_ref = delta
+        return None
+    off = axis_difference(delta, state.delta_ref)
+    if abs(off) <= rotation_rad:
+        state.delta_off.clear()
+        state.delta_ref = state.delta_ref + axis_weight * off
+        return None
+    state.delta_off.append(off)
+    if len(state.delta_off) < confirm_strides:
+        return None
+    c = float(np.mean(np.cos(2 * np.array(state.delta_off))))
+    sn = float(np.mean(np.sin(2 * np.array(state.delta_off))))
+    state.delta_off.clear()
+    state.delta_ref = None
+    return 0.5 * math.atan2(sn, c)
+
+
+def stride_samples(
+    fe: Any, t: int, stride_ns: int, min_samples: int
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], float] | None:
+    """The last stride's samples from the PDR front end (:class:`tracker.pdr.PdrFrontEnd`):
+    times (N,) ns, specific force (N, 3) m/s² and "up" (N, 3) unit, both phone frame, and the
+    gyroscope's RMS rate over it (rad/s). None with fewer than ``min_samples`` samples.
+
+    t: the stride's end (phone ns); stride_ns: its duration (ns).
+    """
+    i0, i1 = np.searchsorted(fe.acc.t, [t - stride_ns, t + 1])
+    if i1 - i0 < min_samples:
+        return None
+    tt = fe.acc.t[i0:i1]
+    acc = fe.acc.v[i0:i1]
+    up = np.stack([np.asarray(fe.up.at(tt, c), dtype=float) for c in range(3)], axis=1)
+    g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
+    gy = fe.gyro.v[g0:g1]
+    gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
+    return tt, acc, up, gyro_rms
+
+
+def on_stride(
+    state: MountState,
+    fe: Any,
+    t: int,
+    stride_ns: int,
+    heading: float,
+    P: NDArray[np.float64],
+    heading_known: bool,
+    s: TrackerSettings,
+) -> tuple[NDArray[np.float64], list[str]]:
+    """Once per stride: the carrying mode, and the phone's rotation relative to the walk.
+
+    - A new mode (:func:`mode_step`) into or out of 'swinging' gives the phone a new mean yaw
+      relative to the walk: the heading's variance grows to ``guard_heading_sigma``² and the fixes
+      re-learn it (a tilt alone changes nothing: Θ is the rate about the vertical, whatever the tilt).
+    - A turn of the phone in the hand (:func:`rotation_step`, on δ = θ − :func:`stride_axis`, away
+      from turns of more than ``mount_axis_max_turn``): the heading's variance grows to cover it,
+      so that the fixes correct it at once instead of being gated. The axis is known modulo π and
+      blurs in turns: the rotation is not applied, the heading is opened for the fixes to re-learn.
+
+    fe: the PDR front end; t: the stride's end (phone ns); stride_ns: its duration (ns); heading:
+    the filter's θ (rad, GF); P: (3, 3) its covariance. Mutates ``state``. Returns (P, the values
+    of the ``mount`` events: the new mode, or 'rotated N deg').
+    """
+    events: list[str] = []
+    stride = stride_samples(fe, t, stride_ns, s.mount_min_samples)
+    if stride is None:
+        return P, events
+    tt, acc, up, gyro_rms = stride
+    mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
+    new, old = mode_step(state, mode, s.mount_confirm_strides)
+    if new:
+        events.append(mode)
+        if old is not None and heading_known and "swinging" in (mode, old):
+            P = P.copy()
+            P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
+    if not heading_known or mode == "swinging" or not s.mount_rotation_rad:
+        return P, events
+    th = np.asarray(fe.theta.at(tt), dtype=float)
+    if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
+        return P, events  # in a turn the centripetal acceleration tilts the axis
+    ax = stride_axis(acc, up, th)
+    if ax is None or ax[1] < s.mount_axis_min_ratio:
+        return P, events
+    delta = heading % math.pi - ax[0]
+    rot = rotation_step(state, delta, s.mount_rotation_rad, s.mount_axis_weight, s.mount_confirm_strides)
+    if rot is None:
+        return P, events
+    P = P.copy()
+    P[2, 2] = max(P[2, 2], rot**2, s.guard_heading_sigma**2)
+    events.append(f"rotated {math.degrees(rot):.0f} deg")
+    return P, events
