@@ -4,8 +4,9 @@ Starts the real server (``server.app.create_app`` under uvicorn, in this process
 SQLite file in a data folder, the live map, a simulated warehouse (anchors, racks), and simulated
 workers. Each worker's phone posts Sensor Logger push messages and a simulated UWB master posts the
 worker's fixes, through real HTTP to the real ingest routes with the write token, paced to the wall
-clock. Every worker walks a closed loop through the aisles (with a picking stop), and starts it again
-as a new session when done, so the demo runs until Ctrl-C (or ``--duration`` seconds). A simulated
+clock. Every worker walks a closed loop through the aisles (walking, a picking stop facing a rack,
+turns at the corners) and walks it again and again, without a break, until Ctrl-C (or ``--duration``
+seconds): a worker's shift is one session, as a real phone's would be. A simulated
 fleet (loggers.fleet) drives AGVs along the aisles and puts danger zones around their stops, so the
 demo raises real fence and proximity events.
 """
@@ -33,8 +34,9 @@ from tracker.units import NS_PER_S
 PHONE_BATCH_S = 0.25
 #: Seconds of UWB fixes per master message.
 UWB_BATCH_S = 0.25
-#: Pause between two laps of a worker's loop (s): the next session's first sample comes after it.
-LAP_GAP_S = 0.05
+#: Time between the last sample of one lap and the first of the next (s): one phone sample period
+#: at the simulator's 100 Hz, so the stream goes on without a gap in the same session.
+LAP_GAP_S = 0.01
 #: HTTP timeout of the simulated devices (s).
 HTTP_TIMEOUT_S = 10.0
 #: How long to wait for the server to come up (s).
@@ -50,9 +52,12 @@ LOOPS: tuple[tuple[tuple[float, float], ...], ...] = (
     ((3.0, 17.1), (3.0, 22.5), (20.0, 22.5), (20.0, 17.1)),
     ((37.0, 2.0), (37.0, 22.5), (20.0, 22.5), (20.0, 2.0)),
 )
-#: Walking speeds (m/s) of successive workers, and the picking stop (s) each loop has.
+#: Walking speeds (m/s) of successive workers, the picking stop (s) each loop has (the worker
+#: turns to face the rack, picks, turns back), and the pause at the start corner (s).
 SPEEDS = (1.2, 1.0, 1.35, 1.1, 1.25, 0.95)
 PICK_STOP_S = 4.0
+PICK_TURN_DEG = 90.0
+CORNER_PAUSE_S = 2.0
 NAMES = ("Ada", "Bruno", "Chiara", "Dev", "Elena", "Farid", "Greta", "Hugo", "Ines", "Jonas")
 
 
@@ -72,18 +77,19 @@ def _wrap_deg(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def make_scenario(i: int, seed: int) -> Any:
+def make_scenario(i: int, seed: int, loops: tuple[tuple[tuple[float, float], ...], ...] = LOOPS) -> Any:
     """Worker ``i``'s closed loop as a ``loggers.sim.Scenario`` (a warehouse_aisles person and phone).
 
-    Odd loops of the second round are walked the other way round; the last leg is followed by a turn
-    in place back to the start heading, so one lap can follow another without a jump.
+    Odd loops of the second round are walked the other way round. After the second leg the worker
+    turns to the rack, picks and turns back; the last leg is followed by a turn in place back to the
+    start heading and a short pause, so one lap follows another without a jump, in one session.
     """
     from loggers.sim import Stop, Turn, Walk, warehouse_aisles
 
-    pts = list(LOOPS[i % len(LOOPS)])
-    if (i // len(LOOPS)) % 2 == 1:
+    pts = list(loops[i % len(loops)])
+    if (i // len(loops)) % 2 == 1:
         pts = [pts[0], *reversed(pts[1:])]
-    shift = 0.6 * (i // len(LOOPS))  # later rounds walk a little to the side of the first
+    shift = 0.6 * (i // len(loops))  # later rounds walk a little to the side of the first
     pts = [(x, y + shift) for x, y in pts]
     speed = SPEEDS[i % len(SPEEDS)]
     legs: list[Any] = []
@@ -91,10 +97,10 @@ def make_scenario(i: int, seed: int) -> Any:
     for k, (x, y) in enumerate(ring):
         legs.append(Walk(x, y, speed))
         if k == 1:
-            legs.append(Stop(PICK_STOP_S))
+            legs += [Turn(PICK_TURN_DEG), Stop(PICK_STOP_S), Turn(-PICK_TURN_DEG)]
     start_heading = math.degrees(math.atan2(pts[1][1] - pts[0][1], pts[1][0] - pts[0][0]))
     last = math.degrees(math.atan2(pts[0][1] - pts[-1][1], pts[0][0] - pts[-1][0]))
-    legs.append(Turn(_wrap_deg(start_heading - last)))
+    legs += [Turn(_wrap_deg(start_heading - last)), Stop(CORNER_PAUSE_S)]
     base = warehouse_aisles(seed + i)
     sc = dataclasses.replace(
         base,
@@ -107,32 +113,40 @@ def make_scenario(i: int, seed: int) -> Any:
     return sc.with_uwb(tag_id=f"tag-{i + 1}")
 
 
-def make_workers(n: int, seed: int = 0) -> list[Worker]:
-    """Simulate one lap for each of ``n`` workers (deterministic for a seed)."""
+def make_workers(
+    n: int, seed: int = 0, loops: tuple[tuple[tuple[float, float], ...], ...] = LOOPS
+) -> list[Worker]:
+    """Simulate one lap for each of ``n`` workers (deterministic for a seed); worker ``i`` walks
+    ``loops[i % len(loops)]`` (closed loops of (x, y) m, start point first)."""
     from loggers.sim import simulate
 
     workers = []
     for i in range(n):
-        rec = simulate(make_scenario(i, seed), seed=seed + i)
+        rec = simulate(make_scenario(i, seed, loops), seed=seed + i)
         name = NAMES[i % len(NAMES)] + ("" if i < len(NAMES) else f" {i // len(NAMES) + 1}")
         msgs = list(rec.push_messages(PHONE_BATCH_S))
         workers.append(Worker(f"worker-{i + 1}", name, rec.device_id, rec.tag_id, rec, msgs))
     return workers
 
 
-def lap_events(w: Worker, offset_ns: int, session_id: str) -> list[tuple[int, str, dict[str, Any]]]:
-    """One lap as (send time epoch ns, route, JSON body), time-shifted by ``offset_ns``, in send order.
+def lap_events(
+    w: Worker, offset_ns: int, session_id: str, lap: int = 0
+) -> list[tuple[int, str, dict[str, Any]]]:
+    """Lap number ``lap`` of a shift as (send time epoch ns, route, JSON body), time-shifted by
+    ``offset_ns``, in send order. All laps of a shift share ``session_id``; message ids go on from one
+    lap to the next, so no lap's message is taken for a repeat of an earlier one.
 
     Phone messages are sent when their newest sample is due; UWB messages carry the fixes of
     ``UWB_BATCH_S`` seconds and are sent when their newest fix is due (on the phone's clock).
     """
     events: list[tuple[int, str, dict[str, Any]]] = []
+    first_id = lap * len(w.phone_messages)
     for m in w.phone_messages:
         payload = [{**r, "time": int(r["time"]) + offset_ns} for r in m["payload"]]
         if not payload:
             continue
         body = {
-            "messageId": m["messageId"],
+            "messageId": first_id + int(m["messageId"]),
             "sessionId": session_id,
             "deviceId": w.device_id,
             "payload": payload,
@@ -153,14 +167,15 @@ def lap_events(w: Worker, offset_ns: int, session_id: str) -> list[tuple[int, st
                 if math.isfinite(f.quality[j]):
                     fx["quality"] = float(f.quality[j])
                 fixes.append(fx)
-            body = {"source": "demo-master", "messageId": f"{session_id}-{int(k)}", "fixes": fixes}
+            body = {"source": "demo-master", "messageId": f"{session_id}-{lap}-{int(k)}", "fixes": fixes}
             events.append((int(due[idx[-1]]), "uwb", body))
     events.sort(key=lambda e: e[0])
     return events
 
 
 class WorkerStream(threading.Thread):
-    """Streams one worker's laps to the server through HTTP, paced to the wall clock, until stopped."""
+    """Streams one worker's shift to the server through HTTP, paced to the wall clock, until stopped:
+    lap after lap of the worker's loop, all in one session (``session_id``)."""
 
     def __init__(self, worker: Worker, base_url: str, token: str | None, stop: threading.Event) -> None:
         super().__init__(name=f"demo-{worker.person_id}", daemon=True)
@@ -169,10 +184,12 @@ class WorkerStream(threading.Thread):
         self.token = token
         self.stop_event = stop
         self.sent = 0
+        self.sent_by_route: dict[str, int] = {}
         self.acknowledged = 0
         self.failed = 0
         self.laps = 0
         self.last_error: str | None = None
+        self.session_id = f"demo-{worker.person_id}-{time.time_ns() // NS_PER_S}"
 
     def run(self) -> None:
         w = self.worker
@@ -184,8 +201,7 @@ class WorkerStream(threading.Thread):
             lap = 0
             while not self.stop_event.is_set():
                 offset = offset0 + lap * lap_ns
-                session = f"demo-{w.person_id}-{(rec.t_start_ns + offset) // NS_PER_S}"
-                for due_ns, route, body in lap_events(w, offset, session):
+                for due_ns, route, body in lap_events(w, offset, self.session_id, lap):
                     delay = (due_ns - time.time_ns()) / NS_PER_S
                     if delay > 0 and self.stop_event.wait(delay):
                         return
@@ -195,6 +211,7 @@ class WorkerStream(threading.Thread):
 
     def _post(self, client: httpx.Client, route: str, body: dict[str, Any]) -> None:
         self.sent += 1
+        self.sent_by_route[route] = self.sent_by_route.get(route, 0) + 1
         try:
             r = client.post(f"/api/v1/ingest/{route}", content=json.dumps(body))
         except httpx.HTTPError as e:
