@@ -34,6 +34,7 @@ from server.routes import (  # issue 11
     health,
     index,
     ingest,
+    livemap,
     persons,
     phone,
     reports,
@@ -170,7 +171,7 @@ def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None
     app.state.on_stopping = []
     install_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, metrics=metrics)
-    for module in (health, ingest, persons, site, sessions, stream, reports, phone, index):
+    for module in (health, ingest, persons, site, sessions, stream, reports, phone, index, livemap):
         app.include_router(module.router)
     # issue 11: the safety service (fences, robots, events) and its routes
     safety.install(app, settings.webhooks)

@@ -32,7 +32,11 @@ class Settings(BaseModel):
     db: Path = Field(Path("data/humantrack.db"), description="SQLite file (its folder is the data folder)")
     host: str = Field("127.0.0.1", description="address to listen on")
     port: int = Field(8000, description="HTTP port")
-    map_port: int = Field(8080, description="live map (viser) port; 0 disables the map")
+    map_port: int = Field(
+        8080,
+        description="internal port of the live map (viser, bound to 127.0.0.1; served at /map/ behind the"
+        " read token); 0 disables the map",
+    )
     site: Path | None = Field(
         None, description="site JSON loaded at start (stored, replaces the stored site)"
     )

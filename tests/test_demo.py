@@ -82,7 +82,10 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> Any:
     try:
         _wait_line(proc, r"Ctrl-C stops it", 120.0, seen)
         read = (data / "read_token").read_text().strip()
-        info = {"proc": proc, "port": port, "map_port": map_port, "read": read, "data": data, "out": seen}
+        m = re.search(r"live map +: (\S+)", "".join(seen))
+        assert m is not None, seen
+        info = {"proc": proc, "port": port, "map_port": map_port, "read": read, "data": data, "out": seen,
+                "map_url": m.group(1)}  # fmt: skip
         api = httpx.Client(base_url=f"http://127.0.0.1:{port}", params={"token": read}, timeout=10.0)
         info["api"] = api
         # wait until every worker has a tracked position
@@ -156,7 +159,8 @@ def _anchors_drawn(img: np.ndarray) -> tuple[int, list[str]]:
 
 def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, Any]) -> None:
     with browser_page() as page:
-        page.goto(f"http://127.0.0.1:{demo['map_port']}/")
+        assert demo["map_url"] == f"http://127.0.0.1:{demo['port']}/map/?token={demo['read']}"
+        page.goto(demo["map_url"])
         # the GUI's persons list is DOM: wait until it names every worker
         page.get_by_text("Ada", exact=True).first.wait_for(timeout=60_000)
         page.get_by_text("Chiara", exact=True).first.wait_for(timeout=30_000)
@@ -215,7 +219,7 @@ def test_overview_page_lists_the_workers_and_links_the_live_map(demo: dict[str, 
         assert names == ["Ada", "Bruno", "Chiara"]
         assert page.locator("#sessions tr[data-session]").count() >= PERSONS
         href = page.locator("#live-map").get_attribute("href")
-        assert href == f"http://127.0.0.1:{demo['map_port']}/"
+        assert href == f"/map/?token={demo['read']}"
         first = page.locator("#sessions tr[data-session] a", has_text="fused csv").first
         csv = demo["api"].get(first.get_attribute("href")).text
         assert csv.startswith("time_ns,x,y") and len(csv.splitlines()) > 1

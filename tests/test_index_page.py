@@ -43,7 +43,7 @@ def test_index_lists_persons_sessions_track_links_and_the_live_map(tmp_path: Pat
         for src in ("fused", "pdr", "uwb"):
             assert f"/api/v1/sessions/{p.session_id}/track.csv?source={src}&amp;token={READ}" in html
         assert f"/api/v1/sessions/{p.session_id}/report.html?token={READ}" in html
-        assert 'href="http://testserver:18123/"' in html
+        assert f'href="/map/?token={READ}"' in html  # the token-checked map proxy
         # the links work with the token they carry
         csv = c.get(f"/api/v1/sessions/{p.session_id}/track.csv?source=fused&token={READ}",
                     headers={"authorization": ""})  # fmt: skip

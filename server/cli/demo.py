@@ -241,7 +241,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--persons", type=int, default=5, help="simulated workers (default 5)")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8000, help="HTTP port (default 8000)")
-    parser.add_argument("--map-port", type=int, default=8080, help="live map port (default 8080)")
+    parser.add_argument(
+        "--map-port",
+        type=int,
+        default=8080,
+        help="internal live map port on 127.0.0.1 (default 8080; the map is served at /map/; 0: no map)",
+    )
     parser.add_argument(
         "--data", type=Path, default=Path("data/demo"), help="data folder (default data/demo)"
     )
@@ -257,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
     from server.app import create_app
     from server.config import Settings
     from web.livemap import attach
+    from web.livemap.hook import map_url
 
     if args.persons < 1:
         print("humantrack demo: --persons must be at least 1", file=sys.stderr)
@@ -293,14 +299,12 @@ def run(args: argparse.Namespace) -> int:
         s.start()
     fleet = FleetStream(DEMO_FLEET, base, settings.token, stop)  # issue 11: AGVs and danger zones
     fleet.start()
-    live = getattr(app.state, "livemap", None)
-    map_port = live.port if live is not None else settings.map_port
     print(
         "\n".join(
             [
                 "humantrack demo running:",
                 f"  overview page : {base}/?token={settings.read_token}",
-                f"  live map      : http://{settings.host}:{map_port}/",
+                f"  live map      : {map_url(settings) if settings.map_port > 0 else 'off (--map-port 0)'}",
                 f"  API docs      : {base}/docs",
                 f"  reports       : {base}/api/v1/sessions/<id>/report.html?token={settings.read_token}",
                 f"  write token   : {settings.token}",

@@ -17,7 +17,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--db", type=Path, help="SQLite file (default data/humantrack.db)")
     parser.add_argument("--host", help="address to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, help="HTTP port (default 8000)")
-    parser.add_argument("--map-port", type=int, help="live map port (default 8080; 0: no map)")
+    parser.add_argument(
+        "--map-port",
+        type=int,
+        help="internal live map port on 127.0.0.1 (default 8080; the map is served at /map/ behind the"
+        " read token; 0: no map)",
+    )
     parser.add_argument("--site", type=Path, help="site JSON to load (stored, replaces the stored site)")
     parser.add_argument("--token", help="write token (default: generated into the data folder)")
     parser.add_argument("--read-token", help="read-only token (default: generated into the data folder)")

@@ -113,10 +113,7 @@ def index(request: Request, store: StoreDep, runtime: RuntimeDep, settings: Sett
         html = _env().get_template("login.html").render()
         return HTMLResponse(html, status_code=401)
     map_url = None
-    if settings.map_port > 0:
-        host = request.url.hostname or settings.host
-        live = getattr(request.app.state, "livemap", None)
-        port = live.port if live is not None else settings.map_port
-        map_url = f"http://{host}:{port}/"
+    if settings.map_port > 0:  # the token-checked proxy of server/routes/livemap.py
+        map_url = "/map/" + (f"?token={quote(token)}" if settings.auth and token else "")
     ctx = page_context(store, runtime, map_url, token if settings.auth else None)
     return HTMLResponse(_env().get_template("index.html").render(**ctx))
