@@ -26,7 +26,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server import safety  # issue 11: fences, robots, safety events
 from server.config import Settings
-from server.errors import error_body, install_handlers
+from server.errors import document_errors, error_body, install_handlers
 from server.prometheus import Metrics
 from server.routes import (  # issue 11
     events,
@@ -171,10 +171,14 @@ def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None
     app.state.on_stopping = []
     install_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, metrics=metrics)
-    for module in (health, ingest, persons, site, sessions, stream, reports, phone, index, livemap):
+    modules = (health, ingest, persons, site, sessions, stream, reports, phone, index, livemap)
+    safety_modules = (fences, robots, events)  # issue 11
+    # every 4xx/5xx in the OpenAPI schema, with its body (server/errors.py)
+    document_errors(m.router for m in (*modules, *safety_modules))
+    for module in modules:
         app.include_router(module.router)
     # issue 11: the safety service (fences, robots, events) and its routes
     safety.install(app, settings.webhooks)
-    for module in (fences, robots, events):
+    for module in safety_modules:
         app.include_router(module.router)
     return app

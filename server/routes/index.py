@@ -106,7 +106,12 @@ def page_context(store: Any, runtime: Any, map_url: str | None, token: str | Non
     }
 
 
-@router.get("/", response_class=HTMLResponse, summary="Overview page: persons, sessions, live map link")
+@router.get(
+    "/",
+    response_class=HTMLResponse,
+    summary="Overview page: persons, sessions, live map link",
+    responses={401: {"description": "no or a wrong token: a page saying how to add it", "content": {"text/html": {}}}},
+)
 def index(request: Request, store: StoreDep, runtime: RuntimeDep, settings: SettingsDep) -> HTMLResponse:
     token = presented_token(request)
     if scope_of(settings, token) is None:

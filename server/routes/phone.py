@@ -33,7 +33,12 @@ def phone_page() -> HTMLResponse:
     return HTMLResponse(_read("phone.html"), headers=NO_CACHE)
 
 
-@router.get("/phone/phone.js", summary="Browser phone logger script")
+@router.get(
+    "/phone/phone.js",
+    response_class=Response,
+    responses={200: {"description": "the script", "content": {"text/javascript": {}}}},
+    summary="Browser phone logger script",
+)
 def phone_script() -> Response:
     """The page's script."""
     return Response(_read("phone.js"), media_type="text/javascript", headers=NO_CACHE)

@@ -156,5 +156,5 @@ def _field_of(e: Exception) -> str:
 
 
 def _safe(name: str) -> str:
-    """A session id usable in a file name."""
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:80]
+    """A session id usable in a file name (and in an HTTP header: ASCII only)."""
+    return "".join(c if (c.isascii() and c.isalnum()) or c in "-_." else "_" for c in name)[:80]
