@@ -27,6 +27,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from server import safety  # issue 11: fences, robots, safety events
 from server.config import Settings
 from server.errors import document_errors, error_body, install_handlers
+from server.parse import clock_window_schema
 from server.prometheus import Metrics
 from server.routes import (  # issue 11
     events,
@@ -181,4 +182,10 @@ def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None
     safety.install(app, settings.webhooks)
     for module in safety_modules:
         app.include_router(module.router)
+
+    def openapi_now() -> dict[str, Any]:
+        """The schema with the time window the server accepts right now (server/parse.py)."""
+        return clock_window_schema(FastAPI.openapi(app), time.time_ns(), settings.max_clock_skew_s)
+
+    app.openapi = openapi_now  # type: ignore[method-assign]
     return app

@@ -18,6 +18,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from fastapi.routing import APIRoute
 from fastapi.utils import create_model_field
 from pydantic import BaseModel, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 #: Sensor Logger displays the body of a reply with this status to the phone's user.
 SENSOR_LOGGER_MESSAGE_STATUS = 499
@@ -201,6 +202,11 @@ def _loc_to_field(loc: tuple[Any, ...] | list[Any]) -> str:
     return out or "body"
 
 
+def _msg(e: Any) -> str:
+    """pydantic's message, in JSON words where pydantic says Python's ('dictionary')."""
+    return "must be a JSON object" if e.get("type") == "dict_type" else str(e.get("msg", "invalid"))
+
+
 async def _validation_error(request: Request, exc: Exception) -> Response:
     if not isinstance(exc, RequestValidationError):
         raise exc
@@ -209,13 +215,35 @@ async def _validation_error(request: Request, exc: Exception) -> Response:
         return JSONResponse(error_body(400, "malformed JSON body"), status_code=400)
     first = errors[0] if errors else {"loc": ("body",), "msg": "invalid"}
     field = _loc_to_field(first.get("loc", ("body",)))
-    detail = f"{field}: {first.get('msg', 'invalid')}"
+    detail = f"{field}: {_msg(first)}"
     body = error_body(422, detail, field)
-    body["errors"] = [{"field": _loc_to_field(e.get("loc", ())), "msg": e.get("msg")} for e in errors[:20]]
+    body["errors"] = [{"field": _loc_to_field(e.get("loc", ())), "msg": _msg(e)} for e in errors[:20]]
     return JSONResponse(body, status_code=422)
+
+
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """The methods the OpenAPI schema documents for ``path`` (every operation whose template matches)."""
+    methods: set[str] = set()
+    for template, ops in app.openapi().get("paths", {}).items():
+        pattern = "^" + _PATH_PARAM.sub("[^/]+", re.escape(template).replace(r"\{", "{").replace(r"\}", "}")) + "$"
+        if re.match(pattern, path):
+            methods |= {m.upper() for m in ops}
+    return sorted(methods)
+
+
+async def _http_error(request: Request, exc: Exception) -> Response:
+    """Starlette's own errors (no such route, method not allowed) in the same body as ours; a 405
+    names every method the path has (Starlette names only those of the first route it matched)."""
+    if not isinstance(exc, StarletteHTTPException):
+        raise exc
+    headers = dict(exc.headers or {})
+    if exc.status_code == 405:
+        headers["Allow"] = ", ".join(allowed_methods(request.app, request.url.path))
+    return JSONResponse(error_body(exc.status_code, str(exc.detail)), status_code=exc.status_code, headers=headers)
 
 
 def install_handlers(app: FastAPI) -> None:
     """Map every named exception (and FastAPI's validation errors) to its HTTP reply."""
     app.add_exception_handler(HumantrackError, _humantrack_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)

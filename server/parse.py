@@ -21,10 +21,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+import copy
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 from server.batches import PhoneBatch, UwbBatch
 from server.errors import BadInput, HumantrackError
@@ -33,6 +34,7 @@ from tracker.formats.sensorlogger_push import (
     FRAME_IOS_SIGN,
     FRAME_IOS_UNITS,
     ID_MAX_CHARS,
+    READING_NAMES,
     PushError,
     detect_frame,
     is_test_push,
@@ -52,17 +54,88 @@ class MalformedJson(HumantrackError):
 
 # ----------------------------------------------------------------------------- models
 
-#: An epoch-nanosecond time or a message counter: fits SQLite's and numpy's int64.
-Int64 = Annotated[int, Field(ge=0, lt=2**63)]
+def _not_bool(v: Any) -> Any:
+    """JSON ``true``/``false`` are not numbers here (pydantic would take them for 1 and 0)."""
+    if isinstance(v, bool):
+        raise ValueError("must be an integer, not a boolean")
+    return v
+
+
+#: A message counter: fits SQLite's and numpy's int64.
+Int64 = Annotated[int, Field(ge=0, le=2**63 - 1), BeforeValidator(_not_bool)]
+#: Marks a time checked against the server clock: :func:`clock_window_schema` writes the window the
+#: server accepts right now (:func:`clock_window`) into the served schema.
+CLOCK_WINDOW = "x-humantrack-clock-window"
+#: The accepted time window moves in steps of this (s), not with every tick of the clock: so the
+#: window the OpenAPI schema states is exactly the one enforced until the next step, and a client
+#: that reads the schema gets the answer it promises. The window always holds now ± max_clock_skew_s
+#: and never more than now ± (max_clock_skew_s + step); the step is at most max_clock_skew_s.
+CLOCK_WINDOW_STEP_S = 3600.0
+
+
+def clock_window(now_ns: int, skew_s: float) -> tuple[int, int]:
+    """The epoch-ns times ``[lo, hi]`` accepted at ``now_ns``: from the start of the current
+    :data:`CLOCK_WINDOW_STEP_S` step minus ``skew_s`` to its end plus ``skew_s`` (s)."""
+    step = max(1, int(min(CLOCK_WINDOW_STEP_S, skew_s) * 1e9))
+    base = now_ns // step * step
+    skew = int(skew_s * 1e9)
+    return max(0, base - skew), min(2**63 - 1, base + step + skew)
+
+
+def _center_half(now_ns: int, skew_s: float) -> tuple[int, int]:
+    """:func:`clock_window` as (centre, half width), ns, for ``|t - centre| <= half`` checks."""
+    lo, hi = clock_window(now_ns, skew_s)
+    return (lo + hi) // 2, (hi - lo) // 2
+#: An epoch-nanosecond time within ``max_clock_skew_s`` of the server clock.
+EpochNs = Annotated[
+    int,
+    Field(ge=0, le=2**63 - 1, json_schema_extra={CLOCK_WINDOW: True},
+          description="epoch ns; within max_clock_skew_s (default 24 h) of the server clock"),
+    BeforeValidator(_not_bool),
+]  # fmt: skip
+
+
+def clock_window_schema(schema: dict[str, Any], now_ns: int, skew_s: float) -> dict[str, Any]:
+    """A copy of the OpenAPI ``schema`` whose clock-checked times (:data:`CLOCK_WINDOW`) carry the
+    window the server accepts at ``now_ns`` (epoch ns, :func:`clock_window`) as ``minimum``/``maximum``."""
+    out = copy.deepcopy(schema)
+    lo, hi = clock_window(now_ns, skew_s)
+
+    def walk(node: Any) -> None:
+        if isinstance(node, dict):
+            if node.get(CLOCK_WINDOW) is True:
+                node["minimum"], node["maximum"] = lo, hi
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(out)
+    return out
+
+
+#: Reading names Sensor Logger's motion sensors use (matched without case); others are ignored.
+MOTION_READINGS = tuple(READING_NAMES)
 
 
 class SensorLoggerReading(BaseModel):
-    """One reading of a Sensor Logger HTTP Push message."""
+    """One reading of a motion sensor in a Sensor Logger HTTP Push message."""
 
     model_config = ConfigDict(extra="allow")
-    name: str = Field(description="sensor name, e.g. accelerometer, gyroscope, location")
-    time: Int64 = Field(description="epoch ns, phone clock")
-    values: dict[str, Any] = Field(default_factory=dict, description="x, y, z for the motion sensors")
+    name: str = Field(description="motion sensor name (any case)", json_schema_extra={"enum": list(MOTION_READINGS)})
+    time: EpochNs
+    values: dict[str, Any] = Field(
+        default_factory=dict, description="x, y, z; a reading whose x, y or z is not a finite number is dropped"
+    )
+
+
+#: A reading of any other sensor (location, battery, ...): ignored and counted, whatever it holds.
+OTHER_READING: dict[str, Any] = {
+    "type": "object",
+    "description": "a reading of another sensor (location, battery, ...): ignored and counted",
+    "properties": {"name": {"not": {"enum": list(MOTION_READINGS)}}},
+}
 
 
 class SensorLoggerMessage(BaseModel):
@@ -72,30 +145,43 @@ class SensorLoggerMessage(BaseModel):
     messageId: Int64
     sessionId: str = Field(min_length=1, max_length=ID_MAX_CHARS)
     deviceId: str = Field(min_length=1, max_length=ID_MAX_CHARS)
-    payload: list[SensorLoggerReading]
+    payload: list[dict[str, Any]] = Field(
+        description="readings: SensorLoggerReading for the motion sensors, anything for the others"
+    )
 
 
 class ImuColumns(BaseModel):
-    """One sensor's samples as columns of equal length."""
+    """One sensor's samples as columns of equal length, ``t_ns`` not decreasing."""
 
-    t_ns: list[Int64]
+    t_ns: list[EpochNs]
     x: list[Any]
     y: list[Any]
     z: list[Any]
 
 
 class ImuMessage(BaseModel):
-    """Our loggers' compact columnar batch."""
+    """Our loggers' compact columnar batch; sensors other than :data:`SENSORS` are ignored."""
 
     deviceId: str = Field(min_length=1, max_length=200)
     sessionId: str = Field(min_length=1, max_length=200)
     messageId: Int64
-    sensors: dict[str, ImuColumns]
+    sensors: dict[str, Any] = Field(description=f"columns by sensor ({', '.join(SENSORS)}); other names are ignored")
+
+    def known_sensors(self) -> dict[str, ImuColumns]:
+        """The columns of the sensors in :data:`SENSORS` (validated; :class:`BadInput` naming the field)."""
+        out: dict[str, ImuColumns] = {}
+        for name, cols in self.sensors.items():
+            if name in SENSORS:
+                try:
+                    out[name] = ImuColumns.model_validate(cols)
+                except ValidationError as e:
+                    raise _bad_input(e, f"sensors.{name}") from e
+        return out
 
 
 class UwbFixIn(BaseModel):
     tag: str | int
-    time_ns: Int64
+    time_ns: EpochNs
     x: Any = None
     y: Any = None
     z: Any = None
@@ -104,14 +190,18 @@ class UwbFixIn(BaseModel):
 
 class UwbRangeIn(BaseModel):
     tag: str | int
-    time_ns: Int64
+    time_ns: EpochNs
     anchor: str | int
     range_m: Any = None
 
 
 class UwbMessage(BaseModel):
-    """UWB master data: fixes and/or ranges of any number of tags."""
+    """UWB master data: fixes and/or ranges of any number of tags (at least one of either)."""
 
+    model_config = ConfigDict(
+        json_schema_extra={"anyOf": [{"required": ["fixes"], "properties": {"fixes": {"minItems": 1}}},
+                                     {"required": ["ranges"], "properties": {"ranges": {"minItems": 1}}}]}
+    )  # fmt: skip
     messageId: int | str | None = None
     source: str = Field("master", min_length=1, max_length=200, description="which master (dedup scope)")
     fixes: list[UwbFixIn] = Field(default_factory=list)
@@ -123,12 +213,27 @@ def validate(model: type[BaseModel], obj: Any) -> Any:
     try:
         return model.model_validate(obj)
     except ValidationError as e:
-        err = e.errors()[0]
-        loc = err.get("loc", ())
-        fname = ""
-        for part in loc:
-            fname += f"[{part}]" if isinstance(part, int) else (f".{part}" if fname else str(part))
-        raise BadInput(f"{fname or 'body'}: {err.get('msg', 'invalid')}", field=fname or "body") from e
+        raise _bad_input(e) from e
+
+
+def _bad_input(e: ValidationError, prefix: str = "") -> BadInput:
+    err = e.errors()[0]
+    fname = prefix
+    for part in err.get("loc", ()):
+        fname += f"[{part}]" if isinstance(part, int) else (f".{part}" if fname else str(part))
+    return BadInput(f"{fname or 'body'}: {err.get('msg', 'invalid')}", field=fname or "body")
+
+
+def _exact_schema(model: type[BaseModel], schema: dict[str, Any]) -> dict[str, Any]:
+    """What pydantic cannot say about the bodies read by hand: which readings and sensors are checked
+    (the motion sensors) and which are ignored whatever they hold (the others)."""
+    if model is SensorLoggerMessage:
+        schema["properties"]["payload"]["items"] = {"anyOf": [inline_schema(SensorLoggerReading), OTHER_READING]}
+    elif model is ImuMessage:
+        schema["properties"]["sensors"].update(
+            properties={s: inline_schema(ImuColumns) for s in SENSORS}, additionalProperties=True
+        )
+    return schema
 
 
 def inline_schema(model: type[BaseModel]) -> dict[str, Any]:
@@ -145,7 +250,7 @@ def inline_schema(model: type[BaseModel]) -> dict[str, Any]:
             return [resolve(v) for v in node]
         return node
 
-    return resolve(schema)
+    return _exact_schema(model, resolve(schema))
 
 
 def body_schema(model: type[BaseModel]) -> dict[str, Any]:
@@ -181,10 +286,11 @@ def finite(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def _check_time(t: int, now_ns: int, skew_ns: int, where: str) -> None:
-    if abs(t - now_ns) > skew_ns:
+def _check_time(t: int, center_ns: int, half_ns: int, where: str) -> None:
+    """``t`` (epoch ns) in the accepted window (:func:`_center_half`), or BadInput naming ``where``."""
+    if abs(t - center_ns) > half_ns:
         raise BadInput(
-            f"{where}: timestamp {t} ns is more than {skew_ns / 3.6e12:.0f} h from the server clock; "
+            f"{where}: timestamp {t} ns is more than {half_ns / 3.6e12:.0f} h from the server clock; "
             "check the clock of the device (times are epoch nanoseconds)",
             field=where,
             for_phone=True,
@@ -202,7 +308,7 @@ def sensorlogger_batch(
     applied (None: unknown, stored as received). Raises :class:`MalformedJson` or
     :class:`BadInput` naming the field (``for_phone`` for time errors)."""
     try:
-        msg = parse_push(body, received_ns, int(skew_s * 1e9))
+        msg = parse_push(body, *_center_half(received_ns, skew_s))
     except PushError as e:
         if e.kind == "json":
             raise MalformedJson(str(e)) from None
@@ -232,13 +338,11 @@ def _column(values: list[Any], where: str) -> np.ndarray:
 def imu_batch(msg: ImuMessage, received_ns: int, skew_s: float) -> tuple[PhoneBatch, ParseStats]:
     """Convert our columnar batch; unknown sensor names are ignored (counted)."""
     stats = ParseStats()
-    skew_ns = int(skew_s * 1e9)
+    center_ns, skew_ns = _center_half(received_ns, skew_s)
     sensors: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for name, cols in msg.sensors.items():
+    stats.ignored_readings += sum(1 for name in msg.sensors if name not in SENSORS)
+    for name, cols in msg.known_sensors().items():
         where = f"sensors.{name}"
-        if name not in SENSORS:
-            stats.ignored_readings += 1
-            continue
         n = len(cols.t_ns)
         for c in ("x", "y", "z"):
             if len(getattr(cols, c)) != n:
@@ -250,7 +354,7 @@ def imu_batch(msg: ImuMessage, received_ns: int, skew_s: float) -> tuple[PhoneBa
             if np.any(np.diff(t) < 0):
                 raise BadInput(f"{where}.t_ns: time goes backwards within the message", field=f"{where}.t_ns")
             for k in (0, n - 1):
-                _check_time(int(t[k]), received_ns, skew_ns, f"{where}.t_ns[{k}]")
+                _check_time(int(t[k]), center_ns, skew_ns, f"{where}.t_ns[{k}]")
         xyz = np.stack([_column(getattr(cols, c), f"{where}.{c}") for c in ("x", "y", "z")], axis=1)
         ok = np.isfinite(xyz).all(axis=1)
         if not ok.all():
@@ -267,13 +371,13 @@ def uwb_batches(
 ) -> tuple[list[UwbBatch], ParseStats]:
     """Split a UWB message per tag; drop (and count) non-finite or far-outside-the-site fixes."""
     stats = ParseStats()
-    skew_ns = int(skew_s * 1e9)
+    center_ns, skew_ns = _center_half(received_ns, skew_s)
     bounds = site.bounds(margin_m) if site is not None else None
     anchors = {a.id for a in site.anchors} if site is not None else None
     fixes: dict[str, list[tuple[int, float, float, float, float]]] = {}
     ranges: dict[str, list[tuple[int, str, float]]] = {}
     for i, f in enumerate(msg.fixes):
-        _check_time(f.time_ns, received_ns, skew_ns, f"fixes[{i}].time_ns")
+        _check_time(f.time_ns, center_ns, skew_ns, f"fixes[{i}].time_ns")
         x, y = finite(f.x), finite(f.y)
         if x is None or y is None:
             stats.drop("nonfinite")
@@ -289,7 +393,7 @@ def uwb_batches(
             )
         lst.append((f.time_ns, x, y, math.nan if z is None else z, math.nan if q is None else q))
     for i, r in enumerate(msg.ranges):
-        _check_time(r.time_ns, received_ns, skew_ns, f"ranges[{i}].time_ns")
+        _check_time(r.time_ns, center_ns, skew_ns, f"ranges[{i}].time_ns")
         d = finite(r.range_m)
         if d is None:
             stats.drop("nonfinite")

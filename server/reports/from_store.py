@@ -94,6 +94,32 @@ def _replace(base: Any, overrides: Mapping[str, Any], prefix: str = "") -> Any:
     return dataclasses.replace(base, **changes)
 
 
+def settings_schema(base: Any = None) -> dict[str, Any]:
+    """JSON schema of the overrides :func:`settings_with` takes: every TrackerSettings field with the
+    type :func:`_coerce` checks, nested settings as objects, no other name."""
+    base = TrackerSettings() if base is None else base
+    props: dict[str, Any] = {}
+    for f in dataclasses.fields(base):
+        v = getattr(base, f.name)
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            props[f.name] = settings_schema(v)
+            continue
+        if isinstance(v, bool):
+            props[f.name] = {"type": "boolean"}
+        elif isinstance(v, int):
+            props[f.name] = {"type": "integer"}
+        elif isinstance(v, float):
+            props[f.name] = {"type": "number"}
+        elif isinstance(v, str):
+            props[f.name] = {"type": "string"}
+        elif isinstance(v, tuple):
+            props[f.name] = {"type": "array"}
+        else:
+            props[f.name] = {}
+        props[f.name]["description"] = f"default {v!r}"
+    return {"type": "object", "properties": props, "additionalProperties": False}
+
+
 def settings_with(overrides: Mapping[str, Any]) -> TrackerSettings:
     """``dataclasses.replace(TrackerSettings(), **overrides)`` with every name and type checked.
 

@@ -13,18 +13,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 
 from server.auth import READ, WRITE, ReadAuth, presented_token, scope_of
-from server.errors import BadInput
 from server.routes.stream import WS_POLICY_VIOLATION
 from server.safety import STREAMS, SafetyDep
 from server.store.safety import MAX_EVENTS_LIMIT
 
 router = APIRouter(prefix="/api/v1", tags=["events"])
 
+#: The event kinds (the ``kind`` query parameter).
 KINDS = ("fence", "proximity")
 
 
@@ -32,7 +32,7 @@ KINDS = ("fence", "proximity")
 async def get_events(
     _: ReadAuth,
     safety: SafetyDep,
-    kind: str | None = Query(None, description="fence | proximity"),
+    kind: Literal["fence", "proximity"] | None = Query(None, description="fence | proximity"),
     person: str | None = Query(
         None, description="events of this person (either side of a person–person alert)"
     ),
@@ -42,8 +42,6 @@ async def get_events(
     ),
     limit: int = Query(1000, ge=1, le=MAX_EVENTS_LIMIT),
 ) -> dict[str, Any]:
-    if kind is not None and kind not in KINDS:
-        raise BadInput(f"kind: must be one of {', '.join(KINDS)}", field="kind")
     rows = await asyncio.to_thread(
         safety.events, kind=kind, person=person, since_ns=since_ns, limit=limit, session_id=session
     )

@@ -40,7 +40,10 @@ async def get_fence(fence_id: str, _: ReadAuth, safety: SafetyDep) -> dict[str, 
 
 
 @router.put("/fences/{fence_id}", summary="create or replace a fence (omlox Fence fields)")
-async def put_fence(fence_id: str, _: WriteAuth, safety: SafetyDep, body: Any = Body(...)) -> dict[str, Any]:
+async def put_fence(
+    fence_id: str, _: WriteAuth, safety: SafetyDep,
+    body: dict[str, Any] = Body(..., description="omlox Fence: region (Polygon or Point with radius), name, kind, ..."),
+) -> dict[str, Any]:  # fmt: skip
     try:
         fence = parse_fence(fence_id, body, safety.evaluator.settings.default_kind)
     except FenceError as e:
@@ -62,7 +65,5 @@ async def get_settings(_: ReadAuth, safety: SafetyDep) -> dict[str, Any]:
 
 
 @router.put("/safety/settings", summary="set them (fields of tracker.safety.SafetySettings, and webhooks)")
-async def put_settings(_: WriteAuth, safety: SafetyDep, body: Any = Body(...)) -> dict[str, Any]:
-    if not isinstance(body, dict):
-        raise BadInput("body: must be a JSON object", field="body")
+async def put_settings(_: WriteAuth, safety: SafetyDep, body: dict[str, Any] = Body(...)) -> dict[str, Any]:
     return await safety.put_settings(body)

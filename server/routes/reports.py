@@ -39,12 +39,26 @@ class TimedPoint(BaseModel):
     y: float
 
 
+#: Which fields each reference kind needs (JSON Schema ``anyOf``: Reference.from_dict's rules).
+_REFERENCE_FORMS: list[dict[str, Any]] = [
+    {"properties": {"kind": {"const": "polyline"},
+                    "points": {"type": "array", "minItems": 1, "items": {"type": "array"}}},
+     "required": ["points"]},
+    {"properties": {"kind": {"enum": ["points", "track"]},
+                    "points": {"type": "array", "minItems": 1, "items": {"type": "object"}}},
+     "required": ["points"]},
+    {"properties": {"kind": {"const": "track"}, "points": {"not": {}},
+                    "t_ns": {"minItems": 1}, "x": {"minItems": 1}, "y": {"minItems": 1}},
+     "required": ["t_ns", "x", "y"]},
+]  # fmt: skip
+
+
 class ReferenceBody(BaseModel):
     """A reference. ``polyline``: ``points`` as ``[[x, y], ...]`` (untimed path);
     ``points``: ``points`` as ``[{t_ns, x, y}, ...]``; ``track``: either form of timed points, or the
-    columns ``t_ns``, ``x``, ``y``."""
+    columns ``t_ns``, ``x``, ``y`` (of one length). At least one point."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"anyOf": _REFERENCE_FORMS})
     kind: Literal["polyline", "points", "track"]
     label: str = Field("", max_length=200)
     points: list[tuple[float, float]] | list[TimedPoint] | None = None
@@ -54,7 +68,8 @@ class ReferenceBody(BaseModel):
 
 
 class LabelsBody(BaseModel):
-    """True activity: ``labels[i]`` ('still' | 'motion') holds from ``t_ns[i]`` until ``t_ns[i+1]``."""
+    """True activity: ``labels[i]`` ('still' | 'motion') holds from ``t_ns[i]`` until ``t_ns[i+1]``
+    (``t_ns`` and ``labels`` of one length, ``t_ns`` increasing)."""
 
     model_config = ConfigDict(extra="forbid")
     t_ns: list[int]
@@ -66,7 +81,7 @@ class ReprocessBody(BaseModel):
     ``variant``: the name to store the result under (default ``reprocess-N``)."""
 
     model_config = ConfigDict(extra="forbid")
-    settings: dict[str, Any] = Field(default_factory=dict)
+    settings: dict[str, Any] = Field(default_factory=dict, json_schema_extra=fs.settings_schema())
     variant: str | None = Field(None, pattern=fs.VARIANT_NAME.pattern)
 
 

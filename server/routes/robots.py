@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from server.auth import ReadAuth, WriteAuth
 from server.deps import SettingsDep
 from server.errors import BadInput
-from server.parse import body_schema, validate
+from server.parse import EpochNs, body_schema, clock_window, validate
 from server.routes.ingest import read_json
 from server.safety import SafetyDep
 from tracker.safety import RobotState
@@ -35,12 +35,14 @@ MAX_ROBOT_SPEED_MPS = 20.0
 class RobotIn(BaseModel):
     model_config = ConfigDict(extra="ignore")
     id: str = Field(min_length=1, max_length=200)
-    time_ns: int = Field(description="epoch ns")
+    time_ns: EpochNs
     x: float = Field(description="m, site frame")
     y: float = Field(description="m, site frame")
     heading_rad: float | None = Field(None, description="rad, CCW from +x")
-    radius_m: float | None = Field(None, description="m; default: the safety settings' robot_radius_m")
-    speed_mps: float | None = Field(None, description="m/s")
+    radius_m: float | None = Field(
+        None, gt=0, le=MAX_ROBOT_RADIUS_M, description="m; default: the safety settings' robot_radius_m"
+    )
+    speed_mps: float | None = Field(None, ge=0, le=MAX_ROBOT_SPEED_MPS, description="m/s")
 
 
 class RobotsMessage(BaseModel):
@@ -55,13 +57,13 @@ class RobotsMessage(BaseModel):
 def robot_states(msg: RobotsMessage, now_ns: int, max_skew_s: float) -> list[RobotState]:
     """Checked states; BadInput naming ``robots[i].<field>``."""
     out = []
-    skew = int(max_skew_s * 1e9)
+    lo, hi = clock_window(now_ns, max_skew_s)
     for i, r in enumerate(msg.robots):
         for name in ("x", "y", "heading_rad", "radius_m", "speed_mps"):
             v = getattr(r, name)
             if v is not None and not math.isfinite(v):
                 raise BadInput(f"robots[{i}].{name}: must be finite", field=f"robots[{i}].{name}")
-        if abs(r.time_ns - now_ns) > skew:
+        if not lo <= r.time_ns <= hi:
             raise BadInput(
                 f"robots[{i}].time_ns: more than {max_skew_s:g} s from the server's clock",
                 field=f"robots[{i}].time_ns",

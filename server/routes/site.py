@@ -19,7 +19,7 @@ router = APIRouter(prefix="/api/v1/site", tags=["site"])
 class AnchorRange(BaseModel):
     a: str | int
     b: str | int
-    range_m: float
+    range_m: float = Field(gt=0, description="m, between anchors a and b (a != b)")
 
 
 class CalibrateIn(BaseModel):
