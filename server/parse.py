@@ -25,7 +25,7 @@ import copy
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat, ValidationError
 
 from server.batches import PhoneBatch, UwbBatch
 from server.errors import BadInput, HumantrackError
@@ -61,6 +61,10 @@ def _not_bool(v: Any) -> Any:
     return v
 
 
+#: A tag or anchor id: a string or an integer (not a boolean).
+Id = Annotated[str | int, BeforeValidator(_not_bool)]
+#: A number: an integer or a float, not a boolean or a string.
+Number = StrictFloat
 #: A message counter: fits SQLite's and numpy's int64.
 Int64 = Annotated[int, Field(ge=0, le=2**63 - 1), BeforeValidator(_not_bool)]
 #: Marks a time checked against the server clock: :func:`clock_window_schema` writes the window the
@@ -134,7 +138,9 @@ class SensorLoggerReading(BaseModel):
 OTHER_READING: dict[str, Any] = {
     "type": "object",
     "description": "a reading of another sensor (location, battery, ...): ignored and counted",
-    "properties": {"name": {"not": {"enum": list(MOTION_READINGS)}}},
+    "properties": {"name": {"type": "string", "not": {"enum": list(MOTION_READINGS)}},
+                   "time": {"type": "integer", "minimum": 0, "maximum": 2**63 - 1}},
+    "required": ["name", "time"],
 }
 
 
@@ -180,7 +186,7 @@ class ImuMessage(BaseModel):
 
 
 class UwbFixIn(BaseModel):
-    tag: str | int
+    tag: Id
     time_ns: EpochNs
     x: Any = None
     y: Any = None
@@ -189,9 +195,9 @@ class UwbFixIn(BaseModel):
 
 
 class UwbRangeIn(BaseModel):
-    tag: str | int
+    tag: Id
     time_ns: EpochNs
-    anchor: str | int
+    anchor: Id
     range_m: Any = None
 
 
@@ -202,7 +208,7 @@ class UwbMessage(BaseModel):
         json_schema_extra={"anyOf": [{"required": ["fixes"], "properties": {"fixes": {"minItems": 1}}},
                                      {"required": ["ranges"], "properties": {"ranges": {"minItems": 1}}}]}
     )  # fmt: skip
-    messageId: int | str | None = None
+    messageId: Annotated[int | str | None, BeforeValidator(_not_bool)] = None
     source: str = Field("master", min_length=1, max_length=200, description="which master (dedup scope)")
     fixes: list[UwbFixIn] = Field(default_factory=list)
     ranges: list[UwbRangeIn] = Field(default_factory=list)

@@ -62,6 +62,25 @@ STREAMS = {"fence_events": "fence", "collision_events": "proximity"}
 SETTING_FIELDS = {f.name for f in dataclasses.fields(SafetySettings)}
 
 
+def settings_schema() -> dict[str, Any]:
+    """JSON schema of ``PUT /api/v1/safety/settings``: SafetySettings' fields with the checks of
+    :func:`safety_settings_from` and ``SafetySettings.__post_init__``, and ``webhooks``."""
+    props: dict[str, Any] = {}
+    for f in dataclasses.fields(SafetySettings):
+        if f.name == "uncertain_kinds":
+            props[f.name] = {"type": "array", "items": {"type": "string"}}
+        elif f.name == "default_kind":
+            props[f.name] = {"type": "string", "minLength": 1}
+        elif f.name == "person_proximity_m":
+            props[f.name] = {"anyOf": [{"type": "number", "exclusiveMinimum": 0}, {"type": "null"}]}
+        elif f.name == "colliding_interval_s":
+            props[f.name] = {"type": "number", "exclusiveMinimum": 0}
+        else:
+            props[f.name] = {"type": "number", "minimum": 0}
+    props["webhooks"] = {"type": "array", "items": {"type": "string", "pattern": "^https?://"}}
+    return {"properties": props, "additionalProperties": False}
+
+
 def safety_settings_from(values: dict[str, Any]) -> SafetySettings:
     """SafetySettings from a JSON object; BadInput naming the field on an unknown or bad value."""
     if not isinstance(values, dict):

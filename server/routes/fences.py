@@ -14,8 +14,24 @@ from fastapi import APIRouter, Body
 
 from server.auth import ReadAuth, WriteAuth
 from server.errors import BadInput, NotFound
-from server.safety import SafetyDep
+from server.safety import SafetyDep, settings_schema
 from tracker.safety import Fence, FenceError, parse_fence
+
+#: What parse_fence needs of a body (its geometry rules -- closed, simple rings, a Point's radius --
+#: are checked by the code: 422 naming the field).
+FENCE_SCHEMA: dict[str, Any] = {
+    "required": ["region"],
+    "properties": {
+        "region": {"type": "object", "required": ["type", "coordinates"],
+                   "properties": {"type": {"enum": ["Polygon", "Point"]}, "coordinates": {"type": "array"}}},
+        "radius": {"type": "number", "minimum": 0},
+        "crs": {"const": "local"},
+        "properties": {"type": "object"},
+        "exit_tolerance": {"type": "number", "minimum": 0},
+        "tolerance_timeout": {"type": "number", "minimum": 0},
+        "exit_delay": {"type": "number", "minimum": 0},
+    },
+}  # fmt: skip
 
 router = APIRouter(prefix="/api/v1", tags=["fences"])
 
@@ -42,7 +58,8 @@ async def get_fence(fence_id: str, _: ReadAuth, safety: SafetyDep) -> dict[str, 
 @router.put("/fences/{fence_id}", summary="create or replace a fence (omlox Fence fields)")
 async def put_fence(
     fence_id: str, _: WriteAuth, safety: SafetyDep,
-    body: dict[str, Any] = Body(..., description="omlox Fence: region (Polygon or Point with radius), name, kind, ..."),
+    body: dict[str, Any] = Body(..., description="omlox Fence: region (Polygon or Point with radius), name, kind, ...",
+                                json_schema_extra=FENCE_SCHEMA),
 ) -> dict[str, Any]:  # fmt: skip
     try:
         fence = parse_fence(fence_id, body, safety.evaluator.settings.default_kind)
@@ -65,5 +82,7 @@ async def get_settings(_: ReadAuth, safety: SafetyDep) -> dict[str, Any]:
 
 
 @router.put("/safety/settings", summary="set them (fields of tracker.safety.SafetySettings, and webhooks)")
-async def put_settings(_: WriteAuth, safety: SafetyDep, body: dict[str, Any] = Body(...)) -> dict[str, Any]:
+async def put_settings(
+    _: WriteAuth, safety: SafetyDep, body: dict[str, Any] = Body(..., json_schema_extra=settings_schema())
+) -> dict[str, Any]:
     return await safety.put_settings(body)

@@ -17,16 +17,19 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, Path
 from fastapi.responses import HTMLResponse, JSONResponse
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat
 
 from server.auth import ReadAuth, WriteAuth
 from server.deps import StoreDep
 from server.errors import BadInput
+from server.parse import _not_bool
 from server.reports import Reference, ReportInput, build_report, report_json
 from server.reports import from_store as fs
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["reports"])
 
+#: An epoch-ns time of a reference or a label: a signed 64-bit integer (not a boolean).
+SignedInt64 = Annotated[int, Field(ge=-(2**63), le=2**63 - 1), BeforeValidator(_not_bool)]
 SessionId = Annotated[str, Path(min_length=1, max_length=200, description="session id")]
 
 
@@ -34,21 +37,22 @@ class TimedPoint(BaseModel):
     """A reference point: where the person was (GF metres) at ``t_ns`` (epoch ns, phone clock)."""
 
     model_config = ConfigDict(extra="forbid")
-    t_ns: int
-    x: float
-    y: float
+    t_ns: SignedInt64
+    x: StrictFloat
+    y: StrictFloat
 
 
 #: Which fields each reference kind needs (JSON Schema ``anyOf``: Reference.from_dict's rules).
 _REFERENCE_FORMS: list[dict[str, Any]] = [
     {"properties": {"kind": {"const": "polyline"},
-                    "points": {"type": "array", "minItems": 1, "items": {"type": "array"}}},
+                    "points": {"type": "array", "minItems": 2, "items": {"type": "array"}}},
      "required": ["points"]},
     {"properties": {"kind": {"enum": ["points", "track"]},
                     "points": {"type": "array", "minItems": 1, "items": {"type": "object"}}},
      "required": ["points"]},
     {"properties": {"kind": {"const": "track"}, "points": {"not": {}},
-                    "t_ns": {"minItems": 1}, "x": {"minItems": 1}, "y": {"minItems": 1}},
+                    "t_ns": {"type": "array", "minItems": 1}, "x": {"type": "array", "minItems": 1},
+                    "y": {"type": "array", "minItems": 1}},
      "required": ["t_ns", "x", "y"]},
 ]  # fmt: skip
 
@@ -61,10 +65,10 @@ class ReferenceBody(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"anyOf": _REFERENCE_FORMS})
     kind: Literal["polyline", "points", "track"]
     label: str = Field("", max_length=200)
-    points: list[tuple[float, float]] | list[TimedPoint] | None = None
-    t_ns: list[int] | None = None
-    x: list[float] | None = None
-    y: list[float] | None = None
+    points: list[tuple[StrictFloat, StrictFloat]] | list[TimedPoint] | None = None
+    t_ns: list[SignedInt64] | None = None
+    x: list[StrictFloat] | None = None
+    y: list[StrictFloat] | None = None
 
 
 class LabelsBody(BaseModel):
@@ -72,7 +76,7 @@ class LabelsBody(BaseModel):
     (``t_ns`` and ``labels`` of one length, ``t_ns`` increasing)."""
 
     model_config = ConfigDict(extra="forbid")
-    t_ns: list[int]
+    t_ns: list[SignedInt64]
     labels: list[Literal["still", "motion"]]
 
 

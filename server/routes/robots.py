@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from server.auth import ReadAuth, WriteAuth
 from server.deps import SettingsDep
 from server.errors import BadInput
-from server.parse import EpochNs, body_schema, clock_window, validate
+from server.parse import EpochNs, Number, _not_bool, body_schema, clock_window, validate
 from server.routes.ingest import read_json
 from server.safety import SafetyDep
 from tracker.safety import RobotState
@@ -36,19 +36,19 @@ class RobotIn(BaseModel):
     model_config = ConfigDict(extra="ignore")
     id: str = Field(min_length=1, max_length=200)
     time_ns: EpochNs
-    x: float = Field(description="m, site frame")
-    y: float = Field(description="m, site frame")
-    heading_rad: float | None = Field(None, description="rad, CCW from +x")
-    radius_m: float | None = Field(
+    x: Number = Field(description="m, site frame")
+    y: Number = Field(description="m, site frame")
+    heading_rad: Number | None = Field(None, description="rad, CCW from +x")
+    radius_m: Number | None = Field(
         None, gt=0, le=MAX_ROBOT_RADIUS_M, description="m; default: the safety settings' robot_radius_m"
     )
-    speed_mps: float | None = Field(None, ge=0, le=MAX_ROBOT_SPEED_MPS, description="m/s")
+    speed_mps: Number | None = Field(None, ge=0, le=MAX_ROBOT_SPEED_MPS, description="m/s")
 
 
 class RobotsMessage(BaseModel):
     model_config = ConfigDict(extra="ignore")
     source: str = Field(min_length=1, max_length=200, description="the fleet manager sending")
-    messageId: int | str | None = Field(
+    messageId: Annotated[int | str | None, BeforeValidator(_not_bool)] = Field(
         None, description="a repeat of the same (source, messageId) is stored once"
     )
     robots: list[RobotIn] = Field(min_length=1, max_length=10000)

@@ -6,20 +6,49 @@ import math
 from typing import Any
 
 from fastapi import APIRouter, Body
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat
 
 from server.auth import ReadAuth, WriteAuth
 from server.deps import RuntimeDep, StoreDep
 from server.errors import BadInput, NotFound
+from server.parse import Id, inline_schema, validate
 from tracker.types import Site
 
 router = APIRouter(prefix="/api/v1/site", tags=["site"])
+
+class AnchorIn(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    id: Id
+    x: StrictFloat = Field(description="m, GF")
+    y: StrictFloat = Field(description="m, GF")
+    z: StrictFloat = Field(0.0, description="m, above the floor")
+
+
+class RackIn(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    xmin: StrictFloat
+    ymin: StrictFloat
+    xmax: StrictFloat
+    ymax: StrictFloat
+    height: StrictFloat = Field(2.5, description="m")
+
+
+class SiteIn(BaseModel):
+    """DESIGN.md's site JSON (what Site.from_dict reads; checked with this model first)."""
+
+    model_config = ConfigDict(extra="allow")
+    name: Any = Field(None, description="shown as text")
+    anchors: list[AnchorIn] = Field(min_length=1)
+    racks: list[RackIn] | None = None
+    zones: list[Any] | None = Field(None, description="fences of the site (objects; others are ignored)")
+    tag_height_m: StrictFloat | None = Field(None, description="m (default 1.0)")
+    floorplan: Any = Field(None, description="the floor-plan image and its placement (an object; anything else is ignored)")
 
 
 class AnchorRange(BaseModel):
     a: str | int
     b: str | int
-    range_m: float = Field(gt=0, description="m, between anchors a and b (a != b)")
+    range_m: StrictFloat = Field(gt=0, description="m, between anchors a and b (a != b)")
 
 
 class CalibrateIn(BaseModel):
@@ -39,8 +68,9 @@ def get_site(_: ReadAuth, store: StoreDep) -> dict[str, Any]:
 
 @router.put("", summary="store the site (DESIGN.md's site JSON)")
 def put_site(
-    _: WriteAuth, store: StoreDep, runtime: RuntimeDep, body: dict[str, Any] = Body(...)
+    _: WriteAuth, store: StoreDep, runtime: RuntimeDep, body: dict[str, Any] = Body(..., json_schema_extra=inline_schema(SiteIn))
 ) -> dict[str, Any]:
+    validate(SiteIn, body)
     try:
         site = Site.from_dict(body)
     except (ValueError, TypeError, AttributeError, KeyError) as e:

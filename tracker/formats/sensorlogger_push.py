@@ -362,10 +362,11 @@ _MISSING: Any = object()
 
 
 def _int64(v: Any, where: str) -> int:
-    """pydantic's lax int in [0, 2⁶³): ints, bools, integral floats, digit strings; its messages."""
+    """pydantic's lax int in [0, 2⁶³): ints, integral floats, digit strings (not booleans: JSON's
+    true and false are not numbers); its messages."""
     if isinstance(v, bool):
-        v = int(v)
-    elif isinstance(v, float):
+        raise PushError(where, "Input should be a valid integer", "structure")
+    if isinstance(v, float):
         if not math.isfinite(v):
             raise PushError(where, "Input should be a finite number", "structure")
         if not -INT64_LIMIT <= v < INT64_LIMIT:
