@@ -34,11 +34,19 @@ CROSS_FIELD_RULES: dict[str, re.Pattern[str]] = {
     "/api/v1/sessions/{session_id}/reference": re.compile(r"must have the same length|must increase strictly"),
     "/api/v1/site/calibrate": re.compile(r"a and b are the same anchor"),
 }
-#: The 422 message of a value beyond a 64-bit bound (pydantic's words).
-INT64_BOUND = re.compile(
-    r"Input should be (less than or equal to 9223372036854775807|less than 9223372036854775808"
-    r"|greater than or equal to -9223372036854775808)"
-)
+#: The signed 64-bit range every integer of the API lies in.
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
+
+def _beyond_int64(v: Any) -> bool:
+    """Whether ``v`` (a decoded JSON body) holds an integer outside the signed 64-bit range."""
+    if isinstance(v, dict):
+        return any(_beyond_int64(x) for x in v.values())
+    if isinstance(v, list):
+        return any(_beyond_int64(x) for x in v)
+    if isinstance(v, float) and v.is_integer():
+        return not INT64_MIN <= int(v) <= INT64_MAX
+    return isinstance(v, int) and not isinstance(v, bool) and not INT64_MIN <= v <= INT64_MAX
 #: The failure this hook may drop.
 POSITIVE_REJECTED = "ST202"
 
@@ -59,7 +67,7 @@ def filter_failure(ctx: Any, failure: Any, case: Any, response: Any) -> bool:
     if response.status_code not in (422, 499):
         return True
     detail = _detail(response)
-    if INT64_BOUND.search(response.text or ""):  # in the detail, or in one of the union's errors
+    if _beyond_int64(getattr(case, "body", None)):
         return False
     rule = CROSS_FIELD_RULES.get(case.operation.path)
     return rule is None or rule.search(detail) is None
