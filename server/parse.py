@@ -66,7 +66,7 @@ Id = Annotated[str | int, BeforeValidator(_not_bool)]
 #: A number: an integer or a float, not a boolean or a string.
 Number = StrictFloat
 #: A message counter: fits SQLite's and numpy's int64.
-Int64 = Annotated[int, Field(ge=0, le=2**63 - 1), BeforeValidator(_not_bool)]
+Int64 = Annotated[int, Field(ge=0, lt=2**63), BeforeValidator(_not_bool)]
 #: Marks a time checked against the server clock: :func:`clock_window_schema` writes the window the
 #: server accepts right now (:func:`clock_window`) into the served schema.
 CLOCK_WINDOW = "x-humantrack-clock-window"
@@ -124,24 +124,25 @@ MOTION_READINGS = tuple(READING_NAMES)
 
 
 class SensorLoggerReading(BaseModel):
-    """One reading of a motion sensor in a Sensor Logger HTTP Push message."""
+    """One reading of a Sensor Logger HTTP Push message (the structure every reading must have)."""
 
     model_config = ConfigDict(extra="allow")
-    name: str = Field(description="motion sensor name (any case)", json_schema_extra={"enum": list(MOTION_READINGS)})
-    time: EpochNs
-    values: dict[str, Any] = Field(
-        default_factory=dict, description="x, y, z; a reading whose x, y or z is not a finite number is dropped"
+    name: str = Field(description="sensor name, e.g. accelerometer, gyroscope, location")
+    time: Int64 = Field(description="epoch ns, phone clock")
+    values: dict[str, Any] = Field(default_factory=dict, description="x, y, z for the motion sensors")
+
+
+def _reading_schemas() -> list[dict[str, Any]]:
+    """A reading's schema twice: a motion sensor's (time in the clock window; a reading whose x, y
+    or z is not a finite number is dropped) and any other sensor's (ignored and counted)."""
+    motion, other = inline_schema(SensorLoggerReading), inline_schema(SensorLoggerReading)
+    motion["properties"]["name"].update(enum=list(MOTION_READINGS), description="motion sensor (any case)")
+    motion["properties"]["time"].update(
+        {CLOCK_WINDOW: True, "description": "epoch ns; within max_clock_skew_s (default 24 h) of the server clock"}
     )
-
-
-#: A reading of any other sensor (location, battery, ...): ignored and counted, whatever it holds.
-OTHER_READING: dict[str, Any] = {
-    "type": "object",
-    "description": "a reading of another sensor (location, battery, ...): ignored and counted",
-    "properties": {"name": {"type": "string", "not": {"enum": list(MOTION_READINGS)}},
-                   "time": {"type": "integer", "minimum": 0, "maximum": 2**63 - 1}},
-    "required": ["name", "time"],
-}
+    other["properties"]["name"].update({"not": {"enum": list(MOTION_READINGS)}})
+    other["description"] = "a reading of another sensor (location, battery, ...): ignored and counted"
+    return [motion, other]
 
 
 class SensorLoggerMessage(BaseModel):
@@ -151,9 +152,7 @@ class SensorLoggerMessage(BaseModel):
     messageId: Int64
     sessionId: str = Field(min_length=1, max_length=ID_MAX_CHARS)
     deviceId: str = Field(min_length=1, max_length=ID_MAX_CHARS)
-    payload: list[dict[str, Any]] = Field(
-        description="readings: SensorLoggerReading for the motion sensors, anything for the others"
-    )
+    payload: list[SensorLoggerReading]
 
 
 class ImuColumns(BaseModel):
@@ -234,7 +233,7 @@ def _exact_schema(model: type[BaseModel], schema: dict[str, Any]) -> dict[str, A
     """What pydantic cannot say about the bodies read by hand: which readings and sensors are checked
     (the motion sensors) and which are ignored whatever they hold (the others)."""
     if model is SensorLoggerMessage:
-        schema["properties"]["payload"]["items"] = {"anyOf": [inline_schema(SensorLoggerReading), OTHER_READING]}
+        schema["properties"]["payload"]["items"] = {"anyOf": _reading_schemas()}
     elif model is ImuMessage:
         schema["properties"]["sensors"].update(
             properties={s: inline_schema(ImuColumns) for s in SENSORS}, additionalProperties=True

@@ -365,7 +365,7 @@ def _int64(v: Any, where: str) -> int:
     """pydantic's lax int in [0, 2⁶³): ints, integral floats, digit strings (not booleans: JSON's
     true and false are not numbers); its messages."""
     if isinstance(v, bool):
-        raise PushError(where, "Input should be a valid integer", "structure")
+        raise PushError(where, "Value error, must be an integer, not a boolean", "structure")
     if isinstance(v, float):
         if not math.isfinite(v):
             raise PushError(where, "Input should be a finite number", "structure")
