@@ -6,7 +6,7 @@ back, :mod:`server.runtime` feeds them to the trackers. Times are int64 ns; posi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,6 +27,8 @@ class PhoneBatch:
     sensors: dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]
     frame: str | None = None
     dropped: int = 0
+    #: Times the logger said it had no data: (start ns, seconds, reason), e.g. the page was hidden.
+    gaps: list[tuple[int, float, str]] = field(default_factory=list)
 
     @property
     def n_samples(self) -> int:
@@ -47,12 +49,28 @@ class PhoneBatch:
         for s, (t, xyz) in self.sensors.items():
             arrays[f"t:{s}"] = np.asarray(t, dtype=np.int64)
             arrays[f"v:{s}"] = np.asarray(xyz, dtype=np.float64)
+        if self.gaps:
+            arrays["gap:t"] = np.array([g[0] for g in self.gaps], dtype=np.int64)
+            arrays["gap:s"] = np.array([g[1] for g in self.gaps], dtype=np.float64)
+            arrays["gap:r"] = [g[2] for g in self.gaps]
         return codec.pack(arrays)
 
-    @staticmethod
-    def unpack_sensors(blob: bytes) -> dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]:
+    @classmethod
+    def unpack(
+        cls, device_id: str, session_id: str, message_id: int, received_ns: int, blob: bytes
+    ) -> PhoneBatch:
+        """A stored batch: its sensors and the logger's gaps."""
         arrays = codec.unpack(blob)
-        return {k[2:]: (arrays[k], arrays["v:" + k[2:]]) for k in arrays if k.startswith("t:")}
+        sensors = {k[2:]: (arrays[k], arrays["v:" + k[2:]]) for k in arrays if k.startswith("t:")}
+        gaps = (
+            [
+                (int(t), float(sec), str(r))
+                for t, sec, r in zip(arrays["gap:t"], arrays["gap:s"], arrays["gap:r"], strict=True)
+            ]
+            if "gap:t" in arrays
+            else []
+        )
+        return cls(device_id, session_id, message_id, received_ns, sensors, gaps=gaps)
 
 
 @dataclass

@@ -14,10 +14,16 @@ without "Standardise Units & Frames": every acceleration negated, the uncalibrat
 g) are converted there to Android's convention before storing; the frame is remembered per
 session for messages that carry no evidence. The pydantic models below still describe that body
 in the OpenAPI schema; they are not used to parse it.
+
+Logger gaps: a reading named ``gap`` (:data:`GAP_READING`, sent by the browser page at /phone
+when it was hidden) ``{"name": "gap", "time": START_NS, "values": {"seconds": S, "reason": TEXT}}``
+says the logger had no data for S seconds from START_NS. It is kept with the batch
+(``PhoneBatch.gaps``) and recorded as a ``logger_gap`` event of the session.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -50,6 +56,14 @@ class MalformedJson(HumantrackError):
     """The body is not JSON."""
 
     status = 400
+
+
+#: The reading a logger sends for a time it had no data (see the module docstring).
+GAP_READING = "gap"
+#: Longest gap a logger may report (s): a day, the clock-skew limit's order.
+GAP_MAX_S = 86400.0
+#: Longest gap reason kept (characters).
+GAP_REASON_MAX = 100
 
 
 # ----------------------------------------------------------------------------- models
@@ -133,16 +147,24 @@ class SensorLoggerReading(BaseModel):
 
 
 def _reading_schemas() -> list[dict[str, Any]]:
-    """A reading's schema twice: a motion sensor's (time in the clock window; a reading whose x, y
-    or z is not a finite number is dropped) and any other sensor's (ignored and counted)."""
-    motion, other = inline_schema(SensorLoggerReading), inline_schema(SensorLoggerReading)
+    """A reading's schema three times: a motion sensor's (time in the clock window; a reading whose
+    x, y or z is not a finite number is dropped), a gap marker's, and any other sensor's (ignored
+    and counted)."""
+    motion, gap, other = (inline_schema(SensorLoggerReading) for _ in range(3))
+    window = {CLOCK_WINDOW: True, "description": "epoch ns; within max_clock_skew_s (default 24 h) of the server clock"}
     motion["properties"]["name"].update(enum=list(MOTION_READINGS), description="motion sensor (any case)")
-    motion["properties"]["time"].update(
-        {CLOCK_WINDOW: True, "description": "epoch ns; within max_clock_skew_s (default 24 h) of the server clock"}
-    )
-    other["properties"]["name"].update({"not": {"enum": list(MOTION_READINGS)}})
+    motion["properties"]["time"].update(window)
+    gap["properties"]["name"].update(const=GAP_READING, description="a time the logger had no data")
+    gap["properties"]["time"].update(window)
+    gap["properties"]["values"] = {
+        "type": "object",
+        "required": ["seconds"],
+        "properties": {"seconds": {"type": "number", "minimum": 0, "maximum": GAP_MAX_S}, "reason": {}},
+    }
+    gap["required"] = ["name", "time", "values"]
+    other["properties"]["name"].update({"not": {"enum": [*MOTION_READINGS, GAP_READING]}})
     other["description"] = "a reading of another sensor (location, battery, ...): ignored and counted"
-    return [motion, other]
+    return [motion, gap, other]
 
 
 class SensorLoggerMessage(BaseModel):
@@ -296,7 +318,9 @@ def _check_time(t: int, center_ns: int, half_ns: int, where: str) -> None:
     if abs(t - center_ns) > half_ns:
         raise BadInput(
             f"{where}: timestamp {t} ns is more than {half_ns / 3.6e12:.0f} h from the server clock; "
-            "check the clock of the device (times are epoch nanoseconds)",
+            "check the clock of the device (times are epoch nanoseconds). An older recording can be "
+            "sent with its times shifted to now (`humantrack replay FILE --time now`) or stored with "
+            "its own times (`humantrack import FILE --db PATH`)",
             field=where,
             for_phone=True,
         )
@@ -324,6 +348,9 @@ def sensorlogger_batch(
     stats = ParseStats(ignored_readings=msg.n_ignored)
     if msg.dropped:
         stats.drop("nonfinite", msg.dropped)
+    gaps = _gaps(body, *_center_half(received_ns, skew_s)) if msg.ignored.get(GAP_READING) else []
+    if gaps:  # the gap readings are not sensor readings: not "ignored"
+        stats.ignored_readings -= len(gaps)
     batch = PhoneBatch(
         device_id=msg.device_id,
         session_id=msg.session_id,
@@ -332,8 +359,30 @@ def sensorlogger_batch(
         sensors=to_android(msg.sensors, frame),
         frame=frame,
         dropped=msg.dropped,
+        gaps=gaps,
     )
     return batch, stats
+
+
+def _gaps(body: bytes, center_ns: int, half_ns: int) -> list[tuple[int, float, str]]:
+    """(start ns, seconds, reason) of each ``gap`` reading of a body that has some (rare: the columnar
+    parser counts them as ignored readings); 422 naming the value when one is not usable."""
+    out: list[tuple[int, float, str]] = []
+    for i, r in enumerate(json.loads(body)["payload"]):
+        if not isinstance(r, dict) or str(r.get("name", "")).lower() != GAP_READING:
+            continue
+        where = f"payload[{i}]"
+        _check_time(int(r["time"]), center_ns, half_ns, f"{where}.time")
+        values = r.get("values") if isinstance(r.get("values"), dict) else {}
+        seconds = finite(values.get("seconds"))
+        if seconds is None or not 0.0 <= seconds <= GAP_MAX_S:
+            raise BadInput(
+                f"{where}.values.seconds: a gap needs its length in seconds (0 to {GAP_MAX_S:.0f})",
+                field=f"{where}.values.seconds",
+            )
+        reason = values.get("reason", "")
+        out.append((int(r["time"]), seconds, reason[:GAP_REASON_MAX] if isinstance(reason, str) else ""))
+    return out
 
 
 def _column(values: list[Any], where: str) -> np.ndarray:

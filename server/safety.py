@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Sequence
 from typing import Annotated, Any
 
@@ -58,6 +59,14 @@ POSITION_QUEUE_MAX = 100_000
 EVENT_QUEUE_MAX = 10_000
 #: The stream names and the event kind each carries.
 STREAMS = {"fence_events": "fence", "collision_events": "proximity"}
+#: Events kept in memory for the live map's panel (the newest; the store has them all).
+RECENT_EVENTS = 50
+#: The state the map reads (:class:`SafetyState`) is re-published at most every PUBLISH_MIN_S (s),
+#: after an update that raised events at most every PUBLISH_EVENT_MIN_S (s: the map's rings follow an
+#: alert within a frame, but 300 persons' batches do not copy the state hundreds of times a second);
+#: a fence change and the 1 s tick publish at once. A copy costs ~0.6 ms for 300 persons, 50 fences, 20 robots.
+PUBLISH_MIN_S = 0.1
+PUBLISH_EVENT_MIN_S = 0.02
 #: SafetySettings fields that PUT /api/v1/safety/settings may set (all of them).
 SETTING_FIELDS = {f.name for f in dataclasses.fields(SafetySettings)}
 
@@ -111,6 +120,20 @@ def safety_settings_from(values: dict[str, Any]) -> SafetySettings:
         raise BadInput(str(e), field=field) from e
 
 
+@dataclasses.dataclass(frozen=True)
+class SafetyState:
+    """A copy of the service's state for readers in other threads (the live map): replaced whole,
+    never changed. inside: person id -> ids of the fences they are in; in_alert: persons and robots
+    in a proximity alert; recent: the last events, oldest first."""
+
+    fences: tuple[Fence, ...] = ()
+    robots: tuple[RobotState, ...] = ()
+    inside: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    in_alert: frozenset[str] = frozenset()
+    recent: tuple[SafetyEvent, ...] = ()
+    published_ns: int = 0
+
+
 class SafetyMetrics:
     """The service's Prometheus series, registered once per app (a restarted lifespan reuses them)."""
 
@@ -152,6 +175,9 @@ class SafetyService:
         self._positions: asyncio.Queue[list[dict[str, Any]]] | None = None
         self.webhooks = WebhookSender(())
         self.running = False
+        self._recent: deque[SafetyEvent] = deque(maxlen=RECENT_EVENTS)
+        self.state = SafetyState()
+        self._published_mono = -math.inf
         m = metrics
         self.events_total, self.robot_states_total = m.events_total, m.robot_states_total
         self.webhook_total, self.event_latency = m.webhook_total, m.event_latency
@@ -167,6 +193,7 @@ class SafetyService:
         self._site = self.runtime.site
         self._zone_fences = self._zones(self._site)
         self._apply_fences()
+        self._restore_stays()
         await self._start_webhooks()
         self._positions = self.runtime.subscribe({"fused"}, maxsize=POSITION_QUEUE_MAX)
         self._tasks = [asyncio.ensure_future(self._consume()), asyncio.ensure_future(self._tick())]
@@ -243,6 +270,39 @@ class SafetyService:
 
     def _apply_fences(self) -> None:
         self.evaluator.set_fences(self.fences())
+        self._publish(force=True)
+
+    def _restore_stays(self) -> None:
+        """Who is inside which fence, from the stored events (the entries without an exit), so that a
+        restart raises no second region_entry for a person already inside."""
+        stays = []
+        for e in self.store.open_stays():
+            d = e.omlox
+            try:
+                # an entry's time_ns is its entry time, in full ns (entry_time is rounded to ms)
+                stays.append((str(d["trackable_id"]), str(d["fence_id"]), int(d["time_ns"])))
+            except (KeyError, TypeError, ValueError):
+                log.warning("stored fence event %s not restored", d.get("id"))
+        n = self.evaluator.restore_inside(stays)
+        if n:
+            log.info("restored %d open fence stays from the stored events", n)
+            self._publish(force=True)
+
+    def _publish(self, force: bool = False, events: bool = False) -> None:
+        """Replace :attr:`state` (rate-limited as the constants say, unless ``force``)."""
+        now = time.monotonic()
+        if not force and now - self._published_mono < (PUBLISH_EVENT_MIN_S if events else PUBLISH_MIN_S):
+            return
+        self._published_mono = now
+        ev = self.evaluator
+        self.state = SafetyState(
+            fences=tuple(ev.fences),
+            robots=tuple(ev.robots()),
+            inside=ev.inside_all(),
+            in_alert=frozenset(ev.in_alert()),
+            recent=tuple(self._recent),
+            published_ns=time.time_ns(),
+        )
 
     # ---------------------------------------------------------------- inputs
 
@@ -255,6 +315,7 @@ class SafetyService:
             self.robot_states_total.inc(len(robots))
             events = self.evaluator.update(time.time_ns(), (), robots)
             self._emit(events, {})
+            self._publish(events=bool(events))
             for _ in events:
                 self.event_latency.observe((time.time_ns() - received_ns) / 1e9)
         return stored
@@ -280,6 +341,7 @@ class SafetyService:
             return
         events = self.evaluator.update(time.time_ns(), poses, ())
         self._emit(events, lag)
+        self._publish(events=bool(events))
 
     async def _consume(self) -> None:
         assert self._positions is not None
@@ -299,6 +361,7 @@ class SafetyService:
                     self._zone_fences = self._zones(self._site)
                     self._apply_fences()
                 self._emit(self.evaluator.update(time.time_ns(), (), ()), {})
+                self._publish(force=True)
             except Exception:  # noqa: BLE001
                 log.exception("safety tick failed")
 
@@ -311,6 +374,7 @@ class SafetyService:
         by_kind: dict[str, list[dict[str, Any]]] = {"fence": [], "proximity": []}
         rows = []
         for ev in events:
+            self._recent.append(ev)
             d = ev.to_omlox()
             kind = event_kind(ev)
             by_kind[kind].append(d)
@@ -417,4 +481,4 @@ async def get_safety(conn: HTTPConnection) -> SafetyService:
 
 SafetyDep = Annotated[SafetyService, Depends(get_safety)]
 
-__all__ = ["CollisionEvent", "SafetyDep", "SafetyService", "install", "safety_settings_from"]
+__all__ = ["CollisionEvent", "SafetyDep", "SafetyService", "SafetyState", "install", "safety_settings_from"]

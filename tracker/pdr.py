@@ -114,12 +114,21 @@ class PdrFrontEnd:
         self.activity = ActivityDetector(
             s.still_acc_var, s.still_gyro_var, s.activity_rule, self.k_max, s.still_acc_walk_factor
         )
-        self.bias = StandstillBias(int(s.bias_min_still_s * rate_hz), s.max_gyro_bias)
+        self.bias = StandstillBias(
+            int(s.bias_min_still_s * rate_hz),
+            s.max_gyro_bias,
+            rate_hz,
+            s.gyro_bias_prior_sigma,
+            s.gyro_bias_wander_rad,
+            s.gyro_bias_gate_chi2,
+        )
         self.steps = StepDetector(rate_hz, s)
         self.magcal = OnlineMagCal(s.magcal)
         self.k = int(round(s.window_steps * self.steps.l))
         self.theta = History(1, int(60e9))  # gyro heading integral Θ(t), rad
         self.up = History(3, int(60e9))  # unit vertical in the phone frame
+        self.acc = History(3, int(10e9))  # specific force, phone frame (m/s²), for the mounting
+        self.gyro = History(3, int(10e9))  # bias-corrected rate, phone frame (rad/s)
         self.mag = History(3, int(30e9))  # magnetometer: [phi (rad, unwrapped NaN-free), valid, ok]
         self._mag_axis: int | None = None
         self._theta_last = 0.0
@@ -201,6 +210,8 @@ class PdrFrontEnd:
         self._t_last = int(t[-1])
         self.theta.append(t, theta)
         self.up.append(t, up)
+        self.acc.append(t, acc)
+        self.gyro.append(t, np.nan_to_num(gyro_c, nan=0.0))
         moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
         # Eq. 3 only where the phone is at rest: standing still and not turning (a turn in place
         # is "still" for the activity, but its rate is no bias; a hand's wobble averages out).

@@ -286,12 +286,28 @@ class TrackerEvent:
 
     event: 'activity' (value 'still'|'motion'), 'step' (length m), 'beta' (new β), 'samples_per_step' (l),
     'gyro_bias' (rad/s), 'magcal' ('stable'|'lost'), 'mag_shift' (rad), 'uwb_gated' (Mahalanobis d²),
-    'reinit' (reason), 'heading_init' (rad), 'gap' (seconds), 'clock_offset' (s).
+    'reinit' (reason), 'heading_init' (rad), 'gap' (seconds), 'clock_offset' (s), 'guard'
+    ('reweight'|'reinit': the fused track stayed outside good fixes' noise), 'mount' (carrying mode
+    'in_front'|'upright'|'sideways'|'swinging', or 'rotated N deg': the phone turned in the hand).
     """
 
     t_ns: int
     event: str
     value: str | float
+
+
+@dataclass(frozen=True)
+class Innovation:
+    """The normalised innovation squared of one UWB correction, for consistency checks.
+
+    t_ns: phone clock; d2: νᵀ S⁻¹ ν (χ² with ``dof`` degrees of freedom when the filter is
+    consistent); dof: 2 for a fix, 1 for a range; accepted: False when the gate refused it.
+    """
+
+    t_ns: int
+    d2: float
+    dof: int
+    accepted: bool
 
 
 @dataclass
@@ -301,11 +317,13 @@ class TrackerOutput:
     poses: list[Pose] = field(default_factory=list)
     steps: list[StepEvent] = field(default_factory=list)
     events: list[TrackerEvent] = field(default_factory=list)
+    nis: list[Innovation] = field(default_factory=list)
 
     def extend(self, other: TrackerOutput) -> None:
         self.poses.extend(other.poses)
         self.steps.extend(other.steps)
         self.events.extend(other.events)
+        self.nis.extend(other.nis)
 
     def by_source(self, source: str) -> list[Pose]:
         return [p for p in self.poses if p.source == source]

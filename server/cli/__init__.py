@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("server.cli.bench", "accuracy and throughput benchmark on simulated and real data"),
     "simulate": ("server.cli.simulate", "write a simulated recording (phone JSONL, UWB CSV, site, truth)"),
     "report": ("server.cli.report", "write a session's HTML report from the store"),
+    "import": ("server.cli.import_", "store a recording in a server's SQLite file with its own times"),
     "load": ("loggers.load", "load generator: N simulated phones and tags against a server"),
     "replay": ("loggers.replay", "stream a recording to a server"),
     "uwb-bridge": (

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tracker.safety import Fence, RobotState, SafetyEvent
 from tracker.types import Pose, Site, StepEvent, TrackerEvent, UwbRanges
 
 #: Track sources the tracker emits, in the order the report shows them.
@@ -260,11 +261,14 @@ class DataQualityInput:
     imu_times: sensor name -> (N,) int64 sample times (phone clock), as received.
     uwb_fix_times: (M,) int64 fix times (UWB master clock), None when the session has no UWB fixes.
     ranges: the raw UWB ranges, None when the master sent only fixes.
+    logger_gaps: (start ns, seconds, reason) the logger reported having no data (the /phone page
+    while hidden), in time order.
     """
 
     imu_times: Mapping[str, NDArray[np.int64]] = field(default_factory=dict)
     uwb_fix_times: NDArray[np.int64] | None = None
     ranges: UwbRanges | None = None
+    logger_gaps: tuple[tuple[int, float, str], ...] = ()
 
     @classmethod
     def from_inputs(cls, inputs: Any) -> DataQualityInput:
@@ -274,6 +278,9 @@ class DataQualityInput:
             imu_times={c.sensor: c.t_ns for c in inputs.chunks},
             uwb_fix_times=None if inputs.fixes is None else inputs.fixes.t_ns,
             ranges=inputs.ranges,
+            logger_gaps=tuple(
+                sorted(g for b in getattr(inputs, "batches", ()) for g in getattr(b, "gaps", ()))
+            ),
         )
 
     def __post_init__(self) -> None:
@@ -299,6 +306,22 @@ class SessionMeta:
 
 
 @dataclass(frozen=True, eq=False)
+class SafetyInput:
+    """The session's safety data (issue 11): the fences in force (site zones and API fences), the
+    session's fence and proximity events in time order, and every robot state (m, GF, epoch ns)
+    within the session's span."""
+
+    fences: Sequence[Fence] = ()
+    events: Sequence[SafetyEvent] = ()
+    robots: Sequence[RobotState] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fences", tuple(self.fences))
+        object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.time_ns)))
+        object.__setattr__(self, "robots", tuple(self.robots))
+
+
+@dataclass(frozen=True, eq=False)
 class ReportInput:
     """Everything a report is computed from. ``variants[0]`` is the main one; others are compared to it."""
 
@@ -308,6 +331,7 @@ class ReportInput:
     quality: DataQualityInput = field(default_factory=DataQualityInput)
     reference: Reference | None = None
     labels: ActivityLabels | None = None
+    safety: SafetyInput | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "variants", tuple(self.variants))

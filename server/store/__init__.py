@@ -18,11 +18,22 @@ The batch types it stores are in :mod:`server.batches`.
 """
 
 from server.store.core import Store
-from server.store.records import EVENTS, LIVE, POSES, STEPS, IngestResult, Person, SessionInfo, SessionInputs
+from server.store.records import (
+    EVENTS,
+    LIVE,
+    LOGGER_GAP,
+    POSES,
+    STEPS,
+    IngestResult,
+    Person,
+    SessionInfo,
+    SessionInputs,
+)
 
 __all__ = [
     "EVENTS",
     "LIVE",
+    "LOGGER_GAP",
     "POSES",
     "STEPS",
     "IngestResult",

@@ -93,7 +93,7 @@ class StoreQueries:
             "WHERE session_id = ? ORDER BY t_min_ns, message_id",
             (session_id,),
         )
-        return [PhoneBatch(r[0], r[1], r[2], r[3], PhoneBatch.unpack_sensors(r[4])) for r in rows]
+        return [PhoneBatch.unpack(r[0], r[1], r[2], r[3], r[4]) for r in rows]
 
     def uwb_batches(self, tag_id: str, t0_ns: int | None = None, t1_ns: int | None = None) -> list[UwbBatch]:
         """A tag's UWB batches overlapping [t0_ns, t1_ns] (master clock), ordered by time."""

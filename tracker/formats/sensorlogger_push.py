@@ -341,7 +341,9 @@ def _columns(
 def _skew_text(t: int, max_skew_ns: int) -> str:
     return (
         f"timestamp {t} ns is more than {max_skew_ns / 3.6e12:.0f} h from the server clock; "
-        "check the clock of the device (times are epoch nanoseconds)"
+        "check the clock of the device (times are epoch nanoseconds). An older recording can be "
+        "sent with its times shifted to now (`humantrack replay FILE --time now`) or stored with "
+        "its own times (`humantrack import FILE --db PATH`)"
     )
 
 
