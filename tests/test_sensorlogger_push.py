@@ -126,7 +126,9 @@ def test_a_reading_a_day_from_the_server_clock_is_refused_naming_it():
     assert e.value.kind == "time" and e.value.field == "payload[4].time"
     assert str(e.value) == (
         f"payload[4].time: timestamp {NOW + 4 + 2 * DAY} ns is more than 24 h from the server clock; "
-        "check the clock of the device (times are epoch nanoseconds)"
+        "check the clock of the device (times are epoch nanoseconds). An older recording can be "
+        "sent with its times shifted to now (`humantrack replay FILE --time now`) or stored with "
+        "its own times (`humantrack import FILE --db PATH`)"
     )
     assert parse_push(json.dumps(_body(payload)).encode()).n_samples == 5  # no clock: a file
 
