@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from server.auth import ReadAuth, WriteAuth
 from server.deps import SettingsDep
 from server.errors import BadInput
-from server.parse import body_schema, validate
+from server.parse import EpochNs, Number, _not_bool, body_schema, clock_window, validate
 from server.routes.ingest import read_json
 from server.safety import SafetyDep
 from tracker.safety import RobotState
@@ -35,18 +35,20 @@ MAX_ROBOT_SPEED_MPS = 20.0
 class RobotIn(BaseModel):
     model_config = ConfigDict(extra="ignore")
     id: str = Field(min_length=1, max_length=200)
-    time_ns: int = Field(description="epoch ns")
-    x: float = Field(description="m, site frame")
-    y: float = Field(description="m, site frame")
-    heading_rad: float | None = Field(None, description="rad, CCW from +x")
-    radius_m: float | None = Field(None, description="m; default: the safety settings' robot_radius_m")
-    speed_mps: float | None = Field(None, description="m/s")
+    time_ns: EpochNs
+    x: Number = Field(description="m, site frame")
+    y: Number = Field(description="m, site frame")
+    heading_rad: Number | None = Field(None, description="rad, CCW from +x")
+    radius_m: Number | None = Field(
+        None, gt=0, le=MAX_ROBOT_RADIUS_M, description="m; default: the safety settings' robot_radius_m"
+    )
+    speed_mps: Number | None = Field(None, ge=0, le=MAX_ROBOT_SPEED_MPS, description="m/s")
 
 
 class RobotsMessage(BaseModel):
     model_config = ConfigDict(extra="ignore")
     source: str = Field(min_length=1, max_length=200, description="the fleet manager sending")
-    messageId: int | str | None = Field(
+    messageId: Annotated[int | str | None, BeforeValidator(_not_bool)] = Field(
         None, description="a repeat of the same (source, messageId) is stored once"
     )
     robots: list[RobotIn] = Field(min_length=1, max_length=10000)
@@ -55,13 +57,13 @@ class RobotsMessage(BaseModel):
 def robot_states(msg: RobotsMessage, now_ns: int, max_skew_s: float) -> list[RobotState]:
     """Checked states; BadInput naming ``robots[i].<field>``."""
     out = []
-    skew = int(max_skew_s * 1e9)
+    lo, hi = clock_window(now_ns, max_skew_s)
     for i, r in enumerate(msg.robots):
         for name in ("x", "y", "heading_rad", "radius_m", "speed_mps"):
             v = getattr(r, name)
             if v is not None and not math.isfinite(v):
                 raise BadInput(f"robots[{i}].{name}: must be finite", field=f"robots[{i}].{name}")
-        if abs(r.time_ns - now_ns) > skew:
+        if not lo <= r.time_ns <= hi:
             raise BadInput(
                 f"robots[{i}].time_ns: more than {max_skew_s:g} s from the server's clock",
                 field=f"robots[{i}].time_ns",
