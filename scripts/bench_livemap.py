@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # helper
 from helpers import free_port  # noqa: E402
 
 from loggers.sim import warehouse_site  # noqa: E402
-from web.livemap import LiveMap, LiveMapSettings, PersonView  # noqa: E402
+from web.livemap import LiveMap, LiveMapSettings, MapPerson  # noqa: E402
 
 #: Trail kept per synthetic person (s) and its sample period (s): a pose per step.
 TRAIL_S = 60.0
@@ -36,7 +36,7 @@ TRAIL_DT_S = 0.5
 
 
 class Crowd:
-    """N persons walking circles in the warehouse; ``views()`` returns their current PersonViews."""
+    """N persons walking circles in the warehouse; ``views()`` returns their current MapPersons."""
 
     def __init__(self, n: int, seed: int = 0) -> None:
         rng = np.random.default_rng(seed)
@@ -50,7 +50,7 @@ class Crowd:
         self.k = int(TRAIL_S / TRAIL_DT_S)
         self.ages = np.linspace(TRAIL_S, 0.0, self.k)
 
-    def views(self) -> list[PersonView]:
+    def views(self) -> list[MapPerson]:
         t = time.monotonic() - self.t0
         tt = t - self.ages  # (K,)
         a = self.phase[:, None] + self.w[:, None] * tt[None, :]  # (N, K)
@@ -59,7 +59,7 @@ class Crowd:
         heading = a[:, -1] + np.sign(self.w) * math.pi / 2
         cov = np.diag([0.09, 0.04, 0.01])
         return [
-            PersonView(
+            MapPerson(
                 f"p{i}",
                 f"worker {i}",
                 float(xs[i, -1]),
@@ -106,7 +106,7 @@ def main() -> int:
     crowd = Crowd(args.persons)
     source_s: list[float] = []
 
-    def timed_source() -> list[PersonView]:
+    def timed_source() -> list[MapPerson]:
         t = time.perf_counter()
         v = crowd.views()
         source_s.append(time.perf_counter() - t)

@@ -20,7 +20,7 @@ from web.livemap import (
     STALE_COLOR,
     LiveMap,
     LiveMapSettings,
-    PersonView,
+    MapPerson,
     ReplaySession,
     ReplayTrack,
     ellipse_axes,
@@ -38,8 +38,8 @@ SITE = Site(
 )
 
 
-def view(i: int, x: float, y: float, age: float = 0.5, **kw: Any) -> PersonView:
-    return PersonView(f"p{i}", f"worker {i}", x, y, heading=0.3, cov=np.diag([0.25, 0.04, 0.01]),
+def view(i: int, x: float, y: float, age: float = 0.5, **kw: Any) -> MapPerson:
+    return MapPerson(f"p{i}", f"worker {i}", x, y, heading=0.3, cov=np.diag([0.25, 0.04, 0.01]),
                       activity="motion", speed=1.2, data_age_s=age, **kw)  # fmt: skip
 
 
@@ -300,7 +300,7 @@ def test_adapter_builds_trails_and_sorts_fixes_into_accepted_and_gated() -> None
 def test_live_map_runs_its_own_thread_at_the_requested_rate() -> None:
     calls: list[float] = []
 
-    def source() -> list[PersonView]:
+    def source() -> list[MapPerson]:
         import time
 
         calls.append(time.monotonic())

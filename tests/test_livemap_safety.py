@@ -33,7 +33,7 @@ from server.safety import SafetyState
 from tracker.safety import PersonPose, RobotState, SafetyEvaluator, parse_fence
 from tracker.units import NS_PER_S
 from web.adapter import RuntimeAdapter
-from web.livemap import LiveMap, LiveMapSettings, PersonView, fence_mesh, site_extent, top_view_camera
+from web.livemap import LiveMap, LiveMapSettings, MapPerson, fence_mesh, site_extent, top_view_camera
 from web.livemap.safety import fence_color
 from web.livemap.settings import ALERT_RING_COLOR, DANGER_RING_COLOR, FENCE_COLORS, ROBOT_ALERT_COLOR
 
@@ -68,7 +68,7 @@ class _Store:
         ]
 
 
-def scenario() -> tuple[_Svc, list[PersonView], int]:
+def scenario() -> tuple[_Svc, list[MapPerson], int]:
     """Ada walks into the south dock (danger), Ben stands next to agv-1, Cleo works in the picking area.
 
     Evaluated by the real evaluator for 4 s at 10 Hz; returns the service stand-in, the persons as the
@@ -94,7 +94,7 @@ def scenario() -> tuple[_Svc, list[PersonView], int]:
         events += ev.update(t, poses, robots)
     ben_xy = (ax + 1.5, ay + 0.4)
     views = [
-        PersonView(
+        MapPerson(
             "ada",
             "Ada",
             19.0,
@@ -104,8 +104,8 @@ def scenario() -> tuple[_Svc, list[PersonView], int]:
             activity="motion",
             speed=1.0,
         ),
-        PersonView("ben", "Ben", *ben_xy, heading=1.5, cov=np.diag([0.04, 0.04, 0.01]), activity="still"),
-        PersonView("cleo", "Cleo", 27.0, 7.0, heading=3.0, cov=np.diag([0.04, 0.04, 0.01]), activity="still"),
+        MapPerson("ben", "Ben", *ben_xy, heading=1.5, cov=np.diag([0.04, 0.04, 0.01]), activity="still"),
+        MapPerson("cleo", "Cleo", 27.0, 7.0, heading=3.0, cov=np.diag([0.04, 0.04, 0.01]), activity="still"),
     ]
     return _Svc(ev, events), views, t
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from tracker.types import Site
 from tracker.units import NS_PER_S as NS
-from web.views import FenceView, PersonView, ReplaySession, ReplayTrack, RobotView, SafetyView
+from web.views import FenceView, MapPerson, ReplaySession, ReplayTrack, RobotView, SafetyView
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +76,7 @@ def _xy(d: deque[tuple[int, float, float]], since: int) -> np.ndarray:
 
 
 class RuntimeAdapter:
-    """Runtime views -> ``PersonView`` list; the store -> replay sessions.
+    """Runtime views -> ``MapPerson`` list; the store -> replay sessions.
 
     runtime: ``server.runtime.Runtime`` (``views()``, ``site``).  store: ``server.store.Store``.
     clock: server time in epoch ns (a parameter for tests).  safety: returns the running
@@ -112,12 +112,12 @@ class RuntimeAdapter:
             self._names_t = now
         return self._names.get(person_id, person_id)
 
-    def views(self) -> list[PersonView]:
+    def views(self) -> list[MapPerson]:
         """The current persons with trails (the map's ``source``)."""
         s = self.settings
         now = self.clock()
         keep_ns = int(s.history_s * NS)
-        out: list[PersonView] = []
+        out: list[MapPerson] = []
         live = self.runtime.views()
         for pid in [p for p in self._hist if p not in live]:
             del self._hist[pid]
@@ -147,7 +147,7 @@ class RuntimeAdapter:
             age = None if v.last_received_ns is None else (now - v.last_received_ns) / NS
             layer_since = now - keep_ns
             out.append(
-                PersonView(
+                MapPerson(
                     person_id=pid,
                     name=self._name(pid),
                     x=x,

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 
 @dataclass(frozen=True, eq=False)
-class PersonView:
+class MapPerson:
     """What the map shows of one person: a copy, safe to read from any thread.
 
     person_id: stable id (registry).  name: shown in the label and the persons list.

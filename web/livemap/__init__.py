@@ -6,7 +6,7 @@ markers, labels, trails, layers: :class:`MapScene`), ``safety`` (fences, robots,
 persons at risk: :class:`SafetyLayer`), ``gui`` (the panel, the safety-events list and cameras:
 :class:`MapPanel`), ``replay`` (stored sessions: :class:`ReplayPlayer`), ``map`` (the server and
 frame loop: :class:`LiveMap`), ``hook`` (:func:`attach` onto the server app). The values drawn
-(``PersonView``, ``ReplaySession``, ``SafetyView``) live in ``web/views.py``, shared with
+(``MapPerson``, ``ReplaySession``, ``SafetyView``) live in ``web/views.py``, shared with
 ``web/adapter.py``.
 """
 
@@ -30,7 +30,7 @@ from web.livemap.settings import (
     FrameStats,
     LiveMapSettings,
 )
-from web.views import FenceView, PersonView, ReplaySession, ReplayTrack, RobotView, SafetyView
+from web.views import FenceView, MapPerson, ReplaySession, ReplayTrack, RobotView, SafetyView
 
 __all__ = [
     "ANCHOR_COLOR",
@@ -47,7 +47,7 @@ __all__ = [
     "LiveMapSettings",
     "MapPanel",
     "MapScene",
-    "PersonView",
+    "MapPerson",
     "ReplayPlayer",
     "ReplaySession",
     "ReplayTrack",

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker.types import Site
-from web.views import PersonView
+from web.views import MapPerson
 
 
 def cylinder_mesh(radius: float, height: float, segments: int = 20) -> tuple[NDArray, NDArray]:
@@ -152,7 +152,7 @@ def zone_polygon(zone: dict[str, Any]) -> NDArray[np.float64] | None:
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
 
 
-def trail_points(view: PersonView, trail_s: float, max_points: int, full_s: float = 60.0) -> NDArray:
+def trail_points(view: MapPerson, trail_s: float, max_points: int, full_s: float = 60.0) -> NDArray:
     """The part of a person's trail no older than ``trail_s``, decimated to ``max_points``, (K, 2)."""
     tr = np.asarray(view.trail, dtype=float).reshape(-1, 2)
     if len(tr) == 0:

@@ -20,7 +20,7 @@ import viser
 from web.livemap.geometry import top_view_camera
 from web.livemap.scene import MapScene
 from web.livemap.settings import NO_SESSION, NOBODY, LiveMapSettings
-from web.views import PersonView
+from web.views import MapPerson
 
 
 class Controls(Protocol):
@@ -58,7 +58,7 @@ class MapPanel:
         self.scene = scene
         self.settings = settings
         self.controls = controls
-        self.frame_views: list[PersonView] = []
+        self.frame_views: list[MapPerson] = []
         self.follow: dict[int, str | None] = {}
         self.framed_size: dict[int, tuple[int, int]] = {}
         self.session_items: dict[str, str] = {}
@@ -214,7 +214,7 @@ class MapPanel:
         """The session id behind a dropdown label (an id passes through)."""
         return self.session_items.get(choice, choice)
 
-    def update_follow(self, shown: Sequence[PersonView]) -> None:
+    def update_follow(self, shown: Sequence[MapPerson]) -> None:
         """Keep each following browser's camera over its person."""
         if not self.follow:
             return
@@ -234,7 +234,7 @@ class MapPanel:
         if self.events_md.content != text:
             self.events_md.content = text
 
-    def update_person_list(self, shown: Sequence[PersonView]) -> None:
+    def update_person_list(self, shown: Sequence[MapPerson]) -> None:
         """Refresh the persons dropdown and the table under it (name, activity, speed, data age)."""
         s = self.settings
         names = tuple(sorted(v.name for v in shown))

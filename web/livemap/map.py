@@ -1,6 +1,6 @@
 """The live map: a viser server, its frame loop, and the three handles it composes.
 
-:class:`LiveMap` reads *snapshots* (``PersonView`` values, copies made by the server's runtime) from a
+:class:`LiveMap` reads *snapshots* (``MapPerson`` values, copies made by the server's runtime) from a
 callable at up to ``update_hz`` and never touches a tracker. Each frame's scene changes are grouped in
 ``server.atomic()`` so a browser applies them together. What it draws is :class:`MapScene`'s job, the
 panel and cameras :class:`MapPanel`'s, stored-session replay :class:`ReplayPlayer`'s, fences, robots
@@ -24,7 +24,7 @@ from web.livemap.replay import ReplayPlayer
 from web.livemap.safety import SafetyLayer
 from web.livemap.scene import MapScene
 from web.livemap.settings import NO_SESSION, FrameStats, LiveMapSettings
-from web.views import PersonView, ReplaySession, SafetyView
+from web.views import MapPerson, ReplaySession, SafetyView
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 class LiveMap:
     """A viser server showing ``site`` and the persons ``source()`` returns, updated at up to 10 Hz.
 
-    site: the floor.  source: returns the current ``PersonView`` list (copies; called from the map's
+    site: the floor.  source: returns the current ``MapPerson`` list (copies; called from the map's
     thread).  host/port: where the viser server listens.  sessions: returns ``[(session_id, label)]``
     of stored sessions; load_session: returns a ``ReplaySession`` (both optional; without them the
     replay panel is hidden).  site_source: returns the current site; checked every
@@ -47,7 +47,7 @@ class LiveMap:
     def __init__(
         self,
         site: Site,
-        source: Callable[[], Sequence[PersonView]],
+        source: Callable[[], Sequence[MapPerson]],
         host: str = "127.0.0.1",
         port: int = 8080,
         update_hz: float | None = None,
@@ -245,7 +245,7 @@ class LiveMap:
         if site is not None and site != self.site:
             self.set_site(site)
 
-    def current_views(self) -> list[PersonView]:
+    def current_views(self) -> list[MapPerson]:
         """What the next frame shows: the live source, or the replayed session at the replay time."""
         self._check_site()
         now = time.monotonic()
@@ -273,7 +273,7 @@ class LiveMap:
             return self.last_safety
 
     def update_once(
-        self, views: Sequence[PersonView] | None = None, safety: SafetyView | None = None
+        self, views: Sequence[MapPerson] | None = None, safety: SafetyView | None = None
     ) -> FrameStats:
         """Draw one frame from ``views`` (default: :meth:`current_views`) and ``safety`` (default:
         :meth:`current_safety`) in one ``atomic()`` group."""

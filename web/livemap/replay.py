@@ -11,19 +11,17 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from web.views import PersonView, ReplaySession
+from web.views import MapPerson, ReplaySession
 
 
-def replay_views(
-    session: ReplaySession, t_ns: int, trail_s: float, remove_after_s: float
-) -> list[PersonView]:
+def replay_views(session: ReplaySession, t_ns: int, trail_s: float, remove_after_s: float) -> list[MapPerson]:
     """Persons of a stored session as the map would have shown them at ``t_ns``.
 
     Position and heading interpolate linearly between stored poses; the trail is the track of the last
     ``trail_s``; data age is the time since the latest stored pose; a person is shown from the first
     pose until ``remove_after_s`` after the last. Speed is the mean over the last 2 s of track.
     """
-    out: list[PersonView] = []
+    out: list[MapPerson] = []
     speed_window_ns = 2_000_000_000
     for tr in session.tracks:
         t = np.asarray(tr.t_ns, dtype=np.int64)
@@ -58,7 +56,7 @@ def replay_views(
             return np.asarray(pts[a:b], dtype=float)
 
         out.append(
-            PersonView(
+            MapPerson(
                 person_id=tr.person_id,
                 name=tr.name,
                 x=float(xy[0]),
@@ -134,7 +132,7 @@ class ReplayPlayer:
         t0, t1 = self.session.span_ns() if self.session is not None else (0, 0)
         return max(round((t1 - t0) / 1e9, 1), 0.1)
 
-    def views(self, trail_s: float, remove_after_s: float) -> list[PersonView]:
+    def views(self, trail_s: float, remove_after_s: float) -> list[MapPerson]:
         """The session's persons at the time shown (see :func:`replay_views`)."""
         if self.session is None:
             return []

@@ -36,7 +36,7 @@ from web.livemap.settings import (
     ZONE_COLOR,
     LiveMapSettings,
 )
-from web.views import FenceView, PersonView, RobotView, SafetyView
+from web.views import FenceView, MapPerson, RobotView, SafetyView
 
 #: Heights (m) of the flat safety geometry: above the grid (0), below ellipses (0.04) and trails.
 FENCE_Z = 0.01
@@ -195,7 +195,7 @@ class SafetyLayer:
     # ------------------------------------------------------------------ highlights
 
     def draw_highlights(
-        self, shown: Sequence[PersonView], in_danger: frozenset[str], in_alert: frozenset[str]
+        self, shown: Sequence[MapPerson], in_danger: frozenset[str], in_alert: frozenset[str]
     ) -> None:
         """A ring around every shown person inside a danger fence or in a proximity alert (an alert wins
         the colour: it is about a moving robot)."""
@@ -229,7 +229,7 @@ class SafetyLayer:
         self.rings.batched_colors = colors
         self.highlighted = {v.person_id: why for v, why in marked}
 
-    def draw(self, view: SafetyView | None, shown: Sequence[PersonView], live: bool) -> None:
+    def draw(self, view: SafetyView | None, shown: Sequence[MapPerson], live: bool) -> None:
         """One frame: fences when they changed; robots and highlights when ``live`` (not in replay)."""
         view = view or SafetyView()
         if view.fences_key is not self.fences_key or (not view.fences and self.fence_nodes):

@@ -33,12 +33,12 @@ from web.livemap.geometry import (
     yaw_wxyz,
 )
 from web.livemap.settings import GATED_COLOR, PERSON_PALETTE, RGB, STALE_COLOR, LiveMapSettings
-from web.views import PersonView
+from web.views import MapPerson
 
 LAYERS = ("uwb", "pdr", "gated")
 
 
-def person_label(view: PersonView, stale: bool) -> str:
+def person_label(view: MapPerson, stale: bool) -> str:
     """The label text: name, activity, speed, seconds since the last data."""
     speed = f"{view.speed:.1f} m/s" if math.isfinite(view.speed) else "– m/s"
     age = view.data_age_s
@@ -148,7 +148,7 @@ class MapScene:
         for gone in [p for p in self.colors if p not in person_ids]:
             del self.colors[gone]
 
-    def draw_persons(self, shown: Sequence[PersonView]) -> int:
+    def draw_persons(self, shown: Sequence[MapPerson]) -> int:
         """Move, colour and label the person markers for ``shown``; returns how many are stale.
 
         Call inside ``server.atomic()``. The batched nodes grow by doubling when ``shown`` outgrows them.
@@ -205,7 +205,7 @@ class MapScene:
         self._update_labels(shown)
         return stale_count
 
-    def _update_labels(self, shown: Sequence[PersonView]) -> None:
+    def _update_labels(self, shown: Sequence[MapPerson]) -> None:
         """Create, move, re-text and remove labels. Moving a label costs a message each, so at most
         ``label_moves_per_frame`` labels move per frame: those that moved furthest since they were
         last sent (with 300 walking persons each label is then sent every other frame)."""
@@ -243,7 +243,7 @@ class MapScene:
             self.label_text.pop(pid, None)
             self.label_pos.pop(pid, None)
 
-    def draw_trails_and_layers(self, shown: Sequence[PersonView], trail_s: float) -> None:
+    def draw_trails_and_layers(self, shown: Sequence[MapPerson], trail_s: float) -> None:
         """Send every trail of the last ``trail_s`` seconds and the layers switched on (inside ``atomic()``)."""
         s = self.settings
         segs, cols = [], []
@@ -281,7 +281,7 @@ class MapScene:
             )
             self.pdr_layer.colors = np.concatenate(pcols) if pcols else np.zeros((0, 2, 3), np.uint8)
 
-    def _points_of(self, shown: Sequence[PersonView], attr: str, lighten: float) -> tuple[NDArray, NDArray]:
+    def _points_of(self, shown: Sequence[MapPerson], attr: str, lighten: float) -> tuple[NDArray, NDArray]:
         pts, cols = [], []
         for v in shown:
             a = getattr(v, attr)
