@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import httpx
 from fastapi.testclient import TestClient
 
 from loggers.load import LOAD_SITE, SyntheticPhone
@@ -85,3 +88,24 @@ def imu_body(n: int = 40, message_id: int = 1, **overrides: Any) -> dict[str, An
     }
     body.update(overrides)
     return body
+
+
+def start_server(db: Path, port: int, *extra: str) -> subprocess.Popen:
+    """``humantrack serve`` on ``db`` and ``port`` (tokens WRITE / READ, no map) in its own process,
+    returned once /healthz says ready; ``extra``: more serve options."""
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--db", str(db), "--port", str(port), "--map-port", "0",
+           "--token", WRITE, "--read-token", READ, *extra]  # fmt: skip
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=Path(__file__).parents[1]
+    )
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).json()["ready"]:
+                return proc
+        except (httpx.HTTPError, ValueError):
+            pass
+        if proc.poll() is not None:
+            raise RuntimeError(proc.stderr.read().decode())
+        time.sleep(0.1)
+    raise RuntimeError("server did not start")

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from pathlib import Path
 
 import httpx
 from helpers import free_port
-from server_fixtures import READ, SITE, WRITE, phone, wait_for
+from server_fixtures import SITE, WRITE, phone, start_server, wait_for
 
 HEADERS = {"authorization": f"Bearer {WRITE}"}
 AROUND_WALK = {
@@ -21,25 +19,6 @@ AROUND_WALK = {
     "kind": "danger",
     "region": {"type": "Polygon", "coordinates": [[[2, 0], [18, 0], [18, 16], [2, 16]]]},
 }
-
-
-def start_server(db: Path, port: int, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--db", str(db), "--port", str(port), "--map-port", "0",
-           "--token", WRITE, "--read-token", READ, *extra]  # fmt: skip
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=Path(__file__).parents[1]
-    )
-    end = time.monotonic() + 60
-    while time.monotonic() < end:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).json()["ready"]:
-                return proc
-        except (httpx.HTTPError, ValueError):
-            pass
-        if proc.poll() is not None:
-            raise RuntimeError(proc.stderr.read().decode())
-        time.sleep(0.1)
-    raise RuntimeError("server did not start")
 
 
 def stop(proc: subprocess.Popen) -> None:

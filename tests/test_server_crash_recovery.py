@@ -8,36 +8,14 @@ import io
 import os
 import signal
 import sqlite3
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import httpx
 from helpers import free_port
-from server_fixtures import READ, SITE, WRITE, phone
+from server_fixtures import SITE, WRITE, phone, start_server
 
 HEADERS = {"authorization": f"Bearer {WRITE}"}
-
-
-def start_server(db: Path, port: int) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--db", str(db), "--port", str(port), "--map-port", "0",
-           "--token", WRITE, "--read-token", READ]  # fmt: skip
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=Path(__file__).parents[1]
-    )
-    end = time.monotonic() + 60
-    while time.monotonic() < end:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).json()["ready"]:
-                return proc
-        except (httpx.HTTPError, ValueError):
-            pass
-        if proc.poll() is not None:
-            raise RuntimeError(proc.stderr.read().decode())
-        time.sleep(0.1)
-    raise RuntimeError("server did not start")
 
 
 def test_kill_9_loses_no_acknowledged_sample_and_the_track_continues(tmp_path):
