@@ -99,8 +99,15 @@ def test_accelerometer_at_rest_reads_plus_g_along_the_mounts_up_axis(mount: str)
     assert abs(np.linalg.norm(mean) - GRAVITY) < 0.3  # biases are up to ~0.2 m/s²
     corrected = mean - rec.hidden["acc_bias"]
     assert abs(np.linalg.norm(corrected) - GRAVITY) < 0.02
-    cos = corrected @ up_axis(rec) / np.linalg.norm(corrected)
-    assert cos > math.cos(math.radians(0.5))
+    hold = MOUNTS[mount].hold
+    if hold is None:
+        up, tol_deg = up_axis(rec), 0.5
+    else:  # a hand-held phone is pitched by its grip, and wanders about it
+        p = rec.hidden["hand_grips"]["pitch_rad"][0]
+        up = rec.hidden["mount_rotation"].T @ np.array([math.sin(p), 0.0, math.cos(p)])
+        tol_deg = hold.wander_deg * math.sqrt(2.0) + 0.5
+    cos = corrected @ up / np.linalg.norm(corrected)
+    assert cos > math.cos(math.radians(tol_deg))
     # and the named mounts point the axis the README says
     if mount == "paper_zup":
         assert up_axis(rec)[2] > 0.99

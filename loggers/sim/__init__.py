@@ -15,8 +15,10 @@ What it simulates (``simulate(scenario, seed) -> Recording``):
   coefficient: ``L = beta * D**0.25 * (1 + mismatch)`` (paper Eq. 4). Forward surge at step frequency,
   lateral sway, pelvis yaw and roll at stride frequency, pitch at step frequency; standing still
   keeps a tiny sway; turns in place rotate the body with no steps.
-- A phone rigidly mounted (belt upright, the paper's z-up, a trouser pocket with thigh swing, or held
-  in the hand with wobble) reporting Android-frame specific force (``+9.81`` along the up axis at
+- A phone rigidly mounted (belt upright, the paper's z-up, a trouser pocket with thigh swing, held
+  in the hand with wobble, or in a swinging hand), or hand-held to be read (``handheld``:
+  :class:`HandHold`, a grip's yaw offset from the walking direction and pitch that change at
+  re-grips, thorax sway, tremor, the arm's damping of the gait's accelerations), reporting Android-frame specific force (``+9.81`` along the up axis at
   rest), angular rate (rad/s, right hand), and magnetic field (µT) with hard and soft iron and steel
   rack dipoles; own sample times per sensor with rate error, jitter and common gaps; biases (gyro
   bias random walk) and white noise. ``gravity_mode`` ``total`` gives one ``totalacceleration``
@@ -26,7 +28,9 @@ What it simulates (``simulate(scenario, seed) -> Recording``):
   centre) with Gaussian noise, body shadowing of anchors in front of the walker, rack NLOS (3D
   segment-box test), dropouts, rare outliers and outages; stamped in the UWB master clock (phone
   clock + offset, optional drift). A simulated master multilaterates each epoch with its own plain
-  least squares (>= 3 anchors), as a cheap real master does.
+  least squares (>= 3 anchors), as a cheap real master does; optionally its fixes carry extra
+  white noise (``fix_sigma_m``), an along-track body-shadow bias and a master latency
+  (``fix_lag_s``: a fix reports where the blinker was that long before its time stamp).
 - Ground truth: the body centre at 100 Hz (phone clock), heading, activity, per-step times and
   lengths, per-range flags, and the hidden parameters.
 
@@ -46,6 +50,7 @@ from loggers.sim.params import (
     MOUNTS,
     TRUTH_HZ,
     EarthField,
+    HandHold,
     Leg,
     Mount,
     PhoneParams,
@@ -64,6 +69,9 @@ from loggers.sim.scenarios import (
     PERSON_STEP_PER_SPEED_S,
     PERSON_SWAY_YAW_DEG,
     SCENARIOS,
+    handheld_loop,
+    handheld_sparse,
+    lagging_fixes,
     paper_line,
     paper_loop,
     paper_site,
@@ -80,6 +88,7 @@ __all__ = [
     "EarthField",
     "GRAVITY",
     "GRID_HZ",
+    "HandHold",
     "Leg",
     "MOUNTS",
     "Mount",
@@ -103,6 +112,9 @@ __all__ = [
     "UwbParams",
     "Walk",
     "WalkerParams",
+    "handheld_loop",
+    "handheld_sparse",
+    "lagging_fixes",
     "master_solve",
     "paper_line",
     "paper_loop",

@@ -11,20 +11,26 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
+from scipy.signal import butter, lfilter
 
 from loggers.sim.gait import _Phase, _wave
 from loggers.sim.helpers import _random_sines, _rng, _rx, _ry, _rz, _second_derivative, _smoothstep
 from loggers.sim.params import (
+    ARM_FILTER_ORDER,
     GRAVITY,
     GRAVITY_FUSION_TAU_S,
     GRID_HZ,
+    GRIP_CLIP_SIGMA,
+    HAND_WANDER_BAND_HZ,
     MIN_DIPOLE_DISTANCE_M,
     RACK_DIPOLE_HEIGHT_M,
     RACK_DIPOLE_SPREAD,
     RACK_FIELD_HZ,
     SWAY_BAND_HZ,
+    TREMOR_BAND_HZ,
     WOBBLE_BAND_HZ,
+    HandHold,
+    Mount,
     PhoneParams,
     Scenario,
 )
@@ -52,6 +58,8 @@ class _Body:
     stride: NDArray[np.float64]  # cumulative step phase (steps) within bouts
     env: NDArray[np.float64]  # gait envelope 0..1
     moving: NDArray[np.bool_]
+    lat: NDArray[np.float64]  # lateral sway of the body centre along the left normal (m)
+    surge: NDArray[np.float64]  # forward surge of the body centre along the path (m)
 
 
 def _body_motion(sc: Scenario, phases: list[_Phase], rng: np.random.Generator) -> _Body:
@@ -62,6 +70,7 @@ def _body_motion(sc: Scenario, phases: list[_Phase], rng: np.random.Generator) -
     t = np.arange(n) / GRID_HZ
     cx, cy, hd = np.zeros(n), np.zeros(n), np.zeros(n)
     az, stride, env, lat = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    surge_all = np.zeros(n)
     moving = np.zeros(n, dtype=bool)
     edges = np.array([p.t0 for p in phases[1:]])
     which = np.searchsorted(edges, t, side="right")
@@ -87,6 +96,7 @@ def _body_motion(sc: Scenario, phases: list[_Phase], rng: np.random.Generator) -
             )
             surge = w.forward_surge * b.lengths[i] / (2 * np.pi) * (1 - np.cos(2 * np.pi * phi)) * e
             s = np.clip(b.spline(tm) + surge, 0.0, b.path.total)
+            surge_all[m] = surge
             px, py, ph_h = b.path.eval(s)
             cx[m], cy[m], hd[m] = px, py, ph_h
             # vertical: the step's smooth waveform plus a heel-strike transient after the peak
@@ -119,7 +129,7 @@ def _body_motion(sc: Scenario, phases: list[_Phase], rng: np.random.Generator) -
     pitch = math.radians(w.sway_pitch_deg) * env * np.sin(2 * np.pi * stride) + _random_sines(
         rng, t, sway, SWAY_BAND_HZ
     )
-    return _Body(t, cx, cy, hd, yaw, pitch, roll, az, stride, env, moving)
+    return _Body(t, cx, cy, hd, yaw, pitch, roll, az, stride, env, moving, lat, surge_all)
 
 
 @dataclass
@@ -129,10 +139,106 @@ class _PhoneMotion:
     f_p: NDArray[np.float64]  # (N, 3) specific force, phone frame
     w_p: NDArray[np.float64]  # (N, 3) angular rate, phone frame
     lin_p: NDArray[np.float64]  # (N, 3) linear acceleration, phone frame
+    grips: dict[str, NDArray[np.float64]] | None = None  # a hand-held phone's grips (hidden truth)
+
+
+def _angular_rate(r_wp: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """(N, 3) angular rate (rad/s, phone frame) of attitudes r_wp (N, 3, 3): Ω = Rᵀ Ṙ (skew),
+    central difference."""
+    dr = np.empty_like(r_wp)
+    dr[1:-1] = (r_wp[2:] - r_wp[:-2]) / (2 * dt)
+    dr[0], dr[-1] = dr[1], dr[-2]
+    om = np.swapaxes(r_wp, 1, 2) @ dr
+    return 0.5 * np.stack(
+        [om[:, 2, 1] - om[:, 1, 2], om[:, 0, 2] - om[:, 2, 0], om[:, 1, 0] - om[:, 0, 1]], axis=1
+    )
+
+
+def _grip_track(
+    hold: HandHold, t: NDArray[np.float64], rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.float64], dict[str, NDArray[np.float64]]]:
+    """A hand-held phone's yaw offset from the walking direction and pitch above the horizontal
+    (rad, on the grid t, s), re-grips blended by smoothstep, plus the grips drawn
+    (``t_s``: re-grip start times, s; ``offset_rad``, ``pitch_rad``: the first grip then one per re-grip)."""
+    duration = float(t[-1])
+    k = int(rng.poisson(hold.regrip_per_min / 60.0 * duration))
+    t_grip = np.sort(rng.uniform(0.0, duration, k))
+    sd = math.radians(hold.offset_sigma_deg)
+    offs = (
+        math.radians(hold.offset_deg)
+        + np.clip(rng.normal(0.0, 1.0, k + 1), -GRIP_CLIP_SIGMA, GRIP_CLIP_SIGMA) * sd
+    )
+    pitches = np.radians(rng.uniform(hold.pitch_deg[0], hold.pitch_deg[1], k + 1))
+    offset = np.full(len(t), offs[0])
+    pitch = np.full(len(t), pitches[0])
+    for j, tg in enumerate(t_grip):
+        u = _smoothstep((t - tg) / hold.regrip_s)
+        offset += u * (offs[j + 1] - offs[j])
+        pitch += u * (pitches[j + 1] - pitches[j])
+    wander = math.radians(hold.wander_deg)
+    offset += _random_sines(rng, t, wander, HAND_WANDER_BAND_HZ)
+    pitch += _random_sines(rng, t, wander, HAND_WANDER_BAND_HZ)
+    return offset, pitch, {"t_s": t_grip, "offset_rad": offs, "pitch_rad": pitches}
+
+
+def _held_phone_motion(
+    sc: Scenario, body: _Body, mount: Mount, hold: HandHold, rng: np.random.Generator
+) -> _PhoneMotion:
+    """A phone held in front of the chest (:class:`~loggers.sim.params.HandHold`): its attitude
+    follows the walking direction, the grip, the thorax's sway and tremor, not the pelvis; its
+    position follows the body centre through the arm's low-pass."""
+    t = body.t
+    dt = 1.0 / GRID_HZ
+    offset, pitch, grips = _grip_track(hold, t, rng)
+    phase = math.radians(hold.yaw_sway_phase_deg)
+    sway_yaw = math.radians(hold.yaw_sway_deg) * body.env * np.cos(np.pi * body.stride + phase)
+    sway_roll = math.radians(hold.roll_sway_deg) * body.env * np.sin(np.pi * body.stride)
+    sway_pitch = math.radians(hold.pitch_sway_deg) * body.env * np.sin(2 * np.pi * body.stride)
+    a = math.radians(hold.tremor_deg)
+    r_tremor = (
+        _rz(_random_sines(rng, t, a, TREMOR_BAND_HZ))
+        @ _ry(_random_sines(rng, t, a, TREMOR_BAND_HZ))
+        @ _rx(_random_sines(rng, t, a, TREMOR_BAND_HZ))
+    )
+    # R = Rz(ψ + offset + sway) Ry(−pitch + sway) Rx(sway) R_mount R_tremor
+    r_wp = (
+        _rz(body.heading + offset + sway_yaw)
+        @ _ry(-pitch + sway_pitch)
+        @ _rx(sway_roll)
+        @ sc.phone.mount_rotation()
+        @ r_tremor
+    )
+    # the arm: the pelvis's oscillations through a low-pass, scaled (x = gain · LP(x) − x relative)
+    b, a_f = butter(ARM_FILTER_ORDER, hold.arm_cutoff_hz, fs=GRID_HZ)
+    d_lat = hold.lateral_gain * lfilter(b, a_f, body.lat) - body.lat
+    d_fwd = hold.forward_gain * lfilter(b, a_f, body.surge) - body.surge
+    ch, sh = np.cos(body.heading), np.sin(body.heading)
+    off = np.asarray(mount.offset_m)
+    lever_w = np.stack(
+        [
+            ch * (off[0] + d_fwd) - sh * (off[1] + d_lat),
+            sh * (off[0] + d_fwd) + ch * (off[1] + d_lat),
+            np.full_like(t, off[2]),
+        ],
+        axis=1,
+    )
+    centre = np.stack([body.cx, body.cy, np.full_like(t, sc.site.tag_height_m)], axis=1)
+    pos = centre + lever_w
+    acc_w = _second_derivative(lever_w, dt)
+    acc_w[:, 0] += _second_derivative(body.cx, dt)
+    acc_w[:, 1] += _second_derivative(body.cy, dt)
+    acc_w[:, 2] += hold.vertical_gain * lfilter(b, a_f, body.az)
+    r_pw = np.swapaxes(r_wp, 1, 2)
+    lin_p = np.einsum("nij,nj->ni", r_pw, acc_w)
+    lin_p += np.stack([_random_sines(rng, t, hold.tremor_acc, TREMOR_BAND_HZ) for _ in range(3)], axis=1)
+    f_p = lin_p + r_pw[:, :, 2] * GRAVITY
+    return _PhoneMotion(np.ascontiguousarray(r_wp), pos, f_p, _angular_rate(r_wp, dt), lin_p, grips)
 
 
 def _phone_motion(sc: Scenario, body: _Body, rng: np.random.Generator) -> _PhoneMotion:
     mount = sc.phone.mount_spec()
+    if mount.hold is not None:
+        return _held_phone_motion(sc, body, mount, mount.hold, rng)
     r_bp = sc.phone.mount_rotation()
     t = body.t
     dt = 1.0 / GRID_HZ
@@ -161,15 +267,7 @@ def _phone_motion(sc: Scenario, body: _Body, rng: np.random.Generator) -> _Phone
     r_pw = np.swapaxes(r_wp, 1, 2)
     lin_p = np.einsum("nij,nj->ni", r_pw, acc_w)
     f_p = lin_p + r_pw[:, :, 2] * GRAVITY  # specific force: a − g, g = (0, 0, −9.81)
-    # angular rate from the attitude: Ω = Rᵀ Ṙ (skew), central difference
-    dr = np.empty_like(r_wp)
-    dr[1:-1] = (r_wp[2:] - r_wp[:-2]) / (2 * dt)
-    dr[0], dr[-1] = dr[1], dr[-2]
-    om = r_pw @ dr
-    w_p = 0.5 * np.stack(
-        [om[:, 2, 1] - om[:, 1, 2], om[:, 0, 2] - om[:, 2, 0], om[:, 1, 0] - om[:, 0, 1]], axis=1
-    )
-    return _PhoneMotion(np.ascontiguousarray(r_wp), pos, f_p, w_p, lin_p)
+    return _PhoneMotion(np.ascontiguousarray(r_wp), pos, f_p, _angular_rate(r_wp, dt), lin_p)
 
 
 # --------------------------------------------------------------------------------------------
@@ -313,4 +411,6 @@ def _phone_streams(
         "rack_dipoles": (dip_pos, dip_m),
         "gaps_s": gaps,
     }
+    if mo.grips is not None:
+        hidden["hand_grips"] = mo.grips
     return {k: imu[k] for k in SENSORS if k in imu}, hidden

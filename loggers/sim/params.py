@@ -47,6 +47,15 @@ RACK_DIPOLE_SPREAD = 0.5
 SWAY_COMPONENTS = 3
 SWAY_BAND_HZ = (0.05, 0.6)
 WOBBLE_BAND_HZ = (0.3, 2.0)
+#: Band (Hz) of the slow wander of a hand-held phone's yaw offset and pitch between re-grips: the
+#: hand drifts over seconds to tens of seconds.
+HAND_WANDER_BAND_HZ = (0.02, 0.15)
+#: Band (Hz) of physiological hand tremor (typically 8–12 Hz; Elble & Koller, *Tremor*, 1990).
+TREMOR_BAND_HZ = (8.0, 12.0)
+#: Order of the arm's low-pass (Butterworth) that the hand's oscillations pass through.
+ARM_FILTER_ORDER = 2
+#: A re-grip's yaw offset is clipped at this many standard deviations.
+GRIP_CLIP_SIGMA = 2.5
 #: Seconds of the low-pass of Android's fused gravity estimate.
 GRAVITY_FUSION_TAU_S = 0.5
 #: Iterations of the master's Gauss-Newton solve.
@@ -142,6 +151,65 @@ class Mount:
     offset_m: tuple[float, float, float] = (-0.10, 0.0, 0.0)
     swing_deg: float = 0.0
     wobble_deg: float = 0.0
+    hold: HandHold | None = None
+
+
+@dataclass(frozen=True)
+class HandHold:
+    """A phone held in the hand in front of the chest, screen up, top toward the walking direction
+    (texting / navigation pose), moving relative to the walker (a :class:`Mount` with ``hold`` set).
+
+    The phone's attitude is not the pelvis's: with ψ the walking direction,
+    ``R = Rz(ψ + offset(t) + sway_yaw(t)) · Ry(−pitch(t) + sway_pitch(t)) · Rx(sway_roll(t)) ·
+    R_mount · R_tremor(t)``, where ``R_mount`` (the mount's rotation, tilt included) has pitch 0.
+
+    Grip (the slow part): the phone's forward axis points ``offset`` (deg, CCW) off the walking
+    direction and ``pitch`` (deg) above the horizontal. Each grip draws the offset from
+    N(offset_deg, offset_sigma_deg) (clipped at :data:`GRIP_CLIP_SIGMA` σ) and the pitch uniformly in
+    pitch_deg; a re-grip (the phone turned to the face, moved to the other hand, the user looking at
+    it again) comes at a Poisson rate of regrip_per_min and blends to the new grip over regrip_s
+    (smoothstep). Between re-grips both wander by about wander_deg in :data:`HAND_WANDER_BAND_HZ`.
+    Typical magnitudes: the screen of a phone being read is held 20–50° from horizontal; the
+    device's forward axis differs from the walking direction by tens of degrees and changes when
+    the phone is handled (the "misalignment" that hand-held PDR must estimate: e.g. Combettes &
+    Renaudin, "Walking direction estimation based on statistical modeling of human gait features
+    with handheld MIMU", IEEE/ASME Trans. Mechatronics 2017; Deng et al., "Heading estimation for
+    indoor pedestrian navigation using a smartphone in the pocket", Sensors 2015).
+
+    Sway (the gait part): yaw_sway_deg and roll_sway_deg at stride frequency (half the step
+    frequency), pitch_sway_deg at step frequency, all scaled by the gait envelope. The hand follows
+    the thorax, which turns against the pelvis (Bruijn et al., "Coordination of leg swing, thorax
+    rotations, and pelvis rotations during gait", Gait & Posture 2008: thorax yaw a few degrees,
+    out of phase with the pelvis at walking speeds): yaw_sway_phase_deg is its phase relative to the
+    pelvis yaw, ``cos(π·stride)``. These are typical values; a phone in a hand is not measured often.
+
+    Tremor: physiological tremor in :data:`TREMOR_BAND_HZ`, tremor_deg (deg, each phone axis) and
+    tremor_acc (m/s², each phone axis); typical postural hand tremor is of order 0.01–0.1 m/s².
+
+    Arm: the hand is carried by the arm, which damps the pelvis's oscillations. The vertical,
+    lateral and forward oscillations of the pelvis (vertical acceleration, lateral sway, forward
+    surge) pass through a causal Butterworth low-pass of :data:`ARM_FILTER_ORDER` at arm_cutoff_hz
+    (which delays them by tens of ms at step frequency and takes out most of the heel-strike
+    transient) and are scaled by vertical_gain, lateral_gain, forward_gain (typical: the hand moves
+    less than the pelvis; the walking direction's mean motion and turns pass unchanged).
+    """
+
+    pitch_deg: tuple[float, float] = (20.0, 50.0)
+    offset_deg: float = 0.0
+    offset_sigma_deg: float = 20.0
+    regrip_per_min: float = 1.0
+    regrip_s: float = 1.0
+    wander_deg: float = 4.0
+    yaw_sway_deg: float = 3.0
+    yaw_sway_phase_deg: float = 180.0
+    roll_sway_deg: float = 2.0
+    pitch_sway_deg: float = 1.5
+    tremor_deg: float = 0.05
+    tremor_acc: float = 0.05
+    arm_cutoff_hz: float = 4.0
+    vertical_gain: float = 0.8
+    lateral_gain: float = 0.5
+    forward_gain: float = 0.8
 
 
 def _rot_y(a: float) -> NDArray[np.float64]:
@@ -168,8 +236,12 @@ _POCKET = (
     @ _rot_y(math.radians(40.0))
     @ np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 )
+#: Phone screen up, top (y) forward, x right (flat; a hand-held phone's pitch is its grip's).
+_FLAT_TOP_FORWARD = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 #: Phone screen up, top (y) forward and raised 30°, x right: held in front to read the screen.
-_HAND = _rot_y(math.radians(-30.0)) @ np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+_HAND = _rot_y(math.radians(-30.0)) @ _FLAT_TOP_FORWARD
+#: Phone top (y) forward, x up, screen (z) toward the body (left: the right hand): held at the side.
+_SWINGING = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 
 #: Named mounts.
 MOUNTS: dict[str, Mount] = {
@@ -179,6 +251,14 @@ MOUNTS: dict[str, Mount] = {
         _as_rows(_POCKET), pivot_m=(0.0, -0.12, 0.0), offset_m=(0.06, 0.0, -0.22), swing_deg=10.0
     ),
     "hand": Mount(_as_rows(_HAND), offset_m=(0.35, -0.05, 0.25), wobble_deg=2.0),
+    # held in front of the chest to be read, with grip, sway, tremor and the arm's damping
+    "handheld": Mount(_as_rows(_FLAT_TOP_FORWARD), offset_m=(0.35, -0.05, 0.25), hold=HandHold()),
+    # in the right hand of a swinging arm: a pendulum from the shoulder (0.45 m above the body
+    # centre, 0.2 m to the right), hand 0.65 m below it, swinging ±20° at stride frequency (typical
+    # arm swing at 1–1.5 m/s is 30–45° peak to peak at the shoulder)
+    "swinging": Mount(
+        _as_rows(_SWINGING), pivot_m=(0.0, -0.20, 0.45), offset_m=(0.0, 0.0, -0.65), swing_deg=20.0
+    ),
 }
 
 
@@ -262,6 +342,16 @@ class UwbParams:
     fixes, ranges: which the recording delivers (both are always simulated).  tag_id: the blinker.
     anchor_range_repeats: inter-anchor measurements per pair (for self-calibration).
     master_min_anchors: fewest ranges the master solves with.
+
+    The master's fixes (all off by default; ranges are never changed by these):
+    fix_sigma_m: extra white noise (m, std per axis) on each fix, after the solve (1 Hz fixes with
+    σ = 1 m are ``rate_hz=1.0, fix_sigma_m=1.0``: the range noise adds a few cm).
+    fix_lag_s: master latency (s): a fix is stamped ``fix_lag_s`` after the ranges it was solved
+    from, so it reports where the blinker was that long before its time stamp (fixes stamped past
+    the end of the walk are dropped). Real masters lag by some 0.1–0.3 s (solve and report cycle).
+    fix_along_track_bias_m: the body's shadow as an along-track bias of the fix (m): each fix is
+    moved this far backward along the body's heading (anchors in front read long, which pushes a
+    multilateration behind the walker; the range-level shadow bias above does this implicitly).
     """
 
     rate_hz: float = 10.0
@@ -288,6 +378,9 @@ class UwbParams:
     tag_id: str = "tag1"
     anchor_range_repeats: int = 10
     master_min_anchors: int = 3
+    fix_sigma_m: float = 0.0
+    fix_lag_s: float = 0.0
+    fix_along_track_bias_m: float = 0.0
 
 
 @dataclass(frozen=True)

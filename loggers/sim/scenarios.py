@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -196,9 +197,40 @@ def warehouse_aisles(seed: int = 0, mount: str = "belt_upright") -> Scenario:
     return _scenario("warehouse_aisles", warehouse_site(), plan, (2.0, 2.0), 90.0, reference, seed, mount)
 
 
+#: UWB of the sparse hand-held scenario: fixes at this rate (Hz) with this noise (m, std per axis),
+#: the real-phone protocol's hardest setting (issue 9).
+SPARSE_FIX_HZ = 1.0
+SPARSE_FIX_SIGMA_M = 1.0
+#: Master latency of the lagging-fixes scenario (s): within the 0.1–0.3 s of real masters.
+LAGGING_FIX_LAG_S = 0.2
+
+
+def handheld_loop(seed: int = 0, mount: str = "handheld") -> Scenario:
+    """paper_loop walked with the phone held in front to be read (mount ``handheld``: grip offset and
+    pitch, re-grips, thorax sway, tremor, the arm's damping), UWB fixes at 10 Hz as in paper_loop."""
+    return replace(paper_loop(seed, mount), name="handheld_loop")
+
+
+def handheld_sparse(seed: int = 0, mount: str = "handheld") -> Scenario:
+    """handheld_loop with sparse, noisy fixes: SPARSE_FIX_HZ with SPARSE_FIX_SIGMA_M white noise per
+    axis on top of the master's own error (the real-phone protocol's 1 Hz / 1 m setting)."""
+    sc = replace(paper_loop(seed, mount), name="handheld_sparse")
+    return sc.with_uwb(rate_hz=SPARSE_FIX_HZ, fix_sigma_m=SPARSE_FIX_SIGMA_M)
+
+
+def lagging_fixes(seed: int = 0, mount: str = "paper_zup") -> Scenario:
+    """paper_loop (same person, phone and mount) with fixes that lag: the master stamps each fix
+    LAGGING_FIX_LAG_S after the ranges it was solved from."""
+    sc = replace(paper_loop(seed, mount), name="lagging_fixes")
+    return sc.with_uwb(fix_lag_s=LAGGING_FIX_LAG_S)
+
+
 #: Scenario factories by name: ``SCENARIOS[name](seed) -> Scenario``.
 SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "paper_line": paper_line,
     "paper_loop": paper_loop,
     "warehouse_aisles": warehouse_aisles,
+    "handheld_loop": handheld_loop,
+    "handheld_sparse": handheld_sparse,
+    "lagging_fixes": lagging_fixes,
 }

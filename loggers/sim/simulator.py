@@ -52,8 +52,11 @@ def simulate(scenario: Scenario, seed: int = 0) -> Recording:
     )
     anc = np.array([[a.x, a.y, a.z] for a in sc.site.anchors])
     xy, qual, ok = master_solve(uw.ranges, anc, sc.site.tag_height_m, sc.uwb.master_min_anchors)
+    t_fix = t_uwb
+    if sc.uwb.fix_along_track_bias_m or sc.uwb.fix_sigma_m or sc.uwb.fix_lag_s:
+        t_fix, xy, ok = _degrade_fixes(sc, body.t, body.heading, uw.t_phone, xy, ok, seed, t0)
     all_fixes = UwbFixes(
-        t_uwb[ok], xy[ok, 0], xy[ok, 1], np.full(int(ok.sum()), sc.site.tag_height_m), qual[ok]
+        t_fix[ok], xy[ok, 0], xy[ok, 1], np.full(int(ok.sum()), sc.site.tag_height_m), qual[ok]
     )
     empty_f = UwbFixes(np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
     empty_r = UwbRanges(np.zeros(0, np.int64), (), np.zeros(0))
@@ -101,6 +104,36 @@ def simulate(scenario: Scenario, seed: int = 0) -> Recording:
         t_start_ns=t0,
         t_end_ns=t0 + int(round(duration * NS_PER_S)),
     )
+
+
+def _degrade_fixes(
+    sc: Scenario,
+    t_grid: NDArray[np.float64],
+    heading: NDArray[np.float64],
+    t_epoch: NDArray[np.float64],
+    xy: NDArray[np.float64],
+    ok: NDArray[np.bool_],
+    seed: int,
+    t0_ns: int,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_]]:
+    """The master's fixes as a real master reports them (:class:`~loggers.sim.params.UwbParams`):
+    moved ``fix_along_track_bias_m`` backward along the body's heading, with ``fix_sigma_m`` white
+    noise per axis, and stamped ``fix_lag_s`` after their ranges (UWB master clock, ns).
+
+    t_grid, heading: the body's grid (s) and walking direction (rad).  t_epoch: (E,) epoch times
+    (s from the start, phone clock).  xy: (E, 2) solved fixes, m, GF.  ok: (E,) solved.
+    Returns (time stamps (E,) ns, xy (E, 2), ok (E,) without fixes stamped past the walk's end)."""
+    u = sc.uwb
+    xy = xy.copy()
+    if u.fix_along_track_bias_m:
+        hd = np.interp(t_epoch, t_grid, heading)
+        xy -= u.fix_along_track_bias_m * np.stack([np.cos(hd), np.sin(hd)], axis=1)
+    if u.fix_sigma_m:
+        xy += _rng(seed, "fix_noise").normal(0.0, u.fix_sigma_m, xy.shape)
+    t_rep = t_epoch + u.fix_lag_s
+    drift = u.clock_drift_ppm * 1e-6
+    t_ns = t0_ns + int(u.clock_offset_ns) + np.round(t_rep * (1.0 + drift) * NS_PER_S).astype(np.int64)
+    return t_ns, xy, ok & (t_rep <= float(t_grid[-1]))
 
 
 def _moving_at(t: NDArray[np.float64], phases: list[_Phase]) -> NDArray[np.bool_]:
