@@ -98,8 +98,9 @@ def test_accelerometer_at_rest_reads_plus_g_along_the_mounts_up_axis(mount: str)
     mean = acc.xyz[still].mean(axis=0)
     assert abs(np.linalg.norm(mean) - GRAVITY) < 0.3  # biases are up to ~0.2 m/s²
     corrected = mean - rec.hidden["acc_bias"]
-    assert abs(np.linalg.norm(corrected) - GRAVITY) < 0.02
     hold = MOUNTS[mount].hold
+    # a hand-held phone's attitude wanders while standing: the mean of g over it is a little shorter
+    assert abs(np.linalg.norm(corrected) - GRAVITY) < (0.02 if hold is None else 0.1)
     if hold is None:
         up, tol_deg = up_axis(rec), 0.5
     else:  # a hand-held phone is pitched by its grip, and wanders about it

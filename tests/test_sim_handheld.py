@@ -26,9 +26,16 @@ from loggers.sim import (
 )
 from loggers.sim.params import Mount
 
-#: A hand-held grip with nothing random: 35° left of the walking direction, 30° pitch, no re-grip.
+#: A hand-held grip with nothing random: 35° left of the walking direction, 50° pitch, no re-grip,
+#: no pitch or roll sway (which would turn the pitched top sideways), the default stride yaw sway.
 STEADY = HandHold(
-    pitch_deg=(30.0, 30.0), offset_deg=35.0, offset_sigma_deg=0.0, regrip_per_min=0.0, wander_deg=0.0
+    pitch_deg=(50.0, 50.0),
+    offset_deg=35.0,
+    offset_sigma_deg=0.0,
+    regrip_per_min=0.0,
+    wander_deg=0.0,
+    sway_stride_deg=(HandHold().sway_stride_deg[0], 0.0, 0.0),
+    sway_step_deg=(0.0, 0.0, 0.0),
 )
 
 
@@ -101,8 +108,9 @@ def stride_phase_at(rec: Recording, t_ns: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 @cache
-def steady_line(yaw_sway_deg: float = 3.0) -> Recording:
-    return simulate(_held(paper_line(2), replace(STEADY, yaw_sway_deg=yaw_sway_deg)), 2)
+def steady_line(yaw_sway_deg: float | None = None, **changes: float) -> Recording:
+    hold = STEADY if yaw_sway_deg is None else replace(STEADY, sway_stride_deg=(yaw_sway_deg, 0.0, 0.0))
+    return simulate(_held(paper_line(2), replace(hold, **changes)), 2)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -140,12 +148,12 @@ def test_handheld_phone_points_its_top_at_the_grips_offset_from_the_walking_dire
     assert abs(math.degrees(np.mean(off[mid])) - 35.0) < 1.0
     still = (t - rec.t_start_ns) < 14e9
     assert abs(math.degrees(np.median(off[still])) - 35.0) < 0.5
-    # pitched 30° up (the scenario's random clip tilt adds a few degrees at most)
-    assert abs(math.degrees(np.median(pitch[still])) - 30.0) < 8.0
+    # pitched 50° up (the scenario's random clip tilt adds a few degrees at most)
+    assert abs(math.degrees(np.median(pitch[still])) - 50.0) < 8.0
 
 
 def test_regrips_move_the_offset_and_pitch_to_each_new_grip() -> None:
-    hold = replace(MOUNTS["handheld"].hold, regrip_per_min=6.0)
+    hold = replace(HandHold(), regrip_per_min=6.0, wander_deg=4.0)
     rec = simulate(_held(paper_loop(3), hold), 3)
     grips = rec.hidden["hand_grips"]
     assert len(grips["t_s"]) >= 4
@@ -161,13 +169,13 @@ def test_regrips_move_the_offset_and_pitch_to_each_new_grip() -> None:
         if sel.sum() < 50:
             continue
         checked += 1
-        # within the wander (4°), the sway (3°) and the clip tilt
+        # within the wander (4°), the sway's asymmetries and the clip tilt
         assert abs(math.degrees(np.median(wrap(off[sel] - grips["offset_rad"][k])))) < 8.0
         assert abs(math.degrees(np.median(pitch[sel] - grips["pitch_rad"][k]))) < 10.0
     assert checked >= 3
 
 
-@pytest.mark.parametrize("sway_deg", [0.0, 3.0, 8.0])
+@pytest.mark.parametrize("sway_deg", [0.0, 5.0, 11.5])
 def test_handheld_yaw_sways_at_stride_frequency_by_the_configured_amplitude(sway_deg: float) -> None:
     rec = steady_line(sway_deg)
     t, heading, _ = compass(rec)
@@ -186,7 +194,8 @@ def test_handheld_vertical_acceleration_is_the_body_centres_damped_and_delayed_b
     # a phone at the body centre (no lever arm) feels the pelvis's own vertical acceleration
     centre = Mount(MOUNTS["paper_zup"].rotation, offset_m=(0.0, 0.0, 0.0))
     belt = simulate(_quiet(paper_line(2), centre), 2)
-    hand = steady_line()
+    # the arm alone: no stride bob, no shake
+    hand = steady_line(stride_acc_vertical=0.0, shake_acc=0.0)
     hold = STEADY
 
     def vertical(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
@@ -202,10 +211,10 @@ def test_handheld_vertical_acceleration_is_the_body_centres_damped_and_delayed_b
     idx = idx[idx + 16 < len(vh)]
     corr = [np.corrcoef(vb[idx], vh[idx + k])[0, 1] for k in range(16)]
     best = int(np.argmax(corr))
-    # a 4 Hz 2nd-order low-pass delays the ~1.8 Hz step by ~50–80 ms
+    # a 6 Hz 2nd-order low-pass delays the ~1.8 Hz step by ~40 ms
     assert 0.02 < best * dt < 0.12
     ratio = np.std(vh[mid]) / np.std(vb[mid])
-    assert 0.6 < ratio < hold.vertical_gain
+    assert 0.85 * hold.vertical_gain < ratio < hold.vertical_gain
 
 
 # ---------------------------------------------------------------------------------------------

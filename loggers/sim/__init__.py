@@ -18,7 +18,7 @@ What it simulates (``simulate(scenario, seed) -> Recording``):
 - A phone rigidly mounted (belt upright, the paper's z-up, a trouser pocket with thigh swing, held
   in the hand with wobble, or in a swinging hand), or hand-held to be read (``handheld``:
   :class:`HandHold`, a grip's yaw offset from the walking direction and pitch that change at
-  re-grips, thorax sway, tremor, the arm's damping of the gait's accelerations), reporting Android-frame specific force (``+9.81`` along the up axis at
+  re-grips, sway, shake, the arm's damping of the gait's accelerations), reporting Android-frame specific force (``+9.81`` along the up axis at
   rest), angular rate (rad/s, right hand), and magnetic field (µT) with hard and soft iron and steel
   rack dipoles; own sample times per sensor with rate error, jitter and common gaps; biases (gyro
   bias random walk) and white noise. ``gravity_mode`` ``total`` gives one ``totalacceleration``

@@ -26,8 +26,9 @@ from loggers.sim.params import (
     RACK_DIPOLE_HEIGHT_M,
     RACK_DIPOLE_SPREAD,
     RACK_FIELD_HZ,
+    SHAKE_BAND_HZ,
+    SHAKE_STILL_SHARE,
     SWAY_BAND_HZ,
-    TREMOR_BAND_HZ,
     WOBBLE_BAND_HZ,
     HandHold,
     Mount,
@@ -185,28 +186,33 @@ def _held_phone_motion(
     sc: Scenario, body: _Body, mount: Mount, hold: HandHold, rng: np.random.Generator
 ) -> _PhoneMotion:
     """A phone held in front of the chest (:class:`~loggers.sim.params.HandHold`): its attitude
-    follows the walking direction, the grip, the thorax's sway and tremor, not the pelvis; its
+    follows the walking direction, the grip, the hand's sway and shake, not the pelvis; its
     position follows the body centre through the arm's low-pass."""
     t = body.t
     dt = 1.0 / GRID_HZ
     offset, pitch, grips = _grip_track(hold, t, rng)
-    phase = math.radians(hold.yaw_sway_phase_deg)
-    sway_yaw = math.radians(hold.yaw_sway_deg) * body.env * np.cos(np.pi * body.stride + phase)
-    sway_roll = math.radians(hold.roll_sway_deg) * body.env * np.sin(np.pi * body.stride)
-    sway_pitch = math.radians(hold.pitch_sway_deg) * body.env * np.sin(2 * np.pi * body.stride)
-    a = math.radians(hold.tremor_deg)
-    r_tremor = (
-        _rz(_random_sines(rng, t, a, TREMOR_BAND_HZ))
-        @ _ry(_random_sines(rng, t, a, TREMOR_BAND_HZ))
-        @ _rx(_random_sines(rng, t, a, TREMOR_BAND_HZ))
+    ws = np.pi * body.stride  # stride phase
+    stride_a = np.radians(hold.sway_stride_deg)
+    step_a = np.radians(hold.sway_step_deg)
+    phase = np.radians(hold.sway_stride_phase_deg)
+    step = body.env * np.sin(2 * ws)
+    sway_yaw, sway_pitch, sway_roll = (
+        stride_a[k] * body.env * np.cos(ws + phase[k]) + step_a[k] * step for k in range(3)
     )
-    # R = Rz(ψ + offset + sway) Ry(−pitch + sway) Rx(sway) R_mount R_tremor
+    a = math.radians(hold.shake_deg)
+    shaking = np.maximum(body.env, SHAKE_STILL_SHARE)  # heel strikes shake the hand; tremor stays
+    r_shake = (
+        _rz(shaking * _random_sines(rng, t, a, SHAKE_BAND_HZ))
+        @ _ry(shaking * _random_sines(rng, t, a, SHAKE_BAND_HZ))
+        @ _rx(shaking * _random_sines(rng, t, a, SHAKE_BAND_HZ))
+    )
+    # R = Rz(ψ + offset + sway) Rx(sway) Ry(−pitch + sway) R_mount R_shake
     r_wp = (
         _rz(body.heading + offset + sway_yaw)
-        @ _ry(-pitch + sway_pitch)
         @ _rx(sway_roll)
+        @ _ry(-pitch + sway_pitch)
         @ sc.phone.mount_rotation()
-        @ r_tremor
+        @ r_shake
     )
     # the arm: the pelvis's oscillations through a low-pass, scaled (x = gain · LP(x) − x relative)
     b, a_f = butter(ARM_FILTER_ORDER, hold.arm_cutoff_hz, fs=GRID_HZ)
@@ -228,9 +234,11 @@ def _held_phone_motion(
     acc_w[:, 0] += _second_derivative(body.cx, dt)
     acc_w[:, 1] += _second_derivative(body.cy, dt)
     acc_w[:, 2] += hold.vertical_gain * lfilter(b, a_f, body.az)
+    acc_w[:, 2] += hold.stride_acc_vertical * body.env * np.sin(ws)
     r_pw = np.swapaxes(r_wp, 1, 2)
     lin_p = np.einsum("nij,nj->ni", r_pw, acc_w)
-    lin_p += np.stack([_random_sines(rng, t, hold.tremor_acc, TREMOR_BAND_HZ) for _ in range(3)], axis=1)
+    shake = [shaking * _random_sines(rng, t, hold.shake_acc, SHAKE_BAND_HZ) for _ in range(3)]
+    lin_p += np.stack(shake, axis=1)
     f_p = lin_p + r_pw[:, :, 2] * GRAVITY
     return _PhoneMotion(np.ascontiguousarray(r_wp), pos, f_p, _angular_rate(r_wp, dt), lin_p, grips)
 

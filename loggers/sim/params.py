@@ -50,8 +50,12 @@ WOBBLE_BAND_HZ = (0.3, 2.0)
 #: Band (Hz) of the slow wander of a hand-held phone's yaw offset and pitch between re-grips: the
 #: hand drifts over seconds to tens of seconds.
 HAND_WANDER_BAND_HZ = (0.02, 0.15)
-#: Band (Hz) of physiological hand tremor (typically 8–12 Hz; Elble & Koller, *Tremor*, 1990).
-TREMOR_BAND_HZ = (8.0, 12.0)
+#: Band (Hz) of a hand-held phone's shake: the arm's response to heel strikes, and physiological
+#: tremor (8–12 Hz; Elble & Koller, *Tremor*, 1990); the IPIN 2023 walks move up to ~12 Hz.
+SHAKE_BAND_HZ = (3.0, 12.0)
+#: Share of the walking shake left standing still: postural tremor, typically of order 0.01–0.1 m/s²
+#: (0.05 × the default 1.2 m/s²).
+SHAKE_STILL_SHARE = 0.05
 #: Order of the arm's low-pass (Butterworth) that the hand's oscillations pass through.
 ARM_FILTER_ORDER = 2
 #: A re-grip's yaw offset is clipped at this many standard deviations.
@@ -160,56 +164,67 @@ class HandHold:
     (texting / navigation pose), moving relative to the walker (a :class:`Mount` with ``hold`` set).
 
     The phone's attitude is not the pelvis's: with ψ the walking direction,
-    ``R = Rz(ψ + offset(t) + sway_yaw(t)) · Ry(−pitch(t) + sway_pitch(t)) · Rx(sway_roll(t)) ·
-    R_mount · R_tremor(t)``, where ``R_mount`` (the mount's rotation, tilt included) has pitch 0.
+    ``R = Rz(ψ + offset(t) + sway_yaw(t)) · Rx(sway_roll(t)) · Ry(−pitch(t) + sway_pitch(t)) ·
+    R_mount · R_shake(t)``: yaw about the vertical, roll about the horizontal forward axis, pitch
+    about the lateral axis; ``R_mount`` (the mount's rotation, tilt included) has pitch 0.
 
-    Grip (the slow part): the phone's forward axis points ``offset`` (deg, CCW) off the walking
-    direction and ``pitch`` (deg) above the horizontal. Each grip draws the offset from
-    N(offset_deg, offset_sigma_deg) (clipped at :data:`GRIP_CLIP_SIGMA` σ) and the pitch uniformly in
-    pitch_deg; a re-grip (the phone turned to the face, moved to the other hand, the user looking at
-    it again) comes at a Poisson rate of regrip_per_min and blends to the new grip over regrip_s
-    (smoothstep). Between re-grips both wander by about wander_deg in :data:`HAND_WANDER_BAND_HZ`.
-    Typical magnitudes: the screen of a phone being read is held 20–50° from horizontal; the
-    device's forward axis differs from the walking direction by tens of degrees and changes when
-    the phone is handled (the "misalignment" that hand-held PDR must estimate: e.g. Combettes &
-    Renaudin, "Walking direction estimation based on statistical modeling of human gait features
-    with handheld MIMU", IEEE/ASME Trans. Mechatronics 2017; Deng et al., "Heading estimation for
-    indoor pedestrian navigation using a smartphone in the pocket", Sensors 2015).
+    Grip (the slow part): the phone's top points ``offset`` (deg, CCW) off the walking direction and
+    ``pitch`` (deg) above the horizontal. Each grip draws the offset from N(offset_deg,
+    offset_sigma_deg) (clipped at :data:`GRIP_CLIP_SIGMA` σ) and the pitch uniformly in pitch_deg; a
+    re-grip (the phone turned to the face, moved to the other hand, looked at again) comes at a
+    Poisson rate of regrip_per_min and blends to the new grip over regrip_s (smoothstep). Between
+    re-grips both wander by about wander_deg in :data:`HAND_WANDER_BAND_HZ`. The offset between a
+    hand-held device's forward axis and the walking direction ("misalignment") is typically tens of
+    degrees and changes when the phone is handled (e.g. Combettes & Renaudin, IEEE/ASME Trans.
+    Mechatronics 2017).
 
-    Sway (the gait part): yaw_sway_deg and roll_sway_deg at stride frequency (half the step
-    frequency), pitch_sway_deg at step frequency, all scaled by the gait envelope. The hand follows
-    the thorax, which turns against the pelvis (Bruijn et al., "Coordination of leg swing, thorax
-    rotations, and pelvis rotations during gait", Gait & Posture 2008: thorax yaw a few degrees,
-    out of phase with the pelvis at walking speeds): yaw_sway_phase_deg is its phase relative to the
-    pelvis yaw, ``cos(π·stride)``. These are typical values; a phone in a hand is not measured often.
+    Sway (the gait part), all scaled by the gait envelope: (yaw, pitch, roll) amplitudes
+    sway_stride_deg at stride frequency (half the step frequency) and sway_step_deg at step
+    frequency. The stride terms are ``cos(π·stride + φ)`` with φ = sway_stride_phase_deg; the step
+    terms ``sin(2π·stride)``. The pelvis's yaw is ``cos(π·stride)``: the hand's is against it (the
+    thorax turns against the pelvis: Bruijn et al., Gait & Posture 2008), and its roll adds to the
+    lateral sway's acceleration (as on the real walks). stride_acc_vertical (m/s²) is a vertical bob
+    of the hand at stride frequency, ``sin(π·stride)`` (left and right steps differ).
 
-    Tremor: physiological tremor in :data:`TREMOR_BAND_HZ`, tremor_deg (deg, each phone axis) and
-    tremor_acc (m/s², each phone axis); typical postural hand tremor is of order 0.01–0.1 m/s².
+    Shake: the hand's response to heel strikes, random sines in :data:`SHAKE_BAND_HZ`, shake_deg
+    (deg, each phone axis) and shake_acc (m/s², each phone axis) while walking, scaled by the gait
+    envelope down to :data:`SHAKE_STILL_SHARE` of it standing still (postural tremor).
 
-    Arm: the hand is carried by the arm, which damps the pelvis's oscillations. The vertical,
-    lateral and forward oscillations of the pelvis (vertical acceleration, lateral sway, forward
-    surge) pass through a causal Butterworth low-pass of :data:`ARM_FILTER_ORDER` at arm_cutoff_hz
-    (which delays them by tens of ms at step frequency and takes out most of the heel-strike
-    transient) and are scaled by vertical_gain, lateral_gain, forward_gain (typical: the hand moves
-    less than the pelvis; the walking direction's mean motion and turns pass unchanged).
+    Arm: the pelvis's vertical acceleration, lateral sway and forward surge reach the hand through a
+    causal Butterworth low-pass of :data:`ARM_FILTER_ORDER` at arm_cutoff_hz (a delay of tens of ms
+    at step frequency) scaled by vertical_gain, lateral_gain and forward_gain; the walk's mean motion
+    and turns pass unchanged.
+
+    The defaults follow the IPIN 2023 Track 3 training walks 01–05 (hand-held Android phones;
+    Torres-Sospedra et al., Zenodo 2023, doi 10.5281/zenodo.8362205), measured while walking with the
+    phone in front (pitch 25–80°: 84 % of their walking time) by ``scripts/handheld_stats.py``, which
+    prints the simulator's figures beside them. Medians over the 20 walks (simulated paper_loop,
+    seeds 0–2): pitch 56° (51°; per-walk medians 46–65°); angle amplitudes (deg) about the vertical /
+    the horizontal phone x / the horizontal forward axis, stride band 11.6 / 5.5 / 6.5 (11.8 / 6.1 /
+    7.0), step band 2.3 / 2.1 / 2.1 (2.2 / 2.2 / 2.3), 3–12 Hz 0.6 / 0.5 / 0.5 (0.5 / 0.4 / 0.5);
+    acceleration amplitudes (m/s²) vertical stride 0.71 (0.70), step 1.65 (1.69), 3–12 Hz 0.74
+    (0.92); lateral stride 1.94 (1.88), step 0.86 (0.55); forward stride 1.10 (0.97), step 0.96
+    (1.05). Pitch changes of > 10° within 2 s: 5.2 per minute (2.4; the walks also change pose,
+    which this mount does not). The yaw offset and its re-grips cannot be measured there (no
+    heading truth between the waypoints): offset_sigma_deg is a typical value.
     """
 
-    pitch_deg: tuple[float, float] = (20.0, 50.0)
+    pitch_deg: tuple[float, float] = (45.0, 65.0)
     offset_deg: float = 0.0
     offset_sigma_deg: float = 20.0
-    regrip_per_min: float = 1.0
+    regrip_per_min: float = 2.0
     regrip_s: float = 1.0
-    wander_deg: float = 4.0
-    yaw_sway_deg: float = 3.0
-    yaw_sway_phase_deg: float = 180.0
-    roll_sway_deg: float = 2.0
-    pitch_sway_deg: float = 1.5
-    tremor_deg: float = 0.05
-    tremor_acc: float = 0.05
-    arm_cutoff_hz: float = 4.0
-    vertical_gain: float = 0.8
-    lateral_gain: float = 0.5
-    forward_gain: float = 0.8
+    wander_deg: float = 12.0
+    sway_stride_deg: tuple[float, float, float] = (11.5, 5.5, 6.5)
+    sway_stride_phase_deg: tuple[float, float, float] = (180.0, -90.0, 90.0)
+    sway_step_deg: tuple[float, float, float] = (2.3, 2.0, 2.0)
+    stride_acc_vertical: float = 0.75
+    shake_deg: float = 0.75
+    shake_acc: float = 1.2
+    arm_cutoff_hz: float = 6.0
+    vertical_gain: float = 0.65
+    lateral_gain: float = 1.0
+    forward_gain: float = 0.5
 
 
 def _rot_y(a: float) -> NDArray[np.float64]:
@@ -251,7 +266,7 @@ MOUNTS: dict[str, Mount] = {
         _as_rows(_POCKET), pivot_m=(0.0, -0.12, 0.0), offset_m=(0.06, 0.0, -0.22), swing_deg=10.0
     ),
     "hand": Mount(_as_rows(_HAND), offset_m=(0.35, -0.05, 0.25), wobble_deg=2.0),
-    # held in front of the chest to be read, with grip, sway, tremor and the arm's damping
+    # held in front of the chest to be read, with grip, sway, shake and the arm's damping
     "handheld": Mount(_as_rows(_FLAT_TOP_FORWARD), offset_m=(0.35, -0.05, 0.25), hold=HandHold()),
     # in the right hand of a swinging arm: a pendulum from the shoulder (0.45 m above the body
     # centre, 0.2 m to the right), hand 0.65 m below it, swinging ±20° at stride frequency (typical

@@ -207,7 +207,7 @@ LAGGING_FIX_LAG_S = 0.2
 
 def handheld_loop(seed: int = 0, mount: str = "handheld") -> Scenario:
     """paper_loop walked with the phone held in front to be read (mount ``handheld``: grip offset and
-    pitch, re-grips, thorax sway, tremor, the arm's damping), UWB fixes at 10 Hz as in paper_loop."""
+    pitch, re-grips, sway, shake, the arm's damping), UWB fixes at 10 Hz as in paper_loop."""
     return replace(paper_loop(seed, mount), name="handheld_loop")
 
 
