@@ -286,3 +286,20 @@ def test_sparse_fixes_come_at_one_hertz_with_one_metre_of_noise() -> None:
     assert np.all((np.std(e, axis=0) > 0.85) & (np.std(e, axis=0) < 1.2))
     assert np.all(np.abs(np.mean(e, axis=0)) < 0.25)
     assert handheld_sparse(0).phone.mount == "handheld"
+
+
+def test_the_bench_holds_the_hand_held_and_lagging_scenarios_to_their_fixes() -> None:
+    from server.cli.bench_scenarios import target_checks
+    from server.cli.bench_settings import DEFAULT_SCENARIOS, HARD_FIXES
+
+    assert set(HARD_FIXES) <= set(DEFAULT_SCENARIOS)
+
+    def stats(fused_mean: float, fused_p95: float) -> dict:
+        src = {"uwb": (1.0, 2.0), "fused": (fused_mean, fused_p95), "pdr": (5.0, 9.0)}
+        return {"time": {k: {"mean": m, "p95": p} for k, (m, p) in src.items()}}
+
+    better = target_checks(stats(0.9, 1.9), "handheld_sparse")
+    assert better["fused_mean <= uwb_mean"]["holds"] and better["fused_p95 <= uwb_p95"]["holds"]
+    worse_tail = target_checks(stats(0.9, 2.1), "handheld_sparse")
+    assert worse_tail["fused_mean <= uwb_mean"]["holds"] and not worse_tail["fused_p95 <= uwb_p95"]["holds"]
+    assert "fused_p95 <= uwb_p95" not in target_checks(stats(0.9, 2.1), "paper_line")

@@ -25,7 +25,8 @@ def write_recording(rec: Recording, folder: str | Path) -> dict[str, Path]:
 
     phone.jsonl (Sensor Logger push messages, one per 0.25 s), uwb_fixes.csv, uwb_ranges.csv (when
     the scenario delivers them), site.json, anchor_ranges.csv, truth.csv
-    (``time_ns,x,y,heading_rad,activity``), truth_steps.csv and meta.json (hidden parameters).
+    (``time_ns,x,y,heading_rad,activity``), truth_steps.csv and meta.json (hidden parameters, and
+    the fixes' degradations when set).
     """
     from tracker import formats
 
@@ -97,6 +98,17 @@ def write_recording(rec: Recording, folder: str | Path) -> dict[str, Path]:
             )
         },
     }
+    u = rec.scenario.uwb
+    if u.fix_sigma_m or u.fix_lag_s or u.fix_along_track_bias_m:  # written only when set
+        meta["uwb_fixes"] = {
+            "fix_sigma_m": u.fix_sigma_m,
+            "fix_lag_s": u.fix_lag_s,
+            "fix_along_track_bias_m": u.fix_along_track_bias_m,
+        }
+    if "hand_grips" in rec.hidden:
+        meta["hidden"]["hand_grips"] = {
+            k: np.asarray(v).tolist() for k, v in rec.hidden["hand_grips"].items()
+        }
     with open(paths["meta"], "w", encoding="utf-8") as f:
         json.dump(meta, f, indent=2)
         f.write("\n")

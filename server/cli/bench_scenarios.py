@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from loggers import sim
 from server.cli.bench_settings import (
     AISLES,
+    HARD_FIXES,
     LIVE_CHUNK_S,
     PAPER_LIKE,
     POLYLINE_BUDGET,
@@ -266,6 +267,13 @@ def target_checks(stats: dict[str, dict[str, dict[str, Any]]], scenario: str) ->
             "limit": t["uwb"]["p95"],
             "holds": bool(t["fused"]["p95"] < t["uwb"]["p95"]),
         }
+    if scenario in HARD_FIXES:
+        for stat in ("mean", "p95"):
+            checks[f"fused_{stat} <= uwb_{stat}"] = {
+                "value": t["fused"][stat],
+                "limit": t["uwb"][stat],
+                "holds": bool(t["fused"][stat] <= t["uwb"][stat]),
+            }
     return checks
 
 
