@@ -233,6 +233,9 @@ def _held_phone_motion(
     acc_w = _second_derivative(lever_w, dt)
     acc_w[:, 0] += _second_derivative(body.cx, dt)
     acc_w[:, 1] += _second_derivative(body.cy, dt)
+    # the vertical motion and the shake enter as accelerations only (as the body centre's vertical
+    # for every mount): their displacements, millimetres to centimetres, do not move the phone's
+    # position, which only the rack field sees
     acc_w[:, 2] += hold.vertical_gain * lfilter(b, a_f, body.az)
     acc_w[:, 2] += hold.stride_acc_vertical * body.env * np.sin(ws)
     r_pw = np.swapaxes(r_wp, 1, 2)
