@@ -142,9 +142,23 @@ def clock_offset_step(
     return float(np.clip(offset_ns + s.clock_learn_rate * e * 1e9, -lim, lim))
 
 
-def run_spread(res: NDArray[np.float64]) -> float:
-    """RMS distance of a run's innovations (N, 2) from their mean (m)."""
-    return float(np.sqrt(np.mean(np.sum((res - res.mean(axis=0)) ** 2, axis=1))))
+def run_spread(t_ns: NDArray[np.float64], res: NDArray[np.float64]) -> float:
+    """RMS distance of a run's innovations (N, 2) from a straight line in time (m).
+
+    A filter that has gone wrong sees innovations that agree but drift: a heading error δ at walking
+    speed v moves the innovation by about v·δ per second, so a mean alone would call a run of good
+    fixes scattered and the filter would stay lost for as long as the walker keeps walking. The
+    residual of a per-axis linear fit in time (t_ns (N,) ns) separates that drift from NLOS
+    scatter. The residual's sum of squares is divided by N − 2 (two parameters per axis fitted), so
+    that few fixes do not look consistent merely because a line fits them; with fewer than four
+    fixes it is the spread about the mean."""
+    if len(res) < 4:
+        return float(np.sqrt(np.mean(np.sum((res - res.mean(axis=0)) ** 2, axis=1))))
+    tc = (t_ns - t_ns.mean()) / 1e9
+    den = float(tc @ tc)
+    slope = (tc @ (res - res.mean(axis=0))) / den if den > 0 else np.zeros(2)
+    fit = res.mean(axis=0) + np.outer(tc, slope)
+    return float(np.sqrt(np.sum((res - fit) ** 2) / (len(res) - 2)))
 
 
 def lockout_due(run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]], s: TrackerSettings) -> bool:
@@ -154,7 +168,7 @@ def lockout_due(run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]],
     half of the run. Mutates ``run``."""
     if len(run) < s.lockout_min_fixes or run[-1][0] - run[0][0] < s.lockout_s * 1e9:
         return False
-    if run_spread(np.array([r for _, r, _ in run])) > s.lockout_max_spread_m:
+    if run_spread(np.array([t for t, _, _ in run], dtype=float), np.array([r for _, r, _ in run])) > s.lockout_max_spread_m:
         del run[: len(run) // 2]
         return False
     return True
@@ -209,7 +223,7 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
     if len(f) < s.guard_min_fixes or f[-1][0] - f[0][0] < s.guard_s * 1e9:
         return "none"
     r = np.array([v for _, v in f])
-    if run_spread(r) > max(s.lockout_max_spread_m, s.guard_spread_sigmas * sigma):
+    if run_spread(np.array([t for t, _ in f], dtype=float), r) > max(s.lockout_max_spread_m, s.guard_spread_sigmas * sigma):
         del f[: len(f) // 2]  # scattered (NLOS): not a consistent offset
         return "none"
     return "reinit" if run.reweighted else "reweight"

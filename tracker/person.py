@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
 from tracker.feeding import FeedItem, feed_all, offline_order
+from tracker.fix_offset import FixOffset
 from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
@@ -98,6 +99,8 @@ class PersonTracker:
         self.beta = self.s.beta_prior
         self._uwb_sigma = self.s.uwb_sigma_init
         self.lag = FixLag(self.s)  # the fixes' lag behind the walker (tracker/lag.py)
+        self.offset = FixOffset(self.s)  # where the fixes sit on the body (tracker/fix_offset.py)
+        self._path_cum = (0.0, 0.0)  # the fused filter's path, integrated (m, GF)
         # Fix noise from what the PDR cannot explain: fix-to-fix displacement minus the PDR's.
         self._fix_noise = fix_update.FixNoise.new(self.s)
         # PDR process-noise scale, adapted so that the fixes' NIS stays χ²(2) (see _adapt_q).
@@ -310,6 +313,8 @@ class PersonTracker:
             self._evaluate_beta_windows(t)
         self._out.events.extend(self.lag.events)  # lag: 'fix_lag' events
         self.lag.events.clear()
+        self._out.events.extend(self.offset.events)  # 'fix_offset' events
+        self.offset.events.clear()
 
     # -- prediction ------------------------------------------------------------------------------
     def _theta(self, t: int) -> float:
@@ -355,6 +360,7 @@ class PersonTracker:
         if f is self.fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta
             self.lag.add_path(t, ds * math.cos(thm), ds * math.sin(thm), f.heading_known)
+            self._path_cum = (self._path_cum[0] + ds * math.cos(thm), self._path_cum[1] + ds * math.sin(thm))
         f.t = t
 
     # -- steps -------------------------------------------------------------------------------------
@@ -503,6 +509,12 @@ class PersonTracker:
             self._uwb_hist.trim(t)
             return
         self._learn_fix_noise(t, x, y)
+        if f.heading_known and self._front is not None and self._front.moving_at(t):
+            self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum)
+            dx, dy = self.offset.correction(float(f.x[2]))
+            z = np.array([x + dx, y + dy])
+        else:
+            self.offset.break_run()
         accepted = self._position_update(f, t, z, sigma)
         if accepted:
             self._uwb_hist.add(t, x, y, sigma)

@@ -154,10 +154,15 @@ class TrackerSettings:
     mag_gyro_consistency: float = 0.25
 
     # --- UWB (Eq. 11-12) --------------------------------------------------------------------------
-    #: Blinker lever arm: distance behind the body centre, along the heading (m).
-    lever_arm_m: float = 0.10
-    #: Initial UWB fix noise (m, per axis); learned online from the innovations.
-    uwb_sigma_init: float = 0.3
+    #: Blinker lever arm: distance behind the body centre, along the heading (m). The paper puts
+    #: the blinker on the belt and says no more: 0, the prior of the offset that
+    #: tracker/fix_offset.py learns while walking (lever arm, body shadow and lag together).
+    lever_arm_m: float = 0.0
+    #: UWB fix noise until it is learned (m, per axis): pessimistic, a warehouse with NLOS, so that
+    #: the first fixes of an unknown source are not over-trusted (a 1 m source taken for 0.3 m sets
+    #: the first heading from noise and takes a minute to recover). Learned within
+    #: uwb_sigma_min_pairs fixes (under a second at 10 Hz).
+    uwb_sigma_init: float = 1.0
     uwb_sigma_min: float = 0.05
     uwb_sigma_max: float = 2.0
     #: Weight of each innovation in the learned UWB noise ('innovation' source) and in the range
@@ -290,6 +295,38 @@ class TrackerSettings:
     fix_lag_combine: str = "median"
     #: A new lag is reported as an event when it moved by this much since the last report (s).
     fix_lag_report_s: float = 0.02
+    #: Learn where the fixes sit on the walker's body while walking (tracker/fix_offset.py): the
+    #: lever arm, the body's shadow and the master's lag, as one body-frame offset (m).
+    fix_offset_learn: bool = True
+    #: Fix pairs this far apart (s): a turn takes a second or two; the PDR's displacement over a
+    #: second is good to centimetres.
+    fix_offset_pair_s: float = 1.0
+    #: Half-life of what the pairs taught (s): a wearer's offset changes when the phone is moved.
+    fix_offset_half_life_s: float = 300.0
+    #: Pairs farther than this many robust σ from the current fit are left out (NLOS).
+    fix_offset_outlier_sigmas: float = 3.0
+    #: Pairs in the running robust σ of the residuals, and pairs needed before any estimate.
+    fix_offset_noise_pairs: int = 60
+    fix_offset_min_pairs: int = 10
+    #: Prior σ of the PDR's scale and heading error over a pair (1, rad): keeps the least squares
+    #: solvable before the walk has turned.
+    fix_offset_scale_prior: float = 0.1
+    #: Apply the cross-track component too (a blinker worn on a hip). Off: on the 20 IPIN dev walks
+    #: (hand-held phones) it learns the PDR's heading errors at turns, not an offset, and costs
+    #: 0.06 of the pooled 10 Hz fused/fixes ratio; the along-track component is what lags show in.
+    fix_offset_cross: bool = False
+    #: Prior σ of the offset about the lever arm (m): where a blinker sits on a belt, and how much
+    #: the body shadows it, is known to a few decimetres.
+    fix_offset_prior_sigma_m: float = 0.3
+    #: Physical range of the offset either way (m): a lever arm of decimetres, a body shadow of a
+    #: few decimetres, a lag of up to about half a second at walking pace.
+    fix_offset_max_m: float = 1.0
+    #: ... but never ahead of the body centre by more than this (m). Latency, smoothing, the body's
+    #: shadow and a blinker on the belt all put the fix behind; a fix that seems ahead is the PDR's
+    #: own timing (a hand-held phone's steps are detected late), which moving the fixes would copy.
+    fix_offset_max_ahead_m: float = 0.0
+    #: A new offset is reported as an event when it moved by this much since the last report (m).
+    fix_offset_report_m: float = 0.02
     #: Range epochs: ranges within this time form one multilateration epoch (s).
     range_epoch_s: float = 0.02
     #: Use raw ranges in the EKF when they arrive ('auto'), or always fixes ('fixes').

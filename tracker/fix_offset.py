@@ -1,0 +1,181 @@
+"""Where the fixes sit on the walker's body while walking, learned from the data (issue 9, item 3).
+
+A UWB fix is not the body centre's position. The blinker is worn off-centre (the paper's lever arm),
+the body shadows the anchors ahead of the walker and lengthens their ranges (the fix falls back),
+and the master's latency and smoothing report where the tag was a moment ago (at walking speed v,
+a lag τ is an offset of −v·τ along the walk). All three are, while walking, an offset of the fix
+in the walker's own frame: b = (b_along, b_cross) (m; b_along < 0: the fix trails the walker).
+A fixed lever arm is the paper's guess at b; this module learns it.
+
+b shows only where the walker turns: on a straight walk it is a constant that moves every fix the
+same way. So it is learned from the fix-to-fix displacement that the PDR cannot explain, over pairs
+of fixes about ``fix_offset_pair_s`` apart (k: the pair's later fix, j: its earlier one):
+
+    e = (z_k − z_j) − (P_k − P_j) = (R(θ_k) − R(θ_j))·b + (s + ω·J)·(P_k − P_j) + n_k − n_j,
+
+P the fused filter's path (its step displacements with the fused heading, integrated), θ its
+heading, R(θ)·b = b_along·(cos θ, sin θ) + b_cross·(−sin θ, cos θ), J the 90° rotation, and s, ω
+the PDR's scale and heading errors (a β a little off, a heading a little off). Differences remove
+where the path started and the PDR's slow random walk, which would otherwise pass for an offset;
+what is left is white: the two fixes' noise and a second of PDR. Each pair adds its normal
+equations to a least squares in (b, s, ω) whose information fades with a half-life of
+``fix_offset_half_life_s``; pairs farther than ``fix_offset_outlier_sigmas`` robust σ from the
+current fit are left out (NLOS). The noise σ_e is the running robust spread of the pairs'
+residuals, so the covariance of b̂ is σ_e²·(information)⁻¹.
+
+The least squares carries a prior on b: the lever arm, (−``lever_arm_m``, 0), within
+``fix_offset_prior_sigma_m``; so b̂ (its posterior mean) leaves the prior only as fast as the turns
+of the walk show it, with no switch to flip. It is clipped to the physical range: behind the body
+centre by up to ``fix_offset_max_m``, ahead by at most ``fix_offset_max_ahead_m``. The cross-track
+component is applied only with ``fix_offset_cross``. b̂ is applied while the walker walks (a lag is
+nothing standing still) by moving each fix by R(θ)·(b_prior − b̂) before Eq. 12.
+
+Pure given its inputs: the same fixes and path in the same order give the same offset, whatever the
+chunking or delivery speed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker.settings import TrackerSettings
+from tracker.types import TrackerEvent
+
+def pair_regressors(
+    th_j: float, th_k: float, dP: tuple[float, float]
+) -> NDArray[np.float64]:
+    """(2, 4) regressors of one pair for the unknowns (b_along, b_cross, s, ω): R(θ_k) − R(θ_j) and
+    [ΔP, J·ΔP]. th_j, th_k: the fused heading at the earlier and later fix (rad); dP: the PDR's
+    displacement between them (m, GF)."""
+    cj, sj, ck, sk = math.cos(th_j), math.sin(th_j), math.cos(th_k), math.sin(th_k)
+    return np.array(
+        [
+            [ck - cj, -(sk - sj), dP[0], -dP[1]],
+            [sk - sj, ck - cj, dP[1], dP[0]],
+        ]
+    )
+
+
+class FixOffset:
+    """The running body-frame offset of one person's fixes (see the module docstring).
+
+    Call ``add_fix`` with every fix taken while walking with a known heading, the fused heading and
+    the fused path's cumulative displacement at its time; read ``along_m``/``cross_m`` and
+    ``correction``. New values are reported as ``fix_offset`` events ("along,cross" m) in
+    ``events``, which the caller drains.
+    """
+
+    def __init__(self, s: TrackerSettings) -> None:
+        self.s = s
+        self.prior = (-s.lever_arm_m, 0.0)
+        self.along_m, self.cross_m = self.prior
+        self.events: list[TrackerEvent] = []
+        self._recent: deque[tuple[int, float, float, float, float, float]] = deque()
+        self._last_pair_t: int | None = None
+        self._last_t: int | None = None
+        self._info = np.zeros((4, 4))
+        self._grad = np.zeros(4)
+        self._u0 = np.array([self.prior[0], self.prior[1], 0.0, 0.0])
+        self._u = self._u0.copy()
+        self._abs_res: deque[float] = deque(maxlen=s.fix_offset_noise_pairs)
+        self._reported = self.prior
+        self.pairs = 0
+        self.sigma_m = (math.inf, math.inf)
+        self._decay_t: int | None = None
+
+    def correction(self, theta: float) -> tuple[float, float]:
+        """What to add to a fix taken while walking with heading θ (rad): R(θ)·(b_prior − b̂) (m, GF)."""
+        da, dc = self.prior[0] - self.along_m, self.prior[1] - self.cross_m
+        c, s = math.cos(theta), math.sin(theta)
+        return da * c - dc * s, da * s + dc * c
+
+    def break_run(self) -> None:
+        """The walk stopped or the heading was lost: no pair spans this."""
+        self._recent.clear()
+
+    def add_fix(self, t: int, x: float, y: float, theta: float, px: float, py: float) -> None:
+        """A fix taken while walking at phone time t ns, (x, y) m GF as received; θ the fused heading
+        (rad) and (px, py) the fused path's cumulative displacement (m) at t."""
+        s = self.s
+        if not s.fix_offset_learn:
+            return
+        if self._last_t is not None and t < self._last_t:
+            return
+        self._last_t = t
+        self._recent.append((t, x, y, theta, px, py))
+        pair_ns = int(s.fix_offset_pair_s * 1e9)
+        while len(self._recent) > 1 and self._recent[1][0] <= t - pair_ns:
+            self._recent.popleft()
+        j = self._recent[0]
+        if j[0] > t - pair_ns or t - j[0] > 2 * pair_ns:
+            return
+        # Every fix pairs with the one a pair's span before it; pairs overlap at fix rates above
+        # 1/fix_offset_pair_s, so each weighs its share of the span (one pair's worth per span).
+        w = min(1.0, (t - self._last_pair_t) / pair_ns) if self._last_pair_t is not None else 1.0
+        self._last_pair_t = t
+        self._add_pair(t, j, (t, x, y, theta, px, py), w)
+
+    def _add_pair(self, t: int, j: tuple, k: tuple, w: float) -> None:
+        s = self.s
+        dP = (k[4] - j[4], k[5] - j[5])
+        e = np.array([k[1] - j[1] - dP[0], k[2] - j[2] - dP[1]])
+        G = pair_regressors(j[3], k[3], dP)
+        res = e - G @ self._u
+        sig = self._sigma()
+        if sig is not None:
+            # The gate allows for what the fit does not know yet (a turn before b is learned).
+            S = sig**2 * (np.eye(2) + G @ np.linalg.solve(self._normal(sig), G.T))
+            if float(res @ np.linalg.solve(S, res)) > s.fix_offset_outlier_sigmas**2:
+                return
+        self._abs_res.append(float(np.hypot(*res)))
+        self.pairs += 1
+        dt = (t - self._decay_t) / 1e9 if self._decay_t is not None else 0.0
+        self._decay_t = t
+        fade = 0.5 ** (dt / s.fix_offset_half_life_s)
+        self._info = fade * self._info + w * (G.T @ G)
+        self._grad = fade * self._grad + w * (G.T @ e)
+        self._update(t)
+
+    def _sigma(self) -> float | None:
+        """Robust σ per axis of the pairs' residuals (m): |e| is Rayleigh(σ_e)."""
+        if len(self._abs_res) < self.s.fix_offset_min_pairs:
+            return None
+        return float(np.median(self._abs_res)) / math.sqrt(math.log(4.0))
+
+    def _prior_info(self, sig: float) -> NDArray[np.float64]:
+        """Priors in units of the pairs' information: b within ``fix_offset_prior_sigma_m`` of the
+        lever arm, s and ω within ``fix_offset_scale_prior``; they keep the least squares solvable before
+        the walk has turned (their pull is negligible after a few turns)."""
+        s = self.s
+        return np.diag(
+            [1.0 / s.fix_offset_prior_sigma_m**2] * 2 + [1.0 / s.fix_offset_scale_prior**2] * 2
+        ) * sig**2
+
+    def _normal(self, sig: float) -> NDArray[np.float64]:
+        """The normal matrix of the least squares with the priors (4, 4)."""
+        return self._info + self._prior_info(sig)
+
+    def _update(self, t: int) -> None:
+        s = self.s
+        sig = self._sigma()
+        if sig is None:
+            return
+        M = self._normal(sig)
+        Minv = np.linalg.inv(M)
+        u = Minv @ (self._grad + self._prior_info(sig) @ self._u0)
+        self._u = u
+        cov = sig**2 * Minv[:2, :2]
+        self.sigma_m = (math.sqrt(max(cov[0, 0], 0.0)), math.sqrt(max(cov[1, 1], 0.0)))
+        new = (
+            float(np.clip(u[0], -s.fix_offset_max_m, s.fix_offset_max_ahead_m)),
+            float(np.clip(u[1], -s.fix_offset_max_m, s.fix_offset_max_m)) if s.fix_offset_cross else self.prior[1],
+        )
+        self.along_m, self.cross_m = new
+        if max(abs(new[0] - self._reported[0]), abs(new[1] - self._reported[1])) >= s.fix_offset_report_m:
+            self._reported = new
+            self.events.append(TrackerEvent(t, "fix_offset", f"{new[0]:.3f},{new[1]:.3f}"))
