@@ -66,3 +66,35 @@ def test_covariance_stays_symmetric_positive_definite(res3, r_var, p_var, ds, dt
         x, P = u.x, u.P
         assert np.allclose(P, P.T)
         assert np.all(np.linalg.eigvalsh(P) > 0)
+
+
+def _matrix_update(x, P, res, H, R):
+    """The textbook matrix form (filterpy's): S, K by solve, Joseph form, symmetrised."""
+    S = H @ P @ H.T + R
+    d2 = float(res @ np.linalg.solve(S, res))
+    K = np.linalg.solve(S, H @ P).T
+    xn = x + K @ res
+    xn[2] = ekf.wrap(float(xn[2]))
+    IKH = np.eye(3) - K @ H
+    Pn = IKH @ P @ IKH.T + K @ R @ K.T
+    return xn, 0.5 * (Pn + Pn.T), d2
+
+
+def test_scalar_one_and_two_dimensional_updates_equal_the_matrix_form():
+    rng = np.random.default_rng(7)
+    for m in (1, 2):
+        for _ in range(200):
+            A = rng.normal(size=(3, 3))
+            P = A @ A.T + 0.01 * np.eye(3)
+            x = rng.normal(size=3)
+            H = rng.normal(size=(m, 3))
+            B = rng.normal(size=(m, m))
+            R = B @ B.T + 0.1 * np.eye(m)
+            res = rng.normal(size=m)
+            u = ekf.update(x, P, res, H, R)
+            xn, Pn, d2 = _matrix_update(x, P, res, H, R)
+            assert u.accepted
+            assert np.allclose(u.x[:2], xn[:2], rtol=1e-9, atol=1e-9)
+            assert abs(ekf.wrap(u.x[2] - xn[2])) < 1e-9
+            assert np.allclose(u.P, Pn, rtol=1e-8, atol=1e-10)
+            assert math.isclose(u.d2, d2, rel_tol=1e-9)

@@ -116,13 +116,18 @@ def update(
     x: (3,); P: (3, 3); residual: (m,) ν = z − h(x) with angles already wrapped; H: (m, 3) ∂h/∂x;
     R: (m, m) measurement covariance; gate: chi-square bound on d² (None: always accept).
     Eq. 10 is H = C = [0 0 1] with the magnetometer heading; Eq. 12 is H = I (or the lever-arm
-    Jacobian) with the UWB position and heading.
+    Jacobian) with the UWB position and heading. One- and two-dimensional measurements (every
+    measurement of the tracker) are written out in scalars (:func:`update_2d`): numpy's
+    small-matrix overhead would dominate; larger ones use numpy.
     """
     residual = np.atleast_1d(np.asarray(residual, dtype=float))
     H = np.atleast_2d(np.asarray(H, dtype=float))
     R = np.atleast_2d(np.asarray(R, dtype=float))
     if len(residual) == 1:
         return _update_scalar(x, P, float(residual[0]), H[0], float(R[0, 0]), gate)
+    if len(residual) == 2:
+        (n0, n1), (h0, h1), (r0, r1) = residual.tolist(), H.tolist(), R.tolist()
+        return update_2d(x, P, n0, n1, h0, h1, r0[0], r0[1], r1[1], gate)
     # S = H P Hᵀ + R
     S = H @ P @ H.T + R
     d2 = float(residual @ np.linalg.solve(S, residual))
@@ -138,6 +143,120 @@ def update(
     return Update(xn, 0.5 * (Pn + Pn.T), d2, True)
 
 
+def update_2d(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    n0: float,
+    n1: float,
+    h0: list[float],
+    h1: list[float],
+    r00: float,
+    r01: float,
+    r11: float,
+    gate: float | None,
+) -> Update:
+    """:func:`update` for a two-dimensional measurement (a UWB fix, Eq. 12), in scalars.
+
+    x: (3,); P: (3, 3) symmetric; n0, n1: ν (m); h0, h1: the two rows of H (3 each);
+    r00, r01, r11: R (symmetric, m²); gate: chi-square bound on d² (None: always accept).
+    The same equations as :func:`update`, S⁻¹ in closed form (a 2x2 inverse).
+    """
+    (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
+    a0, a1, a2 = h0
+    b0, b1, b2 = h1
+    # P Hᵀ, column per measurement row (P symmetric)
+    u0 = p00 * a0 + p01 * a1 + p02 * a2
+    u1 = p01 * a0 + p11 * a1 + p12 * a2
+    u2 = p02 * a0 + p12 * a1 + p22 * a2
+    v0 = p00 * b0 + p01 * b1 + p02 * b2
+    v1 = p01 * b0 + p11 * b1 + p12 * b2
+    v2 = p02 * b0 + p12 * b1 + p22 * b2
+    # S = H P Hᵀ + R
+    s00 = a0 * u0 + a1 * u1 + a2 * u2 + r00
+    s01 = a0 * v0 + a1 * v1 + a2 * v2 + r01
+    s11 = b0 * v0 + b1 * v1 + b2 * v2 + r11
+    det = s00 * s11 - s01 * s01
+    # S⁻¹ = [[s11, −s01], [−s01, s00]] / det
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    w0 = i00 * n0 + i01 * n1  # S⁻¹ ν
+    w1 = i01 * n0 + i11 * n1
+    d2 = n0 * w0 + n1 * w1  # d² = νᵀ S⁻¹ ν
+    if gate is not None and not d2 <= gate:
+        return Update(x, P, d2, False)
+    # K = P Hᵀ S⁻¹ (3x2)
+    k00, k01 = u0 * i00 + v0 * i01, u0 * i01 + v0 * i11
+    k10, k11 = u1 * i00 + v1 * i01, u1 * i01 + v1 * i11
+    k20, k21 = u2 * i00 + v2 * i01, u2 * i01 + v2 * i11
+    x0, x1, x2 = x.tolist()
+    xn = np.array([x0 + k00 * n0 + k01 * n1, x1 + k10 * n0 + k11 * n1, wrap(x2 + k20 * n0 + k21 * n1)])
+    # Joseph form P = (I−KH) P (I−KH)ᵀ + K R Kᵀ: stays symmetric positive definite in floating point.
+    m00, m01, m02 = 1.0 - k00 * a0 - k01 * b0, -k00 * a1 - k01 * b1, -k00 * a2 - k01 * b2
+    m10, m11, m12 = -k10 * a0 - k11 * b0, 1.0 - k10 * a1 - k11 * b1, -k10 * a2 - k11 * b2
+    m20, m21, m22 = -k20 * a0 - k21 * b0, -k20 * a1 - k21 * b1, 1.0 - k20 * a2 - k21 * b2
+    # (I−KH) P, rows
+    c00, c01, c02 = (
+        m00 * p00 + m01 * p01 + m02 * p02,
+        m00 * p01 + m01 * p11 + m02 * p12,
+        m00 * p02 + m01 * p12 + m02 * p22,
+    )
+    c10, c11, c12 = (
+        m10 * p00 + m11 * p01 + m12 * p02,
+        m10 * p01 + m11 * p11 + m12 * p12,
+        m10 * p02 + m11 * p12 + m12 * p22,
+    )
+    c20, c21, c22 = (
+        m20 * p00 + m21 * p01 + m22 * p02,
+        m20 * p01 + m21 * p11 + m22 * p12,
+        m20 * p02 + m21 * p12 + m22 * p22,
+    )
+    # K R, rows
+    e00, e01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11
+    e10, e11 = k10 * r00 + k11 * r01, k10 * r01 + k11 * r11
+    e20, e21 = k20 * r00 + k21 * r01, k20 * r01 + k21 * r11
+    q00 = c00 * m00 + c01 * m01 + c02 * m02 + e00 * k00 + e01 * k01
+    q11 = c10 * m10 + c11 * m11 + c12 * m12 + e10 * k10 + e11 * k11
+    q22 = c20 * m20 + c21 * m21 + c22 * m22 + e20 * k20 + e21 * k21
+    # off-diagonal: the mean of (i, j) and (j, i), as 0.5 (Pn + Pnᵀ)
+    q01 = 0.5 * (
+        c00 * m10
+        + c01 * m11
+        + c02 * m12
+        + e00 * k10
+        + e01 * k11
+        + c10 * m00
+        + c11 * m01
+        + c12 * m02
+        + e10 * k00
+        + e11 * k01
+    )
+    q02 = 0.5 * (
+        c00 * m20
+        + c01 * m21
+        + c02 * m22
+        + e00 * k20
+        + e01 * k21
+        + c20 * m00
+        + c21 * m01
+        + c22 * m02
+        + e20 * k00
+        + e21 * k01
+    )
+    q12 = 0.5 * (
+        c10 * m20
+        + c11 * m21
+        + c12 * m22
+        + e10 * k20
+        + e11 * k21
+        + c20 * m10
+        + c21 * m11
+        + c22 * m12
+        + e20 * k10
+        + e21 * k11
+    )
+    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    return Update(xn, Pn, d2, True)
+
+
 def _update_scalar(
     x: NDArray[np.float64],
     P: NDArray[np.float64],
@@ -146,15 +265,26 @@ def _update_scalar(
     r: float,
     gate: float | None,
 ) -> Update:
-    """Eq. 10 for one scalar measurement (heading, or one UWB range), in the same Joseph form."""
-    ph = P @ h  # P Hᵀ
-    s = float(h @ ph) + r  # S = H P Hᵀ + r
+    """Eq. 10 for one scalar measurement (heading, or one UWB range), in the same Joseph form,
+    written out in scalars."""
+    (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
+    a0, a1, a2 = h.tolist()
+    u0 = p00 * a0 + p01 * a1 + p02 * a2  # P Hᵀ
+    u1 = p01 * a0 + p11 * a1 + p12 * a2
+    u2 = p02 * a0 + p12 * a1 + p22 * a2
+    s = a0 * u0 + a1 * u1 + a2 * u2 + r  # S = H P Hᵀ + r
     d2 = nu * nu / s
     if gate is not None and not d2 <= gate:
         return Update(x, P, d2, False)
-    k = ph / s  # K = P Hᵀ S⁻¹
-    xn = x + k * nu
-    xn[2] = wrap(float(xn[2]))
-    # Joseph form with I − K H = I − k hᵀ: P' = P − k phᵀ − ph kᵀ + k (hᵀ P h) kᵀ + r k kᵀ
-    Pn = P - np.outer(k, ph) - np.outer(ph, k) + s * np.outer(k, k)
-    return Update(xn, 0.5 * (Pn + Pn.T), d2, True)
+    k0, k1, k2 = u0 / s, u1 / s, u2 / s  # K = P Hᵀ S⁻¹
+    x0, x1, x2 = x.tolist()
+    xn = np.array([x0 + k0 * nu, x1 + k1 * nu, wrap(x2 + k2 * nu)])
+    # Joseph form with I − K H = I − k hᵀ: P' = P − k uᵀ − u kᵀ + k (hᵀ P h) kᵀ + r k kᵀ (u = P h)
+    q00 = p00 - 2.0 * k0 * u0 + s * k0 * k0
+    q01 = p01 - k0 * u1 - u0 * k1 + s * k0 * k1
+    q02 = p02 - k0 * u2 - u0 * k2 + s * k0 * k2
+    q11 = p11 - 2.0 * k1 * u1 + s * k1 * k1
+    q12 = p12 - k1 * u2 - u1 * k2 + s * k1 * k2
+    q22 = p22 - 2.0 * k2 * u2 + s * k2 * k2
+    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    return Update(xn, Pn, d2, True)

@@ -17,6 +17,7 @@ Frames: GF (m, m, rad); times: phone clock (ns).
 from __future__ import annotations
 
 import math
+import statistics
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -46,13 +47,24 @@ def position_update(
     axis (m); heading_known: h(x) is the blinker ``lever_arm_m`` behind the centre (else the centre).
     Returns (the update, the innovation ν = z − h(x) (2,) m, H (2, 3)).
     """
+    x0, x1, th = x.tolist()
     if heading_known:
-        h, H = fix_model(x, s.lever_arm_m)
+        # h(x) = [x − L cos θ, y − L sin θ], H = [[1, 0, L sin θ], [0, 1, −L cos θ]] (uwb.fix_model)
+        L = s.lever_arm_m
+        c, sn = math.cos(th), math.sin(th)
+        h0, h1 = [1.0, 0.0, L * sn], [0.0, 1.0, -L * c]
+        n0, n1 = z[0] - (x0 - L * c), z[1] - (x1 - L * sn)  # ν = z − h(x)
     else:
-        h, H = x[:2].copy(), _H_POSITION
-    R = np.eye(2) * sigma**2  # R = σ² I
-    res = z - h  # ν = z − h(x)
-    return ekf.update(x, P, res, H, R, s.gate_chi2_2d), res, H
+        h0, h1 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
+        n0, n1 = z[0] - x0, z[1] - x1
+    r = sigma * sigma  # R = σ² I
+    u = ekf.update_2d(x, P, float(n0), float(n1), h0, h1, r, 0.0, r, s.gate_chi2_2d)
+    return u, np.array([n0, n1], dtype=float), np.array([h0, h1])
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """min(max(v, lo), hi) on a float, NaN kept (as np.clip), without numpy's per-call cost."""
+    return float(min(max(v, lo), hi))
 
 
 def quality_factor(q: float, s: TrackerSettings) -> float:
@@ -60,9 +72,9 @@ def quality_factor(q: float, s: TrackerSettings) -> float:
 
     q: the master's quality (0..``uwb_quality_full``, NaN or ≤ 0 unknown). Returns a factor ≥ 1.
     """
-    if not np.isfinite(q) or q <= 0:
+    if not math.isfinite(q) or q <= 0:
         return 1.0
-    return float(np.clip(math.sqrt(s.uwb_quality_full / q), 1.0, s.uwb_quality_factor_max))
+    return _clip(math.sqrt(s.uwb_quality_full / q), 1.0, s.uwb_quality_factor_max)
 
 
 def fix_difference2(x: float, y: float, prev: tuple[int, float, float], disp: NDArray[np.float64]) -> float:
@@ -86,8 +98,8 @@ def fix_noise_from_differences(d2: Sequence[float], s: TrackerSettings) -> float
 
     d2: the last ``uwb_sigma_window`` values of :func:`fix_difference2` (m²). Returns σ (m), bounded.
     """
-    sig2 = float(np.median(np.fromiter(d2, float))) / (4.0 * math.log(2.0))
-    return float(np.clip(math.sqrt(sig2), s.uwb_sigma_min, s.uwb_sigma_max))
+    sig2 = statistics.median(d2) / (4.0 * math.log(2.0))
+    return _clip(math.sqrt(sig2), s.uwb_sigma_min, s.uwb_sigma_max)
 
 
 def covariance_matching_sigma(
@@ -124,7 +136,7 @@ def adapt_q_scale(q_scale: float, dt: float, d2: float, s: TrackerSettings) -> f
     dt = min(dt, s.q_adapt_max_dt_s)
     above = 1.0 if d2 > 2.0 * math.log(2.0) else 0.0
     ls = math.log(q_scale) + s.q_adapt_rate * dt * (above - 0.5)
-    return float(np.clip(math.exp(ls), 1.0, s.q_scale_max))
+    return _clip(math.exp(ls), 1.0, s.q_scale_max)
 
 
 def clock_offset_step(
@@ -136,10 +148,11 @@ def clock_offset_step(
     speed: walking speed (m/s). Returns the new offset (ns), moved by ``clock_learn_rate``·e and
     bounded by ±``clock_offset_max_s``.
     """
-    v = speed * np.array([math.cos(heading), math.sin(heading)])
-    e = -float(res @ v) / float(v @ v)
+    v0, v1 = speed * math.cos(heading), speed * math.sin(heading)
+    r0, r1 = res.tolist()
+    e = -(r0 * v0 + r1 * v1) / (v0 * v0 + v1 * v1)
     lim = s.clock_offset_max_s * 1e9
-    return float(np.clip(offset_ns + s.clock_learn_rate * e * 1e9, -lim, lim))
+    return _clip(offset_ns + s.clock_learn_rate * e * 1e9, -lim, lim)
 
 
 def run_spread(res: NDArray[np.float64]) -> float:
