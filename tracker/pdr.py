@@ -77,23 +77,31 @@ class History:
     def last_t(self) -> int | None:
         return int(self._t[self._n - 1]) if self._n else None
 
+    def covers(self, t0: int, t1: int, slack_ns: int) -> bool:
+        """Whether the series spans [t0, t1 − slack_ns] (ns): it starts at or before t0 and its
+        last sample is at most ``slack_ns`` before t1."""
+        n = self._n
+        return n > 0 and int(self._t[0]) <= t0 and t1 <= int(self._t[n - 1]) + slack_ns
+
     def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
         """Linear interpolation of column ``col`` (held constant outside the span)."""
         n = self._n
         scalar = isinstance(t, (int, float, np.integer, np.floating))
         if n == 0:
             return 0.0 if scalar else np.zeros_like(np.asarray(t, dtype=float))
-        tt, vv = self._t[:n], self._v[:n, col]
         if scalar:
-            # Scalar: a binary search, no array conversion.
-            i = int(np.searchsorted(tt, t))
+            # Scalar: a binary search, no array conversion (the filter asks per step and per fix).
+            tt, vv = self._t, self._v
+            i = int(tt[:n].searchsorted(t))
             if i <= 0:
-                return float(vv[0])
+                return float(vv[0, col])
             if i >= n:
-                return float(vv[n - 1])
+                return float(vv[n - 1, col])
             t0, t1 = int(tt[i - 1]), int(tt[i])
+            v0, v1 = float(vv[i - 1, col]), float(vv[i, col])
             w = (float(t) - t0) / (t1 - t0) if t1 > t0 else 0.0
-            return float(vv[i - 1] + w * (vv[i] - vv[i - 1]))
+            return v0 + w * (v1 - v0)
+        tt, vv = self._t[:n], self._v[:n, col]
         base = tt[0]
         return np.interp((np.asarray(t) - base).astype(np.float64), (tt - base).astype(np.float64), vv)
 

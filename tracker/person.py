@@ -318,8 +318,7 @@ class PersonTracker:
     def _imu_covers(self, t0: int, t1: int) -> bool:
         if self._front is None:
             return False
-        th = self._front.theta
-        return len(th.t) > 0 and th.t[0] <= t0 and t1 <= th.t[-1] + int(self.s.max_interp_gap_s * 1e9)
+        return self._front.theta.covers(t0, t1, int(self.s.max_interp_gap_s * 1e9))
 
     def _length(self, ps: PendingStep) -> float:
         if ps.length is None:

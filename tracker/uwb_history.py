@@ -7,6 +7,7 @@ accepted (phone clock, GF metres) and asks for averaged positions at the ends of
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -56,5 +57,9 @@ class UwbHistory:
             if abs(best[0] - t) > self.s.uwb_nearest_fix_s * 1e9:
                 return None
             pts = [(best[1], best[2], best[3])]
-        a = np.array(pts)
-        return a[:, :2].mean(axis=0), float(np.sqrt(np.mean(a[:, 2] ** 2) / len(a))), len(a)
+        # Means of a few points in plain floats (numpy's per-call cost would dominate).
+        n = len(pts)
+        mx = sum(p[0] for p in pts) / n
+        my = sum(p[1] for p in pts) / n
+        ms2 = sum(p[2] * p[2] for p in pts) / n
+        return np.array([mx, my]), math.sqrt(ms2 / n), n
