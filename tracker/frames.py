@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
+
+from tracker import iir
 
 
 class GravityLowPass:
@@ -29,12 +30,10 @@ class GravityLowPass:
         """acc: (N, 3) m/s², phone frame, gravity included -> (N, 3) low-passed (gravity estimate)."""
         if len(acc) == 0:
             return acc.copy()
-        b = np.array([self.alpha])
-        a = np.array([1.0, self.alpha - 1.0])
         if self._zi is None:
             # Start at the first sample: y[-1] = acc[0].
             self._zi = (1.0 - self.alpha) * acc[0][None, :]
-        out, zf = lfilter(b, a, acc, axis=0, zi=self._zi)
+        out, zf = iir.first_order(float(self.alpha), acc, self._zi)
         self._zi = zf
         return out
 

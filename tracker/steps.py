@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import butter, group_delay, lfilter, lfilter_zi
 
+from tracker import iir
 from tracker.settings import TrackerSettings
 
 
@@ -65,10 +65,10 @@ class StepDetector:
     def __init__(self, rate_hz: float, settings: TrackerSettings) -> None:
         self.s = settings
         self.rate_hz = rate_hz
-        self.b, self.a = butter(2, settings.step_lowpass_hz / (rate_hz / 2.0))
+        self.b, self.a = iir.butter2_lowpass(settings.step_lowpass_hz / (rate_hz / 2.0))
         # Prefilter delay at the initial step frequency: step times are shifted back by it.
-        _, gd = group_delay((self.b, self.a), w=[settings.step_freq_init_hz], fs=rate_hz)
-        self.delay_ns = int(round(float(gd[0]) / rate_hz * 1e9))
+        gd = iir.group_delay_at(self.b, self.a, settings.step_freq_init_hz, rate_hz)
+        self.delay_ns = int(round(gd / rate_hz * 1e9))
         #: l: samples per walking step, initialised from the rate and 1.5 Hz.
         self.l = rate_hz / settings.step_freq_init_hz
         self._zi: NDArray[np.float64] | None = None
@@ -135,8 +135,8 @@ class StepDetector:
         if len(a_v) == 0:
             return a_v.copy()
         if self._zi is None:
-            self._zi = lfilter_zi(self.b, self.a) * a_v[0]
-        out, self._zi = lfilter(self.b, self.a, a_v, zi=self._zi)
+            self._zi = iir.biquad_zi(self.b, self.a) * a_v[0]
+        out, self._zi = iir.biquad(self.b, self.a, a_v, self._zi)
         return out
 
     def process(

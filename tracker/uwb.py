@@ -19,8 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
-from scipy.sparse.csgraph import connected_components, shortest_path
 
 from tracker.types import Anchor, Site, UwbFixes
 
@@ -127,6 +125,9 @@ def multilaterate(
         d = p - axy
         rh = np.maximum(np.sqrt(np.sum(d**2, axis=1) + dz2), _EPS_M)
         return d / rh[:, None]
+
+    # Imported here, not with the module: ~0.3 s that tracking with master fixes never needs.
+    from scipy.optimize import least_squares
 
     sol = least_squares(fun, start, jac=jac, loss=loss, f_scale=f_scale, method="trf")
     if refine_loss is not None and sol.success and m > MIN_ANCHORS:
@@ -457,6 +458,9 @@ def calibrate_anchors(
 
     graph = np.zeros((n, n))
     graph[ia, ib] = graph[ib, ia] = np.maximum(dh, _EPS_M)
+    from scipy.optimize import least_squares
+    from scipy.sparse.csgraph import connected_components, shortest_path
+
     ncomp, _ = connected_components(graph > 0, directed=False)
     if ncomp > 1:
         raise ValueError(f"the ranges connect the anchors into {ncomp} separate groups; need one")
