@@ -560,3 +560,18 @@ def test_gravity_against_total_acceleration_is_detected_and_gravity_flipped():
     fixed = standardise(bad)
     for k in android:
         np.testing.assert_allclose(fixed[k].xyz, android[k].xyz)
+
+
+def test_push_jsonl_with_nan_literals_is_read_as_json_reads_it(tmp_path):
+    # orjson refuses NaN literals, which Python's json writes; the reader falls back to json there.
+    rows = [
+        {"name": "gyroscope", "time": 1_700_000_000_000_000_000 + i, "values": {"x": 0.1, "y": 0.2, "z": 0.3}}
+        for i in range(3)
+    ]
+    line = json.dumps({"messageId": 1, "sessionId": "s", "deviceId": "d", "payload": rows})
+    line = line.replace("0.2", "NaN", 1)
+    p = tmp_path / "phone.jsonl"
+    p.write_text(line + "\n", encoding="utf-8")
+    rec = read_phone(p)
+    xyz = rec.chunks["gyroscope"].xyz
+    assert len(xyz) == 3 and np.isnan(xyz[0, 1]) and xyz[1, 1] == 0.2

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 from numpy.typing import NDArray
 
 from tracker.formats.common import (
@@ -77,6 +78,15 @@ _MISSING: Any = object()
 _JSONL_EXPECTED = "expected a Sensor Logger push message {messageId, sessionId, deviceId, payload: [...]}"
 
 
+def _loads(s: str) -> Any:
+    """One JSON line: orjson (several times faster than json), json where orjson refuses what json
+    reads (NaN and Infinity literals, which Python's json writes)."""
+    try:
+        return orjson.loads(s)
+    except orjson.JSONDecodeError:
+        return json.loads(s)
+
+
 def read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
     """Push JSON Lines: json per line, readings appended to per-sensor lists, arrays at the end.
 
@@ -89,7 +99,7 @@ def read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
     ignored: dict[str, int] = {}
     device_id = session_id = ""
     n_test = 0
-    loads = json.loads
+    loads = _loads
     for no, line in enumerate(text.splitlines(), 1):
         s = line.strip()
         if not s:
