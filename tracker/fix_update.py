@@ -16,6 +16,7 @@ Frames: GF (m, m, rad); times: phone clock (ns).
 
 from __future__ import annotations
 
+import bisect
 import math
 import statistics
 from collections import deque
@@ -98,8 +99,13 @@ def fix_noise_from_differences(d2: Sequence[float], s: TrackerSettings) -> float
 
     d2: the last ``uwb_sigma_window`` values of :func:`fix_difference2` (m²). Returns σ (m), bounded.
     """
-    sig2 = statistics.median(d2) / (4.0 * math.log(2.0))
-    return _clip(math.sqrt(sig2), s.uwb_sigma_min, s.uwb_sigma_max)
+    return noise_sigma(statistics.median(d2), s)
+
+
+def noise_sigma(median_d2: float, s: TrackerSettings) -> float:
+    """σ (m) from the median of |d|² (m²), :func:`fix_noise_from_differences`' last line:
+    σ² = median / (4 ln 2), bounded by ``uwb_sigma_min`` and ``uwb_sigma_max``."""
+    return _clip(math.sqrt(median_d2 / (4.0 * math.log(2.0))), s.uwb_sigma_min, s.uwb_sigma_max)
 
 
 def covariance_matching_sigma(
@@ -273,11 +279,13 @@ def guard_reinit(
 @dataclass
 class FixNoise:
     """The fix-noise learner's state: the previous fix (phone t ns, x m, y m), the fused PDR
-    displacement since it (2,) m GF, and the last |d|² (m², at most ``uwb_sigma_window``)."""
+    displacement since it (2,) m GF, and the last |d|² (m², at most ``uwb_sigma_window``, in
+    arrival order, and the same values sorted for the median)."""
 
     diff2: deque[float]
     prev: tuple[int, float, float] | None = None
     disp: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    sorted_diff2: list[float] = field(default_factory=list)
 
     @classmethod
     def new(cls, s: TrackerSettings) -> FixNoise:
@@ -286,6 +294,19 @@ class FixNoise:
     def known(self, s: TrackerSettings) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""
         return s.uwb_sigma_source != "pdr_diff" or len(self.diff2) >= s.uwb_sigma_min_pairs
+
+    def add(self, d2: float) -> None:
+        """One |d|² (m²): into the window (the oldest leaves when full) and its sorted copy."""
+        if self.diff2.maxlen is not None and len(self.diff2) == self.diff2.maxlen:
+            old = self.diff2[0]
+            del self.sorted_diff2[bisect.bisect_left(self.sorted_diff2, old)]
+        self.diff2.append(d2)
+        bisect.insort(self.sorted_diff2, d2)
+
+    def median(self) -> float:
+        """The median of the window (m²), as ``statistics.median`` of it."""
+        a, n = self.sorted_diff2, len(self.sorted_diff2)
+        return a[n // 2] if n % 2 else (a[n // 2 - 1] + a[n // 2]) / 2
 
 
 def learn_fix_noise(
@@ -302,10 +323,10 @@ def learn_fix_noise(
         return None
     if t - prev[0] > s.uwb_sigma_max_gap_s * 1e9:
         return None
-    state.diff2.append(fix_difference2(x, y, prev, disp))
+    state.add(fix_difference2(x, y, prev, disp))
     if len(state.diff2) < s.uwb_sigma_min_pairs:
         return None
-    return fix_noise_from_differences(state.diff2, s)
+    return noise_sigma(state.median(), s)
 
 
 def guard(

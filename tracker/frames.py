@@ -44,7 +44,7 @@ class GravityLowPass:
 
 def unit_rows(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Normalise each row of (N, 3) ``v``; zero rows stay zero."""
-    n = np.linalg.norm(v, axis=1, keepdims=True)
+    n = np.sqrt(np.add.reduce(v * v, axis=1, keepdims=True))  # np.linalg.norm's sum, without its wrapper
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
@@ -69,7 +69,10 @@ def horizontal_basis(up: NDArray[np.float64], axis: int) -> tuple[NDArray[np.flo
     ref[axis] = 1.0
     e1 = ref[None, :] - vertical(np.broadcast_to(ref, up.shape), up)[:, None] * up
     e1 = unit_rows(e1)
-    e2 = np.cross(up, e1)
+    # e2 = up × e1, written out (np.cross's set-up costs more than the product for a few rows)
+    u0, u1, u2 = up[:, 0], up[:, 1], up[:, 2]
+    f0, f1, f2 = e1[:, 0], e1[:, 1], e1[:, 2]
+    e2 = np.stack([u1 * f2 - u2 * f1, u2 * f0 - u0 * f2, u0 * f1 - u1 * f0], axis=1)
     return e1, e2
 
 

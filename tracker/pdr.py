@@ -45,6 +45,9 @@ class History:
         self._v = np.zeros((1024, width))
         self._n = 0
         self.keep_ns = keep_ns
+        # The times again as a Python list, for the scalar lookups of the filter (bisect on a list
+        # is several times cheaper than numpy's searchsorted on one Python int).
+        self._tl: list[int] = []
 
     @property
     def t(self) -> NDArray[np.int64]:
@@ -69,7 +72,9 @@ class History:
             nt[:keep] = self._t[cut : self._n]
             nv[:keep] = self._v[cut : self._n]
             self._t, self._v, self._n = nt, nv, keep
+            del self._tl[:cut]
         self._t[self._n : self._n + m] = t
+        self._tl.extend(t.tolist())
         self._v[self._n : self._n + m] = v.reshape(m, -1)
         self._n += m
 
@@ -80,8 +85,8 @@ class History:
     def covers(self, t0: int, t1: int, slack_ns: int) -> bool:
         """Whether the series spans [t0, t1 − slack_ns] (ns): it starts at or before t0 and its
         last sample is at most ``slack_ns`` before t1."""
-        n = self._n
-        return n > 0 and int(self._t[0]) <= t0 and t1 <= int(self._t[n - 1]) + slack_ns
+        tl = self._tl
+        return bool(tl) and tl[0] <= t0 and t1 <= tl[-1] + slack_ns
 
     def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
         """Linear interpolation of column ``col`` (held constant outside the span)."""
@@ -91,13 +96,13 @@ class History:
             return 0.0 if scalar else np.zeros_like(np.asarray(t, dtype=float))
         if scalar:
             # Scalar: a binary search, no array conversion (the filter asks per step and per fix).
-            tt, vv = self._t, self._v
-            i = int(tt[:n].searchsorted(t))
+            tl, vv = self._tl, self._v
+            i = bisect.bisect_left(tl, t)
             if i <= 0:
                 return float(vv[0, col])
             if i >= n:
                 return float(vv[n - 1, col])
-            t0, t1 = int(tt[i - 1]), int(tt[i])
+            t0, t1 = tl[i - 1], tl[i]
             v0, v1 = float(vv[i - 1, col]), float(vv[i, col])
             w = (float(t) - t0) / (t1 - t0) if t1 > t0 else 0.0
             return v0 + w * (v1 - v0)

@@ -46,6 +46,7 @@ from server.cli.bench_settings import (
     PLAIN_WIDTH,
     QUICK_SEEDS,
     QUICK_THROUGHPUT_WALK_S,
+    SHIFT_WALK_S,
     THROUGHPUT_WALK_S,
 )
 from server.cli.bench_throughput import throughput_figures
@@ -62,10 +63,12 @@ def run_bench(
     oxford_dir: Path | None = DEFAULT_OXFORD_DIR,
     throughput_walk_s: float | None = THROUGHPUT_WALK_S,
     progress: Callable[[str], None] | None = None,
+    shift_s: float | None = SHIFT_WALK_S,
 ) -> dict[str, Any]:
     """All figures as one JSON-ready dict: {'meta', 'scenarios', 'oxford', 'throughput'}.
 
-    oxford_dir None skips the Oxford files; throughput_walk_s None skips throughput."""
+    oxford_dir None skips the Oxford files; throughput_walk_s None skips throughput; shift_s: the
+    shift the commands are timed on (None: the throughput walk)."""
     say = progress or (lambda _msg: None)
     t_start = time.perf_counter()
     results: dict[str, Any] = {
@@ -83,7 +86,7 @@ def run_bench(
         results["oxford"] = oxford_figures(oxford_dir)
     if throughput_walk_s is not None:
         say(f"throughput on a {throughput_walk_s:.0f} s walk")
-        results["throughput"] = throughput_figures(throughput_walk_s, mount)
+        results["throughput"] = throughput_figures(throughput_walk_s, mount, shift_s)
     results["meta"]["bench_wall_s"] = time.perf_counter() - t_start
     return results
 
@@ -195,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
         mount=args.mount,
         oxford_dir=None if args.no_oxford else args.oxford,
         throughput_walk_s=None if args.no_throughput else walk_s,
+        shift_s=None if args.quick else SHIFT_WALK_S,
         progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True),
     )
     results["meta"]["command"] = command_line(args, seeds)

@@ -212,25 +212,50 @@ def oxford_table(ox: dict[str, Any]) -> Any:
 
 
 def throughput_table(th: dict[str, Any]) -> Any:
-    """Samples per second of the core and of the command."""
+    """Samples per second of the core, of the command and of the textbook EKF, and their ratio."""
     w = th["walk"]
     sensors = ", ".join(th["runs"][0]["sensors"])
+    shift = w.get("shift_s", w["duration_s"])
     t = _table(
         f"Throughput on a {w['duration_s']:.0f} s simulated walk ({w['scenario']}, mount {w['mount']}), "
-        f"IMU samples of all sensors ({sensors}), one core; target core >= {TARGET_CORE_SPS:,.0f} samples/s",
-        ["run", "samples", "UWB fixes", "wall (s)", "CPU (s)", "samples/s (wall)", "samples/s (CPU)"],
+        f"the commands on a {shift:.0f} s shift; IMU samples of all sensors ({sensors}), one core; "
+        f"target core >= {TARGET_CORE_SPS:,.0f} samples/s",
+        [
+            "run",
+            "samples",
+            "UWB fixes",
+            "walk (s)",
+            "wall (s)",
+            "CPU (s)",
+            "samples/s (wall)",
+            "samples/s (CPU)",
+        ],
     )
     for r in th["runs"]:
         t.add_row(
             r["what"] + ("" if r.get("returncode", 0) == 0 else f" FAILED rc={r['returncode']}"),
             fmt(r["samples"]),
             fmt(r["uwb_fixes"]),
+            fmt(r["duration_s"], 0),
             fmt(r["wall_s"], 2),
             fmt(r["cpu_s"], 2),
             f"{r['samples_per_s_wall']:,.0f}",
             f"{r['samples_per_s_cpu']:,.0f}",
         )
+    ratio = command_ratio(th)
+    if ratio is not None:
+        t.add_section()
+        t.add_row("track / textbook EKF", "", "", "", fmt(ratio[0], 2), fmt(ratio[1], 2), "", "")
     return t
+
+
+def command_ratio(th: dict[str, Any]) -> tuple[float, float] | None:
+    """``humantrack track`` time over the textbook EKF's on the same shift: (wall, CPU), or None."""
+    by = {r["what"]: r for r in th["runs"]}
+    a, b = by.get("humantrack track (subprocess)"), by.get("textbook EKF (subprocess)")
+    if a is None or b is None or not b["wall_s"] > 0 or not b["cpu_s"] > 0:
+        return None
+    return a["wall_s"] / b["wall_s"], a["cpu_s"] / b["cpu_s"]
 
 
 def render(results: dict[str, Any], console: Any) -> None:

@@ -28,6 +28,9 @@ THROUGHPUT_CHUNK_S = 1.0
 #: Length of the simulated walk for throughput (s); --quick uses the short one.
 THROUGHPUT_WALK_S = 600.0
 QUICK_THROUGHPUT_WALK_S = 60.0
+#: Length of the shift on which ``humantrack track`` and the textbook EKF are timed end to end (s):
+#: issue 10's 20-minute shift (--quick: the throughput walk).
+SHIFT_WALK_S = 1200.0
 #: The scenario repeated to make the throughput walk (a loop that ends where it starts).
 THROUGHPUT_SCENARIO = "paper_loop"
 #: Vertex spacing of the true track used as the reference polyline (m of path).

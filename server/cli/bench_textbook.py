@@ -66,7 +66,10 @@ def vertical_rate(
 
 
 def textbook_ekf(
-    gyro_t: NDArray[np.int64], omega: NDArray[np.float64], fix_t: NDArray[np.int64], fix_xy: NDArray[np.float64]
+    gyro_t: NDArray[np.int64],
+    omega: NDArray[np.float64],
+    fix_t: NDArray[np.int64],
+    fix_xy: NDArray[np.float64],
 ) -> list[Pose]:
     """Run the EKF: predict per gyroscope sample (gyro_t ns, omega rad/s about the vertical),
     update per fix (fix_t ns, fix_xy (K, 2) m GF). Returns a ``fused`` pose after each fix and
@@ -117,14 +120,18 @@ def _predict(
     th, v = float(x[2]), float(x[3])
     c, s = math.cos(th), math.sin(th)
     xn = np.array([x[0] + v * c * dt, x[1] + v * s * dt, th + omega * dt, v])
-    F = np.array([[1.0, 0.0, -v * s * dt, c * dt], [0.0, 1.0, v * c * dt, s * dt], [0, 0, 1.0, 0], [0, 0, 0, 1.0]])
+    F = np.array(
+        [[1.0, 0.0, -v * s * dt, c * dt], [0.0, 1.0, v * c * dt, s * dt], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]
+    )
     Q = np.diag([POSITION_NOISE**2 * dt, POSITION_NOISE**2 * dt, HEADING_NOISE**2 * dt, SPEED_NOISE**2 * dt])
     return xn, F @ P @ F.T + Q
 
 
 def main(argv: list[str] | None = None) -> int:
     """Read the phone file and the UWB fixes, run :func:`textbook_ekf`, write the track CSV."""
-    p = argparse.ArgumentParser(prog="python -m server.cli.bench_textbook", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m server.cli.bench_textbook", description=__doc__.splitlines()[0]
+    )
     p.add_argument("--phone", required=True)
     p.add_argument("--uwb", required=True)
     p.add_argument("--site", help="accepted for the same command line as humantrack track; unused")
@@ -144,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     omega = vertical_rate(acc.t_ns, acc.xyz, gyro.t_ns, gyro.xyz)
     poses = textbook_ekf(gyro.t_ns, omega, fixes.t_ns, np.stack([fixes.x, fixes.y], axis=1))
     write_track_csv(args.output, poses)
-    print(f"{len(gyro.t_ns)} gyroscope samples, {len(fixes.t_ns)} fixes; wrote {len(poses)} rows to {args.output}")
+    print(
+        f"{len(gyro.t_ns)} gyroscope samples, {len(fixes.t_ns)} fixes; wrote {len(poses)} rows to {args.output}"
+    )
     return 0
 
 

@@ -131,55 +131,70 @@ def _children_cpu_s() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def command_throughput(rec: sim.Recording) -> dict[str, Any]:
-    """The whole ``humantrack track`` command end to end: the recording written with
-    :func:`loggers.sim.write_recording`, then ``python -m server.cli track --phone --uwb --site -o``
-    timed in a subprocess pinned to one core (reading, tracking and writing included)."""
+#: The commands timed end to end, as (what, module run with ``python -m``); both read the same
+#: files and write a track CSV.
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("humantrack track (subprocess)", "server.cli.track"),
+    ("textbook EKF (subprocess)", "server.cli.bench_textbook"),
+)
+
+
+def command_throughput(rec: sim.Recording) -> list[dict[str, Any]]:
+    """The whole ``humantrack track`` command end to end, and the textbook EKF of
+    :mod:`server.cli.bench_textbook` on the same files: the recording written with
+    :func:`loggers.sim.write_recording`, then ``python -m MODULE --phone --uwb --site -o`` timed in a
+    subprocess pinned to one core (start-up, reading, tracking and writing included)."""
     n, sensors = imu_sample_count(rec)
     core = _one_core()
+    out: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="humantrack-bench-") as tmp:
         paths = sim.write_recording(rec, tmp)
-        out_csv = Path(tmp) / "track.csv"
-        cmd = [sys.executable, "-m", "server.cli", "track", "--phone", str(paths["phone"])]
-        cmd += ["--uwb", str(paths["fixes"]), "--site", str(paths["site"]), "-o", str(out_csv)]
-        c0, t0 = _children_cpu_s(), time.perf_counter()
-        proc = subprocess.run(
-            cmd, cwd=REPO_ROOT, capture_output=True, text=True, check=False, preexec_fn=_pinned(core)
-        )
-        wall, cpu = time.perf_counter() - t0, _children_cpu_s() - c0
-        rows = sum(1 for _ in open(out_csv, encoding="utf-8")) - 1 if out_csv.exists() else 0
-    res: dict[str, Any] = {
-        "what": "humantrack track (subprocess)",
-        "command": "python -m server.cli track --phone phone.jsonl --uwb uwb_fixes.csv --site site.json -o track.csv",
-        "duration_s": rec.duration_s,
-        "samples": n,
-        "sensors": sensors,
-        "uwb_fixes": len(rec.fixes),
-        "returncode": proc.returncode,
-        "rows": rows,
-        "wall_s": wall,
-        "cpu_s": cpu,
-        "samples_per_s_wall": n / wall if wall > 0 else math.nan,
-        "samples_per_s_cpu": n / cpu if cpu > 0 else math.nan,
-        "one_core": core is not None,
-    }
-    if proc.returncode != 0:
-        res["stderr"] = proc.stderr.strip()[-2000:]
-    return res
+        for what, module in COMMANDS:
+            out_csv = Path(tmp) / f"{module}.csv"
+            cmd = [sys.executable, "-m", module, "--phone", str(paths["phone"])]
+            cmd += ["--uwb", str(paths["fixes"]), "--site", str(paths["site"]), "-o", str(out_csv)]
+            c0, t0 = _children_cpu_s(), time.perf_counter()
+            proc = subprocess.run(
+                cmd, cwd=REPO_ROOT, capture_output=True, text=True, check=False, preexec_fn=_pinned(core)
+            )
+            wall, cpu = time.perf_counter() - t0, _children_cpu_s() - c0
+            rows = sum(1 for _ in open(out_csv, encoding="utf-8")) - 1 if out_csv.exists() else 0
+            res: dict[str, Any] = {
+                "what": what,
+                "command": f"python -m {module} --phone phone.jsonl --uwb uwb_fixes.csv --site site.json -o track.csv",
+                "duration_s": rec.duration_s,
+                "samples": n,
+                "sensors": sensors,
+                "uwb_fixes": len(rec.fixes),
+                "returncode": proc.returncode,
+                "rows": rows,
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "samples_per_s_wall": n / wall if wall > 0 else math.nan,
+                "samples_per_s_cpu": n / cpu if cpu > 0 else math.nan,
+                "one_core": core is not None,
+            }
+            if proc.returncode != 0:
+                res["stderr"] = proc.stderr.strip()[-2000:]
+            out.append(res)
+    return out
 
 
-def throughput_figures(walk_s: float, mount: str | None = None) -> dict[str, Any]:
-    """Core speed with and without UWB fixes and the ``track`` command on one simulated walk."""
+def throughput_figures(
+    walk_s: float, mount: str | None = None, shift_s: float | None = None
+) -> dict[str, Any]:
+    """Core speed with and without UWB fixes on one simulated walk of ``walk_s``, and the
+    ``track`` command beside the textbook EKF on a shift of ``shift_s`` (None: the same walk)."""
     rec = long_walk(walk_s, seed=0, mount=mount)
+    shift = rec if shift_s is None else long_walk(shift_s, seed=0, mount=mount)
+    runs = [core_throughput(rec, with_uwb=False), core_throughput(rec, with_uwb=True)]
+    runs += command_throughput(shift)
     return {
         "walk": {
             "scenario": rec.scenario.name,
             "duration_s": rec.duration_s,
             "mount": rec.scenario.phone.mount,
+            "shift_s": shift.duration_s,
         },
-        "runs": [
-            core_throughput(rec, with_uwb=False),
-            core_throughput(rec, with_uwb=True),
-            command_throughput(rec),
-        ],
+        "runs": runs,
     }
