@@ -48,6 +48,9 @@ class History:
         # The times again as a Python list, for the scalar lookups of the filter (bisect on a list
         # is several times cheaper than numpy's searchsorted on one Python int).
         self._tl: list[int] = []
+        # Scalar lookups of column 0 since the last append (the filter asks for Θ at the same
+        # times for its two tracks): t -> value.
+        self._memo: dict[int | float, float] = {}
 
     @property
     def t(self) -> NDArray[np.int64]:
@@ -75,6 +78,7 @@ class History:
             del self._tl[:cut]
         self._t[self._n : self._n + m] = t
         self._tl.extend(t.tolist())
+        self._memo.clear()
         self._v[self._n : self._n + m] = v.reshape(m, -1)
         self._n += m
 
@@ -88,6 +92,19 @@ class History:
         tl = self._tl
         return bool(tl) and tl[0] <= t0 and t1 <= tl[-1] + slack_ns
 
+    def _at_scalar(self, t: float, col: int) -> float:
+        """:meth:`at` of one time (ns) in a non-empty series."""
+        tl, vv, n = self._tl, self._v, self._n
+        i = bisect.bisect_left(tl, t)
+        if i <= 0:
+            return float(vv[0, col])
+        if i >= n:
+            return float(vv[n - 1, col])
+        t0, t1 = tl[i - 1], tl[i]
+        v0, v1 = float(vv[i - 1, col]), float(vv[i, col])
+        w = (float(t) - t0) / (t1 - t0) if t1 > t0 else 0.0
+        return v0 + w * (v1 - v0)
+
     def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
         """Linear interpolation of column ``col`` (held constant outside the span)."""
         n = self._n
@@ -96,16 +113,12 @@ class History:
             return 0.0 if scalar else np.zeros_like(np.asarray(t, dtype=float))
         if scalar:
             # Scalar: a binary search, no array conversion (the filter asks per step and per fix).
-            tl, vv = self._tl, self._v
-            i = bisect.bisect_left(tl, t)
-            if i <= 0:
-                return float(vv[0, col])
-            if i >= n:
-                return float(vv[n - 1, col])
-            t0, t1 = tl[i - 1], tl[i]
-            v0, v1 = float(vv[i - 1, col]), float(vv[i, col])
-            w = (float(t) - t0) / (t1 - t0) if t1 > t0 else 0.0
-            return v0 + w * (v1 - v0)
+            if col == 0:
+                v = self._memo.get(t)  # type: ignore[arg-type]
+                if v is None:
+                    v = self._memo[t] = self._at_scalar(t, 0)  # type: ignore[index]
+                return v
+            return self._at_scalar(t, col)
         tt, vv = self._t[:n], self._v[:n, col]
         base = tt[0]
         return np.interp((np.asarray(t) - base).astype(np.float64), (tt - base).astype(np.float64), vv)
@@ -213,7 +226,8 @@ class PdrFrontEnd:
         else:
             a_v = vertical(acc, up) - np.linalg.norm(g_lp, axis=1)
         gyro_c = gyro - self.bias.gyro
-        w_v = vertical(np.nan_to_num(gyro_c, nan=0.0), up)
+        gyro_0 = np.nan_to_num(gyro_c, nan=0.0)
+        w_v = vertical(gyro_0, up)
         # Θ: the gyro heading, integrated over every sample (turns while standing are kept).
         prev = self._t_last if self._t_last is not None else int(t[0])
         dt = np.diff(np.concatenate([[prev], t])).astype(np.float64) / 1e9
@@ -224,7 +238,7 @@ class PdrFrontEnd:
         self.theta.append(t, theta)
         self.up.append(t, up)
         self.acc.append(t, acc)
-        self.gyro.append(t, np.nan_to_num(gyro_c, nan=0.0))
+        self.gyro.append(t, gyro_0)
         moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
         # Eq. 3 only where the phone is at rest: standing still and not turning (a turn in place
         # is "still" for the activity, but its rate is no bias; a hand's wobble averages out).
