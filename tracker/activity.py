@@ -25,14 +25,26 @@ def window_cov_trace(x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
     n = len(x)
     if n == 0:
         return np.zeros(0)
-    k = max(2, int(k))
+    hi = np.arange(1, n + 1)
+    lo = np.maximum(0, hi - max(2, int(k)))
+    return _cov_trace(x, hi, lo, (hi - lo).astype(float))
+
+
+def _cov_trace(
+    x: NDArray[np.float64], hi: NDArray[np.int64], lo: NDArray[np.int64], cnt: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """:func:`window_cov_trace` of the windows x[lo:hi] only (cnt = hi − lo as floats), from running
+    sums over all of x: the same numbers for those windows."""
+    if len(hi) == 0:
+        return np.zeros(0)
     # Centre on the first row to keep the running sums well conditioned.
     xc = x - x[0]
-    c1 = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(xc, axis=0)])
-    c2 = np.concatenate([[0.0], np.cumsum(np.einsum("ij,ij->i", xc, xc))])
-    hi = np.arange(1, n + 1)
-    lo = np.maximum(0, hi - k)
-    cnt = (hi - lo).astype(float)
+    c1 = np.empty((len(x) + 1, x.shape[1]))
+    c1[0] = 0.0
+    np.cumsum(xc, axis=0, out=c1[1:])
+    c2 = np.empty(len(x) + 1)
+    c2[0] = 0.0
+    np.cumsum(np.einsum("ij,ij->i", xc, xc), out=c2[1:])
     s1 = c1[hi] - c1[lo]
     s2 = c2[hi] - c2[lo]
     # tr cov = Σ E[x²] − E[x]²
@@ -88,17 +100,20 @@ class ActivityDetector:
             [self._tail_gyro_ok[len(self._tail_gyro_ok) - tail :] if tail else self._tail_gyro_ok[:0], ok]
         )
         m = len(a_all) - n
-        va = window_cov_trace(a_all, k)[m:]
-        vg = window_cov_trace(g_all, k)[m:]
-        # Norm of the window mean angular rate: a sustained turn, not noise or wobble.
-        c1 = np.vstack([np.zeros((1, 3)), np.cumsum(g_all, axis=0)])
-        hi_ = np.arange(m + 1, m + n + 1)
-        lo_ = np.maximum(0, hi_ - k)
-        self.last_turn_rate = np.linalg.norm((c1[hi_] - c1[lo_]) / (hi_ - lo_)[:, None], axis=1)
-        # The gyroscope only votes where its whole window had data.
-        okc = np.concatenate([[0], np.cumsum(~ok_all)])
+        # The windows ending at this call's samples (indices into the running sums of a_all).
         hi = np.arange(m + 1, m + n + 1)
         lo = np.maximum(0, hi - k)
+        cnt = (hi - lo).astype(float)
+        va = _cov_trace(a_all, hi, lo, cnt)
+        vg = _cov_trace(g_all, hi, lo, cnt)
+        # Norm of the window mean angular rate: a sustained turn, not noise or wobble.
+        c1 = np.empty((len(g_all) + 1, 3))
+        c1[0] = 0.0
+        np.cumsum(g_all, axis=0, out=c1[1:])
+        mean_rate = (c1[hi] - c1[lo]) / (hi - lo)[:, None]
+        self.last_turn_rate = np.sqrt(np.add.reduce(mean_rate * mean_rate, axis=1))  # np.linalg.norm
+        # The gyroscope only votes where its whole window had data.
+        okc = np.concatenate([[0], np.cumsum(~ok_all)])
         gyro_window_ok = (okc[hi] - okc[lo]) == 0
         # A gyroscope window without any noise is a dead or synthetic sensor (real ones always show
         # noise), not a person standing still: it does not vote.

@@ -156,7 +156,7 @@ def stride_samples(
         return None
     tt = fe.acc.t[i0:i1]
     acc = fe.acc.v[i0:i1]
-    up = np.stack([np.asarray(fe.up.at(tt, c), dtype=float) for c in range(3)], axis=1)
+    up = fe.up.at_rows(tt, (0, 1, 2))
     g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
     gy = fe.gyro.v[g0:g1]
     gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0

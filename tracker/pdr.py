@@ -119,9 +119,29 @@ class History:
                     v = self._memo[t] = self._at_scalar(t, 0)  # type: ignore[index]
                 return v
             return self._at_scalar(t, col)
-        tt, vv = self._t[:n], self._v[:n, col]
+        return self.at_rows(np.asarray(t), (col,))[..., 0]
+
+    def at_rows(
+        self, t: NDArray[np.int64] | NDArray[np.float64], cols: tuple[int, ...]
+    ) -> NDArray[np.float64]:
+        """:meth:`at` of the times t (any shape, ns) for several columns: (*t.shape, len(cols)).
+
+        np.interp on the stretch of the series that brackets t (the same numbers as on all of it,
+        without converting up to a minute of history per call)."""
+        n = self._n
+        t = np.asarray(t)
+        if n == 0:
+            return np.zeros((*t.shape, len(cols)))
+        tt = self._t[:n]
         base = tt[0]
-        return np.interp((np.asarray(t) - base).astype(np.float64), (tt - base).astype(np.float64), vv)
+        if t.size:
+            j0 = max(int(tt.searchsorted(t.min())) - 1, 0)
+            j1 = min(int(tt.searchsorted(t.max(), side="right")) + 1, n)
+        else:
+            j0, j1 = 0, n
+        x = (t - base).astype(np.float64)
+        xp = (tt[j0:j1] - base).astype(np.float64)
+        return np.stack([np.interp(x, xp, self._v[j0:j1, c]) for c in cols], axis=-1)
 
 
 class PdrFrontEnd:
@@ -365,7 +385,7 @@ class PdrFrontEnd:
         if len(t) == 0 or self.up.last_t is None:
             return []
         self.counters["mag_samples"] += len(t)
-        up = np.stack([self.up.at(t, c) for c in range(3)], axis=1)
+        up = self.up.at_rows(t, (0, 1, 2))
         up = unit_rows(up)
         if self._mag_axis is None:
             self._mag_axis = reference_axis(up[0])
