@@ -48,9 +48,10 @@ def predict(
     sigma_ds, sigma_dtheta: their standard deviations (m, rad), which make Q = G diag(σ²) Gᵀ.
     θ_m = θ + Δθ/2 is the mid-interval heading. Returns (x, P).
     """
-    th = float(x[2]) + 0.5 * dtheta
+    x0, x1, x2 = x.tolist()
+    th = x2 + 0.5 * dtheta
     c, s = math.cos(th), math.sin(th)
-    xn = np.array([x[0] + ds * c, x[1] + ds * s, wrap(float(x[2]) + dtheta)])
+    xn = np.array([x0 + ds * c, x1 + ds * s, (x2 + dtheta + math.pi) % (2 * math.pi) - math.pi])  # wrap
     # J_x^f = ∂f/∂x = [[1, 0, −Δs sin θ_m], [0, 1, Δs cos θ_m], [0, 0, 1]]
     # G = ∂f/∂(Δs, Δθ) = [[c, −Δs s/2], [s, Δs c/2], [0, 1]]; Q = G diag(σ_Δs², σ_Δθ²) Gᵀ.
     # Written out for the 3x3 case (the filter runs per step and per UWB fix: numpy's small-matrix

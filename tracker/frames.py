@@ -50,7 +50,7 @@ def unit_rows(v: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def vertical(v: NDArray[np.float64], up: NDArray[np.float64]) -> NDArray[np.float64]:
     """Component of each row of ``v`` (N, 3) along the unit vertical ``up`` (N, 3) or (3,)."""
-    return np.einsum("ij,ij->i", v, np.broadcast_to(up, v.shape))
+    return np.einsum("ij,ij->i", v, up if up.shape == v.shape else np.broadcast_to(up, v.shape))
 
 
 def reference_axis(up: NDArray[np.float64]) -> int:
