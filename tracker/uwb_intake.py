@@ -5,6 +5,7 @@ Pure checks on each datum; :class:`tracker.person.PersonTracker` owns the queues
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -26,7 +27,9 @@ def queue_fixes(
     counts["uwb_dropped_nonfinite"] += int((~ok).sum())
     q = np.where(np.isfinite(fixes.quality), fixes.quality, np.nan)
     accepted = []
-    for t, x, y, qq in zip(fixes.t_ns[ok], fixes.x[ok], fixes.y[ok], q[ok], strict=True):
+    # Python numbers (.tolist()): iterating numpy arrays element by element costs more than the checks.
+    cols = (fixes.t_ns[ok].tolist(), fixes.x[ok].tolist(), fixes.y[ok].tolist(), q[ok].tolist())
+    for t, x, y, qq in zip(*cols, strict=True):
         if bounds is not None:
             x0, y0, x1, y1 = bounds
             if not (x0 <= x <= x1 and y0 <= y <= y1):
@@ -50,8 +53,9 @@ def queue_ranges(
     to an anchor in ``anchors`` and not older than the last one queued; count the others.
     Returns the accepted times (ns, master clock)."""
     accepted = []
-    for t, a, r in zip(ranges.t_ns, ranges.anchor, ranges.range_m, strict=True):
-        if not np.isfinite(r) or r < 0:
+    t_all, r_all = np.asarray(ranges.t_ns).tolist(), np.asarray(ranges.range_m, dtype=float).tolist()
+    for t, a, r in zip(t_all, ranges.anchor, r_all, strict=True):
+        if not math.isfinite(r) or r < 0:
             counts["uwb_dropped_nonfinite"] += 1
             continue
         if a not in anchors:
