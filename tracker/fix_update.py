@@ -16,7 +16,9 @@ Frames: GF (m, m, rad); times: phone clock (ns).
 
 from __future__ import annotations
 
+import bisect
 import math
+import statistics
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -46,13 +48,24 @@ def position_update(
     axis (m); heading_known: h(x) is the blinker ``lever_arm_m`` behind the centre (else the centre).
     Returns (the update, the innovation ν = z − h(x) (2,) m, H (2, 3)).
     """
+    x0, x1, th = x.tolist()
     if heading_known:
-        h, H = fix_model(x, s.lever_arm_m)
+        # h(x) = [x − L cos θ, y − L sin θ], H = [[1, 0, L sin θ], [0, 1, −L cos θ]] (uwb.fix_model)
+        L = s.lever_arm_m
+        c, sn = math.cos(th), math.sin(th)
+        h0, h1 = [1.0, 0.0, L * sn], [0.0, 1.0, -L * c]
+        n0, n1 = z[0] - (x0 - L * c), z[1] - (x1 - L * sn)  # ν = z − h(x)
     else:
-        h, H = x[:2].copy(), _H_POSITION
-    R = np.eye(2) * sigma**2  # R = σ² I
-    res = z - h  # ν = z − h(x)
-    return ekf.update(x, P, res, H, R, s.gate_chi2_2d), res, H
+        h0, h1 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
+        n0, n1 = z[0] - x0, z[1] - x1
+    r = sigma * sigma  # R = σ² I
+    u = ekf.update_2d(x, P, float(n0), float(n1), h0, h1, r, 0.0, r, s.gate_chi2_2d)
+    return u, np.array([n0, n1], dtype=float), np.array([h0, h1])
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """min(max(v, lo), hi) on a float, NaN kept (as np.clip), without numpy's per-call cost."""
+    return float(min(max(v, lo), hi))
 
 
 def quality_factor(q: float, s: TrackerSettings) -> float:
@@ -60,9 +73,9 @@ def quality_factor(q: float, s: TrackerSettings) -> float:
 
     q: the master's quality (0..``uwb_quality_full``, NaN or ≤ 0 unknown). Returns a factor ≥ 1.
     """
-    if not np.isfinite(q) or q <= 0:
+    if not math.isfinite(q) or q <= 0:
         return 1.0
-    return float(np.clip(math.sqrt(s.uwb_quality_full / q), 1.0, s.uwb_quality_factor_max))
+    return _clip(math.sqrt(s.uwb_quality_full / q), 1.0, s.uwb_quality_factor_max)
 
 
 def fix_difference2(x: float, y: float, prev: tuple[int, float, float], disp: NDArray[np.float64]) -> float:
@@ -86,8 +99,13 @@ def fix_noise_from_differences(d2: Sequence[float], s: TrackerSettings) -> float
 
     d2: the last ``uwb_sigma_window`` values of :func:`fix_difference2` (m²). Returns σ (m), bounded.
     """
-    sig2 = float(np.median(np.fromiter(d2, float))) / (4.0 * math.log(2.0))
-    return float(np.clip(math.sqrt(sig2), s.uwb_sigma_min, s.uwb_sigma_max))
+    return noise_sigma(statistics.median(d2), s)
+
+
+def noise_sigma(median_d2: float, s: TrackerSettings) -> float:
+    """σ (m) from the median of |d|² (m²), :func:`fix_noise_from_differences`' last line:
+    σ² = median / (4 ln 2), bounded by ``uwb_sigma_min`` and ``uwb_sigma_max``."""
+    return _clip(math.sqrt(median_d2 / (4.0 * math.log(2.0))), s.uwb_sigma_min, s.uwb_sigma_max)
 
 
 def covariance_matching_sigma(
@@ -124,7 +142,7 @@ def adapt_q_scale(q_scale: float, dt: float, d2: float, s: TrackerSettings) -> f
     dt = min(dt, s.q_adapt_max_dt_s)
     above = 1.0 if d2 > 2.0 * math.log(2.0) else 0.0
     ls = math.log(q_scale) + s.q_adapt_rate * dt * (above - 0.5)
-    return float(np.clip(math.exp(ls), 1.0, s.q_scale_max))
+    return _clip(math.exp(ls), 1.0, s.q_scale_max)
 
 
 def clock_offset_step(
@@ -136,10 +154,11 @@ def clock_offset_step(
     speed: walking speed (m/s). Returns the new offset (ns), moved by ``clock_learn_rate``·e and
     bounded by ±``clock_offset_max_s``.
     """
-    v = speed * np.array([math.cos(heading), math.sin(heading)])
-    e = -float(res @ v) / float(v @ v)
+    v0, v1 = speed * math.cos(heading), speed * math.sin(heading)
+    r0, r1 = res.tolist()
+    e = -(r0 * v0 + r1 * v1) / (v0 * v0 + v1 * v1)
     lim = s.clock_offset_max_s * 1e9
-    return float(np.clip(offset_ns + s.clock_learn_rate * e * 1e9, -lim, lim))
+    return _clip(offset_ns + s.clock_learn_rate * e * 1e9, -lim, lim)
 
 
 def run_spread(t_ns: NDArray[np.float64], res: NDArray[np.float64]) -> float:
@@ -274,11 +293,13 @@ def guard_reinit(
 @dataclass
 class FixNoise:
     """The fix-noise learner's state: the previous fix (phone t ns, x m, y m), the fused PDR
-    displacement since it (2,) m GF, and the last |d|² (m², at most ``uwb_sigma_window``)."""
+    displacement since it (2,) m GF, and the last |d|² (m², at most ``uwb_sigma_window``, in
+    arrival order, and the same values sorted for the median)."""
 
     diff2: deque[float]
     prev: tuple[int, float, float] | None = None
     disp: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    sorted_diff2: list[float] = field(default_factory=list)
 
     @classmethod
     def new(cls, s: TrackerSettings) -> FixNoise:
@@ -287,6 +308,19 @@ class FixNoise:
     def known(self, s: TrackerSettings) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""
         return s.uwb_sigma_source != "pdr_diff" or len(self.diff2) >= s.uwb_sigma_min_pairs
+
+    def add(self, d2: float) -> None:
+        """One |d|² (m²): into the window (the oldest leaves when full) and its sorted copy."""
+        if self.diff2.maxlen is not None and len(self.diff2) == self.diff2.maxlen:
+            old = self.diff2[0]
+            del self.sorted_diff2[bisect.bisect_left(self.sorted_diff2, old)]
+        self.diff2.append(d2)
+        bisect.insort(self.sorted_diff2, d2)
+
+    def median(self) -> float:
+        """The median of the window (m²), as ``statistics.median`` of it."""
+        a, n = self.sorted_diff2, len(self.sorted_diff2)
+        return a[n // 2] if n % 2 else (a[n // 2 - 1] + a[n // 2]) / 2
 
 
 def learn_fix_noise(
@@ -303,10 +337,10 @@ def learn_fix_noise(
         return None
     if t - prev[0] > s.uwb_sigma_max_gap_s * 1e9:
         return None
-    state.diff2.append(fix_difference2(x, y, prev, disp))
+    state.add(fix_difference2(x, y, prev, disp))
     if len(state.diff2) < s.uwb_sigma_min_pairs:
         return None
-    return fix_noise_from_differences(state.diff2, s)
+    return noise_sigma(state.median(), s)
 
 
 def guard(

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
+
+from tracker import iir
 
 
 class GravityLowPass:
@@ -29,12 +30,10 @@ class GravityLowPass:
         """acc: (N, 3) m/s², phone frame, gravity included -> (N, 3) low-passed (gravity estimate)."""
         if len(acc) == 0:
             return acc.copy()
-        b = np.array([self.alpha])
-        a = np.array([1.0, self.alpha - 1.0])
         if self._zi is None:
             # Start at the first sample: y[-1] = acc[0].
             self._zi = (1.0 - self.alpha) * acc[0][None, :]
-        out, zf = lfilter(b, a, acc, axis=0, zi=self._zi)
+        out, zf = iir.first_order(float(self.alpha), acc, self._zi)
         self._zi = zf
         return out
 
@@ -45,13 +44,13 @@ class GravityLowPass:
 
 def unit_rows(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Normalise each row of (N, 3) ``v``; zero rows stay zero."""
-    n = np.linalg.norm(v, axis=1, keepdims=True)
+    n = np.sqrt(np.add.reduce(v * v, axis=1, keepdims=True))  # np.linalg.norm's sum, without its wrapper
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
 def vertical(v: NDArray[np.float64], up: NDArray[np.float64]) -> NDArray[np.float64]:
     """Component of each row of ``v`` (N, 3) along the unit vertical ``up`` (N, 3) or (3,)."""
-    return np.einsum("ij,ij->i", v, np.broadcast_to(up, v.shape))
+    return np.einsum("ij,ij->i", v, up if up.shape == v.shape else np.broadcast_to(up, v.shape))
 
 
 def reference_axis(up: NDArray[np.float64]) -> int:
@@ -70,7 +69,10 @@ def horizontal_basis(up: NDArray[np.float64], axis: int) -> tuple[NDArray[np.flo
     ref[axis] = 1.0
     e1 = ref[None, :] - vertical(np.broadcast_to(ref, up.shape), up)[:, None] * up
     e1 = unit_rows(e1)
-    e2 = np.cross(up, e1)
+    # e2 = up × e1, written out (np.cross's set-up costs more than the product for a few rows)
+    u0, u1, u2 = up[:, 0], up[:, 1], up[:, 2]
+    f0, f1, f2 = e1[:, 0], e1[:, 1], e1[:, 2]
+    e2 = np.stack([u1 * f2 - u2 * f1, u2 * f0 - u0 * f2, u0 * f1 - u1 * f0], axis=1)
     return e1, e2
 
 

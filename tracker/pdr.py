@@ -45,6 +45,12 @@ class History:
         self._v = np.zeros((1024, width))
         self._n = 0
         self.keep_ns = keep_ns
+        # The times again as a Python list, for the scalar lookups of the filter (bisect on a list
+        # is several times cheaper than numpy's searchsorted on one Python int).
+        self._tl: list[int] = []
+        # Scalar lookups of column 0 since the last append (the filter asks for Θ at the same
+        # times for its two tracks): t -> value.
+        self._memo: dict[int | float, float] = {}
 
     @property
     def t(self) -> NDArray[np.int64]:
@@ -69,7 +75,10 @@ class History:
             nt[:keep] = self._t[cut : self._n]
             nv[:keep] = self._v[cut : self._n]
             self._t, self._v, self._n = nt, nv, keep
+            del self._tl[:cut]
         self._t[self._n : self._n + m] = t
+        self._tl.extend(t.tolist())
+        self._memo.clear()
         self._v[self._n : self._n + m] = v.reshape(m, -1)
         self._n += m
 
@@ -77,25 +86,62 @@ class History:
     def last_t(self) -> int | None:
         return int(self._t[self._n - 1]) if self._n else None
 
+    def covers(self, t0: int, t1: int, slack_ns: int) -> bool:
+        """Whether the series spans [t0, t1 − slack_ns] (ns): it starts at or before t0 and its
+        last sample is at most ``slack_ns`` before t1."""
+        tl = self._tl
+        return bool(tl) and tl[0] <= t0 and t1 <= tl[-1] + slack_ns
+
+    def _at_scalar(self, t: float, col: int) -> float:
+        """:meth:`at` of one time (ns) in a non-empty series."""
+        tl, vv, n = self._tl, self._v, self._n
+        i = bisect.bisect_left(tl, t)
+        if i <= 0:
+            return float(vv[0, col])
+        if i >= n:
+            return float(vv[n - 1, col])
+        t0, t1 = tl[i - 1], tl[i]
+        v0, v1 = float(vv[i - 1, col]), float(vv[i, col])
+        w = (float(t) - t0) / (t1 - t0) if t1 > t0 else 0.0
+        return v0 + w * (v1 - v0)
+
     def at(self, t: float | NDArray[np.float64], col: int = 0) -> NDArray[np.float64] | float:
         """Linear interpolation of column ``col`` (held constant outside the span)."""
         n = self._n
         scalar = isinstance(t, (int, float, np.integer, np.floating))
         if n == 0:
             return 0.0 if scalar else np.zeros_like(np.asarray(t, dtype=float))
-        tt, vv = self._t[:n], self._v[:n, col]
         if scalar:
-            # Scalar: a binary search, no array conversion.
-            i = int(np.searchsorted(tt, t))
-            if i <= 0:
-                return float(vv[0])
-            if i >= n:
-                return float(vv[n - 1])
-            t0, t1 = int(tt[i - 1]), int(tt[i])
-            w = (float(t) - t0) / (t1 - t0) if t1 > t0 else 0.0
-            return float(vv[i - 1] + w * (vv[i] - vv[i - 1]))
+            # Scalar: a binary search, no array conversion (the filter asks per step and per fix).
+            if col == 0:
+                v = self._memo.get(t)  # type: ignore[arg-type]
+                if v is None:
+                    v = self._memo[t] = self._at_scalar(t, 0)  # type: ignore[index]
+                return v
+            return self._at_scalar(t, col)
+        return self.at_rows(np.asarray(t), (col,))[..., 0]
+
+    def at_rows(
+        self, t: NDArray[np.int64] | NDArray[np.float64], cols: tuple[int, ...]
+    ) -> NDArray[np.float64]:
+        """:meth:`at` of the times t (any shape, ns) for several columns: (*t.shape, len(cols)).
+
+        np.interp on the stretch of the series that brackets t (the same numbers as on all of it,
+        without converting up to a minute of history per call)."""
+        n = self._n
+        t = np.asarray(t)
+        if n == 0:
+            return np.zeros((*t.shape, len(cols)))
+        tt = self._t[:n]
         base = tt[0]
-        return np.interp((np.asarray(t) - base).astype(np.float64), (tt - base).astype(np.float64), vv)
+        if t.size:
+            j0 = max(int(tt.searchsorted(t.min())) - 1, 0)
+            j1 = min(int(tt.searchsorted(t.max(), side="right")) + 1, n)
+        else:
+            j0, j1 = 0, n
+        x = (t - base).astype(np.float64)
+        xp = (tt[j0:j1] - base).astype(np.float64)
+        return np.stack([np.interp(x, xp, self._v[j0:j1, c]) for c in cols], axis=-1)
 
 
 class PdrFrontEnd:
@@ -200,7 +246,8 @@ class PdrFrontEnd:
         else:
             a_v = vertical(acc, up) - np.linalg.norm(g_lp, axis=1)
         gyro_c = gyro - self.bias.gyro
-        w_v = vertical(np.nan_to_num(gyro_c, nan=0.0), up)
+        gyro_0 = np.nan_to_num(gyro_c, nan=0.0)
+        w_v = vertical(gyro_0, up)
         # Θ: the gyro heading, integrated over every sample (turns while standing are kept).
         prev = self._t_last if self._t_last is not None else int(t[0])
         dt = np.diff(np.concatenate([[prev], t])).astype(np.float64) / 1e9
@@ -211,7 +258,7 @@ class PdrFrontEnd:
         self.theta.append(t, theta)
         self.up.append(t, up)
         self.acc.append(t, acc)
-        self.gyro.append(t, np.nan_to_num(gyro_c, nan=0.0))
+        self.gyro.append(t, gyro_0)
         moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
         # Eq. 3 only where the phone is at rest: standing still and not turning (a turn in place
         # is "still" for the activity, but its rate is no bias; a hand's wobble averages out).
@@ -338,7 +385,7 @@ class PdrFrontEnd:
         if len(t) == 0 or self.up.last_t is None:
             return []
         self.counters["mag_samples"] += len(t)
-        up = np.stack([self.up.at(t, c) for c in range(3)], axis=1)
+        up = self.up.at_rows(t, (0, 1, 2))
         up = unit_rows(up)
         if self._mag_axis is None:
             self._mag_axis = reference_axis(up[0])
