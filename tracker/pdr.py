@@ -86,11 +86,22 @@ class History:
     def last_t(self) -> int | None:
         return int(self._t[self._n - 1]) if self._n else None
 
-    def covers(self, t0: int, t1: int, slack_ns: int) -> bool:
-        """Whether the series spans [t0, t1 − slack_ns] (ns): it starts at or before t0 and its
-        last sample is at most ``slack_ns`` before t1."""
+    def covers(self, t0: int, t1: int, slack_ns: int, max_gap_ns: int | None = None) -> bool:
+        """Whether the series spans [t0, t1 − slack_ns] (ns): it starts at or before t0, its last
+        sample is at most ``slack_ns`` before t1 and, with ``max_gap_ns``, no two samples in
+        between are farther apart than that. Without the last test an interval over a gap would
+        count as covered or not depending on whether the samples after the gap had arrived yet,
+        and the same recording would track differently live and offline."""
         tl = self._tl
-        return bool(tl) and tl[0] <= t0 and t1 <= tl[-1] + slack_ns
+        if not (bool(tl) and tl[0] <= t0 and t1 <= tl[-1] + slack_ns):
+            return False
+        if max_gap_ns is None:
+            return True
+        i = max(bisect.bisect_right(tl, t0) - 1, 0)  # the last sample at or before t0
+        j = min(bisect.bisect_left(tl, t1), len(tl) - 1)  # the first at or after t1 (or the last)
+        if j - i <= 1:
+            return tl[j] - tl[i] <= max_gap_ns
+        return int(np.diff(self._t[i : j + 1]).max()) <= max_gap_ns
 
     def _at_scalar(self, t: float, col: int) -> float:
         """:meth:`at` of one time (ns) in a non-empty series."""

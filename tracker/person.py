@@ -323,7 +323,9 @@ class PersonTracker:
     def _imu_covers(self, t0: int, t1: int) -> bool:
         if self._front is None:
             return False
-        return self._front.theta.covers(t0, t1, int(self.s.max_interp_gap_s * 1e9))
+        return self._front.theta.covers(
+            t0, t1, int(self.s.max_interp_gap_s * 1e9), int(self.s.imu_gap_s * 1e9)
+        )
 
     def _length(self, ps: PendingStep) -> float:
         if ps.length is None:
@@ -508,17 +510,29 @@ class PersonTracker:
             self._uwb_hist.trim(t)
             return
         self._learn_fix_noise(t, x, y)
-        if f.heading_known and self._front is not None and self._front.moving_at(t):
+        if f.heading_known and self._walking(t):
             self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum)
             dx, dy = self.offset.correction(float(f.x[2]))
             z = np.array([x + dx, y + dy])
-        else:
+        elif not f.heading_known:
             self.offset.break_run()
         accepted = self._position_update(f, t, z, sigma)
         if accepted:
             self._uwb_hist.add(t, x, y, sigma)
             self._uwb_hist.trim(t)
             self._uwb_heading(t)
+
+    def _walking(self, t: int) -> bool:
+        """Walking at phone time t (ns), for the fixes' offset: the IMU is there at t (over a gap,
+        whether it is must not depend on whether the samples after the gap have arrived yet), and
+        the activity is motion or a step ended within ``stepless_motion_s`` (a blip of 'still'
+        between two steps does not move the fixes by the whole offset)."""
+        if self._front is None or not self._imu_covers(t, t):
+            return False
+        if self._front.moving_at(t):
+            return True
+        last = self._front.last_step_end_before(t)
+        return last is not None and t - last <= self.s.stepless_motion_s * 1e9
 
     def _position_update(self, f: FilterState, t: int, z: NDArray[np.float64], sigma: float) -> bool:
         """Eq. 12 with one fix (:func:`tracker.fix_update.position_update`), then what it teaches."""
