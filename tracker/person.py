@@ -510,11 +510,14 @@ class PersonTracker:
             self._uwb_hist.trim(t)
             return
         self._learn_fix_noise(t, x, y)
-        if f.heading_known and self._walking(t):
-            self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum)
-            dx, dy = self.offset.correction(float(f.x[2]))
-            z = np.array([x + dx, y + dy])
-        elif not f.heading_known:
+        if f.heading_known:
+            walking = self._walking(t)
+            if walking:
+                self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum)
+            if walking or self.s.fix_offset_standing:
+                dx, dy = self.offset.correction(float(f.x[2]))
+                z = np.array([x + dx, y + dy])
+        else:
             self.offset.break_run()
         accepted = self._position_update(f, t, z, sigma)
         if accepted:

@@ -315,6 +315,8 @@ class TrackerSettings:
     #: (hand-held phones) it learns the PDR's heading errors at turns, not an offset, and costs
     #: 0.06 of the pooled 10 Hz fused/fixes ratio; the along-track component is what lags show in.
     fix_offset_cross: bool = False
+    #: Apply the offset standing still too (a body shadow and a lever arm stay; a lag goes).
+    fix_offset_standing: bool = False
     #: Prior σ of the offset about the lever arm (m): where a blinker sits on a belt, and how much
     #: the body shadows it, is known to a few decimetres.
     fix_offset_prior_sigma_m: float = 0.3
