@@ -34,8 +34,8 @@ def _walk(offset_along: float, seed: int = 0, sigma: float = 0.3, rate: float = 
 
 
 def test_a_pair_on_a_straight_walk_says_nothing_about_the_offset():
-    G = pair_regressors(0.3, 0.3, (1.2, 0.0))
-    assert np.allclose(G[:, :2], 0.0)
+    g1, g2 = pair_regressors(0.3, 0.3, (1.2, 0.0))
+    assert g1 == 0 and g2 == complex(1.2, 0.0)
 
 
 def test_fixes_trailing_the_walker_are_learned_from_the_turns():

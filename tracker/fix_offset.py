@@ -30,6 +30,10 @@ centre by up to ``fix_offset_max_m``, ahead by at most ``fix_offset_max_ahead_m`
 component is applied only with ``fix_offset_cross``. b̂ is applied while the walker walks (a lag is
 nothing standing still) by moving each fix by R(θ)·(b_prior − b̂) before Eq. 12.
 
+Written in complex numbers, the model is e = g₁·β + g₂·γ with β = b_along + i·b_cross,
+γ = s + i·ω, g₁ = e^{iθ_k} − e^{iθ_j} and g₂ = ΔP as complex numbers: the four real unknowns are
+two complex ones, and the least squares is a 2×2 Hermitian system in scalars.
+
 Pure given its inputs: the same fixes and path in the same order give the same offset, whatever the
 chunking or delivery speed.
 """
@@ -37,28 +41,18 @@ chunking or delivery speed.
 from __future__ import annotations
 
 import math
+import statistics
 from collections import deque
 from dataclasses import dataclass
-
-import numpy as np
-from numpy.typing import NDArray
 
 from tracker.settings import TrackerSettings
 from tracker.types import TrackerEvent
 
-def pair_regressors(
-    th_j: float, th_k: float, dP: tuple[float, float]
-) -> NDArray[np.float64]:
-    """(2, 4) regressors of one pair for the unknowns (b_along, b_cross, s, ω): R(θ_k) − R(θ_j) and
-    [ΔP, J·ΔP]. th_j, th_k: the fused heading at the earlier and later fix (rad); dP: the PDR's
-    displacement between them (m, GF)."""
-    cj, sj, ck, sk = math.cos(th_j), math.sin(th_j), math.cos(th_k), math.sin(th_k)
-    return np.array(
-        [
-            [ck - cj, -(sk - sj), dP[0], -dP[1]],
-            [sk - sj, ck - cj, dP[1], dP[0]],
-        ]
-    )
+def pair_regressors(th_j: float, th_k: float, dP: tuple[float, float]) -> tuple[complex, complex]:
+    """The regressors of one pair, as complex numbers: g₁ = e^{iθ_k} − e^{iθ_j} (of β = b_along +
+    i·b_cross) and g₂ = ΔP (of γ = s + i·ω). th_j, th_k: the fused heading at the earlier and later
+    fix (rad); dP: the PDR's displacement between them (m, GF)."""
+    return complex(math.cos(th_k) - math.cos(th_j), math.sin(th_k) - math.sin(th_j)), complex(*dP)
 
 
 class FixOffset:
@@ -78,14 +72,16 @@ class FixOffset:
         self._recent: deque[tuple[int, float, float, float, float, float]] = deque()
         self._last_pair_t: int | None = None
         self._last_t: int | None = None
-        self._info = np.zeros((4, 4))
-        self._grad = np.zeros(4)
-        self._u0 = np.array([self.prior[0], self.prior[1], 0.0, 0.0])
-        self._u = self._u0.copy()
+        # The normal equations, Hermitian: [[m11, m12], [conj(m12), m22]] (β, γ) = (r1, r2).
+        self._m11 = self._m22 = 0.0
+        self._m12 = self._r1 = self._r2 = 0j
+        self._beta0 = complex(*self.prior)
+        self._beta, self._gamma = self._beta0, 0j
         self._abs_res: deque[float] = deque(maxlen=s.fix_offset_noise_pairs)
+        self._sig: float | None = None
         self._reported = self.prior
         self.pairs = 0
-        self.sigma_m = (math.inf, math.inf)
+        self.sigma_m = math.inf
         self._decay_t: int | None = None
 
     def correction(self, theta: float) -> tuple[float, float]:
@@ -95,7 +91,7 @@ class FixOffset:
         return da * c - dc * s, da * s + dc * c
 
     def break_run(self) -> None:
-        """The walk stopped or the heading was lost: no pair spans this."""
+        """The heading was lost: no pair spans this."""
         self._recent.clear()
 
     def add_fix(self, t: int, x: float, y: float, theta: float, px: float, py: float) -> None:
@@ -120,60 +116,58 @@ class FixOffset:
         self._last_pair_t = t
         self._add_pair(t, j, (t, x, y, theta, px, py), w)
 
+    def _priors(self, sig: float) -> tuple[float, float]:
+        """Priors in units of the pairs' information: β within ``fix_offset_prior_sigma_m`` of the
+        lever arm, γ within ``fix_offset_scale_prior`` of 0; they keep the least squares solvable
+        before the walk has turned (their pull fades as the turns add up)."""
+        return (sig / self.s.fix_offset_prior_sigma_m) ** 2, (sig / self.s.fix_offset_scale_prior) ** 2
+
     def _add_pair(self, t: int, j: tuple, k: tuple, w: float) -> None:
         s = self.s
         dP = (k[4] - j[4], k[5] - j[5])
-        e = np.array([k[1] - j[1] - dP[0], k[2] - j[2] - dP[1]])
-        G = pair_regressors(j[3], k[3], dP)
-        res = e - G @ self._u
-        sig = self._sigma()
+        e = complex(k[1] - j[1] - dP[0], k[2] - j[2] - dP[1])
+        g1, g2 = pair_regressors(j[3], k[3], dP)
+        res = e - g1 * self._beta - g2 * self._gamma
+        sig = self._sig
         if sig is not None:
-            # The gate allows for what the fit does not know yet (a turn before b is learned).
-            S = sig**2 * (np.eye(2) + G @ np.linalg.solve(self._normal(sig), G.T))
-            if float(res @ np.linalg.solve(S, res)) > s.fix_offset_outlier_sigmas**2:
+            # The gate allows for what the fit does not know yet (a turn before b is learned):
+            # |ν|² against σ²·(1 + h M⁻¹ hᴴ), h = (g₁, g₂).
+            l1, l2 = self._priors(sig)
+            a, d, b = self._m11 + l1, self._m22 + l2, self._m12
+            det = a * d - abs(b) ** 2
+            q = (abs(g1) ** 2 * d + abs(g2) ** 2 * a - 2.0 * (g1 * b * g2.conjugate()).real) / det
+            if abs(res) ** 2 / (sig**2 * (1.0 + q)) > s.fix_offset_outlier_sigmas**2:
                 return
-        self._abs_res.append(float(np.hypot(*res)))
+        self._abs_res.append(abs(res))
+        if len(self._abs_res) >= s.fix_offset_min_pairs:
+            # Robust σ per axis of the pairs' residuals: |ν| is Rayleigh(σ), median σ·√(ln 4).
+            self._sig = statistics.median(self._abs_res) / math.sqrt(math.log(4.0))
         self.pairs += 1
         dt = (t - self._decay_t) / 1e9 if self._decay_t is not None else 0.0
         self._decay_t = t
         fade = 0.5 ** (dt / s.fix_offset_half_life_s)
-        self._info = fade * self._info + w * (G.T @ G)
-        self._grad = fade * self._grad + w * (G.T @ e)
+        self._m11 = fade * self._m11 + w * abs(g1) ** 2
+        self._m22 = fade * self._m22 + w * abs(g2) ** 2
+        self._m12 = fade * self._m12 + w * g1.conjugate() * g2
+        self._r1 = fade * self._r1 + w * g1.conjugate() * e
+        self._r2 = fade * self._r2 + w * g2.conjugate() * e
         self._update(t)
-
-    def _sigma(self) -> float | None:
-        """Robust σ per axis of the pairs' residuals (m): |e| is Rayleigh(σ_e)."""
-        if len(self._abs_res) < self.s.fix_offset_min_pairs:
-            return None
-        return float(np.median(self._abs_res)) / math.sqrt(math.log(4.0))
-
-    def _prior_info(self, sig: float) -> NDArray[np.float64]:
-        """Priors in units of the pairs' information: b within ``fix_offset_prior_sigma_m`` of the
-        lever arm, s and ω within ``fix_offset_scale_prior``; they keep the least squares solvable before
-        the walk has turned (their pull is negligible after a few turns)."""
-        s = self.s
-        return np.diag(
-            [1.0 / s.fix_offset_prior_sigma_m**2] * 2 + [1.0 / s.fix_offset_scale_prior**2] * 2
-        ) * sig**2
-
-    def _normal(self, sig: float) -> NDArray[np.float64]:
-        """The normal matrix of the least squares with the priors (4, 4)."""
-        return self._info + self._prior_info(sig)
 
     def _update(self, t: int) -> None:
         s = self.s
-        sig = self._sigma()
+        sig = self._sig
         if sig is None:
             return
-        M = self._normal(sig)
-        Minv = np.linalg.inv(M)
-        u = Minv @ (self._grad + self._prior_info(sig) @ self._u0)
-        self._u = u
-        cov = sig**2 * Minv[:2, :2]
-        self.sigma_m = (math.sqrt(max(cov[0, 0], 0.0)), math.sqrt(max(cov[1, 1], 0.0)))
+        l1, l2 = self._priors(sig)
+        a, d, b = self._m11 + l1, self._m22 + l2, self._m12
+        r1, r2 = self._r1 + l1 * self._beta0, self._r2
+        det = a * d - abs(b) ** 2
+        self._beta = (d * r1 - b * r2) / det
+        self._gamma = (a * r2 - b.conjugate() * r1) / det
+        self.sigma_m = sig * math.sqrt(d / det)  # per component of β
         new = (
-            float(np.clip(u[0], -s.fix_offset_max_m, s.fix_offset_max_ahead_m)),
-            float(np.clip(u[1], -s.fix_offset_max_m, s.fix_offset_max_m)) if s.fix_offset_cross else self.prior[1],
+            min(max(self._beta.real, -s.fix_offset_max_m), s.fix_offset_max_ahead_m),
+            min(max(self._beta.imag, -s.fix_offset_max_m), s.fix_offset_max_m) if s.fix_offset_cross else self.prior[1],
         )
         self.along_m, self.cross_m = new
         if max(abs(new[0] - self._reported[0]), abs(new[1] - self._reported[1])) >= s.fix_offset_report_m:

@@ -25,6 +25,9 @@ from tracker.settings import TrackerSettings
 from tracker.steps import RawStep, StepDetector
 from tracker.types import MOTION, STILL, UNKNOWN, TrackerEvent
 
+#: Up to this many samples, :meth:`Series.covers` checks the gaps in Python (fewer calls than numpy).
+_COVERS_LOOP_MAX = 32
+
 
 @dataclass
 class FrontEndOutput:
@@ -99,8 +102,8 @@ class History:
             return True
         i = max(bisect.bisect_right(tl, t0) - 1, 0)  # the last sample at or before t0
         j = min(bisect.bisect_left(tl, t1), len(tl) - 1)  # the first at or after t1 (or the last)
-        if j - i <= 1:
-            return tl[j] - tl[i] <= max_gap_ns
+        if j - i <= _COVERS_LOOP_MAX:  # a prediction's span: a few samples, faster in Python
+            return all(tl[k + 1] - tl[k] <= max_gap_ns for k in range(i, j))
         return int(np.diff(self._t[i : j + 1]).max()) <= max_gap_ns
 
     def _at_scalar(self, t: float, col: int) -> float:
