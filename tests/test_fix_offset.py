@@ -29,7 +29,9 @@ def _walk(offset_along: float, seed: int = 0, sigma: float = 0.3, rate: float = 
     p = np.vstack([[0.0, 0.0], np.cumsum(v[:-1] / rate, axis=0)])
     z = p + offset_along * np.stack([np.cos(th), np.sin(th)], axis=1) + rng.normal(0, sigma, p.shape)
     for k in range(len(t)):
-        fo.add_fix(int(t[k] * NS), float(z[k, 0]), float(z[k, 1]), float(th[k]), float(p[k, 0]), float(p[k, 1]))
+        fo.add_fix(
+            int(t[k] * NS), float(z[k, 0]), float(z[k, 1]), float(th[k]), float(p[k, 0]), float(p[k, 1])
+        )
     return fo
 
 
@@ -75,7 +77,9 @@ def test_nlos_outliers_do_not_move_the_offset():
     ang = rng.uniform(0, 2 * np.pi, len(t))
     z[bad] += 4.0 * np.stack([np.cos(ang[bad]), np.sin(ang[bad])], axis=1)
     for k in range(len(t)):
-        fo.add_fix(int(t[k] * NS), float(z[k, 0]), float(z[k, 1]), float(th[k]), float(p[k, 0]), float(p[k, 1]))
+        fo.add_fix(
+            int(t[k] * NS), float(z[k, 0]), float(z[k, 1]), float(th[k]), float(p[k, 0]), float(p[k, 1])
+        )
     assert abs(fo.along_m - clean.along_m) < 0.08
 
 

@@ -1,11 +1,11 @@
 """Where the fixes sit on the walker's body while walking, learned from the data (issue 9, item 3).
 
-A UWB fix is not the body centre's position. The blinker is worn off-centre (the paper's lever arm),
+A UWB fix is not the body centre's position. The blinker is worn off-centre (a lever arm),
 the body shadows the anchors ahead of the walker and lengthens their ranges (the fix falls back),
 and the master's latency and smoothing report where the tag was a moment ago (at walking speed v,
 a lag τ is an offset of −v·τ along the walk). All three are, while walking, an offset of the fix
 in the walker's own frame: b = (b_along, b_cross) (m; b_along < 0: the fix trails the walker).
-A fixed lever arm is the paper's guess at b; this module learns it.
+A fixed lever arm is a guess at b; this module learns it.
 
 b shows only where the walker turns: on a straight walk it is a constant that moves every fix the
 same way. So it is learned from the fix-to-fix displacement that the PDR cannot explain, over pairs
@@ -28,7 +28,8 @@ The least squares carries a prior on b: the lever arm, (−``lever_arm_m``, 0), 
 of the walk show it, with no switch to flip. It is clipped to the physical range: behind the body
 centre by up to ``fix_offset_max_m``, ahead by at most ``fix_offset_max_ahead_m``. The cross-track
 component is applied only with ``fix_offset_cross``. b̂ is applied while the walker walks (a lag is
-nothing standing still) by moving each fix by R(θ)·(b_prior − b̂) before Eq. 12.
+nothing standing still; with ``fix_offset_standing`` standing too) by moving each fix by
+R(θ)·(b_prior − b̂) before Eq. 12.
 
 Written in complex numbers, the model is e = g₁·β + g₂·γ with β = b_along + i·b_cross,
 γ = s + i·ω, g₁ = e^{iθ_k} − e^{iθ_j} and g₂ = ΔP as complex numbers: the four real unknowns are
@@ -43,10 +44,10 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
-from dataclasses import dataclass
 
 from tracker.settings import TrackerSettings
 from tracker.types import TrackerEvent
+
 
 def pair_regressors(th_j: float, th_k: float, dP: tuple[float, float]) -> tuple[complex, complex]:
     """The regressors of one pair, as complex numbers: g₁ = e^{iθ_k} − e^{iθ_j} (of β = b_along +
@@ -167,7 +168,9 @@ class FixOffset:
         self.sigma_m = sig * math.sqrt(d / det)  # per component of β
         new = (
             min(max(self._beta.real, -s.fix_offset_max_m), s.fix_offset_max_ahead_m),
-            min(max(self._beta.imag, -s.fix_offset_max_m), s.fix_offset_max_m) if s.fix_offset_cross else self.prior[1],
+            min(max(self._beta.imag, -s.fix_offset_max_m), s.fix_offset_max_m)
+            if s.fix_offset_cross
+            else self.prior[1],
         )
         self.along_m, self.cross_m = new
         if max(abs(new[0] - self._reported[0]), abs(new[1] - self._reported[1])) >= s.fix_offset_report_m:

@@ -187,7 +187,10 @@ def lockout_due(run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]],
     half of the run. Mutates ``run``."""
     if len(run) < s.lockout_min_fixes or run[-1][0] - run[0][0] < s.lockout_s * 1e9:
         return False
-    if run_spread(np.array([t for t, _, _ in run], dtype=float), np.array([r for _, r, _ in run])) > s.lockout_max_spread_m:
+    if (
+        run_spread(np.array([t for t, _, _ in run], dtype=float), np.array([r for _, r, _ in run]))
+        > s.lockout_max_spread_m
+    ):
         del run[: len(run) // 2]
         return False
     return True
@@ -242,7 +245,9 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
     if len(f) < s.guard_min_fixes or f[-1][0] - f[0][0] < s.guard_s * 1e9:
         return "none"
     r = np.array([v for _, v in f])
-    if run_spread(np.array([t for t, _ in f], dtype=float), r) > max(s.lockout_max_spread_m, s.guard_spread_sigmas * sigma):
+    if run_spread(np.array([t for t, _ in f], dtype=float), r) > max(
+        s.lockout_max_spread_m, s.guard_spread_sigmas * sigma
+    ):
         del f[: len(f) // 2]  # scattered (NLOS): not a consistent offset
         return "none"
     return "reinit" if run.reweighted else "reweight"
