@@ -125,3 +125,24 @@ def test_a_first_fix_far_off_does_not_leave_the_filter_lost():
     tx, ty, _ = rec.truth_at(t[late])
     err = np.hypot(np.array([p.x for p in fused])[late] - tx, np.array([p.y for p in fused])[late] - ty)
     assert float(np.max(err)) < 1.0
+
+
+def test_before_the_heading_is_known_the_fix_noise_comes_from_second_differences():
+    """A walker at 1.2 m/s with 10 Hz fixes of 0.3 m: the noise is learned without a heading (the
+    PDR's displacement has no direction yet), and not at all from 1 Hz fixes (the walker's own
+    acceleration would count)."""
+    from tracker.fix_update import FixNoise, learn_fix_noise
+
+    s = TrackerSettings()
+    rng = np.random.default_rng(3)
+    for rate, expect in ((10.0, 0.3), (1.0, None)):
+        st, sig = FixNoise.new(s), None
+        for k in range(80):
+            t = k / rate
+            x, y = 1.2 * t + rng.normal(0, 0.3), 0.5 + rng.normal(0, 0.3)
+            out = learn_fix_noise(st, int(t * NS), x, y, False, s)
+            sig = out if out is not None else sig
+        if expect is None:
+            assert sig is None
+        else:
+            assert sig is not None and abs(sig - expect) < 0.06

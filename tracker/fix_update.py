@@ -305,6 +305,9 @@ class FixNoise:
     prev: tuple[int, float, float] | None = None
     disp: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
     sorted_diff2: list[float] = field(default_factory=list)
+    #: Before the heading is known: the fix before ``prev``, and the last |second difference|² (m²).
+    prev2: tuple[int, float, float] | None = None
+    second2: list[float] = field(default_factory=list)
 
     @classmethod
     def new(cls, s: TrackerSettings) -> FixNoise:
@@ -335,17 +338,52 @@ def learn_fix_noise(
     for fixes ``uwb_sigma_max_gap_s`` apart or closer with a known heading, and once there are
     ``uwb_sigma_min_pairs``, σ from :func:`fix_noise_from_differences` (m; None: not yet).
     t: phone time (ns); x, y: the fix (m, GF). Mutates ``state``."""
-    prev, disp = state.prev, state.disp
-    state.prev = (t, x, y)
+    prev, disp, prev2 = state.prev, state.disp, state.prev2
+    state.prev, state.prev2 = (t, x, y), prev
     state.disp = np.zeros(2)
-    if s.uwb_sigma_source != "pdr_diff" or prev is None or not heading_known:
+    if s.uwb_sigma_source != "pdr_diff" or prev is None:
         return None
+    if not heading_known:
+        return _learn_from_second_differences(state, t, x, y, prev, prev2, s)
     if t - prev[0] > s.uwb_sigma_max_gap_s * 1e9:
         return None
     state.add(fix_difference2(x, y, prev, disp))
     if len(state.diff2) < s.uwb_sigma_min_pairs:
         return None
     return noise_sigma(state.median(), s)
+
+
+def _learn_from_second_differences(
+    state: FixNoise,
+    t: int,
+    x: float,
+    y: float,
+    prev: tuple[int, float, float],
+    prev2: tuple[int, float, float] | None,
+    s: TrackerSettings,
+) -> float | None:
+    """The fix noise before the heading is known, when the PDR's displacement has no direction:
+    from second differences of evenly spaced fixes, dd = z_k − 2 z_{k−1} + z_{k−2}. A walker's
+    velocity changes little over two short fix intervals (``uwb_second_diff_max_gap_s``: the
+    gait's 1–2 m/s² move a point by a·Δt², centimetres at 4 Hz and above, decimetres at 1 Hz), so
+    dd is the fixes' noise, 6σ² per axis:
+    σ² = median(|dd|²) / (12 ln 2). Until the heading is known and the PDR-based learner has
+    ``uwb_sigma_min_pairs`` pairs, this keeps a pessimistic prior from making a walk's start
+    sluggish (σ (m) once there are ``uwb_sigma_min_pairs``, else None). Mutates ``state``."""
+    if prev2 is None or state.diff2:
+        return None
+    d1, d2 = prev[0] - prev2[0], t - prev[0]
+    if max(d1, d2) > s.uwb_second_diff_max_gap_s * 1e9 or abs(d1 - d2) > s.uwb_second_diff_spacing * max(
+        d1, d2
+    ):
+        return None
+    ddx, ddy = x - 2.0 * prev[1] + prev2[1], y - 2.0 * prev[2] + prev2[2]
+    state.second2.append(ddx * ddx + ddy * ddy)
+    del state.second2[: -s.uwb_sigma_window]
+    if len(state.second2) < s.uwb_sigma_min_pairs:
+        return None
+    sig = math.sqrt(statistics.median(state.second2) / (12.0 * math.log(2.0)))
+    return min(max(sig, s.uwb_sigma_min), s.uwb_sigma_max)
 
 
 def guard(

@@ -180,6 +180,11 @@ class TrackerSettings:
     uwb_sigma_min_pairs: int = 8
     #: ... and the longest fix interval used (s): over longer ones the PDR's own drift counts.
     uwb_sigma_max_gap_s: float = 2.0
+    #: Before the heading is known the noise comes from second differences of fixes whose two
+    #: intervals differ by at most this share (a dropped fix breaks the even spacing).
+    uwb_second_diff_spacing: float = 0.3
+    #: ... and at most this long (s): over longer ones the walker's own acceleration counts.
+    uwb_second_diff_max_gap_s: float = 0.25
     #: Initial raw-range noise (m); learned online.
     range_sigma_init: float = 0.2
     #: Range variance factor for anchors in front of the walker (body shadowing).
