@@ -23,8 +23,8 @@ def _rec(name: str = "paper_loop", seed: int = 0):
 
 def test_pure_updates_run_by_hand_give_the_trackers_numbers_bit_for_bit() -> None:
     """UWB fixes alone (no phone): the prediction between fixes (Eq. 8 with no step, heading
-    unknown) and Eq. 12, run by hand with the pure functions, give the tracker's every NIS and its
-    final state and covariance exactly."""
+    unknown), the fix noise learned without a heading and Eq. 12, run by hand with the pure
+    functions, give the tracker's every NIS and its final state and covariance exactly."""
     rec, s = _rec(), TrackerSettings()
     tr = PersonTracker(s, rec.site)
     tr.feed(rec.fixes)
@@ -34,9 +34,10 @@ def test_pure_updates_run_by_hand_give_the_trackers_numbers_bit_for_bit() -> Non
     x = P = None
     t_prev = 0
     nis = []
+    uwb_sigma, noise = s.uwb_sigma_init, fix_update.FixNoise.new(s)
     for tu, fx, fy, q in zip(rec.fixes.t_ns, rec.fixes.x, rec.fixes.y, rec.fixes.quality, strict=True):
         t = int(tu - 0.0)  # master clock to phone clock, with the (zero) clock offset
-        sigma = s.uwb_sigma_init * fix_update.quality_factor(float(q), s)
+        sigma = uwb_sigma * fix_update.quality_factor(float(q), s)
         if x is None:
             x, P, t_prev = np.array([fx, fy, 0.0]), np.diag([sigma**2, sigma**2, np.pi**2]), t
             continue
@@ -46,6 +47,9 @@ def test_pure_updates_run_by_hand_give_the_trackers_numbers_bit_for_bit() -> Non
             x, P = step_update.predict(x, P, False, 0.0, 0.0, 0.0, sig_th)
             P = ekf.diffuse(P, step_update.position_noise(dt, False, False, True, False, False, 1.0, s), 0.0)
             t_prev = t
+        # The fix noise, learned without a heading (second differences), for the next fix.
+        learned = fix_update.learn_fix_noise(noise, t, float(fx), float(fy), False, s)
+        uwb_sigma = learned if learned is not None else uwb_sigma
         u, _, _ = fix_update.position_update(x, P, np.array([fx, fy]), sigma, False, s)
         nis.append((t, u.d2, u.accepted))
         if u.accepted:
