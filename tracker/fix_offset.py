@@ -81,8 +81,6 @@ class FixOffset:
         self._abs_res: deque[float] = deque(maxlen=s.fix_offset_noise_pairs)
         self._sig: float | None = None
         self._reported = self.prior
-        self.pairs = 0
-        self.sigma_m = math.inf
         self._decay_t: int | None = None
 
     def correction(self, theta: float) -> tuple[float, float]:
@@ -123,6 +121,12 @@ class FixOffset:
         before the walk has turned (their pull fades as the turns add up)."""
         return (sig / self.s.fix_offset_prior_sigma_m) ** 2, (sig / self.s.fix_offset_scale_prior) ** 2
 
+    def _system(self, sig: float) -> tuple[float, float, complex, float]:
+        """The normal matrix with the priors, [[a, b], [conj(b), d]], and its determinant."""
+        l1, l2 = self._priors(sig)
+        a, d, b = self._m11 + l1, self._m22 + l2, self._m12
+        return a, d, b, a * d - abs(b) ** 2
+
     def _add_pair(self, t: int, j: tuple, k: tuple, w: float) -> None:
         s = self.s
         dP = (k[4] - j[4], k[5] - j[5])
@@ -133,9 +137,7 @@ class FixOffset:
         if sig is not None:
             # The gate allows for what the fit does not know yet (a turn before b is learned):
             # |ν|² against σ²·(1 + h M⁻¹ hᴴ), h = (g₁, g₂).
-            l1, l2 = self._priors(sig)
-            a, d, b = self._m11 + l1, self._m22 + l2, self._m12
-            det = a * d - abs(b) ** 2
+            a, d, b, det = self._system(sig)
             q = (abs(g1) ** 2 * d + abs(g2) ** 2 * a - 2.0 * (g1 * b * g2.conjugate()).real) / det
             if abs(res) ** 2 / (sig**2 * (1.0 + q)) > s.fix_offset_outlier_sigmas**2:
                 return
@@ -143,7 +145,6 @@ class FixOffset:
         if len(self._abs_res) >= s.fix_offset_min_pairs:
             # Robust σ per axis of the pairs' residuals: |ν| is Rayleigh(σ), median σ·√(ln 4).
             self._sig = statistics.median(self._abs_res) / math.sqrt(math.log(4.0))
-        self.pairs += 1
         dt = (t - self._decay_t) / 1e9 if self._decay_t is not None else 0.0
         self._decay_t = t
         fade = 0.5 ** (dt / s.fix_offset_half_life_s)
@@ -159,13 +160,10 @@ class FixOffset:
         sig = self._sig
         if sig is None:
             return
-        l1, l2 = self._priors(sig)
-        a, d, b = self._m11 + l1, self._m22 + l2, self._m12
-        r1, r2 = self._r1 + l1 * self._beta0, self._r2
-        det = a * d - abs(b) ** 2
+        a, d, b, det = self._system(sig)
+        r1, r2 = self._r1 + self._priors(sig)[0] * self._beta0, self._r2
         self._beta = (d * r1 - b * r2) / det
         self._gamma = (a * r2 - b.conjugate() * r1) / det
-        self.sigma_m = sig * math.sqrt(d / det)  # per component of β
         new = (
             min(max(self._beta.real, -s.fix_offset_max_m), s.fix_offset_max_ahead_m),
             min(max(self._beta.imag, -s.fix_offset_max_m), s.fix_offset_max_m)

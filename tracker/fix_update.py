@@ -102,10 +102,14 @@ def fix_noise_from_differences(d2: Sequence[float], s: TrackerSettings) -> float
     return noise_sigma(statistics.median(d2), s)
 
 
-def noise_sigma(median_d2: float, s: TrackerSettings) -> float:
-    """σ (m) from the median of |d|² (m²), :func:`fix_noise_from_differences`' last line:
-    σ² = median / (4 ln 2), bounded by ``uwb_sigma_min`` and ``uwb_sigma_max``."""
-    return _clip(math.sqrt(median_d2 / (4.0 * math.log(2.0))), s.uwb_sigma_min, s.uwb_sigma_max)
+def noise_sigma(median_d2: float, s: TrackerSettings, var_per_axis: float = 2.0) -> float:
+    """σ (m) from the median of |d|² (m²), where d is a combination of fixes with variance
+    ``var_per_axis``·σ² per axis (2: a difference, :func:`fix_noise_from_differences`' last line;
+    6: a second difference). |d|²/(var·σ²) is χ²(2) with median 2 ln 2, so σ² = median / (2·var·ln 2),
+    bounded by ``uwb_sigma_min`` and ``uwb_sigma_max``."""
+    return _clip(
+        math.sqrt(median_d2 / (2.0 * var_per_axis * math.log(2.0))), s.uwb_sigma_min, s.uwb_sigma_max
+    )
 
 
 def covariance_matching_sigma(
@@ -175,9 +179,9 @@ def run_spread(t_ns: NDArray[np.float64], res: NDArray[np.float64]) -> float:
         return float(np.sqrt(np.mean(np.sum((res - res.mean(axis=0)) ** 2, axis=1))))
     tc = (t_ns - t_ns.mean()) / 1e9
     den = float(tc @ tc)
-    slope = (tc @ (res - res.mean(axis=0))) / den if den > 0 else np.zeros(2)
-    fit = res.mean(axis=0) + np.outer(tc, slope)
-    return float(np.sqrt(np.sum((res - fit) ** 2) / (len(res) - 2)))
+    centred = res - res.mean(axis=0)
+    slope = (tc @ centred) / den if den > 0 else np.zeros(2)
+    return float(np.sqrt(np.sum((centred - np.outer(tc, slope)) ** 2) / (len(res) - 2)))
 
 
 def lockout_due(run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]], s: TrackerSettings) -> bool:
@@ -307,11 +311,11 @@ class FixNoise:
     sorted_diff2: list[float] = field(default_factory=list)
     #: Before the heading is known: the fix before ``prev``, and the last |second difference|² (m²).
     prev2: tuple[int, float, float] | None = None
-    second2: list[float] = field(default_factory=list)
+    second2: deque[float] = field(default_factory=deque)
 
     @classmethod
     def new(cls, s: TrackerSettings) -> FixNoise:
-        return cls(deque(maxlen=s.uwb_sigma_window))
+        return cls(deque(maxlen=s.uwb_sigma_window), second2=deque(maxlen=s.uwb_sigma_window))
 
     def known(self, s: TrackerSettings) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""
@@ -379,11 +383,9 @@ def _learn_from_second_differences(
         return None
     ddx, ddy = x - 2.0 * prev[1] + prev2[1], y - 2.0 * prev[2] + prev2[2]
     state.second2.append(ddx * ddx + ddy * ddy)
-    del state.second2[: -s.uwb_sigma_window]
     if len(state.second2) < s.uwb_sigma_min_pairs:
         return None
-    sig = math.sqrt(statistics.median(state.second2) / (12.0 * math.log(2.0)))
-    return min(max(sig, s.uwb_sigma_min), s.uwb_sigma_max)
+    return noise_sigma(statistics.median(state.second2), s, var_per_axis=6.0)
 
 
 def guard(

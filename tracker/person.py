@@ -360,8 +360,9 @@ class PersonTracker:
         f.P = ekf.diffuse(f.P, q, 0.0)
         if f is self.fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta
-            self.lag.add_path(t, ds * math.cos(thm), ds * math.sin(thm), f.heading_known)
-            self._path_cum = (self._path_cum[0] + ds * math.cos(thm), self._path_cum[1] + ds * math.sin(thm))
+            dx, dy = ds * math.cos(thm), ds * math.sin(thm)
+            self.lag.add_path(t, dx, dy, f.heading_known)
+            self._path_cum = (self._path_cum[0] + dx, self._path_cum[1] + dy)
         f.t = t
 
     # -- steps -------------------------------------------------------------------------------------
