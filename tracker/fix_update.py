@@ -5,7 +5,7 @@ learned noise, the process-noise scale) and calls them:
 
 - ``position_update``: Eq. 12 with z = the fix and h(x) = the blinker's position (lever arm);
 - ``quality_factor``: the fix's standard deviation from the master's quality figure;
-- ``fix_noise_from_differences`` / ``covariance_matching_sigma``: the fix noise σ, learned;
+- ``learn_fix_noise`` / ``noise_sigma`` / ``covariance_matching_sigma``: the fix noise σ, learned;
 - ``adapt_q_scale``: the PDR process-noise scale that keeps the fixes' NIS χ²(2);
 - ``guard_action`` / ``guard_reweight`` / ``guard_reinit``: never worse than the fixes;
 - ``lockout_reinit``: gating must not lock the filter out;
@@ -20,7 +20,6 @@ import bisect
 import math
 import statistics
 from collections import deque
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -87,26 +86,18 @@ def fix_difference2(x: float, y: float, prev: tuple[int, float, float], disp: ND
     return (x - prev[1] - disp[0]) ** 2 + (y - prev[2] - disp[1]) ** 2
 
 
-def fix_noise_from_differences(d2: Sequence[float], s: TrackerSettings) -> float:
-    """σ² = median(|d|²) / (4 ln 2), the fix noise from what the PDR cannot explain (Section IV's R).
-
-    d = (z_k − z_{k−1}) − Δp_PDR over the same interval: the PDR's displacement between two close
-    fixes is good to centimetres (its heading and scale errors grow with distance, and a fix
-    interval is a step or less), so d is the difference of two fix errors, 2σ² per axis, and
-    |d|²/(2σ²) is χ²(2) with median 2 ln 2. A median: NLOS outliers do not inflate it. Unlike
-    covariance matching of the innovations, the filter's own error (a drifted heading, a wrong β)
-    never enters: the learned noise cannot absorb PDR errors, and the fixes keep their pull.
-
-    d2: the last ``uwb_sigma_window`` values of :func:`fix_difference2` (m²). Returns σ (m), bounded.
-    """
-    return noise_sigma(statistics.median(d2), s)
-
-
 def noise_sigma(median_d2: float, s: TrackerSettings, var_per_axis: float = 2.0) -> float:
-    """σ (m) from the median of |d|² (m²), where d is a combination of fixes with variance
-    ``var_per_axis``·σ² per axis (2: a difference, :func:`fix_noise_from_differences`' last line;
-    6: a second difference). |d|²/(var·σ²) is χ²(2) with median 2 ln 2, so σ² = median / (2·var·ln 2),
-    bounded by ``uwb_sigma_min`` and ``uwb_sigma_max``."""
+    """σ (m) from the median of |d|² (m²), the fix noise from what the PDR cannot explain (Section
+    IV's R). d is a combination of fixes with variance ``var_per_axis``·σ² per axis; |d|²/(var·σ²)
+    is χ²(2) with median 2 ln 2, so σ² = median / (2·var·ln 2), bounded by ``uwb_sigma_min`` and
+    ``uwb_sigma_max``. A median: NLOS outliers do not inflate it.
+
+    var_per_axis 2: d = (z_k − z_{k−1}) − Δp_PDR over the same interval (:func:`fix_difference2`).
+    The PDR's displacement between two close fixes is good to centimetres (its heading and scale
+    errors grow with distance, and a fix interval is a step or less), so d is the difference of two
+    fix errors. Unlike covariance matching of the innovations, the filter's own error (a drifted
+    heading, a wrong β) never enters: the learned noise cannot absorb PDR errors, and the fixes keep
+    their pull. var_per_axis 6: a second difference of fixes (before the heading is known)."""
     return _clip(
         math.sqrt(median_d2 / (2.0 * var_per_axis * math.log(2.0))), s.uwb_sigma_min, s.uwb_sigma_max
     )
@@ -134,7 +125,7 @@ def adapt_q_scale(q_scale: float, dt: float, d2: float, s: TrackerSettings) -> f
     """ln s ← ln s + η Δt (1[d² > 2 ln 2] − ½), s in [1, ``q_scale_max``]: the scale of Eq. 8's Q.
 
     A robust consistency controller. With the fix noise R learned apart
-    (:func:`fix_noise_from_differences`), an NIS νᵀS⁻¹ν that is too large says that P, the PDR's
+    (:func:`noise_sigma`), an NIS νᵀS⁻¹ν that is too large says that P, the PDR's
     covariance, is too small: a hand-held phone sways, its heading meets magnetic disturbance and
     the hand's turns, steps are missed or split. A consistent 2-D innovation exceeds the median of
     χ²(2), 2 ln 2, half of the time; the scale of the heading, step-length and walking position
@@ -340,7 +331,7 @@ def learn_fix_noise(
 ) -> float | None:
     """One fix into the learner (``uwb_sigma_source`` 'pdr_diff'): |d|² of :func:`fix_difference2`
     for fixes ``uwb_sigma_max_gap_s`` apart or closer with a known heading, and once there are
-    ``uwb_sigma_min_pairs``, σ from :func:`fix_noise_from_differences` (m; None: not yet).
+    ``uwb_sigma_min_pairs``, σ from :func:`noise_sigma` of the window's median (m; None: not yet).
     t: phone time (ns); x, y: the fix (m, GF). Mutates ``state``."""
     prev, disp, prev2 = state.prev, state.disp, state.prev2
     state.prev, state.prev2 = (t, x, y), prev
