@@ -39,10 +39,7 @@ def simulate(scenario: Scenario, seed: int = 0) -> Recording:
     imu, hidden = _phone_streams(sc, body, motion, seed, t0)
     # UWB ranges, the master's fixes, UWB master clock
     uw = _simulate_uwb(sc, body, seed)
-    drift = sc.uwb.clock_drift_ppm * 1e-6
-    t_uwb = (
-        t0 + int(sc.uwb.clock_offset_ns) + np.round(uw.t_phone * (1.0 + drift) * NS_PER_S).astype(np.int64)
-    )
+    t_uwb = _master_ns(sc, t0, uw.t_phone)
     ids = [a.id for a in sc.site.anchors]
     mask = np.isfinite(uw.ranges)
     ei, ai = np.nonzero(mask)
@@ -131,9 +128,14 @@ def _degrade_fixes(
     if u.fix_sigma_m:
         xy += _rng(seed, "fix_noise").normal(0.0, u.fix_sigma_m, xy.shape)
     t_rep = t_epoch + u.fix_lag_s
-    drift = u.clock_drift_ppm * 1e-6
-    t_ns = t0_ns + int(u.clock_offset_ns) + np.round(t_rep * (1.0 + drift) * NS_PER_S).astype(np.int64)
-    return t_ns, xy, ok & (t_rep <= float(t_grid[-1]))
+    return _master_ns(sc, t0_ns, t_rep), xy, ok & (t_rep <= float(t_grid[-1]))
+
+
+def _master_ns(sc: Scenario, t0_ns: int, t_s: NDArray[np.float64]) -> NDArray[np.int64]:
+    """UWB master clock (ns) of phone-clock times t_s (s from the start, epoch t0_ns): the
+    scenario's clock offset and drift."""
+    drift = sc.uwb.clock_drift_ppm * 1e-6
+    return t0_ns + int(sc.uwb.clock_offset_ns) + np.round(t_s * (1.0 + drift) * NS_PER_S).astype(np.int64)
 
 
 def _moving_at(t: NDArray[np.float64], phases: list[_Phase]) -> NDArray[np.bool_]:
