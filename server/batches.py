@@ -31,16 +31,20 @@ class PhoneBatch:
     gaps: list[tuple[int, float, str]] = field(default_factory=list)
     #: the stored form (:meth:`pack`), kept once made: an ingest process makes it, not the store's writer
     blob: bytes | None = field(default=None, repr=False, compare=False)
+    _t_range: tuple[int | None, int | None] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     @property
     def n_samples(self) -> int:
         return sum(len(t) for t, _ in self.sensors.values())
 
     def t_range(self) -> tuple[int | None, int | None]:
-        ts = [t for t, _ in self.sensors.values() if len(t)]
-        if not ts:
-            return None, None
-        return int(min(t[0] for t in ts)), int(max(t[-1] for t in ts))
+        """First and last sample time (ns; None, None without samples), computed once."""
+        if self._t_range is None:
+            ts = [t for t, _ in self.sensors.values() if len(t)]
+            self._t_range = (int(min(t[0] for t in ts)), int(max(t[-1] for t in ts))) if ts else (None, None)
+        return self._t_range
 
     def chunks(self) -> list[ImuChunk]:
         """The batch as tracker input, one chunk per sensor."""
@@ -88,6 +92,9 @@ class UwbBatch:
     message_id: str | None = None
     fixes: UwbFixes | None = None
     ranges: UwbRanges | None = None
+    #: the stored form (:meth:`pack`), kept once made: an ingest process makes it, not the store's writer
+    blob: bytes | None = field(default=None, repr=False, compare=False)
+    _t_range: tuple[int, int] | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n_fixes(self) -> int:
@@ -98,18 +105,24 @@ class UwbBatch:
         return 0 if self.ranges is None else len(self.ranges)
 
     def t_range(self) -> tuple[int, int]:
-        ts = [a.t_ns for a in (self.fixes, self.ranges) if a is not None and len(a)]
-        return int(min(t.min() for t in ts)), int(max(t.max() for t in ts))
+        """First and last time (ns) of the fixes and ranges (each time-ordered), computed once."""
+        if self._t_range is None:
+            ts = [a.t_ns for a in (self.fixes, self.ranges) if a is not None and len(a)]
+            self._t_range = int(min(t[0] for t in ts)), int(max(t[-1] for t in ts))
+        return self._t_range
 
     def pack(self) -> bytes:
-        arrays: dict[str, Any] = {}
-        if self.fixes is not None and len(self.fixes):
-            f = self.fixes
-            arrays.update({"tf": f.t_ns, "fx": f.x, "fy": f.y, "fz": f.z, "fq": f.quality})
-        if self.ranges is not None and len(self.ranges):
-            r = self.ranges
-            arrays.update({"tr": r.t_ns, "ra": list(r.anchor), "rm": r.range_m})
-        return codec.pack(arrays)
+        """The stored form of the fixes and ranges (made once, then kept in ``blob``)."""
+        if self.blob is None:
+            arrays: dict[str, Any] = {}
+            if self.fixes is not None and len(self.fixes):
+                f = self.fixes
+                arrays.update({"tf": f.t_ns, "fx": f.x, "fy": f.y, "fz": f.z, "fq": f.quality})
+            if self.ranges is not None and len(self.ranges):
+                r = self.ranges
+                arrays.update({"tr": r.t_ns, "ra": list(r.anchor), "rm": r.range_m})
+            self.blob = codec.pack(arrays)
+        return self.blob
 
     @classmethod
     def unpack(cls, tag_id: str, received_ns: int, blob: bytes) -> UwbBatch:

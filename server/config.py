@@ -107,6 +107,13 @@ class Settings(BaseModel):
         ge=0,
         description="tracker processes (persons sharded over them); 0: trackers in the runtime thread",
     )
+    tracker_nice: int = Field(
+        5,
+        ge=0,
+        le=19,
+        description="niceness added to the tracker processes: when the cores are saturated, ingest (the "
+        "acknowledgement that data is stored) runs first and tracking falls behind, not the other way round",
+    )
     ws_queue_max: int = Field(
         10000, description="per-subscriber WebSocket queue; older poses dropped past it"
     )

@@ -49,6 +49,7 @@ from server.errors import (
     error_body,
     error_headers,
 )
+from tracker.types import Site
 
 log = logging.getLogger("humantrack.ingest")
 
@@ -159,6 +160,9 @@ class IngestHub:
             if kind == "batch":
                 batch, stats = data
                 body = await ingest.phone(route, batch, stats, *args)
+            elif kind == "uwb":
+                batches, stats = data
+                body = await ingest.store_uwb(batches, stats, *args)
             elif route == "imu":
                 body = await ingest.imu(data, received_ns, *args)
             else:
@@ -198,7 +202,9 @@ class IngestApp:
         self._writer: asyncio.StreamWriter | None = None
         from server.store import Store
 
-        self._store = Store(settings.db, settings.sqlite_synchronous).open_reader()  # session frames
+        self._store = Store(settings.db, settings.sqlite_synchronous).open_reader()  # frames, site
+        self._site_json: str | None = None
+        self._site_parsed: Site | None = None
 
     async def _connect(self) -> None:
         deadline = time.monotonic() + CONNECT_WAIT_S
@@ -244,7 +250,7 @@ class IngestApp:
 
     async def _handle(self, scope: dict[str, Any], receive: Any) -> tuple[int, bytes, dict[str, str]]:
         from server.errors import BodyTooLarge, Busy, NotFound
-        from server.parse import sensorlogger_batch
+        from server.parse import parse_uwb, sensorlogger_batch
 
         received_ns = time.time_ns()
         path: str = scope["path"]
@@ -284,7 +290,14 @@ class IngestApp:
                         {"content-type": "application/json"},
                     )
                 parsed[0].pack()  # the stored form is made here, not in the store's one writer thread
+                parsed[0].t_range()
                 req: tuple[int, str, str, Any, int] = (next(self._ids), route, "batch", parsed, received_ns)
+            elif route == "uwb":
+                uwb = parse_uwb(body, received_ns, self._site(), self.settings)
+                for b in uwb[0]:  # made here, not in the main process
+                    b.pack()
+                    b.t_range()
+                req = (next(self._ids), route, "uwb", uwb, received_ns)
             else:
                 req = (next(self._ids), route, "raw", body, received_ns)
             fut: asyncio.Future[tuple[int, bytes, dict[str, str]]] = (
@@ -295,6 +308,15 @@ class IngestApp:
             return await fut
         except HumantrackError as e:
             return _error_reply(e, route)
+
+    def _site(self) -> Site | None:
+        """The stored site, for the UWB fixes' site check (the main process's runtime keeps the
+        same one: a PUT /api/v1/site stores it first); parsed again only when its text changed."""
+        text = self._store.site_json()
+        if text != self._site_json:
+            self._site_parsed = None if text is None else Site.from_dict(orjson.loads(text))
+            self._site_json = text
+        return self._site_parsed
 
     def _auth(self, scope: dict[str, Any]) -> None:
         from server.errors import Forbidden

@@ -30,7 +30,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Annotated, Any
 
+import msgspec
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat, ValidationError
 
 from server.batches import PhoneBatch, UwbBatch
@@ -494,3 +496,184 @@ def uwb_batches(
             )
         )
     return out, stats
+
+
+# ---------------------------------------------------------------------------------------------
+# UWB master messages, columnar (issue 10): the common case without a Python object per fix
+# ---------------------------------------------------------------------------------------------
+
+
+class _FastFix(msgspec.Struct):
+    tag: str | int
+    time_ns: int
+    x: float
+    y: float
+    z: float | None = None
+    quality: float | None = None
+
+
+class _FastRange(msgspec.Struct):
+    tag: str | int
+    time_ns: int
+    anchor: str | int
+    range_m: float
+
+
+class _FastUwb(msgspec.Struct):
+    messageId: int | str | None = None
+    source: str = "master"
+    fixes: list[_FastFix] = msgspec.field(default_factory=list)
+    ranges: list[_FastRange] = msgspec.field(default_factory=list)
+
+
+_FAST_UWB = msgspec.json.Decoder(_FastUwb)
+_INT64_MAX = 2**63 - 1
+
+
+def _fast_ids(values: list[str | int]) -> list[str] | None:
+    """Ids as :class:`UwbMessage` stores them (``str`` of a string or an integer); None when one
+    is outside 1..200 characters (the slow path words the error)."""
+    out = [v if isinstance(v, str) else str(v) for v in values]
+    return out if all(0 < len(v) <= 200 for v in out) else None
+
+
+def _fast_times(values: list[int], center_ns: int, half_ns: int) -> NDArray[np.int64] | None:
+    """Epoch-ns times as int64, or None when one is outside [0, 2⁶³) or the clock window."""
+    if any(v < 0 or v > _INT64_MAX for v in values):
+        return None
+    t = np.array(values, dtype=np.int64)
+    if len(t) and (int(t.min()) < center_ns - half_ns or int(t.max()) > center_ns + half_ns):
+        return None
+    return t
+
+
+def _groups(tags: list[str]) -> dict[str, NDArray[np.intp]]:
+    """Indices of each tag's entries, in message order."""
+    out: dict[str, list[int]] = {}
+    for i, tag in enumerate(tags):
+        out.setdefault(tag, []).append(i)
+    return {tag: np.array(ix, dtype=np.intp) for tag, ix in out.items()}
+
+
+def uwb_batches_fast(
+    raw: bytes,
+    received_ns: int,
+    skew_s: float,
+    site: Site | None,
+    margin_m: float,
+    max_range_m: float,
+) -> tuple[list[UwbBatch], ParseStats] | None:
+    """:func:`uwb_batches` of a raw UWB body in one typed decode (msgspec) and numpy checks, with
+    no Python object per fix beyond the decoded struct.
+
+    Takes only the common, well-formed case: numbers where numbers belong, every time in the
+    accepted window, each tag's times in order, ids of 1..200 characters. Anything else (NaN
+    literals, ``null`` or strings for x/y, a bad time, not JSON at all) returns None, and the
+    caller uses the validating path, which drops, counts and words the errors as before; both
+    paths give the same batches (``tests/test_parse_uwb.py`` runs both on the same bodies)."""
+    try:
+        msg = _FAST_UWB.decode(raw)
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
+    if (not msg.fixes and not msg.ranges) or not 0 < len(msg.source) <= 200:
+        return None
+    if isinstance(msg.messageId, int) and not 0 <= msg.messageId <= _INT64_MAX:
+        return None
+    center_ns, half_ns = _center_half(received_ns, skew_s)
+    stats = ParseStats()
+    fixes: dict[str, UwbFixes] = {}
+    ranges: dict[str, UwbRanges] = {}
+    if msg.fixes:
+        f = msg.fixes
+        tags = _fast_ids([r.tag for r in f])
+        t = _fast_times([r.time_ns for r in f], center_ns, half_ns)
+        if tags is None or t is None:
+            return None
+        nan = math.nan
+        xyzq = np.array(
+            [(r.x, r.y, nan if r.z is None else r.z, nan if r.quality is None else r.quality) for r in f],
+            dtype=np.float64,
+        )
+        groups = _groups(tags)
+        if any(len(ix) > 1 and bool(np.any(np.diff(t[ix]) < 0)) for ix in groups.values()):
+            return None  # the slow path names the fix going backwards
+        keep = np.isfinite(xyzq[:, 0]) & np.isfinite(xyzq[:, 1])
+        if not keep.all():
+            stats.drop("nonfinite", int((~keep).sum()))
+        if site is not None:
+            x0, y0, x1, y1 = site.bounds(margin_m)
+            inside = (xyzq[:, 0] >= x0) & (xyzq[:, 0] <= x1) & (xyzq[:, 1] >= y0) & (xyzq[:, 1] <= y1)
+            outside = keep & ~inside
+            if outside.any():
+                stats.drop("outside_site", int(outside.sum()))
+            keep &= inside
+        xyzq[:, 2:][~np.isfinite(xyzq[:, 2:])] = nan  # as the slow path's finite(): ±inf is no value
+        for tag, ix in groups.items():
+            ix = ix[keep[ix]]
+            if len(ix):
+                a = xyzq[ix]
+                fixes[tag] = UwbFixes(t[ix], a[:, 0], a[:, 1], a[:, 2], a[:, 3])
+    if msg.ranges:
+        g = msg.ranges
+        tags = _fast_ids([r.tag for r in g])
+        anchors = _fast_ids([r.anchor for r in g])
+        t = _fast_times([r.time_ns for r in g], center_ns, half_ns)
+        if tags is None or anchors is None or t is None:
+            return None
+        d = np.array([r.range_m for r in g], dtype=np.float64)
+        groups = _groups(tags)
+        if any(len(ix) > 1 and bool(np.any(np.diff(t[ix]) < 0)) for ix in groups.values()):
+            return None
+        fin = np.isfinite(d)
+        keep = fin.copy()
+        if not fin.all():
+            stats.drop("nonfinite", int((~fin).sum()))
+        ok = (d >= 0.0) & (d <= max_range_m)
+        if (keep & ~ok).any():
+            stats.drop("bad_range", int((keep & ~ok).sum()))
+        keep &= ok
+        if site is not None:
+            known = {a.id for a in site.anchors}
+            on_site = np.array([a in known for a in anchors], dtype=bool)
+            if (keep & ~on_site).any():
+                stats.drop("unknown_anchor", int((keep & ~on_site).sum()))
+            keep &= on_site
+        for tag, ix in groups.items():
+            ix = ix[keep[ix]]
+            if len(ix):
+                ranges[tag] = UwbRanges(t[ix], tuple(anchors[i] for i in ix), d[ix])
+    mid = None if msg.messageId is None else str(msg.messageId)
+    out = [
+        UwbBatch(
+            tag_id=tag,
+            received_ns=received_ns,
+            source=msg.source,
+            message_id=mid,
+            fixes=fixes.get(tag),
+            ranges=ranges.get(tag),
+        )
+        for tag in sorted(set(fixes) | set(ranges))
+    ]
+    return out, stats
+
+
+def _json_body(raw: bytes) -> Any:
+    try:
+        return json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        raise MalformedJson(f"malformed JSON body: {e}") from e
+
+
+def parse_uwb(
+    raw: bytes, received_ns: int, site: Site | None, settings: Any
+) -> tuple[list[UwbBatch], ParseStats]:
+    """A UWB body's per-tag batches (``settings``: :class:`server.config.Settings`): the columnar path (:func:`server.parse.uwb_batches_fast`) for
+    well-formed bodies, else the validating one, which drops, counts and words errors (4xx)."""
+    args = (received_ns, settings.max_clock_skew_s, site, settings.uwb_site_margin_m, settings.max_range_m)
+    fast = uwb_batches_fast(raw, *args)
+    if fast is not None:
+        return fast
+    msg: UwbMessage = validate(UwbMessage, _json_body(raw))
+    if not msg.fixes and not msg.ranges:
+        raise BadInput("fixes, ranges: a UWB message needs at least one fix or range", field="fixes")
+    return uwb_batches(msg, *args)

@@ -20,10 +20,10 @@ from typing import Any
 from fastapi import APIRouter, Request
 
 from server.auth import WriteAuth
-from server.batches import PhoneBatch
+from server.batches import PhoneBatch, UwbBatch
 from server.config import Settings
 from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
-from server.errors import BadInput, Busy, HumantrackError
+from server.errors import Busy, HumantrackError
 from server.parse import (
     ImuMessage,
     MalformedJson,
@@ -32,8 +32,8 @@ from server.parse import (
     UwbMessage,
     body_schema,
     imu_batch,
+    parse_uwb,
     sensorlogger_batch,
-    uwb_batches,
     validate,
 )
 from server.prometheus import Metrics
@@ -173,20 +173,20 @@ async def ingest_uwb(
 async def uwb(
     raw: bytes, received_ns: int, store: Store, runtime: Runtime, settings: Settings, metrics: Metrics
 ) -> dict[str, Any]:
-    """The /uwb route's work on a raw body (also called for the ingest processes)."""
+    """The /uwb route's work on a raw body."""
+    with _counting_rejects(metrics, "uwb"):
+        batches, stats = parse_uwb(raw, received_ns, runtime.site, settings)
+    return await store_uwb(batches, stats, store, runtime, settings, metrics)
+
+
+async def store_uwb(
+    batches: list[UwbBatch], stats: ParseStats, store: Store, runtime: Runtime, settings: Settings,
+    metrics: Metrics,
+) -> dict[str, Any]:  # fmt: skip
+    """Commit a parsed UWB message's batches (also those an ingest process parsed), hand them to
+    the runtime, and the reply body."""
     with _counting_rejects(metrics, "uwb"):
         check_capacity(store, runtime, settings)
-        msg: UwbMessage = validate(UwbMessage, _json(raw))
-        if not msg.fixes and not msg.ranges:
-            raise BadInput("fixes, ranges: a UWB message needs at least one fix or range", field="fixes")
-        batches, stats = uwb_batches(
-            msg,
-            received_ns,
-            settings.max_clock_skew_s,
-            runtime.site,
-            settings.uwb_site_margin_m,
-            settings.max_range_m,
-        )
         results = await store.ingest_uwb(batches, settings.auto_register) if batches else []
     new = [(b, r) for b, r in zip(batches, results, strict=True) if r.stored]
     metrics.messages.labels("uwb", "stored" if new or not batches else "duplicate").inc()

@@ -134,14 +134,16 @@ class LocalTrackers:
         """Nothing to stop."""
 
 
-def _worker_main(inbox: Any, results: Connection, parent_pid: int) -> None:
+def _worker_main(inbox: Any, results: Connection, parent_pid: int, nice: int = 0) -> None:
     """A tracker worker process: run command lists from ``inbox``, send result lists on ``results``.
 
     ``results`` is this worker's own pipe to the server (no lock shared with another process: a
     worker killed half-way through a send leaves only its own pipe truncated, which the server
     reads as the end of that worker). Exits on ``None`` or when the server process that started it
-    is gone (also after ``kill -9``).
+    is gone (also after ``kill -9``). ``nice`` is added to the process's niceness (``tracker_nice``).
     """
+    if nice and hasattr(os, "nice"):
+        os.nice(nice)
     import tracker.person  # noqa: F401 - import before saying ready, not on the first person
 
     try:
@@ -172,8 +174,9 @@ class WorkerTrackers:
     replacement.
     """
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, nice: int = 0) -> None:
         self.n = n
+        self.nice = nice
         self.inboxes: list[Any] = [None] * n
         self.conns: list[Connection | None] = [None] * n  # None: the pipe ended (worker dead)
         self.procs: list[Any] = [None] * n
@@ -184,7 +187,10 @@ class WorkerTrackers:
         reader, writer = ctx.Pipe(duplex=False)
         self.inboxes[i] = ctx.Queue()
         self.procs[i] = ctx.Process(
-            target=_worker_main, args=(self.inboxes[i], writer, os.getpid()), name=f"tracker-{i}", daemon=True
+            target=_worker_main,
+            args=(self.inboxes[i], writer, os.getpid(), self.nice),
+            name=f"tracker-{i}",
+            daemon=True,
         )
         self.procs[i].start()
         writer.close()  # only the worker writes: its death is then the end of the pipe here

@@ -110,7 +110,7 @@ class Runtime:
         self.metrics = metrics
         self.factory = tracker_factory or default_tracker_factory
         self.backend: LocalTrackers | WorkerTrackers = (
-            WorkerTrackers(settings.tracker_workers)
+            WorkerTrackers(settings.tracker_workers, settings.tracker_nice)
             if settings.tracker_workers > 0 and tracker_factory is None
             else LocalTrackers(self.factory)
         )

@@ -48,8 +48,13 @@ class StoreQueries:
 
     def site(self) -> Site | None:
         """The stored site or None."""
+        text = self.site_json()
+        return None if text is None else Site.from_dict(json.loads(text))
+
+    def site_json(self) -> str | None:
+        """The stored site's JSON text, or None."""
         r = self._reader().execute("SELECT json FROM site WHERE id = 1").fetchone()
-        return None if r is None else Site.from_dict(json.loads(r[0]))
+        return None if r is None else str(r[0])
 
     _SESSION_COLS = (
         "s.id, s.device_id, s.person_id, s.frame, s.started_ns, s.ended_ns, s.first_received_ns, "
