@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -279,6 +280,7 @@ class WorkerResult:
     duplicates: int = 0
     rejected: int = 0
     failed: int = 0
+    retries: int = 0
     samples_sent: int = 0
     samples_acked: int = 0
     fixes_sent: int = 0
@@ -295,7 +297,8 @@ class RawHttp:
     """One keep-alive HTTP/1.1 connection for POSTing JSON (Content-Length replies only).
 
     Reconnects on the next request after any error; a request that failed is not retried here
-    (the caller counts it as failed: its data may or may not have been committed).
+    (:func:`_post` retries, as the phone logger does). ``retry_after`` is the last reply's
+    ``Retry-After`` (s), None without one.
     """
 
     def __init__(self, base_url: str, timeout_s: float) -> None:
@@ -304,6 +307,7 @@ class RawHttp:
         self.host, self.port = (host, int(port)) if host else (hostport, 80)
         self.timeout_s = timeout_s
         self._rw: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+        self.retry_after: float | None = None
 
     async def _request(self, path: str, body: bytes) -> tuple[int, bytes]:
         if self._rw is None:
@@ -320,6 +324,7 @@ class RawHttp:
         status = int(lines[0].split(" ", 2)[1])
         length = 0
         close = False
+        self.retry_after = None
         for line in lines[1:]:
             name, _, value = line.partition(":")
             name = name.strip().lower()
@@ -329,6 +334,9 @@ class RawHttp:
                 raise ValueError("chunked replies are not supported by the load client")
             elif name == "connection" and value.strip().lower() == "close":
                 close = True
+            elif name == "retry-after":
+                with contextlib.suppress(ValueError):
+                    self.retry_after = float(value)
         data = await reader.readexactly(length)
         if close:
             self.close()
@@ -336,6 +344,7 @@ class RawHttp:
 
     async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
         """POST ``body`` (JSON bytes) to ``path``: (status, reply body)."""
+        self.retry_after = None
         try:
             return await asyncio.wait_for(self._request(path, body), self.timeout_s)
         except BaseException:
@@ -355,29 +364,43 @@ REQUEST_TIMEOUT_S = 30.0
 MASTER_CONNECTIONS = 8
 
 
+#: A post refused with 503 (back-pressure) or lost to a connection error is sent again, as the phone
+#: logger and the UWB bridge do: after the reply's Retry-After (s; RETRY_DEFAULT_S without one),
+#: until RETRY_GRACE_S after the run's end; then it counts as failed. A retry of a message that was
+#: committed after all is answered as a duplicate and stored once.
+RETRY_DEFAULT_S = 1.0
+RETRY_GRACE_S = 10.0
+
+
 async def _post(
-    client: RawHttp, url: str, body: bytes, res: WorkerResult, lat: list[float]
+    client: RawHttp, url: str, body: bytes, res: WorkerResult, lat: list[float], give_up_at: float
 ) -> dict[str, Any] | None:
-    t0 = time.perf_counter()
+    """POST until acknowledged or refused for good; the reply body, or None. ``give_up_at``:
+    ``time.monotonic()`` after which a refused post is not retried."""
     res.sent += 1
-    try:
-        status, data = await client.post(url, body)
-    except Exception as e:  # noqa: BLE001 - counted and reported
-        res.failed += 1
+    while True:
+        t0 = time.perf_counter()
+        try:
+            status, data = await client.post(url, body)
+        except Exception as e:  # noqa: BLE001 - retried, counted and reported
+            status, data = 0, repr(e).encode()
+        else:
+            lat.append((time.perf_counter() - t0) * 1e3)
+        if status == 200:
+            res.acked += 1
+            return json.loads(data)
+        wait = client.retry_after if client.retry_after is not None else RETRY_DEFAULT_S
+        if status in (0, 503) and time.monotonic() + wait < give_up_at:
+            res.retries += 1
+            await asyncio.sleep(wait)
+            continue
+        if status == 0 or status >= 500:
+            res.failed += 1
+        else:
+            res.rejected += 1
         if len(res.errors) < 5:
-            res.errors.append(repr(e))
+            res.errors.append(f"{status or 'connection'} {data[:200]!r}")
         return None
-    lat.append((time.perf_counter() - t0) * 1e3)
-    if status == 200:
-        res.acked += 1
-        return json.loads(data)
-    if status >= 500:
-        res.failed += 1
-    else:
-        res.rejected += 1
-    if len(res.errors) < 5:
-        res.errors.append(f"{status} {data[:200]!r}")
-    return None
 
 
 @dataclass(frozen=True)
@@ -413,7 +436,9 @@ async def _run_phones(
             await asyncio.sleep(max(0.0, due - time.monotonic()))
             body = e.body(k, t0_ns)
             res.samples_sent += e.n_samples(k)
-            ack = await _post(client, "/api/v1/ingest/sensorlogger" + q, body, res, res.latencies_ms)
+            ack = await _post(
+                client, "/api/v1/ingest/sensorlogger" + q, body, res, res.latencies_ms, end + RETRY_GRACE_S
+            )
             if ack is not None:
                 res.samples_acked += ack.get("samples", 0)
                 if ack.get("duplicate"):
@@ -434,7 +459,9 @@ async def _run_phones(
         async def post(body: bytes) -> None:
             client = await pool.get()
             try:
-                ack = await _post(client, "/api/v1/ingest/uwb" + q, body, res, res.uwb_latencies_ms)
+                ack = await _post(
+                    client, "/api/v1/ingest/uwb" + q, body, res, res.uwb_latencies_ms, end + RETRY_GRACE_S
+                )
             finally:
                 pool.put_nowait(client)
             if ack is not None:
@@ -548,7 +575,7 @@ def run_load(
     watch.stop()
     total = WorkerResult()
     for r in results:
-        for k in ("sent", "acked", "duplicates", "rejected", "failed", "samples_sent", "samples_acked",
+        for k in ("sent", "acked", "duplicates", "rejected", "failed", "retries", "samples_sent", "samples_acked",
                   "fixes_sent", "fixes_acked", "cpu_s", "setup_s"):  # fmt: skip
             setattr(total, k, getattr(total, k) + getattr(r, k))
         total.latencies_ms += r.latencies_ms
@@ -587,6 +614,7 @@ def run_load(
         "duplicates": total.duplicates,
         "rejected": total.rejected,
         "failed": total.failed,
+        "retries": total.retries,
         "samples_sent": total.samples_sent,
         "samples_acknowledged": total.samples_acked,
         "samples_stored": stored,

@@ -160,6 +160,8 @@ TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("server CPU cores", "server_cpu_cores"),
     ("server RSS MiB", "server_rss_peak_mib"),
     ("generator CPU cores", "generator_cpu_cores"),
+    ("retried posts", "retries"),
+    ("failed posts", "failed"),
     ("lost/dup samples", "samples_lost_or_duplicated"),
 )
 

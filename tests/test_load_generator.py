@@ -1,8 +1,11 @@
-"""loggers/load.py: pre-encoded Sensor Logger bodies, their shifted times, and the run's histogram figures."""
+"""loggers/load.py: pre-encoded Sensor Logger bodies, their shifted times, retries after 503, and the run's
+histogram figures."""
 
 from __future__ import annotations
 
+import asyncio
 import json
+import time
 
 import numpy as np
 
@@ -10,7 +13,10 @@ from loggers.load import (
     FIX_PERIOD_NS,
     SAMPLE_PERIOD_NS,
     EncodedPhone,
+    RawHttp,
     SyntheticPhone,
+    WorkerResult,
+    _post,
     encode_template,
     lap_seconds,
 )
@@ -81,3 +87,65 @@ def test_table_marks_a_lag_past_the_top_bucket_as_a_lower_bound():
     fig = {"phones": 5, "sample_to_pose_p99_ms": 5000.0, "sample_to_pose_top_bucket_ms": 5000.0}
     row = table([fig]).splitlines()[2]
     assert "≥ 5000" in row and row.startswith("| 5 |")
+
+
+def _busy_then_ok_server(n_busy: int, retry_after: str):
+    """A one-route HTTP server answering 503 + Retry-After ``n_busy`` times, then 200."""
+    seen: list[bytes] = []
+
+    async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        while True:
+            try:
+                head = await reader.readuntil(b"\r\n\r\n")
+            except asyncio.IncompleteReadError:
+                break
+            n = int(head.lower().split(b"content-length:")[1].split(b"\r\n")[0])
+            seen.append(await reader.readexactly(n))
+            if len(seen) <= n_busy:
+                body = b'{"detail": "busy"}'
+                writer.write(b"HTTP/1.1 503 Service Unavailable\r\nretry-after: %s\r\ncontent-length: %d\r\n\r\n%s"
+                             % (retry_after.encode(), len(body), body))  # fmt: skip
+            else:
+                body = b'{"stored": true, "samples": 3}'
+                writer.write(b"HTTP/1.1 200 OK\r\ncontent-length: %d\r\n\r\n%s" % (len(body), body))
+            await writer.drain()
+        writer.close()
+
+    return handle, seen
+
+
+def test_a_post_refused_with_503_is_sent_again_after_retry_after_until_acknowledged():
+    async def main() -> tuple[dict | None, WorkerResult, list[bytes], float]:
+        handle, seen = _busy_then_ok_server(2, "0.05")
+        server = await asyncio.start_server(handle, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        res, lat = WorkerResult(), []
+        client = RawHttp(f"http://127.0.0.1:{port}", 5.0)
+        t0 = time.monotonic()
+        ack = await _post(client, "/x", b'{"a": 1}', res, lat, time.monotonic() + 5.0)
+        waited = time.monotonic() - t0
+        client.close()
+        server.close()
+        return ack, res, seen, waited
+
+    ack, res, seen, waited = asyncio.run(main())
+    assert ack == {"stored": True, "samples": 3}
+    assert (res.sent, res.acked, res.retries, res.failed) == (1, 1, 2, 0)
+    assert seen == [b'{"a": 1}'] * 3  # the same message each time
+    assert waited >= 0.1  # twice the server's Retry-After
+
+
+def test_a_post_still_refused_when_the_run_is_over_counts_as_failed():
+    async def main() -> WorkerResult:
+        handle, _ = _busy_then_ok_server(100, "0.05")
+        server = await asyncio.start_server(handle, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        res = WorkerResult()
+        client = RawHttp(f"http://127.0.0.1:{port}", 5.0)
+        assert await _post(client, "/x", b"{}", res, [], time.monotonic() + 0.3) is None
+        client.close()
+        server.close()
+        return res
+
+    res = asyncio.run(main())
+    assert res.acked == 0 and res.failed == 1 and 2 <= res.retries <= 6
