@@ -22,7 +22,7 @@ from server.batches import PhoneBatch, UwbBatch
 from server.config import Settings
 from server.runtime import Runtime
 from server.store import Person, Store
-from tracker.person import run_tracker
+from tracker.person import PersonTracker, run_tracker
 from tracker.types import ImuChunk, UwbFixes
 
 WINDOW_S = 0.25
@@ -115,3 +115,23 @@ def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_pat
     else:
         kind = "uwb" if case == "fixes_late" else "phone"
         assert [e.value for e in retracks] == [f"late {kind} data"] and counters["retracks"] == 1
+
+
+def test_when_the_tracker_is_drained_does_not_change_the_track_over_a_phone_gap():
+    """A fix just after the phone's last sample, taken while the phone is silent (UWB alone), is
+    predicted without gyroscope whether or not the samples after the gap have arrived by then."""
+    rec = sim.simulate(sim.SCENARIOS["paper_line"](0), 0)
+    items = list(rec.stream(WINDOW_S))
+
+    def track(drain_after_fixes: bool) -> np.ndarray:
+        tr = PersonTracker(site=rec.site)
+        poses = []
+        for item in items:
+            tr.feed(item)
+            if drain_after_fixes or isinstance(item, ImuChunk):
+                poses += tr.drain().poses
+        tr.finish()
+        poses += tr.drain().poses
+        return np.array([[p.t_ns, p.x, p.y] for p in poses if p.source == "fused"])
+
+    assert _max_diff(track(True), track(False)) < 1e-6

@@ -92,14 +92,18 @@ class History:
     def covers(self, t0: int, t1: int, slack_ns: int, max_gap_ns: int | None = None) -> bool:
         """Whether the series spans [t0, t1 − slack_ns] (ns): it starts at or before t0, its last
         sample is at most ``slack_ns`` before t1 and, with ``max_gap_ns``, no two samples in
-        between are farther apart than that. Without the last test an interval over a gap would
-        count as covered or not depending on whether the samples after the gap had arrived yet,
-        and the same recording would track differently live and offline."""
+        between are farther apart than that, and t1 is not past the last sample. Without the
+        last two tests an interval over a gap would count as covered or not depending on whether
+        the samples after the gap had arrived yet (a time past the last sample may be the start
+        of a gap: the tracker takes UWB alone while the phone is silent), and the same recording
+        would track differently live and offline."""
         tl = self._tl
         if not (bool(tl) and tl[0] <= t0 and t1 <= tl[-1] + slack_ns):
             return False
         if max_gap_ns is None:
             return True
+        if t1 > tl[-1]:
+            return False
         i = max(bisect.bisect_right(tl, t0) - 1, 0)  # the last sample at or before t0
         j = min(bisect.bisect_left(tl, t1), len(tl) - 1)  # the first at or after t1 (or the last)
         if j - i <= _COVERS_LOOP_MAX:  # a prediction's span: a few samples, faster in Python
