@@ -82,6 +82,13 @@ class Settings(BaseModel):
     # ---- runtime
     reorder_window_s: float = Field(0.1, description="hold data this long to feed each tracker in time order")
     runtime_tick_s: float = Field(0.01, description="runtime worker wake-up period")
+    runtime_uwb_drain_s: float = Field(
+        0.25,
+        ge=0,
+        description="a person fed UWB data alone is drained (its tracker run, its output collected) at most "
+        "this often (s); phone data is drained at once. Fixes come 10 times a second per tag and, until "
+        "the phone's next message, the tracker can take few of them: a drain each would be wasted work",
+    )
     clock_window: int = Field(200, description="messages over which a source's clock offset is estimated")
     clock_prior_min_s: float = Field(
         30.0,

@@ -88,6 +88,8 @@ class _Person:
     late: tuple[str, int] | None = None  # a late source: its kind and its oldest late time
     retrack_due: bool = False  # the late source has caught up: re-track the session
     late_fed_wall: float = 0.0  # monotonic time the late source was last fed
+    last_drain: float = 0.0  # monotonic time of the last drain
+    drain_due_ns: int | None = None  # receive time of UWB data fed but not drained yet
 
     @property
     def tracker(self) -> TrackerLike | LastSeenTracker:
@@ -122,6 +124,10 @@ class Runtime:
         self.site: Site | None = None
         self._inbox: queue.SimpleQueue[tuple[str, str, Any, int] | None] = queue.SimpleQueue()
         self._persons: dict[str, _Person] = {}
+        # Who _release looks at each tick (not every person): held data, a late source, a drain due.
+        self._queued: set[str] = set()
+        self._late: set[str] = set()
+        self._drain_due: set[str] = set()
         self._views: dict[str, PersonView] = {}
         self._clocks: dict[str, ClockOffset] = {}
         self._seq = itertools.count()
@@ -237,7 +243,9 @@ class Runtime:
             if msg is None or not self._running:
                 stop = True
             try:
-                self._release(time.time_ns() - (0 if stop else int(self.settings.reorder_window_s * NS)))
+                self._release(
+                    time.time_ns() - (0 if stop else int(self.settings.reorder_window_s * NS)), force=stop
+                )
                 self._send()
                 self._handle(self.backend.poll())
                 if stop:
@@ -252,6 +260,7 @@ class Runtime:
         self._cmds.setdefault(p.shard, []).append((p.id, op, arg))
 
     def _drain(self, p: _Person, received_ns: int, replay: bool = False) -> None:
+        p.last_drain, p.drain_due_ns = time.monotonic(), None
         self._cmd(
             p, "drain", DrainTag(received_ns, p.session_id, p.write_after_ns, replay or self._replaying)
         )
@@ -286,6 +295,7 @@ class Runtime:
             self.backend.restart(i)
             for pid in [pid for pid, p in self._persons.items() if p.shard == i]:
                 del self._persons[pid]
+                self._unwatch(pid)
         self._outstanding = 0  # results of the dead worker never come; the rest are handled as they come
 
     def _clock(self, source: str) -> ClockOffset:
@@ -313,6 +323,7 @@ class Runtime:
             p = self._persons.pop(person_id, None)
             if p is not None:
                 self._cmd(p, "forget", None)
+            self._unwatch(person_id)
             return
         _, t1 = data.t_range()
         if t1 is None:
@@ -321,6 +332,11 @@ class Runtime:
         self._clock(source).update(received_ns, t1)
         p = self._person(person_id)
         heapq.heappush(p.queues.setdefault(source, []), _Item(t1, next(self._seq), kind, data, received_ns))
+        self._queued.add(person_id)
+
+    def _unwatch(self, person_id: str) -> None:
+        for watched in (self._queued, self._late, self._drain_due):
+            watched.discard(person_id)
 
     def _next(self, p: _Person, watermark_ns: int) -> _Item | None:
         """Pop the item with the smallest server-clock time <= watermark across the person's sources.
@@ -336,19 +352,41 @@ class Runtime:
                     best = (k, source)
         return None if best is None else heapq.heappop(p.queues[best[1]])
 
-    def _release(self, watermark_ns: int) -> None:
-        """Feed every held item older than the watermark; one drain per person that got data."""
-        for p in list(self._persons.values()):
+    def _release(self, watermark_ns: int, force: bool = False) -> None:
+        """Feed every held item older than the watermark, and drain the persons that got data: at
+        once after phone data, at most every ``runtime_uwb_drain_s`` after UWB data alone (a
+        person's fixes come ten times a second, and until the phone's next message the tracker
+        can take few of them; ``force``: drain every one now). Only persons with held data, a
+        late source or a drain due are looked at."""
+        now = time.monotonic()
+        period = self.settings.runtime_uwb_drain_s
+        for pid in list(self._queued | self._late | self._drain_due):
+            p = self._persons.get(pid)
+            if p is None:
+                self._unwatch(pid)
+                continue
             fed: _Item | None = None
+            phone = False
             while (item := self._next(p, watermark_ns)) is not None:
                 self._feed(p, item)
                 fed = item
+                phone = phone or item.kind == "phone"
+            if not any(p.queues.values()):
+                self._queued.discard(pid)
             if fed is not None:
-                self._drain(p, fed.received_ns)
-            if p.late is not None and time.monotonic() - p.late_fed_wall > self.settings.late_source_s:
+                p.drain_due_ns = fed.received_ns
+            if p.drain_due_ns is not None and (phone or force or now - p.last_drain >= period):
+                self._drain(p, p.drain_due_ns)
+            if p.drain_due_ns is not None:
+                self._drain_due.add(pid)
+            else:
+                self._drain_due.discard(pid)
+            if p.late is not None and now - p.late_fed_wall > self.settings.late_source_s:
                 p.retrack_due = True  # the late source's spool is over (it may end before the other)
             if p.retrack_due:
                 self._retrack(p)
+            if p.late is None and not p.retrack_due:
+                self._late.discard(pid)
 
     def _handle(self, results: list[Result]) -> None:
         """File drained outputs (pending store writes, views, lag) and publish the live poses."""
@@ -367,18 +405,18 @@ class Runtime:
         if published:
             self._publish(published)
 
-    def _fresh(self, p: _Person, stream: str, t: np.ndarray) -> np.ndarray:
-        """Mask of samples newer than what ``stream`` already got; advances the stream's time."""
+    def _fresh(self, p: _Person, stream: str, t: np.ndarray) -> int:
+        """Index of the first sample newer than what ``stream`` already got (``t`` is time-ordered,
+        as every batch is: 0 when all are new, ``len(t)`` when none is); advances the stream's time."""
         last = p.last_t.get(stream)
-        mask = np.ones(len(t), dtype=bool) if last is None else t > last
-        late = int(len(t) - mask.sum())
-        if late:
-            self.counters["late"] += late
+        k = 0 if last is None or not len(t) or t[0] > last else int(np.searchsorted(t, last, side="right"))
+        if k:
+            self.counters["late"] += k
             if self.metrics is not None:
-                self.metrics.dropped.labels("late").inc(late)
-        if mask.any():
-            p.last_t[stream] = int(t[mask][-1])
-        return mask
+                self.metrics.dropped.labels("late").inc(k)
+        if k < len(t):
+            p.last_t[stream] = int(t[-1])
+        return k
 
     def _feed(self, p: _Person, item: _Item) -> None:
         self.counters["fed_messages"] += 1
@@ -392,25 +430,28 @@ class Runtime:
                     self._drain(p, item.received_ns)  # the old session's outputs
                 p.session_id = b.session_id
             for sensor, (t, xyz) in b.sensors.items():
-                m = self._fresh(p, sensor, t)
-                if m.all():
+                k = self._fresh(p, sensor, t)
+                if k == 0 and len(t):
                     self._cmd(p, "imu", ImuChunk(sensor, t, xyz))
-                elif m.any():
-                    self._cmd(p, "imu", ImuChunk(sensor, t[m], xyz[m]))
+                elif k < len(t):
+                    self._cmd(p, "imu", ImuChunk(sensor, t[k:], xyz[k:]))
         else:
             u: UwbBatch = item.data
             self._send_clock(p, self._source("uwb", u))
             if u.fixes is not None and len(u.fixes):
                 f = u.fixes
-                m = self._fresh(p, "uwb_fixes", f.t_ns)
-                if m.any():
-                    self._cmd(p, "fixes", UwbFixes(f.t_ns[m], f.x[m], f.y[m], f.z[m], f.quality[m]))
+                k = self._fresh(p, "uwb_fixes", f.t_ns)
+                if k == 0:
+                    self._cmd(p, "fixes", f)
+                elif k < len(f.t_ns):
+                    self._cmd(p, "fixes", UwbFixes(f.t_ns[k:], f.x[k:], f.y[k:], f.z[k:], f.quality[k:]))
             if u.ranges is not None and len(u.ranges):
                 r = u.ranges
-                m = self._fresh(p, "uwb_ranges", r.t_ns)
-                if m.any():
-                    anchors = tuple(a for a, k in zip(r.anchor, m, strict=True) if k)
-                    self._cmd(p, "ranges", UwbRanges(r.t_ns[m], anchors, r.range_m[m]))
+                k = self._fresh(p, "uwb_ranges", r.t_ns)
+                if k == 0:
+                    self._cmd(p, "ranges", r)
+                elif k < len(r.t_ns):
+                    self._cmd(p, "ranges", UwbRanges(r.t_ns[k:], r.anchor[k:], r.range_m[k:]))
 
     def _note_lateness(self, p: _Person, item: _Item) -> None:
         """A source is late when its data arrives ``late_source_s`` behind the person's other
@@ -430,11 +471,13 @@ class Runtime:
         late_ns = int(self.settings.late_source_s * NS)
         if other is not None and p.late is None and t0 < other - late_ns:
             p.late = (item.kind, t0)
+            self._late.add(p.id)
         p.fed_max[item.kind] = max(p.fed_max.get(item.kind, t1), t1)
         if p.late is not None and p.late[0] == item.kind:
             p.late_fed_wall = time.monotonic()
         if p.late is not None and p.late[0] == item.kind and (other is None or t1 >= other - late_ns):
             p.retrack_due = True
+            self._late.add(p.id)
 
     def _retrack(self, p: _Person) -> None:
         """Late data is in: the session's stored live track is replaced by a fresh tracker's, fed
