@@ -14,6 +14,7 @@ store and runtime are up (``app.state.store``, ``app.state.runtime``, ``app.stat
 
 from __future__ import annotations
 
+import gc
 import inspect
 import json
 import time
@@ -129,6 +130,13 @@ async def _call(fn: Callable[[FastAPI], Any], app: FastAPI) -> None:
     result = fn(app)
     if inspect.isawaitable(result):
         await result
+
+
+def tune_process(settings: Settings) -> None:
+    """Process-wide settings of a server process (``serve``, ``demo``): the garbage collector's
+    thresholds (``gc_thresholds``). Not done by :func:`create_app`, which tests and tools call
+    inside their own processes."""
+    gc.set_threshold(*settings.gc_thresholds)
 
 
 def create_app(settings: Settings, tracker_factory: TrackerFactory | None = None) -> FastAPI:

@@ -104,6 +104,17 @@ class Settings(BaseModel):
         description="a source whose data arrives this much (s) behind the person's other source is late "
         "(a spool after a Wi-Fi outage): once it has caught up, the session is re-tracked from the store",
     )
+    retrack_busy_inbox: int = Field(
+        1000,
+        ge=0,
+        description="re-tracks wait while more messages than this wait for the runtime: an overloaded server "
+        "delivers late (503 and retries), and re-reading and re-feeding sessions then would only deepen it",
+    )
+    retracks_per_s: float = Field(
+        2.0,
+        gt=0,
+        description="at most this many sessions re-tracked a second (a master's late post is late for every tag)",
+    )
     session_margin_s: float = Field(
         5.0, description="UWB data this far outside a session's span belongs to it"
     )
@@ -113,6 +124,12 @@ class Settings(BaseModel):
         1,
         ge=0,
         description="tracker processes (persons sharded over them); 0: trackers in the runtime thread",
+    )
+    gc_thresholds: tuple[int, int, int] = Field(
+        (100_000, 50, 100),
+        description="the server process's garbage-collector thresholds (gc.set_threshold, Python's default "
+        "700, 10, 10): ingest makes many short-lived objects, and with the default the collector's passes over "
+        "a server's heap took a third of the main process at 300 phones (ingest p99 1.4 s against 0.4 s)",
     )
     tracker_nice: int = Field(
         5,

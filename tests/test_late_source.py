@@ -135,3 +135,19 @@ def test_when_the_tracker_is_drained_does_not_change_the_track_over_a_phone_gap(
         return np.array([[p.t_ns, p.x, p.y] for p in poses if p.source == "fused"])
 
     assert _max_diff(track(True), track(False)) < 1e-6
+
+
+def test_a_due_retrack_waits_while_the_runtime_is_overloaded_and_at_most_retracks_per_s(tmp_path):
+    store = Store(tmp_path / "ht.sqlite").open()
+    try:
+        rt = Runtime(store, Settings(tracker_workers=0, retrack_busy_inbox=3, retracks_per_s=2.0))
+        for _ in range(4):  # an overloaded server: more messages waiting than retrack_busy_inbox
+            rt.submit_uwb("w", UwbBatch("tag", 0))
+        assert not rt._may_retrack(100.0)
+        while rt.inbox_depth:
+            rt._inbox.get_nowait()
+        assert rt._may_retrack(100.0)
+        assert not rt._may_retrack(100.3)  # within 1 / retracks_per_s of the last
+        assert rt._may_retrack(100.6)
+    finally:
+        store.close()

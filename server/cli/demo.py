@@ -259,7 +259,7 @@ def run(args: argparse.Namespace) -> int:
 
     from loggers.fleet import DEMO_FLEET, FleetStream  # issue 11
     from loggers.sim import warehouse_site
-    from server.app import create_app
+    from server.app import create_app, tune_process
     from server.config import Settings
     from web.livemap import attach
     from web.livemap.hook import map_url
@@ -277,6 +277,7 @@ def run(args: argparse.Namespace) -> int:
     settings = Settings(
         db=data / "humantrack.db", host=args.host, port=args.port, map_port=args.map_port, site=site_path
     ).with_tokens(announce=False)
+    tune_process(settings)
     app = create_app(settings)
     if settings.map_port > 0:
         attach(app, settings)

@@ -88,9 +88,10 @@ def _attach_live_map(app: object, settings: Settings) -> None:
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from server.app import create_app
+    from server.app import create_app, tune_process
 
     settings = settings_from_args(args).with_tokens(announce=True)
+    tune_process(settings)
     app = create_app(settings)
     _attach_live_map(app, settings)
     scheme = "https" if settings.ssl_certfile else "http"

@@ -4,6 +4,8 @@
 - ``humantrack_persons``: persons with a tracker
 - ``humantrack_tracker_lag_seconds{person}``: latest sample-to-pose lag (s)
 - ``humantrack_data_age_seconds{person}``: time since the person's newest data arrived (s)
+- ``humantrack_runtime_events{event}``: the runtime's counters since start (messages fed, samples
+  too late, poses, sessions re-tracked after late data, tracker errors, worker restarts, ...)
 """
 
 from __future__ import annotations
@@ -41,5 +43,10 @@ def runtime_gauges(rt: Runtime) -> dict[str, tuple[str, list[str], list[tuple[li
             "time since the person's newest data arrived",
             ["person"],
             [([v.person_id], (now - v.last_received_ns) / NS) for v in views.values() if v.last_received_ns],
+        ),
+        "humantrack_runtime_events": (
+            "the runtime's counters since start",
+            ["event"],
+            [([k], float(v)) for k, v in dict(rt.counters).items()],
         ),
     }

@@ -11,6 +11,7 @@ import contextlib
 import heapq
 import itertools
 import logging
+import math
 import queue
 import threading
 import time
@@ -138,6 +139,7 @@ class Runtime:
         ] = []
         self._sub_lock = threading.Lock()
         self._last_flush = 0.0
+        self._last_retrack = -math.inf
         self.counters: dict[str, int] = {
             "late": 0, "fed_messages": 0, "poses": 0, "replayed_messages": 0, "tracker_errors": 0,
             "worker_restarts": 0, "retracks": 0,
@@ -383,10 +385,20 @@ class Runtime:
                 self._drain_due.discard(pid)
             if p.late is not None and now - p.late_fed_wall > self.settings.late_source_s:
                 p.retrack_due = True  # the late source's spool is over (it may end before the other)
-            if p.retrack_due:
+            if p.retrack_due and self._may_retrack(now):
                 self._retrack(p)
             if p.late is None and not p.retrack_due:
                 self._late.discard(pid)
+
+    def _may_retrack(self, now: float) -> bool:
+        """Whether a due re-track may run now: not while the runtime is overloaded
+        (``retrack_busy_inbox``), and at most ``retracks_per_s``; a re-track that waits stays due."""
+        if self.inbox_depth > self.settings.retrack_busy_inbox:
+            return False
+        if now - self._last_retrack < 1.0 / self.settings.retracks_per_s:
+            return False
+        self._last_retrack = now
+        return True
 
     def _handle(self, results: list[Result]) -> None:
         """File drained outputs (pending store writes, views, lag) and publish the live poses."""
