@@ -41,9 +41,11 @@ class History:
     """A bounded time series (t_ns, values) for interpolation by the filter (Θ, up vector).
 
     Amortised appends into a buffer that is compacted when full; keeps at least ``keep_ns``.
+    gap_ns: the gap the filter asks :meth:`covers` about most (ns); the series keeps the times
+    where such gaps start, so that the question costs two binary searches (None: not kept).
     """
 
-    def __init__(self, width: int, keep_ns: int) -> None:
+    def __init__(self, width: int, keep_ns: int, gap_ns: int | None = None) -> None:
         self._t = np.zeros(1024, dtype=np.int64)
         self._v = np.zeros((1024, width))
         self._n = 0
@@ -54,6 +56,9 @@ class History:
         # Scalar lookups of column 0 since the last append (the filter asks for Θ at the same
         # times for its two tracks): t -> value.
         self._memo: dict[int | float, float] = {}
+        self.gap_ns = gap_ns
+        # Times of the samples followed by a gap longer than gap_ns (increasing).
+        self._gap_starts: list[int] = []
 
     @property
     def t(self) -> NDArray[np.int64]:
@@ -79,6 +84,11 @@ class History:
             nv[:keep] = self._v[cut : self._n]
             self._t, self._v, self._n = nt, nv, keep
             del self._tl[:cut]
+            if self._tl:
+                del self._gap_starts[: bisect.bisect_left(self._gap_starts, self._tl[0])]
+        if self.gap_ns is not None:
+            tt = np.concatenate([self._t[self._n - 1 : self._n], t])  # with the last one before
+            self._gap_starts.extend(tt[:-1][np.diff(tt) > self.gap_ns].tolist())
         self._t[self._n : self._n + m] = t
         self._tl.extend(t.tolist())
         self._memo.clear()
@@ -102,6 +112,11 @@ class History:
             return True
         i = max(bisect.bisect_right(tl, t0) - 1, 0)  # the last sample at or before t0
         j = min(bisect.bisect_left(tl, t1), len(tl) - 1)  # the first at or after t1 (or the last)
+        if max_gap_ns == self.gap_ns:
+            # A gap starts at some k in [i, j) iff a gap start time lies in [t_i, t_j) (a gap's
+            # first sample is earlier than the next one, so times and indices order alike).
+            g = self._gap_starts
+            return bisect.bisect_left(g, tl[i]) == bisect.bisect_left(g, tl[j])
         if j - i <= _COVERS_LOOP_MAX:  # a prediction's span: a few samples, faster in Python
             return all(tl[k + 1] - tl[k] <= max_gap_ns for k in range(i, j))
         return int(np.diff(self._t[i : j + 1]).max()) <= max_gap_ns
@@ -185,7 +200,7 @@ class PdrFrontEnd:
         self.steps = StepDetector(rate_hz, s)
         self.magcal = OnlineMagCal(s.magcal)
         self.k = int(round(s.window_steps * self.steps.l))
-        self.theta = History(1, int(60e9))  # gyro heading integral Θ(t), rad
+        self.theta = History(1, int(60e9), int(s.imu_gap_s * 1e9))  # gyro heading integral Θ(t), rad
         self.up = History(3, int(60e9))  # unit vertical in the phone frame
         self.acc = History(3, int(10e9))  # specific force, phone frame (m/s²), for the mounting
         self.gyro = History(3, int(10e9))  # bias-corrected rate, phone frame (rad/s)
