@@ -41,12 +41,14 @@ def predict(
     dtheta: float,
     sigma_ds: float,
     sigma_dtheta: float,
+    q_pos: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eq. 8: x_{i|i−1} = A x_{i−1} + [Δs cos θ_m, Δs sin θ_m, Δθ]ᵀ, P = J P Jᵀ + Q.
 
     x: (3,) [m, m, rad]; P: (3, 3); ds: step length Δs (m); dtheta: heading change (ω̄ − b_ω)·Δt (rad);
     sigma_ds, sigma_dtheta: their standard deviations (m, rad), which make Q = G diag(σ²) Gᵀ.
-    θ_m = θ + Δθ/2 is the mid-interval heading. Returns (x, P).
+    θ_m = θ + Δθ/2 is the mid-interval heading. q_pos: a position random walk (m²) added after
+    Eq. 8, the same numbers as :func:`diffuse` (P, q_pos, 0) of the result. Returns (x, P).
     """
     x0, x1, x2 = x.tolist()
     th = x2 + 0.5 * dtheta
@@ -73,7 +75,10 @@ def predict(
     q11 += s * s * vs + g11 * g11 * vt
     q12 += g11 * vt
     q22 += vt
-    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    if q_pos:
+        q00 += q_pos  # + diag(q_pos, q_pos, 0), as diffuse
+        q11 += q_pos
+    Pn = np.array([q00, q01, q02, q01, q11, q12, q02, q12, q22]).reshape(3, 3)
     return xn, Pn
 
 

@@ -127,6 +127,8 @@ class PersonTracker:
         self._uwb_first_t: int | None = None
         self._stride = step_update.StrideClock()
         self._relative = False  # tracks started at the origin because no UWB had been seen
+        self._interp_gap_ns = int(self.s.max_interp_gap_s * 1e9)
+        self._imu_gap_ns = int(self.s.imu_gap_s * 1e9)
 
     def set_site(self, site: Site | None) -> None:
         """Use ``site`` from the next datum on (anchors for raw ranges, bounds for fixes).
@@ -323,9 +325,7 @@ class PersonTracker:
     def _imu_covers(self, t0: int, t1: int) -> bool:
         if self._front is None:
             return False
-        return self._front.theta.covers(
-            t0, t1, int(self.s.max_interp_gap_s * 1e9), int(self.s.imu_gap_s * 1e9)
-        )
+        return self._front.theta.covers(t0, t1, self._interp_gap_ns, self._imu_gap_ns)
 
     def _length(self, ps: PendingStep) -> float:
         if ps.length is None:
@@ -334,31 +334,33 @@ class PersonTracker:
 
     def _advance_filter(self, f: FilterState, t: int, displacement: bool = True) -> None:
         """Predict filter ``f`` to time t: heading by Θ, position by the pending step's share."""
-        if f.t is None:
+        ft = f.t
+        if ft is None:
             f.t = t
             return
-        if t <= f.t:
+        if t <= ft:
             return
-        dt = (t - f.t) / 1e9
-        covered = self._imu_covers(f.t, t)
-        dtheta = self._theta(t) - self._theta(f.t) if covered else 0.0
+        s, fe = self.s, self._front
+        dt = (t - ft) / 1e9
+        covered = self._imu_covers(ft, t)
+        dtheta = self._theta(t) - self._theta(ft) if covered else 0.0
         fused = f is self.fused
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
-        sigma_ds = step_update.step_sigma(ds, self._q_scale, self.s)
-        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, self.s)
+        sigma_ds = step_update.step_sigma(ds, self._q_scale, s)
+        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s)
+        th = float(f.x[2])
         if f.heading_known and fused and ds:
-            thm = float(f.x[2]) + 0.5 * dtheta
-            self._fix_noise.disp += (ds * math.cos(thm), ds * math.sin(thm))
-        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th)
-        moving = self._front is not None and self._front.moving_at(t)
-        last_step = self._front.last_step_end_before(t) if self._front is not None else None
-        stepless = last_step is None or t - last_step > self.s.stepless_motion_s * 1e9
-        handheld = self.mount_mode in mounting.HANDHELD_MODES
-        q = step_update.position_noise(
-            dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, self.s
-        )
-        f.P = ekf.diffuse(f.P, q, 0.0)
-        if f is self.fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
+            thm = th + 0.5 * dtheta
+            disp = self._fix_noise.disp
+            disp[0] += ds * math.cos(thm)
+            disp[1] += ds * math.sin(thm)
+        moving = fe is not None and fe.moving_at(t)
+        last_step = fe.last_step_end_before(t) if fe is not None else None
+        stepless = last_step is None or t - last_step > s.stepless_motion_s * 1e9
+        handheld = self._mount.mode in mounting.HANDHELD_MODES
+        q = step_update.position_noise(dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s)
+        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q)
+        if fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta
             dx, dy = ds * math.cos(thm), ds * math.sin(thm)
             self.lag.add_path(t, dx, dy, f.heading_known)

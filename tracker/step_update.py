@@ -102,18 +102,24 @@ def predict(
     dtheta: float,
     sigma_ds: float,
     sigma_th: float,
+    q_pos: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eq. 8 (:func:`tracker.ekf.predict`) when the heading is known; else θ += Δθ and the position
     diffuses by Δs² (a step says how far, not where).
 
     x: (3,) [m, m, rad]; P: (3, 3); ds: displacement Δs (m); dtheta: Θ change (rad);
-    sigma_ds, sigma_th: their standard deviations (m, rad). Returns (x, P).
+    sigma_ds, sigma_th: their standard deviations (m, rad); q_pos: the position random walk
+    (m², :func:`position_noise`) added after them. Returns (x, P).
     """
     if heading_known:
-        return ekf.predict(x, P, ds, dtheta, sigma_ds, sigma_th)
+        return ekf.predict(x, P, ds, dtheta, sigma_ds, sigma_th, q_pos)
     x = x.copy()
     x[2] = ekf.wrap(float(x[2] + dtheta))
-    return x, ekf.diffuse(P, ds**2, sigma_th**2)
+    Pn = ekf.diffuse(P, ds**2, sigma_th**2)
+    if q_pos:
+        Pn[0, 0] += q_pos
+        Pn[1, 1] += q_pos
+    return x, Pn
 
 
 def position_noise(
