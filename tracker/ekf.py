@@ -259,7 +259,7 @@ def update_2d(
         + e20 * k10
         + e21 * k11
     )
-    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    Pn = np.array([q00, q01, q02, q01, q11, q12, q02, q12, q22]).reshape(3, 3)
     return Update(xn, Pn, d2, True)
 
 
@@ -292,5 +292,5 @@ def _update_scalar(
     q11 = p11 - 2.0 * k1 * u1 + s * k1 * k1
     q12 = p12 - k1 * u2 - u1 * k2 + s * k1 * k2
     q22 = p22 - 2.0 * k2 * u2 + s * k2 * k2
-    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    Pn = np.array([q00, q01, q02, q01, q11, q12, q02, q12, q22]).reshape(3, 3)
     return Update(xn, Pn, d2, True)

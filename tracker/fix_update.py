@@ -48,18 +48,19 @@ def position_update(
     Returns (the update, the innovation ν = z − h(x) (2,) m, H (2, 3)).
     """
     x0, x1, th = x.tolist()
+    z0, z1 = z.tolist()
     if heading_known:
         # h(x) = [x − L cos θ, y − L sin θ], H = [[1, 0, L sin θ], [0, 1, −L cos θ]] (uwb.fix_model)
         L = s.lever_arm_m
         c, sn = math.cos(th), math.sin(th)
         h0, h1 = [1.0, 0.0, L * sn], [0.0, 1.0, -L * c]
-        n0, n1 = z[0] - (x0 - L * c), z[1] - (x1 - L * sn)  # ν = z − h(x)
+        n0, n1 = z0 - (x0 - L * c), z1 - (x1 - L * sn)  # ν = z − h(x)
     else:
         h0, h1 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
-        n0, n1 = z[0] - x0, z[1] - x1
+        n0, n1 = z0 - x0, z1 - x1
     r = sigma * sigma  # R = σ² I
-    u = ekf.update_2d(x, P, float(n0), float(n1), h0, h1, r, 0.0, r, s.gate_chi2_2d)
-    return u, np.array([n0, n1], dtype=float), np.array([h0, h1])
+    u = ekf.update_2d(x, P, n0, n1, h0, h1, r, 0.0, r, s.gate_chi2_2d)
+    return u, np.array([n0, n1]), np.array(h0 + h1).reshape(2, 3)
 
 
 def _clip(v: float, lo: float, hi: float) -> float:

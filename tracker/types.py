@@ -239,6 +239,10 @@ MOTION = "motion"
 UNKNOWN = "unknown"
 
 
+#: The covariance of a pose whose covariance is unknown (each pose gets its own copy).
+_NAN_COV = np.full((3, 3), np.nan)
+
+
 @dataclass(frozen=True, eq=False)
 class Pose:
     """One estimate of a person's pose (the body centre), GF.
@@ -257,7 +261,7 @@ class Pose:
     activity: str = UNKNOWN
     step_length: float = float("nan")
     beta: float = float("nan")
-    cov: NDArray[np.float64] = field(default_factory=lambda: np.full((3, 3), np.nan))
+    cov: NDArray[np.float64] = field(default_factory=_NAN_COV.copy)
     trigger: str = "step"
 
 
