@@ -7,6 +7,8 @@ accepted (phone clock, GF metres) and asks for averaged positions at the ends of
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 from collections import deque
 
@@ -22,18 +24,28 @@ class UwbHistory:
     def __init__(self, settings: TrackerSettings) -> None:
         self.s = settings
         self.points: deque[tuple[int, float, float, float]] = deque()
+        # The points' times again, and whether they are in order (then position() searches them;
+        # a clock or lag update can make a fix's phone time go back a little).
+        self._times: deque[int] = deque()
+        self._ordered = True
 
     def __bool__(self) -> bool:
         return bool(self.points)
 
     def add(self, t: int, x: float, y: float, sigma: float) -> None:
         """One accepted position: phone time (ns), GF position (m), its σ per axis (m)."""
+        if not self.points:
+            self._ordered = True
+        elif t < self._times[-1]:
+            self._ordered = False
         self.points.append((t, x, y, sigma))
+        self._times.append(t)
 
     def trim(self, t: int) -> None:
         """Forget positions older than ``uwb_history_s`` before t (ns)."""
         while self.points and self.points[0][0] < t - self.s.uwb_history_s * 1e9:
             self.points.popleft()
+            self._times.popleft()
 
     def rate(self) -> float:
         """UWB fixes per second (Hz), from the history: ``uwb_rate_default_hz`` until it holds
@@ -51,7 +63,11 @@ class UwbHistory:
         if not self.points:
             return None
         hw = int(max(self.s.chord_end_halfwidth_s, 1.0 / self.rate()) * 1e9)
-        pts = [(x, y, s) for (tt, x, y, s) in self.points if abs(tt - t) <= hw]
+        if self._ordered:  # the points within hw of t, by two binary searches
+            lo, hi = bisect.bisect_left(self._times, t - hw), bisect.bisect_right(self._times, t + hw)
+            pts = [(x, y, s) for (_, x, y, s) in itertools.islice(self.points, lo, hi)]
+        else:
+            pts = [(x, y, s) for (tt, x, y, s) in self.points if abs(tt - t) <= hw]
         if not pts:
             best = min(self.points, key=lambda h: abs(h[0] - t))
             if abs(best[0] - t) > self.s.uwb_nearest_fix_s * 1e9:
