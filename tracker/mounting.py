@@ -156,7 +156,10 @@ def stride_samples(
         return None
     tt = fe.acc.t[i0:i1]
     acc = fe.acc.v[i0:i1]
-    up = fe.up.at_rows(tt, (0, 1, 2))
+    # "up" has a row at each accelerometer time (both series are appended with the same times):
+    # the rows themselves, which is what interpolating at those times gives.
+    u0, u1 = np.searchsorted(fe.up.t, [tt[0], tt[-1] + 1])
+    up = fe.up.v[u0:u1]
     g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
     gy = fe.gyro.v[g0:g1]
     gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0

@@ -275,7 +275,7 @@ class PdrFrontEnd:
         else:
             a_v = vertical(acc, up) - np.linalg.norm(g_lp, axis=1)
         gyro_c = gyro - self.bias.gyro
-        gyro_0 = np.nan_to_num(gyro_c, nan=0.0)
+        gyro_0 = np.where(np.isnan(gyro_c), 0.0, gyro_c)  # rows without gyroscope data: 0
         w_v = vertical(gyro_0, up)
         # Θ: the gyro heading, integrated over every sample (turns while standing are kept).
         prev = self._t_last if self._t_last is not None else int(t[0])
@@ -424,7 +424,7 @@ class PdrFrontEnd:
         phi, valid = self.magcal.apply(h)
         if self.magcal.stable:
             self.counters["mag_rejected"] += int((~valid).sum())
-        self.mag.append(t, np.stack([np.nan_to_num(phi), valid.astype(float), yaw], axis=1))
+        self.mag.append(t, np.stack([np.where(np.isnan(phi), 0.0, phi), valid.astype(float), yaw], axis=1))
         return [TrackerEvent(int(tt), "magcal", what) for tt, what in self.magcal.drain_events()]
 
     def mag_heading(self, t0: int, t1: int) -> tuple[float, float] | None:
