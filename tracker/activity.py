@@ -137,9 +137,12 @@ class ActivityDetector:
         else:
             moving_out = ~still
         keep = self.k_max
-        self._tail_acc = np.vstack([self._tail_acc, acc])[-keep:]
-        self._tail_gyro = np.vstack([self._tail_gyro, g])[-keep:]
-        self._tail_gyro_ok = np.concatenate([self._tail_gyro_ok, ok])[-keep:]
+        if len(a_all) >= keep:  # the windows' rows already end with the k_max newest (k <= k_max)
+            self._tail_acc, self._tail_gyro, self._tail_gyro_ok = a_all[-keep:], g_all[-keep:], ok_all[-keep:]
+        else:
+            self._tail_acc = np.vstack([self._tail_acc, acc])[-keep:]
+            self._tail_gyro = np.vstack([self._tail_gyro, g])[-keep:]
+            self._tail_gyro_ok = np.concatenate([self._tail_gyro_ok, ok])[-keep:]
         return moving_out, va, vg
 
     def reset(self, hold: bool | None = None) -> None:

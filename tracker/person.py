@@ -723,6 +723,8 @@ class PersonTracker:
     # -- β (Eq. 5) ---------------------------------------------------------------------------------
     def _evaluate_beta_windows(self, now: int) -> None:
         """β samples from the windows whose end has passed (:func:`tracker.beta.due_samples`)."""
+        if not self._beta.closed:
+            return
         for tb, sample in beta.due_samples(self._beta, now, self._uwb_hist.position, self._uwb_sigma, self.s):
             if self.beta_learner.offer(*sample):
                 assert self.beta_learner.beta is not None

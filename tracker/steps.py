@@ -168,16 +168,25 @@ class StepDetector:
         seg_min = np.minimum.reduceat(sig, starts)
         first_is_new = len(change) > 0 and change[0] == 0
         steps: list[RawStep] = []
-        for j, lo in enumerate(starts):
-            sign = bool(pos[lo])
-            ext = float(seg_max[j]) if sign else float(seg_min[j])
+        # Per lobe in Python floats and ints (one conversion per array, not one per lobe).
+        lobes = zip(
+            starts.tolist(),
+            pos[starts].tolist(),
+            seg_max.tolist(),
+            seg_min.tolist(),
+            t_ns[starts].tolist(),
+            moving[starts].tolist(),
+            strict=True,
+        )
+        for j, (lo, sign, smax, smin, t_lo, mov) in enumerate(lobes):
+            ext = smax if sign else smin
             if j > 0 or first_is_new:
-                step = self._close_lobe(base + int(lo), int(t_ns[lo]), bool(moving[lo]))
+                step = self._close_lobe(base + lo, t_lo, mov)
                 if step is not None:
                     steps.append(step)
                 self._lobe_sign = sign
-                self._lobe_start_i = base + int(lo)
-                self._lobe_start_t = int(t_ns[lo])
+                self._lobe_start_i = base + lo
+                self._lobe_start_t = t_lo
                 self._lobe_ext = ext
             else:
                 self._lobe_ext = max(self._lobe_ext, ext) if sign else min(self._lobe_ext, ext)
