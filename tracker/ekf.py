@@ -123,14 +123,14 @@ def update(
     R: (m, m) measurement covariance; gate: chi-square bound on d² (None: always accept).
     Eq. 10 is H = C = [0 0 1] with the magnetometer heading; Eq. 12 is H = I (or the lever-arm
     Jacobian) with the UWB position and heading. One- and two-dimensional measurements (every
-    measurement of the tracker) are written out in scalars (:func:`update_2d`): numpy's
+    measurement of the tracker) are written out in scalars (:func:`update_1d`, :func:`update_2d`): numpy's
     small-matrix overhead would dominate; larger ones use numpy.
     """
     residual = np.atleast_1d(np.asarray(residual, dtype=float))
     H = np.atleast_2d(np.asarray(H, dtype=float))
     R = np.atleast_2d(np.asarray(R, dtype=float))
     if len(residual) == 1:
-        return _update_scalar(x, P, float(residual[0]), H[0], float(R[0, 0]), gate)
+        return update_1d(x, P, float(residual[0]), H[0].tolist(), float(R[0, 0]), gate)
     if len(residual) == 2:
         (n0, n1), (h0, h1), (r0, r1) = residual.tolist(), H.tolist(), R.tolist()
         return update_2d(x, P, n0, n1, h0, h1, r0[0], r0[1], r1[1], gate)
@@ -263,18 +263,22 @@ def update_2d(
     return Update(xn, Pn, d2, True)
 
 
-def _update_scalar(
+def update_1d(
     x: NDArray[np.float64],
     P: NDArray[np.float64],
     nu: float,
-    h: NDArray[np.float64],
+    h: list[float],
     r: float,
     gate: float | None,
 ) -> Update:
-    """Eq. 10 for one scalar measurement (heading, or one UWB range), in the same Joseph form,
-    written out in scalars."""
+    """:func:`update` for one scalar measurement (heading, Eq. 10, or one UWB range), in the same
+    Joseph form, written out in scalars.
+
+    x: (3,); P: (3, 3) symmetric; nu: ν (wrapped if an angle); h: the row of H (3 floats);
+    r: R (variance); gate: chi-square bound on d² (None: always accept).
+    """
     (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
-    a0, a1, a2 = h.tolist()
+    a0, a1, a2 = h
     u0 = p00 * a0 + p01 * a1 + p02 * a2  # P Hᵀ
     u1 = p01 * a0 + p11 * a1 + p12 * a2
     u2 = p02 * a0 + p12 * a1 + p22 * a2

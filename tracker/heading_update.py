@@ -18,6 +18,7 @@ from tracker.settings import TrackerSettings
 
 #: H of a heading measurement: Eq. 9, C = [0 0 1].
 H_HEADING = np.array([[0.0, 0.0, 1.0]])
+_H_HEADING_ROW = [0.0, 0.0, 1.0]
 
 
 def uwb_course(
@@ -71,8 +72,8 @@ def course_update(
 
     x: (3,); P: (3, 3); z: the UWB course (rad); sig: its σ (rad).
     """
-    R = np.array([[s.uwb_heading_variance_factor * sig**2]])
-    return ekf.update(x, P, np.array([ekf.wrap(z - x[2])]), H_HEADING, R, s.gate_chi2_1d)
+    r = s.uwb_heading_variance_factor * sig**2
+    return ekf.update_1d(x, P, float(ekf.wrap(z - x[2])), _H_HEADING_ROW, r, s.gate_chi2_1d)
 
 
 def mag_update(
@@ -84,8 +85,8 @@ def mag_update(
     x: (3,); P: (3, 3); z: magnetic heading plus the learned shift (rad, GF);
     spread: its disagreement with the gyro over the step (rad).
     """
-    R = np.array([[s.mag_heading_sigma**2 + spread**2]])
-    return ekf.update(x, P, np.array([ekf.wrap(z - x[2])]), H_HEADING, R, s.gate_chi2_1d)
+    r = s.mag_heading_sigma**2 + spread**2
+    return ekf.update_1d(x, P, float(ekf.wrap(z - x[2])), _H_HEADING_ROW, r, s.gate_chi2_1d)
 
 
 def mag_shift_estimate(samples: Sequence[float], s: TrackerSettings) -> float | None:
