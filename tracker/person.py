@@ -358,7 +358,9 @@ class PersonTracker:
         last_step = fe.last_step_end_before(t) if fe is not None else None
         stepless = last_step is None or t - last_step > s.stepless_motion_s * 1e9
         handheld = self._mount.mode in mounting.HANDHELD_MODES
-        q = step_update.position_noise(dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s)
+        q = step_update.position_noise(
+            dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s
+        )
         f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q)
         if fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta

@@ -1,0 +1,56 @@
+"""The filter's fast lookups give the same answers as the plain scans they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tracker.pdr import History
+from tracker.settings import TrackerSettings
+from tracker.uwb_history import UwbHistory
+
+
+def _series_with_gaps(rng: np.random.Generator, n: int) -> np.ndarray:
+    dt = rng.integers(5_000_000, 15_000_000, n)  # 5-15 ms
+    dt[rng.random(n) < 0.01] = 400_000_000  # some gaps of 0.4 s
+    return np.cumsum(dt).astype(np.int64)
+
+
+def test_covers_with_the_kept_gap_starts_equals_the_sample_by_sample_check() -> None:
+    rng = np.random.default_rng(3)
+    t = _series_with_gaps(rng, 3000)
+    gap_ns, slack_ns = 200_000_000, 50_000_000
+    # A short memory, so that the buffers are compacted while the series grows.
+    fast, plain = History(1, int(2e9), gap_ns), History(1, int(2e9))
+    lo = 0
+    while lo < len(t):
+        hi = min(len(t), lo + int(rng.integers(1, 120)))
+        fast.append(t[lo:hi], np.zeros(hi - lo))
+        plain.append(t[lo:hi], np.zeros(hi - lo))
+        lo = hi
+        for _ in range(20):
+            t0 = int(rng.integers(int(fast.t[0]) - 10**8, int(t[hi - 1]) + 10**8))
+            t1 = t0 + int(rng.choice([0, 10**7, 10**8, 10**9, 3 * 10**9]))
+            assert fast.covers(t0, t1, slack_ns, gap_ns) == plain.covers(t0, t1, slack_ns, gap_ns)
+
+
+def test_uwb_positions_found_by_binary_search_equal_the_scan_of_all_points() -> None:
+    rng = np.random.default_rng(5)
+    s = TrackerSettings()
+    hist = UwbHistory(s)
+    t = 0
+    for _ in range(400):
+        t += int(rng.integers(20_000_000, 300_000_000))
+        x, y, sig = (float(v) for v in rng.normal(size=3))
+        hist.add(t, x, y, abs(sig))
+        hist.trim(t)
+        q = t - int(rng.integers(0, int(s.uwb_history_s * 1e9)))
+        got = hist.position(q)
+        # The same question asked of a history that cannot search (out of order from the start).
+        scan = UwbHistory(s)
+        scan._ordered = False
+        scan.points.extend(hist.points)
+        scan._times.extend(hist._times)
+        want = scan.position(q)
+        assert (got is None) == (want is None)
+        if got is not None and want is not None:
+            assert got[0].tolist() == want[0].tolist() and got[1:] == want[1:]
