@@ -67,8 +67,8 @@ def horizontal_basis(up: NDArray[np.float64], axis: int) -> tuple[NDArray[np.flo
     """
     ref = np.zeros(3)
     ref[axis] = 1.0
-    e1 = ref[None, :] - vertical(np.broadcast_to(ref, up.shape), up)[:, None] * up
-    e1 = unit_rows(e1)
+    # e1 = ref − (ref·up) up; ref·up of the unit axis is that axis' component of up.
+    e1 = unit_rows(ref[None, :] - up[:, axis : axis + 1] * up)
     # e2 = up × e1, written out (np.cross's set-up costs more than the product for a few rows)
     u0, u1, u2 = up[:, 0], up[:, 1], up[:, 2]
     f0, f1, f2 = e1[:, 0], e1[:, 1], e1[:, 2]

@@ -77,8 +77,8 @@ def interp_rows(
     for c in range(3):
         out[:, c] = np.interp(tf, tsf, vs[:, c])
     j = np.searchsorted(ts, t)
-    left = ts[np.clip(j - 1, 0, len(ts) - 1)]
-    right = ts[np.clip(j, 0, len(ts) - 1)]
+    left = ts[np.maximum(j - 1, 0)]  # 0 <= j <= len(ts)
+    right = ts[np.minimum(j, len(ts) - 1)]
     near = np.minimum(np.abs(t - left), np.abs(right - t))
     out[near > max_gap_ns] = np.nan
     return out
