@@ -204,7 +204,8 @@ def on_stride(
             P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
     if not heading_known or mode == "swinging" or not s.mount_rotation_rad:
         return P, events
-    th = np.asarray(fe.theta.at(tt), dtype=float)
+    th0, th1 = np.searchsorted(fe.theta.t, [tt[0], tt[-1] + 1])  # Θ has a row at each time too
+    th = fe.theta.v[th0:th1, 0]
     if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
         return P, events  # in a turn the centripetal acceleration tilts the axis
     ax = stride_axis(acc, up, th)
