@@ -124,6 +124,7 @@ class PersonTracker:
         self._ranges_seen_t: int | None = None
         self._finished = False
         self._dirty = False
+        self._phone_fed = False  # phone samples fed since the last release
         self._uwb_first_t: int | None = None
         self._stride = step_update.StrideClock()
         self._relative = False  # tracks started at the origin because no UWB had been seen
@@ -159,6 +160,7 @@ class PersonTracker:
         self._counts["imu_dropped_nonfinite"] += bad
         self._counts["imu_dropped_backwards"] += back
         self._dirty = True
+        self._phone_fed = True
 
     def feed_uwb_fixes(self, fixes: UwbFixes) -> None:
         """UWB master positions (GF, master clock). Non-finite and far-off-site fixes are refused."""
@@ -176,6 +178,7 @@ class PersonTracker:
         """End of data: process everything still held in the reorder buffers."""
         self._finished = True
         self._dirty = True
+        self._phone_fed = True  # everything held is released now
         self._advance()
 
     def drain(self) -> TrackerOutput:
@@ -257,6 +260,9 @@ class PersonTracker:
 
     def _release_imu(self) -> None:
         """Run the phone samples every stream has passed through the PDR front end (Section III)."""
+        if not self._phone_fed:
+            return  # nothing fed since the last release: it would release nothing
+        self._phone_fed = False
         rel = self._phone.release(self._finished, self._front is not None)
         if rel is None:
             return
