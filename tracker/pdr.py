@@ -142,13 +142,16 @@ class History:
             return 0.0 if scalar else np.zeros_like(np.asarray(t, dtype=float))
         if scalar:
             # Scalar: a binary search, no array conversion (the filter asks per step and per fix).
-            if col == 0:
-                v = self._memo.get(t)  # type: ignore[arg-type]
-                if v is None:
-                    v = self._memo[t] = self._at_scalar(t, 0)  # type: ignore[index]
-                return v
-            return self._at_scalar(t, col)
+            return self.at_time(t) if col == 0 else self._at_scalar(t, col)  # type: ignore[arg-type]
         return self.at_rows(np.asarray(t), (col,))[..., 0]
+
+    def at_time(self, t: int) -> float:
+        """:meth:`at` of column 0 at one time t (ns), remembered until the next append (the
+        filter asks for Θ at the same times for its two tracks)."""
+        v = self._memo.get(t)
+        if v is None:
+            v = self._memo[t] = self._at_scalar(t, 0) if self._n else 0.0
+        return v
 
     def at_rows(
         self, t: NDArray[np.int64] | NDArray[np.float64], cols: tuple[int, ...]

@@ -326,7 +326,7 @@ class PersonTracker:
 
     # -- prediction ------------------------------------------------------------------------------
     def _theta(self, t: int) -> float:
-        return float(self._front.theta.at(t)) if self._front is not None else 0.0
+        return self._front.theta.at_time(t) if self._front is not None else 0.0
 
     def _imu_covers(self, t0: int, t1: int) -> bool:
         if self._front is None:
