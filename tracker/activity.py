@@ -92,8 +92,10 @@ class ActivityDetector:
         g = np.where(ok[:, None], gyro, 0.0)
         # Only the last k−1 samples of the tail matter for this call's windows.
         tail = max(k - 1, 0)
-        a_all = np.vstack([self._tail_acc[len(self._tail_acc) - tail :] if tail else self._tail_acc[:0], acc])
-        g_all = np.vstack(
+        a_all = np.concatenate(
+            [self._tail_acc[len(self._tail_acc) - tail :] if tail else self._tail_acc[:0], acc]
+        )
+        g_all = np.concatenate(
             [self._tail_gyro[len(self._tail_gyro) - tail :] if tail else self._tail_gyro[:0], g]
         )
         ok_all = np.concatenate(
@@ -140,8 +142,8 @@ class ActivityDetector:
         if len(a_all) >= keep:  # the windows' rows already end with the k_max newest (k <= k_max)
             self._tail_acc, self._tail_gyro, self._tail_gyro_ok = a_all[-keep:], g_all[-keep:], ok_all[-keep:]
         else:
-            self._tail_acc = np.vstack([self._tail_acc, acc])[-keep:]
-            self._tail_gyro = np.vstack([self._tail_gyro, g])[-keep:]
+            self._tail_acc = np.concatenate([self._tail_acc, acc])[-keep:]
+            self._tail_gyro = np.concatenate([self._tail_gyro, g])[-keep:]
             self._tail_gyro_ok = np.concatenate([self._tail_gyro_ok, ok])[-keep:]
         return moving_out, va, vg
 

@@ -42,6 +42,15 @@ class GravityLowPass:
         self._zi = (1.0 - self.alpha) * np.asarray(g, dtype=float)[None, :]
 
 
+def stack_columns(*cols: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.stack(cols, axis=1)`` for 1-D float arrays of one length: (N, len(cols)), without
+    np.stack's set-up, which costs more than the copy for a chunk's samples."""
+    out = np.empty((len(cols[0]), len(cols)))
+    for i, c in enumerate(cols):
+        out[:, i] = c
+    return out
+
+
 def unit_rows(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Normalise each row of (N, 3) ``v``; zero rows stay zero."""
     n = np.sqrt(np.add.reduce(v * v, axis=1, keepdims=True))  # np.linalg.norm's sum, without its wrapper
@@ -72,7 +81,7 @@ def horizontal_basis(up: NDArray[np.float64], axis: int) -> tuple[NDArray[np.flo
     # e2 = up × e1, written out (np.cross's set-up costs more than the product for a few rows)
     u0, u1, u2 = up[:, 0], up[:, 1], up[:, 2]
     f0, f1, f2 = e1[:, 0], e1[:, 1], e1[:, 2]
-    e2 = np.stack([u1 * f2 - u2 * f1, u2 * f0 - u0 * f2, u0 * f1 - u1 * f0], axis=1)
+    e2 = stack_columns(u1 * f2 - u2 * f1, u2 * f0 - u0 * f2, u0 * f1 - u1 * f0)
     return e1, e2
 
 
@@ -84,7 +93,7 @@ def project_horizontal(mag: NDArray[np.float64], up: NDArray[np.float64], axis: 
     about the vertical turns this 2-D vector by −Δ.
     """
     e1, e2 = horizontal_basis(up, axis)
-    return np.stack([np.einsum("ij,ij->i", mag, e1), np.einsum("ij,ij->i", mag, e2)], axis=1)
+    return stack_columns(np.einsum("ij,ij->i", mag, e1), np.einsum("ij,ij->i", mag, e2))
 
 
 def total_from_split(

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker.frames import horizontal_basis, reference_axis, unit_rows
+from tracker.frames import horizontal_basis, reference_axis, stack_columns, unit_rows
 from tracker.settings import TrackerSettings
 
 
@@ -44,10 +44,10 @@ def stride_axis(
         return None
     up = unit_rows(up)
     e1, e2 = horizontal_basis(up, reference_axis(up.mean(axis=0)))
-    h = np.stack([np.einsum("ij,ij->i", acc, e1), np.einsum("ij,ij->i", acc, e2)], axis=1)
+    h = stack_columns(np.einsum("ij,ij->i", acc, e1), np.einsum("ij,ij->i", acc, e2))
     # A rotation of the phone by +Δ turns the phone-frame horizontal vector by −Δ: undo with R(Θ).
     c, s = np.cos(theta), np.sin(theta)
-    g = np.stack([c * h[:, 0] - s * h[:, 1], s * h[:, 0] + c * h[:, 1]], axis=1)
+    g = stack_columns(c * h[:, 0] - s * h[:, 1], s * h[:, 0] + c * h[:, 1])
     g = g - g.mean(axis=0)
     C = g.T @ g / len(g)
     w, v = np.linalg.eigh(C)  # ascending

@@ -19,7 +19,14 @@ from numpy.typing import NDArray
 
 from tracker.activity import ActivityDetector
 from tracker.bias import StandstillBias
-from tracker.frames import GravityLowPass, project_horizontal, reference_axis, unit_rows, vertical
+from tracker.frames import (
+    GravityLowPass,
+    project_horizontal,
+    reference_axis,
+    stack_columns,
+    unit_rows,
+    vertical,
+)
 from tracker.magcal import OnlineMagCal
 from tracker.settings import TrackerSettings
 from tracker.steps import RawStep, StepDetector
@@ -173,7 +180,8 @@ class History:
             j0, j1 = 0, n
         x = (t - base).astype(np.float64)
         xp = (tt[j0:j1] - base).astype(np.float64)
-        return np.stack([np.interp(x, xp, self._v[j0:j1, c]) for c in cols], axis=-1)
+        cols_at = [np.interp(x, xp, self._v[j0:j1, c]) for c in cols]
+        return stack_columns(*cols_at) if t.ndim == 1 else np.stack(cols_at, axis=-1)
 
 
 class PdrFrontEnd:
@@ -427,7 +435,7 @@ class PdrFrontEnd:
         phi, valid = self.magcal.apply(h)
         if self.magcal.stable:
             self.counters["mag_rejected"] += int((~valid).sum())
-        self.mag.append(t, np.stack([np.where(np.isnan(phi), 0.0, phi), valid.astype(float), yaw], axis=1))
+        self.mag.append(t, stack_columns(np.where(np.isnan(phi), 0.0, phi), valid.astype(float), yaw))
         return [TrackerEvent(int(tt), "magcal", what) for tt, what in self.magcal.drain_events()]
 
     def mag_heading(self, t0: int, t1: int) -> tuple[float, float] | None:

@@ -46,7 +46,7 @@ class SensorStream:
             t, v = t[fwd], v[fwd]
         if len(t):
             self.t = np.concatenate([self.t, t])
-            self.v = np.vstack([self.v, v])
+            self.v = np.concatenate([self.v, v])
             self.last_t = int(t[-1])
         return bad, back
 
