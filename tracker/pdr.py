@@ -252,9 +252,10 @@ class PdrFrontEnd:
         B = self.s.block_samples
         first_boundary = (B - self._n % B) % B
         blocks = np.arange(first_boundary if first_boundary else B, len(t), B)
-        cuts = np.unique(np.concatenate([[0], gaps, blocks, [len(t)]]))
+        gap_at = set(gaps.tolist())
+        cuts = sorted({0, len(t), *gap_at, *blocks.tolist()})  # np.unique of them, in Python ints
         for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
-            if lo in set(gaps.tolist()):
+            if lo in gap_at:
                 self._gap(int(t[lo]), float(dt_all[lo]) / 1e9, out)
             self._segment(t[lo:hi], acc[lo:hi], gyro[lo:hi], out)
             if self._n % B == 0:
@@ -291,7 +292,7 @@ class PdrFrontEnd:
         # Θ: the gyro heading, integrated over every sample (turns while standing are kept).
         prev = self._t_last if self._t_last is not None else int(t[0])
         dt = np.diff(np.concatenate([[prev], t])).astype(np.float64) / 1e9
-        dt = np.clip(dt, 0.0, self.s.max_interp_gap_s)
+        dt = np.minimum(np.maximum(dt, 0.0), self.s.max_interp_gap_s)  # np.clip's numbers
         theta = self._theta_last + np.cumsum(w_v * dt)
         self._theta_last = float(theta[-1])
         self._t_last = int(t[-1])
@@ -310,9 +311,8 @@ class PdrFrontEnd:
             self.moving = bool(moving[0])
         # Steps in pieces between activity changes, so that the post-processing at a change
         # happens at that sample whatever the chunking.
-        change = np.flatnonzero(moving != np.concatenate([[self.moving], moving[:-1]]))
-        bounds = np.unique(np.concatenate([[0], change, [n]]))
-        changes = set(change.tolist())
+        changes = set(np.flatnonzero(moving != np.concatenate([[self.moving], moving[:-1]])).tolist())
+        bounds = sorted({0, n, *changes})
         for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
             if lo in changes:
                 self._activity_change(int(t[lo]), bool(moving[lo]), out)

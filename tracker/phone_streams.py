@@ -15,6 +15,9 @@ from numpy.typing import NDArray
 from tracker.settings import TrackerSettings
 
 
+_INT64_MIN = int(np.iinfo(np.int64).min)
+
+
 class SensorStream:
     """Buffered samples of one phone sensor (time order enforced, non-finite dropped)."""
 
@@ -37,8 +40,8 @@ class SensorStream:
         if len(t) == 0:
             return bad, 0
         back = 0
-        floor = self.last_t if self.last_t is not None else np.iinfo(np.int64).min
-        if not (t[0] > floor and (len(t) == 1 or bool(np.all(t[1:] > t[:-1])))):
+        floor = self.last_t if self.last_t is not None else _INT64_MIN
+        if not (t[0] > floor and (len(t) == 1 or bool((t[1:] > t[:-1]).all()))):
             # Keep only samples strictly after the last one (a stream going backwards is refused).
             run_max = np.maximum.accumulate(np.concatenate([[floor], t]))[:-1]
             fwd = t > run_max

@@ -162,11 +162,10 @@ class StepDetector:
         # A new lobe starts wherever the sign differs from the previous sample's.
         prev = np.concatenate([[self._lobe_sign], pos[:-1]])
         change = np.flatnonzero(pos != prev)
-        bounds = np.unique(np.concatenate([[0], change, [n]]))
-        starts = bounds[:-1]
+        first_is_new = len(change) > 0 and change[0] == 0
+        starts = change if first_is_new else np.concatenate([[0], change])  # the lobes' starts here
         seg_max = np.maximum.reduceat(sig, starts)
         seg_min = np.minimum.reduceat(sig, starts)
-        first_is_new = len(change) > 0 and change[0] == 0
         steps: list[RawStep] = []
         # Per lobe in Python floats and ints (one conversion per array, not one per lobe).
         lobes = zip(
