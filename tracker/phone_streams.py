@@ -14,7 +14,6 @@ from numpy.typing import NDArray
 
 from tracker.settings import TrackerSettings
 
-
 _INT64_MIN = int(np.iinfo(np.int64).min)
 
 
