@@ -31,11 +31,15 @@ def window_cov_trace(x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
 
 
 def _cov_trace(
-    x: NDArray[np.float64], hi: NDArray[np.int64], lo: NDArray[np.int64], cnt: NDArray[np.float64]
+    x: NDArray[np.float64],
+    hi: NDArray[np.int64] | slice,
+    lo: NDArray[np.int64] | slice,
+    cnt: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """:func:`window_cov_trace` of the windows x[lo:hi] only (cnt = hi − lo as floats), from running
-    sums over all of x: the same numbers for those windows."""
-    if len(hi) == 0:
+    sums over all of x: the same numbers for those windows. hi, lo: index arrays, or slices when
+    they are runs of consecutive indices (cheaper to take)."""
+    if len(cnt) == 0:
         return np.zeros(0)
     # Centre on the first row to keep the running sums well conditioned.
     xc = x - x[0]
@@ -103,16 +107,19 @@ class ActivityDetector:
         )
         m = len(a_all) - n
         # The windows ending at this call's samples (indices into the running sums of a_all).
-        hi = np.arange(m + 1, m + n + 1)
-        lo = np.maximum(0, hi - k)
-        cnt = (hi - lo).astype(float)
+        hi_i = np.arange(m + 1, m + n + 1)
+        lo_i = np.maximum(0, hi_i - k)
+        cnt = (hi_i - lo_i).astype(float)
+        # The same indices as slices where they are consecutive (hi always; lo once the tail is full).
+        hi = slice(m + 1, m + n + 1)
+        lo = slice(m + 1 - k, m + 1 - k + n) if m + 1 - k >= 0 else lo_i
         va = _cov_trace(a_all, hi, lo, cnt)
         vg = _cov_trace(g_all, hi, lo, cnt)
         # Norm of the window mean angular rate: a sustained turn, not noise or wobble.
         c1 = np.empty((len(g_all) + 1, 3))
         c1[0] = 0.0
         np.cumsum(g_all, axis=0, out=c1[1:])
-        mean_rate = (c1[hi] - c1[lo]) / (hi - lo)[:, None]
+        mean_rate = (c1[hi] - c1[lo]) / cnt[:, None]
         self.last_turn_rate = np.sqrt(np.add.reduce(mean_rate * mean_rate, axis=1))  # np.linalg.norm
         # The gyroscope only votes where its whole window had data.
         okc = np.concatenate([[0], np.cumsum(~ok_all)])
