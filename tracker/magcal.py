@@ -193,7 +193,8 @@ def heading(xy_cal: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def norm_ratio(fit: EllipseFit, xy: NDArray[np.float64]) -> NDArray[np.float64]:
     """Section III.D: |h_cal| / radius for raw readings xy (N, 2) µT; 1 for an undisturbed reading."""
-    return np.linalg.norm(calibrate(fit, xy), axis=1) / fit.radius
+    cal = calibrate(fit, xy)
+    return np.sqrt(np.add.reduce(cal * cal, axis=1)) / fit.radius  # np.linalg.norm's rows
 
 
 def fit_change(new: EllipseFit, old: EllipseFit) -> float:
@@ -366,7 +367,7 @@ class OnlineMagCal:
             raise ValueError(f"yaw has {len(w)} readings but xy has {n}")
         idx = self._n_seen + np.arange(n)
         self._n_seen += n
-        keep = (idx % s.decimation == 0) & np.all(np.isfinite(p), axis=1)
+        keep = (idx % s.decimation == 0) & np.isfinite(p).all(axis=1)
         t, p, w = t[keep], p[keep], w[keep]
         i = 0
         while i < len(p):
@@ -491,7 +492,7 @@ class OnlineMagCal:
             return np.full(len(p), np.nan), np.zeros(len(p), dtype=bool)
         cal = calibrate(self._in_use, p)
         phi = -heading(cal)
-        ratio = np.linalg.norm(cal, axis=1) / self._in_use.radius
+        ratio = np.sqrt(np.add.reduce(cal * cal, axis=1)) / self._in_use.radius  # np.linalg.norm's rows
         valid = np.isfinite(ratio) & (np.abs(ratio - 1.0) <= self.settings.norm_tolerance)
         return phi, valid
 

@@ -285,7 +285,7 @@ class PdrFrontEnd:
             g_mag = float(np.linalg.norm(self.bias.gravity))
             a_v = vertical(acc, up) - g_mag
         else:
-            a_v = vertical(acc, up) - np.linalg.norm(g_lp, axis=1)
+            a_v = vertical(acc, up) - np.sqrt(np.add.reduce(g_lp * g_lp, axis=1))  # np.linalg.norm
         gyro_c = gyro - self.bias.gyro
         gyro_0 = np.where(np.isnan(gyro_c), 0.0, gyro_c)  # rows without gyroscope data: 0
         w_v = vertical(gyro_0, up)
