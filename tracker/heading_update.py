@@ -129,9 +129,10 @@ def walking_heading(
     heading: float, theta: Any, t: int, stride_ns: int, theta_now: float, s: TrackerSettings
 ) -> float:
     """The reported heading at a step's end t (ns): :func:`stride_heading` over the last stride
-    (``stride_ns``) of the Θ series ``theta`` (``.t`` ns, ``.v`` (N, 1) rad), or θ itself with fewer
+    (``stride_ns``) of the Θ series ``theta`` (a :class:`tracker.pdr.History`: ``.t`` ns, ``.v`` (N, 1)
+    rad, ``.index``), or θ itself with fewer
     than ``stride_heading_min_samples`` samples. heading: θ (rad); theta_now: Θ(t) (rad)."""
-    i0, i1 = np.searchsorted(theta.t, [t - stride_ns, t])
+    i0, i1 = theta.index(t - stride_ns), theta.index(t)
     if i1 - i0 < s.stride_heading_min_samples:
         return heading
     tt = (theta.t[i0:i1] - theta.t[i1 - 1]).astype(np.float64) / 1e9

@@ -151,16 +151,17 @@ def stride_samples(
 
     t: the stride's end (phone ns); stride_ns: its duration (ns).
     """
-    i0, i1 = np.searchsorted(fe.acc.t, [t - stride_ns, t + 1])
+    i0, i1 = fe.acc.index(t - stride_ns), fe.acc.index(t + 1)
     if i1 - i0 < min_samples:
         return None
     tt = fe.acc.t[i0:i1]
     acc = fe.acc.v[i0:i1]
     # "up" has a row at each accelerometer time (both series are appended with the same times):
     # the rows themselves, which is what interpolating at those times gives.
-    u0, u1 = np.searchsorted(fe.up.t, [tt[0], tt[-1] + 1])
+    t_first, t_last = int(tt[0]), int(tt[-1])
+    u0, u1 = fe.up.index(t_first), fe.up.index(t_last + 1)
     up = fe.up.v[u0:u1]
-    g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
+    g0, g1 = fe.gyro.index(t_first), fe.gyro.index(t_last + 1)
     gy = fe.gyro.v[g0:g1]
     gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
     return tt, acc, up, gyro_rms
@@ -204,7 +205,7 @@ def on_stride(
             P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
     if not heading_known or mode == "swinging" or not s.mount_rotation_rad:
         return P, events
-    th0, th1 = np.searchsorted(fe.theta.t, [tt[0], tt[-1] + 1])  # Θ has a row at each time too
+    th0, th1 = fe.theta.index(int(tt[0])), fe.theta.index(int(tt[-1]) + 1)  # Θ has a row at each time too
     th = fe.theta.v[th0:th1, 0]
     if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
         return P, events  # in a turn the centripetal acceleration tilts the axis

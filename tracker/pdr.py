@@ -102,6 +102,10 @@ class History:
         self._v[self._n : self._n + m] = v.reshape(m, -1)
         self._n += m
 
+    def index(self, t: int) -> int:
+        """``np.searchsorted(self.t, t)``: the first sample at or after t (ns), by bisect."""
+        return bisect.bisect_left(self._tl, t)
+
     @property
     def last_t(self) -> int | None:
         return int(self._t[self._n - 1]) if self._n else None
@@ -443,14 +447,14 @@ class PdrFrontEnd:
         gyro (φ_i + Θ(t1) − Θ(t_i)), circular mean; returns (yaw, circular spread) or None."""
         if not self.magcal.stable or len(self.mag.t) == 0:
             return None
-        i0, i1 = np.searchsorted(self.mag.t, [t0, t1 + 1])
+        i0, i1 = self.mag.index(t0), self.mag.index(t1 + 1)
         if i1 - i0 < 3:
             return None
         v = self.mag.v[i0:i1]
         ok = v[:, 1] > 0.5
-        if ok.sum() < max(3, 0.6 * (i1 - i0)):
+        if np.count_nonzero(ok) < max(3, 0.6 * (i1 - i0)):
             return None
-        th1 = float(self.theta.at(t1))
+        th1 = self.theta.at_time(t1)
         ang = v[ok, 0] + (th1 - v[ok, 2])
         c, s = np.cos(ang).mean(), np.sin(ang).mean()
         r = float(np.hypot(c, s))
