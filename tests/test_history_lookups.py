@@ -15,7 +15,7 @@ def _series_with_gaps(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.cumsum(dt).astype(np.int64)
 
 
-def test_covers_with_the_kept_gap_starts_equals_the_sample_by_sample_check() -> None:
+def test_covers_and_index_equal_the_sample_by_sample_check_and_searchsorted() -> None:
     rng = np.random.default_rng(3)
     t = _series_with_gaps(rng, 3000)
     gap_ns, slack_ns = 200_000_000, 50_000_000
@@ -31,6 +31,7 @@ def test_covers_with_the_kept_gap_starts_equals_the_sample_by_sample_check() -> 
             t0 = int(rng.integers(int(fast.t[0]) - 10**8, int(t[hi - 1]) + 10**8))
             t1 = t0 + int(rng.choice([0, 10**7, 10**8, 10**9, 3 * 10**9]))
             assert fast.covers(t0, t1, slack_ns, gap_ns) == plain.covers(t0, t1, slack_ns, gap_ns)
+            assert fast.index(t0) == int(np.searchsorted(fast.t, t0))
 
 
 def test_uwb_positions_found_by_binary_search_equal_the_scan_of_all_points() -> None:
