@@ -160,9 +160,13 @@ def take_step_share(
     """Δs (m) the filter moves by up to phone time t (ns): the share of the first pending step it
     has not yet applied (Eq. 8 is linear in Δs). Estimated (bridged) steps move only the PDR-only
     track (fused False). length_of: the step's length (m, Eq. 4). Marks the share as applied."""
-    ps = next((c for c in steps if not (c.raw.bridged and fused)), None)
-    frac = step_fraction(ps, t) if ps is not None else None
-    if ps is None or frac is None:
+    for ps in steps:  # the first pending step this filter applies
+        if not (fused and ps.raw.bridged):
+            break
+    else:
+        return 0.0
+    frac = step_fraction(ps, t)
+    if frac is None:
         return 0.0
     share = max(frac - (ps.done if fused else ps.pdr_done), 0.0)
     ds = length_of(ps) * share
