@@ -354,9 +354,8 @@ class PersonTracker:
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
         sigma_ds = step_update.step_sigma(ds, self._q_scale, s)
         sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s)
-        th = float(f.x[2])
         if f.heading_known and fused and ds:
-            thm = th + 0.5 * dtheta
+            thm = float(f.x[2]) + 0.5 * dtheta
             disp = self._fix_noise.disp
             disp[0] += ds * math.cos(thm)
             disp[1] += ds * math.sin(thm)
