@@ -42,6 +42,12 @@ class GravityLowPass:
         self._zi = (1.0 - self.alpha) * np.asarray(g, dtype=float)[None, :]
 
 
+def mean(x: NDArray[np.float64], axis: int = 0) -> NDArray[np.float64] | np.float64:
+    """``np.mean(x, axis)``, the same numbers (its sum, ``np.add.reduce``, over the count) without
+    its wrapper, which costs more than the sum for a step's or a stride's samples."""
+    return np.add.reduce(x, axis=axis) / x.shape[axis]
+
+
 def stack_columns(*cols: NDArray[np.float64]) -> NDArray[np.float64]:
     """``np.stack(cols, axis=1)`` for 1-D float arrays of one length: (N, len(cols)), without
     np.stack's set-up, which costs more than the copy for a chunk's samples."""

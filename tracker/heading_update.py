@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker import ekf
+from tracker import ekf, frames
 from tracker.settings import TrackerSettings
 
 #: H of a heading measurement: Eq. 9, C = [0 0 1].
@@ -118,7 +118,7 @@ def stride_heading(
     heading: θ (rad); tt: (N,) times relative to now (s, ≤ 0); vv: (N,) Θ at them (rad);
     theta_now: Θ(now) (rad). Returns rad, wrapped.
     """
-    tm, vm = tt.mean(), vv.mean()
+    tm, vm = frames.mean(tt), frames.mean(vv)
     dt_ = tt - tm
     slope = float(dt_ @ (vv - vm)) / max(float(dt_ @ dt_), 1e-12)
     icpt = vm - slope * tm  # the line at now (tt = 0)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker.frames import horizontal_basis, reference_axis, stack_columns, unit_rows
+from tracker.frames import horizontal_basis, mean, reference_axis, stack_columns, unit_rows
 from tracker.settings import TrackerSettings
 
 
@@ -43,12 +43,12 @@ def stride_axis(
     if len(acc) < 8:
         return None
     up = unit_rows(up)
-    e1, e2 = horizontal_basis(up, reference_axis(up.mean(axis=0)))
+    e1, e2 = horizontal_basis(up, reference_axis(mean(up)))
     h = stack_columns(np.einsum("ij,ij->i", acc, e1), np.einsum("ij,ij->i", acc, e2))
     # A rotation of the phone by +Δ turns the phone-frame horizontal vector by −Δ: undo with R(Θ).
     c, s = np.cos(theta), np.sin(theta)
     g = stack_columns(c * h[:, 0] - s * h[:, 1], s * h[:, 0] + c * h[:, 1])
-    g = g - g.mean(axis=0)
+    g = g - mean(g)
     C = g.T @ g / len(g)
     w, v = np.linalg.eigh(C)  # ascending
     ratio = float(w[1] / w[0]) if w[0] > 1e-12 else float("inf")
@@ -163,7 +163,7 @@ def stride_samples(
     up = fe.up.v[u0:u1]
     g0, g1 = fe.gyro.index(t_first), fe.gyro.index(t_last + 1)
     gy = fe.gyro.v[g0:g1]
-    gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
+    gyro_rms = float(np.sqrt(mean(np.add.reduce(gy * gy, axis=1)))) if len(gy) else 0.0  # np.sum of gy²
     return tt, acc, up, gyro_rms
 
 
@@ -196,7 +196,7 @@ def on_stride(
     if stride is None:
         return P, events
     tt, acc, up, gyro_rms = stride
-    mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
+    mode = classify_mount(mean(up), gyro_rms, s.mount_swing_rms)
     new, old = mode_step(state, mode, s.mount_confirm_strides)
     if new:
         events.append(mode)

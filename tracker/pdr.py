@@ -21,6 +21,7 @@ from tracker.activity import ActivityDetector
 from tracker.bias import StandstillBias
 from tracker.frames import (
     GravityLowPass,
+    mean,
     project_horizontal,
     reference_axis,
     stack_columns,
@@ -456,7 +457,7 @@ class PdrFrontEnd:
             return None
         th1 = self.theta.at_time(t1)
         ang = v[ok, 0] + (th1 - v[ok, 2])
-        c, s = np.cos(ang).mean(), np.sin(ang).mean()
+        c, s = mean(np.cos(ang)), mean(np.sin(ang))
         r = float(np.hypot(c, s))
         spread = float(np.sqrt(max(-2.0 * np.log(max(r, 1e-9)), 0.0)))
         return float(np.arctan2(s, c)), spread
