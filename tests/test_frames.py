@@ -8,8 +8,10 @@ from scipy.spatial.transform import Rotation
 from tracker.frames import (
     GravityLowPass,
     horizontal_basis,
+    mean,
     project_horizontal,
     reference_axis,
+    stack_columns,
     total_from_split,
     unit_rows,
     vertical,
@@ -62,3 +64,13 @@ def test_split_streams_add_up_to_the_total():
     lin = np.random.default_rng(0).normal(0, 1, (10, 3))
     grav = np.tile([0.0, 9.81, 0.0], (10, 1))
     assert np.allclose(total_from_split(t, lin, t, grav), lin + grav)
+
+
+def test_mean_and_stack_columns_give_numpys_numbers_to_the_bit() -> None:
+    rng = np.random.default_rng(11)
+    for n in (1, 7, 78, 300):
+        x = rng.normal(size=(n, 3)) * 10.0 ** rng.integers(-3, 4, size=3)
+        assert mean(x).tobytes() == np.mean(x, axis=0).tobytes()
+        assert mean(x[:, 1]) == np.mean(x[:, 1])
+        cols = [x[:, 0] * 2.0, x[:, 1], x[:, 2] - 1.0]
+        assert stack_columns(*cols).tobytes() == np.stack(cols, axis=1).tobytes()
