@@ -43,7 +43,8 @@ class UwbHistory:
 
     def trim(self, t: int) -> None:
         """Forget positions older than ``uwb_history_s`` before t (ns)."""
-        while self.points and self.points[0][0] < t - self.s.uwb_history_s * 1e9:
+        oldest = t - self.s.uwb_history_s * 1e9
+        while self.points and self.points[0][0] < oldest:
             self.points.popleft()
             self._times.popleft()
 
