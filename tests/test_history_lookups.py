@@ -9,29 +9,34 @@ from tracker.settings import TrackerSettings
 from tracker.uwb_history import UwbHistory
 
 
-def _series_with_gaps(rng: np.random.Generator, n: int) -> np.ndarray:
+def _series(rng: np.random.Generator, n: int, gap_share: float) -> np.ndarray:
     dt = rng.integers(5_000_000, 15_000_000, n)  # 5-15 ms
-    dt[rng.random(n) < 0.01] = 400_000_000  # some gaps of 0.4 s
+    dt[rng.random(n) < gap_share] = 400_000_000  # gaps of 0.4 s
     return np.cumsum(dt).astype(np.int64)
 
 
 def test_covers_and_index_equal_the_sample_by_sample_check_and_searchsorted() -> None:
     rng = np.random.default_rng(3)
-    t = _series_with_gaps(rng, 3000)
     gap_ns, slack_ns = 200_000_000, 50_000_000
-    # A short memory, so that the buffers are compacted while the series grows.
-    fast, plain = History(1, int(2e9), gap_ns), History(1, int(2e9))
-    lo = 0
-    while lo < len(t):
-        hi = min(len(t), lo + int(rng.integers(1, 120)))
-        fast.append(t[lo:hi], np.zeros(hi - lo))
-        plain.append(t[lo:hi], np.zeros(hi - lo))
-        lo = hi
-        for _ in range(20):
-            t0 = int(rng.integers(int(fast.t[0]) - 10**8, int(t[hi - 1]) + 10**8))
-            t1 = t0 + int(rng.choice([0, 10**7, 10**8, 10**9, 3 * 10**9]))
-            assert fast.covers(t0, t1, slack_ns, gap_ns) == plain.covers(t0, t1, slack_ns, gap_ns)
-            assert fast.index(t0) == int(np.searchsorted(fast.t, t0))
+    for gap_share in (0.0, 0.01):
+        t = _series(rng, 3000, gap_share)
+        # A short memory, so that the buffers are compacted while the series grows.
+        fast, plain = History(1, int(2e9), gap_ns), History(1, int(2e9))
+        lo = 0
+        while lo < len(t):
+            hi = min(len(t), lo + int(rng.integers(1, 120)))
+            fast.append(t[lo:hi], np.zeros(hi - lo))
+            plain.append(t[lo:hi], np.zeros(hi - lo))
+            lo = hi
+            last = int(t[hi - 1])
+            for _ in range(20):
+                t0 = int(rng.integers(int(fast.t[0]) - 10**8, last + 10**8))
+                t1 = t0 + int(rng.choice([0, 10**7, 10**8, 10**9, 3 * 10**9]))
+                # ... and intervals that end just after the last sample (within the slack)
+                t1b = last + int(rng.integers(-slack_ns, slack_ns))
+                for a, b in ((t0, t1), (min(t0, t1b), t1b)):
+                    assert fast.covers(a, b, slack_ns, gap_ns) == plain.covers(a, b, slack_ns, gap_ns)
+                assert fast.index(t0) == int(np.searchsorted(fast.t, t0))
 
 
 def test_uwb_positions_found_by_binary_search_equal_the_scan_of_all_points() -> None:

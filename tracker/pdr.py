@@ -122,10 +122,12 @@ class History:
         tl = self._tl
         if not (bool(tl) and tl[0] <= t0 and t1 <= tl[-1] + slack_ns):
             return False
-        if max_gap_ns is None or (max_gap_ns == self.gap_ns and not self._gap_starts):
+        if max_gap_ns is None:
             return True
         if t1 > tl[-1]:
             return False
+        if max_gap_ns == self.gap_ns and not self._gap_starts:
+            return True
         i = max(bisect.bisect_right(tl, t0) - 1, 0)  # the last sample at or before t0
         j = min(bisect.bisect_left(tl, t1), len(tl) - 1)  # the first at or after t1 (or the last)
         if max_gap_ns == self.gap_ns:
