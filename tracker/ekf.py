@@ -41,12 +41,14 @@ def predict(
     dtheta: float,
     sigma_ds: float,
     sigma_dtheta: float,
+    q_pos: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eq. 8: x_{i|i−1} = A x_{i−1} + [Δs cos θ_m, Δs sin θ_m, Δθ]ᵀ, P = J P Jᵀ + Q.
 
     x: (3,) [m, m, rad]; P: (3, 3); ds: step length Δs (m); dtheta: heading change (ω̄ − b_ω)·Δt (rad);
     sigma_ds, sigma_dtheta: their standard deviations (m, rad), which make Q = G diag(σ²) Gᵀ.
-    θ_m = θ + Δθ/2 is the mid-interval heading. Returns (x, P).
+    θ_m = θ + Δθ/2 is the mid-interval heading. q_pos: a position random walk (m²) added after
+    Eq. 8, the same numbers as :func:`diffuse` (P, q_pos, 0) of the result. Returns (x, P).
     """
     x0, x1, x2 = x.tolist()
     th = x2 + 0.5 * dtheta
@@ -73,7 +75,10 @@ def predict(
     q11 += s * s * vs + g11 * g11 * vt
     q12 += g11 * vt
     q22 += vt
-    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    if q_pos:
+        q00 += q_pos  # + diag(q_pos, q_pos, 0), as diffuse
+        q11 += q_pos
+    Pn = np.array([q00, q01, q02, q01, q11, q12, q02, q12, q22]).reshape(3, 3)
     return xn, Pn
 
 
@@ -118,14 +123,14 @@ def update(
     R: (m, m) measurement covariance; gate: chi-square bound on d² (None: always accept).
     Eq. 10 is H = C = [0 0 1] with the magnetometer heading; Eq. 12 is H = I (or the lever-arm
     Jacobian) with the UWB position and heading. One- and two-dimensional measurements (every
-    measurement of the tracker) are written out in scalars (:func:`update_2d`): numpy's
+    measurement of the tracker) are written out in scalars (:func:`update_1d`, :func:`update_2d`): numpy's
     small-matrix overhead would dominate; larger ones use numpy.
     """
     residual = np.atleast_1d(np.asarray(residual, dtype=float))
     H = np.atleast_2d(np.asarray(H, dtype=float))
     R = np.atleast_2d(np.asarray(R, dtype=float))
     if len(residual) == 1:
-        return _update_scalar(x, P, float(residual[0]), H[0], float(R[0, 0]), gate)
+        return update_1d(x, P, float(residual[0]), H[0].tolist(), float(R[0, 0]), gate)
     if len(residual) == 2:
         (n0, n1), (h0, h1), (r0, r1) = residual.tolist(), H.tolist(), R.tolist()
         return update_2d(x, P, n0, n1, h0, h1, r0[0], r0[1], r1[1], gate)
@@ -254,22 +259,26 @@ def update_2d(
         + e20 * k10
         + e21 * k11
     )
-    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    Pn = np.array([q00, q01, q02, q01, q11, q12, q02, q12, q22]).reshape(3, 3)
     return Update(xn, Pn, d2, True)
 
 
-def _update_scalar(
+def update_1d(
     x: NDArray[np.float64],
     P: NDArray[np.float64],
     nu: float,
-    h: NDArray[np.float64],
+    h: list[float],
     r: float,
     gate: float | None,
 ) -> Update:
-    """Eq. 10 for one scalar measurement (heading, or one UWB range), in the same Joseph form,
-    written out in scalars."""
+    """:func:`update` for one scalar measurement (heading, Eq. 10, or one UWB range), in the same
+    Joseph form, written out in scalars.
+
+    x: (3,); P: (3, 3) symmetric; nu: ν (wrapped if an angle); h: the row of H (3 floats);
+    r: R (variance); gate: chi-square bound on d² (None: always accept).
+    """
     (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
-    a0, a1, a2 = h.tolist()
+    a0, a1, a2 = h
     u0 = p00 * a0 + p01 * a1 + p02 * a2  # P Hᵀ
     u1 = p01 * a0 + p11 * a1 + p12 * a2
     u2 = p02 * a0 + p12 * a1 + p22 * a2
@@ -287,5 +296,5 @@ def _update_scalar(
     q11 = p11 - 2.0 * k1 * u1 + s * k1 * k1
     q12 = p12 - k1 * u2 - u1 * k2 + s * k1 * k2
     q22 = p22 - 2.0 * k2 * u2 + s * k2 * k2
-    Pn = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    Pn = np.array([q00, q01, q02, q01, q11, q12, q02, q12, q22]).reshape(3, 3)
     return Update(xn, Pn, d2, True)

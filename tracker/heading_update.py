@@ -13,11 +13,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker import ekf
+from tracker import ekf, frames
 from tracker.settings import TrackerSettings
 
 #: H of a heading measurement: Eq. 9, C = [0 0 1].
 H_HEADING = np.array([[0.0, 0.0, 1.0]])
+_H_HEADING_ROW = [0.0, 0.0, 1.0]
 
 
 def uwb_course(
@@ -71,8 +72,8 @@ def course_update(
 
     x: (3,); P: (3, 3); z: the UWB course (rad); sig: its σ (rad).
     """
-    R = np.array([[s.uwb_heading_variance_factor * sig**2]])
-    return ekf.update(x, P, np.array([ekf.wrap(z - x[2])]), H_HEADING, R, s.gate_chi2_1d)
+    r = s.uwb_heading_variance_factor * sig**2
+    return ekf.update_1d(x, P, float(ekf.wrap(z - x[2])), _H_HEADING_ROW, r, s.gate_chi2_1d)
 
 
 def mag_update(
@@ -84,8 +85,8 @@ def mag_update(
     x: (3,); P: (3, 3); z: magnetic heading plus the learned shift (rad, GF);
     spread: its disagreement with the gyro over the step (rad).
     """
-    R = np.array([[s.mag_heading_sigma**2 + spread**2]])
-    return ekf.update(x, P, np.array([ekf.wrap(z - x[2])]), H_HEADING, R, s.gate_chi2_1d)
+    r = s.mag_heading_sigma**2 + spread**2
+    return ekf.update_1d(x, P, float(ekf.wrap(z - x[2])), _H_HEADING_ROW, r, s.gate_chi2_1d)
 
 
 def mag_shift_estimate(samples: Sequence[float], s: TrackerSettings) -> float | None:
@@ -117,7 +118,7 @@ def stride_heading(
     heading: θ (rad); tt: (N,) times relative to now (s, ≤ 0); vv: (N,) Θ at them (rad);
     theta_now: Θ(now) (rad). Returns rad, wrapped.
     """
-    tm, vm = tt.mean(), vv.mean()
+    tm, vm = frames.mean(tt), frames.mean(vv)
     dt_ = tt - tm
     slope = float(dt_ @ (vv - vm)) / max(float(dt_ @ dt_), 1e-12)
     icpt = vm - slope * tm  # the line at now (tt = 0)
@@ -128,9 +129,10 @@ def walking_heading(
     heading: float, theta: Any, t: int, stride_ns: int, theta_now: float, s: TrackerSettings
 ) -> float:
     """The reported heading at a step's end t (ns): :func:`stride_heading` over the last stride
-    (``stride_ns``) of the Θ series ``theta`` (``.t`` ns, ``.v`` (N, 1) rad), or θ itself with fewer
+    (``stride_ns``) of the Θ series ``theta`` (a :class:`tracker.pdr.History`: ``.t`` ns, ``.v`` (N, 1)
+    rad, ``.index``), or θ itself with fewer
     than ``stride_heading_min_samples`` samples. heading: θ (rad); theta_now: Θ(t) (rad)."""
-    i0, i1 = np.searchsorted(theta.t, [t - stride_ns, t])
+    i0, i1 = theta.index(t - stride_ns), theta.index(t)
     if i1 - i0 < s.stride_heading_min_samples:
         return heading
     tt = (theta.t[i0:i1] - theta.t[i1 - 1]).astype(np.float64) / 1e9

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker.frames import horizontal_basis, reference_axis, unit_rows
+from tracker.frames import horizontal_basis, mean, reference_axis, stack_columns, unit_rows
 from tracker.settings import TrackerSettings
 
 
@@ -43,12 +43,12 @@ def stride_axis(
     if len(acc) < 8:
         return None
     up = unit_rows(up)
-    e1, e2 = horizontal_basis(up, reference_axis(up.mean(axis=0)))
-    h = np.stack([np.einsum("ij,ij->i", acc, e1), np.einsum("ij,ij->i", acc, e2)], axis=1)
+    e1, e2 = horizontal_basis(up, reference_axis(mean(up)))
+    h = stack_columns(np.einsum("ij,ij->i", acc, e1), np.einsum("ij,ij->i", acc, e2))
     # A rotation of the phone by +Δ turns the phone-frame horizontal vector by −Δ: undo with R(Θ).
     c, s = np.cos(theta), np.sin(theta)
-    g = np.stack([c * h[:, 0] - s * h[:, 1], s * h[:, 0] + c * h[:, 1]], axis=1)
-    g = g - g.mean(axis=0)
+    g = stack_columns(c * h[:, 0] - s * h[:, 1], s * h[:, 0] + c * h[:, 1])
+    g = g - mean(g)
     C = g.T @ g / len(g)
     w, v = np.linalg.eigh(C)  # ascending
     ratio = float(w[1] / w[0]) if w[0] > 1e-12 else float("inf")
@@ -151,15 +151,19 @@ def stride_samples(
 
     t: the stride's end (phone ns); stride_ns: its duration (ns).
     """
-    i0, i1 = np.searchsorted(fe.acc.t, [t - stride_ns, t + 1])
+    i0, i1 = fe.acc.index(t - stride_ns), fe.acc.index(t + 1)
     if i1 - i0 < min_samples:
         return None
     tt = fe.acc.t[i0:i1]
     acc = fe.acc.v[i0:i1]
-    up = fe.up.at_rows(tt, (0, 1, 2))
-    g0, g1 = np.searchsorted(fe.gyro.t, [tt[0], tt[-1] + 1])
+    # "up" has a row at each accelerometer time (both series are appended with the same times):
+    # the rows themselves, which is what interpolating at those times gives.
+    t_first, t_last = int(tt[0]), int(tt[-1])
+    u0, u1 = fe.up.index(t_first), fe.up.index(t_last + 1)
+    up = fe.up.v[u0:u1]
+    g0, g1 = fe.gyro.index(t_first), fe.gyro.index(t_last + 1)
     gy = fe.gyro.v[g0:g1]
-    gyro_rms = float(np.sqrt(np.mean(np.sum(gy**2, axis=1)))) if len(gy) else 0.0
+    gyro_rms = float(np.sqrt(mean(np.add.reduce(gy * gy, axis=1)))) if len(gy) else 0.0  # np.sum of gy²
     return tt, acc, up, gyro_rms
 
 
@@ -192,7 +196,7 @@ def on_stride(
     if stride is None:
         return P, events
     tt, acc, up, gyro_rms = stride
-    mode = classify_mount(up.mean(axis=0), gyro_rms, s.mount_swing_rms)
+    mode = classify_mount(mean(up), gyro_rms, s.mount_swing_rms)
     new, old = mode_step(state, mode, s.mount_confirm_strides)
     if new:
         events.append(mode)
@@ -201,7 +205,8 @@ def on_stride(
             P[2, 2] = max(P[2, 2], s.guard_heading_sigma**2)
     if not heading_known or mode == "swinging" or not s.mount_rotation_rad:
         return P, events
-    th = np.asarray(fe.theta.at(tt), dtype=float)
+    th0, th1 = fe.theta.index(int(tt[0])), fe.theta.index(int(tt[-1]) + 1)  # Θ has a row at each time too
+    th = fe.theta.v[th0:th1, 0]
     if abs(float(th[-1] - th[0])) > s.mount_axis_max_turn:
         return P, events  # in a turn the centripetal acceleration tilts the axis
     ax = stride_axis(acc, up, th)

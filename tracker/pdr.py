@@ -19,7 +19,15 @@ from numpy.typing import NDArray
 
 from tracker.activity import ActivityDetector
 from tracker.bias import StandstillBias
-from tracker.frames import GravityLowPass, project_horizontal, reference_axis, unit_rows, vertical
+from tracker.frames import (
+    GravityLowPass,
+    mean,
+    project_horizontal,
+    reference_axis,
+    stack_columns,
+    unit_rows,
+    vertical,
+)
 from tracker.magcal import OnlineMagCal
 from tracker.settings import TrackerSettings
 from tracker.steps import RawStep, StepDetector
@@ -41,9 +49,11 @@ class History:
     """A bounded time series (t_ns, values) for interpolation by the filter (Θ, up vector).
 
     Amortised appends into a buffer that is compacted when full; keeps at least ``keep_ns``.
+    gap_ns: the gap the filter asks :meth:`covers` about most (ns); the series keeps the times
+    where such gaps start, so that the question costs two binary searches (None: not kept).
     """
 
-    def __init__(self, width: int, keep_ns: int) -> None:
+    def __init__(self, width: int, keep_ns: int, gap_ns: int | None = None) -> None:
         self._t = np.zeros(1024, dtype=np.int64)
         self._v = np.zeros((1024, width))
         self._n = 0
@@ -54,6 +64,9 @@ class History:
         # Scalar lookups of column 0 since the last append (the filter asks for Θ at the same
         # times for its two tracks): t -> value.
         self._memo: dict[int | float, float] = {}
+        self.gap_ns = gap_ns
+        # Times of the samples followed by a gap longer than gap_ns (increasing).
+        self._gap_starts: list[int] = []
 
     @property
     def t(self) -> NDArray[np.int64]:
@@ -79,11 +92,20 @@ class History:
             nv[:keep] = self._v[cut : self._n]
             self._t, self._v, self._n = nt, nv, keep
             del self._tl[:cut]
+            if self._tl:
+                del self._gap_starts[: bisect.bisect_left(self._gap_starts, self._tl[0])]
+        if self.gap_ns is not None:
+            tt = np.concatenate([self._t[self._n - 1 : self._n], t])  # with the last one before
+            self._gap_starts.extend(tt[:-1][np.diff(tt) > self.gap_ns].tolist())
         self._t[self._n : self._n + m] = t
         self._tl.extend(t.tolist())
         self._memo.clear()
         self._v[self._n : self._n + m] = v.reshape(m, -1)
         self._n += m
+
+    def index(self, t: int) -> int:
+        """``np.searchsorted(self.t, t)``: the first sample at or after t (ns), by bisect."""
+        return bisect.bisect_left(self._tl, t)
 
     @property
     def last_t(self) -> int | None:
@@ -104,8 +126,15 @@ class History:
             return True
         if t1 > tl[-1]:
             return False
+        if max_gap_ns == self.gap_ns and not self._gap_starts:
+            return True
         i = max(bisect.bisect_right(tl, t0) - 1, 0)  # the last sample at or before t0
         j = min(bisect.bisect_left(tl, t1), len(tl) - 1)  # the first at or after t1 (or the last)
+        if max_gap_ns == self.gap_ns:
+            # A gap starts at some k in [i, j) iff a gap start time lies in [t_i, t_j) (a gap's
+            # first sample is earlier than the next one, so times and indices order alike).
+            g = self._gap_starts
+            return bisect.bisect_left(g, tl[i]) == bisect.bisect_left(g, tl[j])
         if j - i <= _COVERS_LOOP_MAX:  # a prediction's span: a few samples, faster in Python
             return all(tl[k + 1] - tl[k] <= max_gap_ns for k in range(i, j))
         return int(np.diff(self._t[i : j + 1]).max()) <= max_gap_ns
@@ -131,13 +160,16 @@ class History:
             return 0.0 if scalar else np.zeros_like(np.asarray(t, dtype=float))
         if scalar:
             # Scalar: a binary search, no array conversion (the filter asks per step and per fix).
-            if col == 0:
-                v = self._memo.get(t)  # type: ignore[arg-type]
-                if v is None:
-                    v = self._memo[t] = self._at_scalar(t, 0)  # type: ignore[index]
-                return v
-            return self._at_scalar(t, col)
+            return self.at_time(t) if col == 0 else self._at_scalar(t, col)  # type: ignore[arg-type]
         return self.at_rows(np.asarray(t), (col,))[..., 0]
+
+    def at_time(self, t: int) -> float:
+        """:meth:`at` of column 0 at one time t (ns), remembered until the next append (the
+        filter asks for Θ at the same times for its two tracks)."""
+        v = self._memo.get(t)
+        if v is None:
+            v = self._memo[t] = self._at_scalar(t, 0) if self._n else 0.0
+        return v
 
     def at_rows(
         self, t: NDArray[np.int64] | NDArray[np.float64], cols: tuple[int, ...]
@@ -159,7 +191,8 @@ class History:
             j0, j1 = 0, n
         x = (t - base).astype(np.float64)
         xp = (tt[j0:j1] - base).astype(np.float64)
-        return np.stack([np.interp(x, xp, self._v[j0:j1, c]) for c in cols], axis=-1)
+        cols_at = [np.interp(x, xp, self._v[j0:j1, c]) for c in cols]
+        return stack_columns(*cols_at) if t.ndim == 1 else np.stack(cols_at, axis=-1)
 
 
 class PdrFrontEnd:
@@ -189,7 +222,7 @@ class PdrFrontEnd:
         self.steps = StepDetector(rate_hz, s)
         self.magcal = OnlineMagCal(s.magcal)
         self.k = int(round(s.window_steps * self.steps.l))
-        self.theta = History(1, int(60e9))  # gyro heading integral Θ(t), rad
+        self.theta = History(1, int(60e9), int(s.imu_gap_s * 1e9))  # gyro heading integral Θ(t), rad
         self.up = History(3, int(60e9))  # unit vertical in the phone frame
         self.acc = History(3, int(10e9))  # specific force, phone frame (m/s²), for the mounting
         self.gyro = History(3, int(10e9))  # bias-corrected rate, phone frame (rad/s)
@@ -230,9 +263,10 @@ class PdrFrontEnd:
         B = self.s.block_samples
         first_boundary = (B - self._n % B) % B
         blocks = np.arange(first_boundary if first_boundary else B, len(t), B)
-        cuts = np.unique(np.concatenate([[0], gaps, blocks, [len(t)]]))
+        gap_at = set(gaps.tolist())
+        cuts = sorted({0, len(t), *gap_at, *blocks.tolist()})  # np.unique of them, in Python ints
         for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
-            if lo in set(gaps.tolist()):
+            if lo in gap_at:
                 self._gap(int(t[lo]), float(dt_all[lo]) / 1e9, out)
             self._segment(t[lo:hi], acc[lo:hi], gyro[lo:hi], out)
             if self._n % B == 0:
@@ -262,14 +296,14 @@ class PdrFrontEnd:
             g_mag = float(np.linalg.norm(self.bias.gravity))
             a_v = vertical(acc, up) - g_mag
         else:
-            a_v = vertical(acc, up) - np.linalg.norm(g_lp, axis=1)
+            a_v = vertical(acc, up) - np.sqrt(np.add.reduce(g_lp * g_lp, axis=1))  # np.linalg.norm
         gyro_c = gyro - self.bias.gyro
-        gyro_0 = np.nan_to_num(gyro_c, nan=0.0)
+        gyro_0 = np.where(np.isnan(gyro_c), 0.0, gyro_c)  # rows without gyroscope data: 0
         w_v = vertical(gyro_0, up)
         # Θ: the gyro heading, integrated over every sample (turns while standing are kept).
         prev = self._t_last if self._t_last is not None else int(t[0])
         dt = np.diff(np.concatenate([[prev], t])).astype(np.float64) / 1e9
-        dt = np.clip(dt, 0.0, self.s.max_interp_gap_s)
+        dt = np.minimum(np.maximum(dt, 0.0), self.s.max_interp_gap_s)  # np.clip's numbers
         theta = self._theta_last + np.cumsum(w_v * dt)
         self._theta_last = float(theta[-1])
         self._t_last = int(t[-1])
@@ -288,9 +322,8 @@ class PdrFrontEnd:
             self.moving = bool(moving[0])
         # Steps in pieces between activity changes, so that the post-processing at a change
         # happens at that sample whatever the chunking.
-        change = np.flatnonzero(moving != np.concatenate([[self.moving], moving[:-1]]))
-        bounds = np.unique(np.concatenate([[0], change, [n]]))
-        changes = set(change.tolist())
+        changes = set(np.flatnonzero(moving != np.concatenate([[self.moving], moving[:-1]])).tolist())
+        bounds = sorted({0, n, *changes})
         for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
             if lo in changes:
                 self._activity_change(int(t[lo]), bool(moving[lo]), out)
@@ -413,7 +446,7 @@ class PdrFrontEnd:
         phi, valid = self.magcal.apply(h)
         if self.magcal.stable:
             self.counters["mag_rejected"] += int((~valid).sum())
-        self.mag.append(t, np.stack([np.nan_to_num(phi), valid.astype(float), yaw], axis=1))
+        self.mag.append(t, stack_columns(np.where(np.isnan(phi), 0.0, phi), valid.astype(float), yaw))
         return [TrackerEvent(int(tt), "magcal", what) for tt, what in self.magcal.drain_events()]
 
     def mag_heading(self, t0: int, t1: int) -> tuple[float, float] | None:
@@ -421,16 +454,16 @@ class PdrFrontEnd:
         gyro (φ_i + Θ(t1) − Θ(t_i)), circular mean; returns (yaw, circular spread) or None."""
         if not self.magcal.stable or len(self.mag.t) == 0:
             return None
-        i0, i1 = np.searchsorted(self.mag.t, [t0, t1 + 1])
+        i0, i1 = self.mag.index(t0), self.mag.index(t1 + 1)
         if i1 - i0 < 3:
             return None
         v = self.mag.v[i0:i1]
         ok = v[:, 1] > 0.5
-        if ok.sum() < max(3, 0.6 * (i1 - i0)):
+        if np.count_nonzero(ok) < max(3, 0.6 * (i1 - i0)):
             return None
-        th1 = float(self.theta.at(t1))
+        th1 = self.theta.at_time(t1)
         ang = v[ok, 0] + (th1 - v[ok, 2])
-        c, s = np.cos(ang).mean(), np.sin(ang).mean()
+        c, s = mean(np.cos(ang)), mean(np.sin(ang))
         r = float(np.hypot(c, s))
         spread = float(np.sqrt(max(-2.0 * np.log(max(r, 1e-9)), 0.0)))
         return float(np.arctan2(s, c)), spread

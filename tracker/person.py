@@ -124,9 +124,12 @@ class PersonTracker:
         self._ranges_seen_t: int | None = None
         self._finished = False
         self._dirty = False
+        self._phone_fed = False  # phone samples fed since the last release
         self._uwb_first_t: int | None = None
         self._stride = step_update.StrideClock()
         self._relative = False  # tracks started at the origin because no UWB had been seen
+        self._interp_gap_ns = int(self.s.max_interp_gap_s * 1e9)
+        self._imu_gap_ns = int(self.s.imu_gap_s * 1e9)
 
     def set_site(self, site: Site | None) -> None:
         """Use ``site`` from the next datum on (anchors for raw ranges, bounds for fixes).
@@ -157,6 +160,7 @@ class PersonTracker:
         self._counts["imu_dropped_nonfinite"] += bad
         self._counts["imu_dropped_backwards"] += back
         self._dirty = True
+        self._phone_fed = True
 
     def feed_uwb_fixes(self, fixes: UwbFixes) -> None:
         """UWB master positions (GF, master clock). Non-finite and far-off-site fixes are refused."""
@@ -174,6 +178,7 @@ class PersonTracker:
         """End of data: process everything still held in the reorder buffers."""
         self._finished = True
         self._dirty = True
+        self._phone_fed = True  # everything held is released now
         self._advance()
 
     def drain(self) -> TrackerOutput:
@@ -255,6 +260,9 @@ class PersonTracker:
 
     def _release_imu(self) -> None:
         """Run the phone samples every stream has passed through the PDR front end (Section III)."""
+        if not self._phone_fed:
+            return  # nothing fed since the last release: it would release nothing
+        self._phone_fed = False
         rel = self._phone.release(self._finished, self._front is not None)
         if rel is None:
             return
@@ -318,14 +326,12 @@ class PersonTracker:
 
     # -- prediction ------------------------------------------------------------------------------
     def _theta(self, t: int) -> float:
-        return float(self._front.theta.at(t)) if self._front is not None else 0.0
+        return self._front.theta.at_time(t) if self._front is not None else 0.0
 
     def _imu_covers(self, t0: int, t1: int) -> bool:
         if self._front is None:
             return False
-        return self._front.theta.covers(
-            t0, t1, int(self.s.max_interp_gap_s * 1e9), int(self.s.imu_gap_s * 1e9)
-        )
+        return self._front.theta.covers(t0, t1, self._interp_gap_ns, self._imu_gap_ns)
 
     def _length(self, ps: PendingStep) -> float:
         if ps.length is None:
@@ -334,31 +340,34 @@ class PersonTracker:
 
     def _advance_filter(self, f: FilterState, t: int, displacement: bool = True) -> None:
         """Predict filter ``f`` to time t: heading by Θ, position by the pending step's share."""
-        if f.t is None:
+        ft = f.t
+        if ft is None:
             f.t = t
             return
-        if t <= f.t:
+        if t <= ft:
             return
-        dt = (t - f.t) / 1e9
-        covered = self._imu_covers(f.t, t)
-        dtheta = self._theta(t) - self._theta(f.t) if covered else 0.0
+        s, fe = self.s, self._front
+        dt = (t - ft) / 1e9
+        covered = self._imu_covers(ft, t)
+        dtheta = self._theta(t) - self._theta(ft) if covered else 0.0
         fused = f is self.fused
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
-        sigma_ds = step_update.step_sigma(ds, self._q_scale, self.s)
-        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, self.s)
+        sigma_ds = step_update.step_sigma(ds, self._q_scale, s)
+        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s)
         if f.heading_known and fused and ds:
             thm = float(f.x[2]) + 0.5 * dtheta
-            self._fix_noise.disp += (ds * math.cos(thm), ds * math.sin(thm))
-        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th)
-        moving = self._front is not None and self._front.moving_at(t)
-        last_step = self._front.last_step_end_before(t) if self._front is not None else None
-        stepless = last_step is None or t - last_step > self.s.stepless_motion_s * 1e9
-        handheld = self.mount_mode in mounting.HANDHELD_MODES
+            disp = self._fix_noise.disp
+            disp[0] += ds * math.cos(thm)
+            disp[1] += ds * math.sin(thm)
+        moving = fe is not None and fe.moving_at(t)
+        last_step = fe.last_step_end_before(t) if fe is not None else None
+        stepless = last_step is None or t - last_step > s.stepless_motion_s * 1e9
+        handheld = self._mount.mode in mounting.HANDHELD_MODES
         q = step_update.position_noise(
-            dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, self.s
+            dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s
         )
-        f.P = ekf.diffuse(f.P, q, 0.0)
-        if f is self.fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
+        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q)
+        if fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta
             dx, dy = ds * math.cos(thm), ds * math.sin(thm)
             self.lag.add_path(t, dx, dy, f.heading_known)
@@ -721,6 +730,8 @@ class PersonTracker:
     # -- β (Eq. 5) ---------------------------------------------------------------------------------
     def _evaluate_beta_windows(self, now: int) -> None:
         """β samples from the windows whose end has passed (:func:`tracker.beta.due_samples`)."""
+        if not self._beta.closed:
+            return
         for tb, sample in beta.due_samples(self._beta, now, self._uwb_hist.position, self._uwb_sigma, self.s):
             if self.beta_learner.offer(*sample):
                 assert self.beta_learner.beta is not None

@@ -14,6 +14,8 @@ from numpy.typing import NDArray
 
 from tracker.settings import TrackerSettings
 
+_INT64_MIN = int(np.iinfo(np.int64).min)
+
 
 class SensorStream:
     """Buffered samples of one phone sensor (time order enforced, non-finite dropped)."""
@@ -37,8 +39,8 @@ class SensorStream:
         if len(t) == 0:
             return bad, 0
         back = 0
-        floor = self.last_t if self.last_t is not None else np.iinfo(np.int64).min
-        if not (t[0] > floor and (len(t) == 1 or bool(np.all(t[1:] > t[:-1])))):
+        floor = self.last_t if self.last_t is not None else _INT64_MIN
+        if not (t[0] > floor and (len(t) == 1 or bool((t[1:] > t[:-1]).all()))):
             # Keep only samples strictly after the last one (a stream going backwards is refused).
             run_max = np.maximum.accumulate(np.concatenate([[floor], t]))[:-1]
             fwd = t > run_max
@@ -46,7 +48,7 @@ class SensorStream:
             t, v = t[fwd], v[fwd]
         if len(t):
             self.t = np.concatenate([self.t, t])
-            self.v = np.vstack([self.v, v])
+            self.v = np.concatenate([self.v, v])
             self.last_t = int(t[-1])
         return bad, back
 
@@ -77,8 +79,8 @@ def interp_rows(
     for c in range(3):
         out[:, c] = np.interp(tf, tsf, vs[:, c])
     j = np.searchsorted(ts, t)
-    left = ts[np.clip(j - 1, 0, len(ts) - 1)]
-    right = ts[np.clip(j, 0, len(ts) - 1)]
+    left = ts[np.maximum(j - 1, 0)]  # 0 <= j <= len(ts)
+    right = ts[np.minimum(j, len(ts) - 1)]
     near = np.minimum(np.abs(t - left), np.abs(right - t))
     out[near > max_gap_ns] = np.nan
     return out

@@ -102,18 +102,24 @@ def predict(
     dtheta: float,
     sigma_ds: float,
     sigma_th: float,
+    q_pos: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eq. 8 (:func:`tracker.ekf.predict`) when the heading is known; else θ += Δθ and the position
     diffuses by Δs² (a step says how far, not where).
 
     x: (3,) [m, m, rad]; P: (3, 3); ds: displacement Δs (m); dtheta: Θ change (rad);
-    sigma_ds, sigma_th: their standard deviations (m, rad). Returns (x, P).
+    sigma_ds, sigma_th: their standard deviations (m, rad); q_pos: the position random walk
+    (m², :func:`position_noise`) added after them. Returns (x, P).
     """
     if heading_known:
-        return ekf.predict(x, P, ds, dtheta, sigma_ds, sigma_th)
+        return ekf.predict(x, P, ds, dtheta, sigma_ds, sigma_th, q_pos)
     x = x.copy()
     x[2] = ekf.wrap(float(x[2] + dtheta))
-    return x, ekf.diffuse(P, ds**2, sigma_th**2)
+    Pn = ekf.diffuse(P, ds**2, sigma_th**2)
+    if q_pos:
+        Pn[0, 0] += q_pos
+        Pn[1, 1] += q_pos
+    return x, Pn
 
 
 def position_noise(
@@ -154,9 +160,13 @@ def take_step_share(
     """Δs (m) the filter moves by up to phone time t (ns): the share of the first pending step it
     has not yet applied (Eq. 8 is linear in Δs). Estimated (bridged) steps move only the PDR-only
     track (fused False). length_of: the step's length (m, Eq. 4). Marks the share as applied."""
-    ps = next((c for c in steps if not (c.raw.bridged and fused)), None)
-    frac = step_fraction(ps, t) if ps is not None else None
-    if ps is None or frac is None:
+    for ps in steps:  # the first pending step this filter applies
+        if not (fused and ps.raw.bridged):
+            break
+    else:
+        return 0.0
+    frac = step_fraction(ps, t)
+    if frac is None:
         return 0.0
     share = max(frac - (ps.done if fused else ps.pdr_done), 0.0)
     ds = length_of(ps) * share
