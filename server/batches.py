@@ -94,7 +94,9 @@ class UwbBatch:
     ranges: UwbRanges | None = None
     #: the stored form (:meth:`pack`), kept once made: an ingest process makes it, not the store's writer
     blob: bytes | None = field(default=None, repr=False, compare=False)
-    _t_range: tuple[int, int] | None = field(default=None, init=False, repr=False, compare=False)
+    _t_range: tuple[int | None, int | None] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     @property
     def n_fixes(self) -> int:
@@ -104,11 +106,12 @@ class UwbBatch:
     def n_ranges(self) -> int:
         return 0 if self.ranges is None else len(self.ranges)
 
-    def t_range(self) -> tuple[int, int]:
-        """First and last time (ns) of the fixes and ranges (each time-ordered), computed once."""
+    def t_range(self) -> tuple[int | None, int | None]:
+        """First and last time (ns) of the fixes and ranges (each time-ordered; None, None without
+        any), computed once."""
         if self._t_range is None:
             ts = [a.t_ns for a in (self.fixes, self.ranges) if a is not None and len(a)]
-            self._t_range = int(min(t[0] for t in ts)), int(max(t[-1] for t in ts))
+            self._t_range = (int(min(t[0] for t in ts)), int(max(t[-1] for t in ts))) if ts else (None, None)
         return self._t_range
 
     def pack(self) -> bytes:

@@ -104,6 +104,20 @@ class Settings(BaseModel):
         description="a source whose data arrives this much (s) behind the person's other source is late "
         "(a spool after a Wi-Fi outage): once it has caught up, the session is re-tracked from the store",
     )
+    runtime_busy_drain_s: float = Field(
+        1.0,
+        ge=0,
+        description="while the tracker workers are behind (more drains outstanding than persons), each person "
+        "is drained at most this often (s), phone data too: bigger batches cost the tracker less per sample "
+        "(1 s of data per drain ~1.8 ms of CPU per walk-second, 0.25 s ~3.5 ms), so a busy server catches up",
+    )
+    tracker_backlog: float = Field(
+        4.0,
+        gt=0,
+        description="drains outstanding per person past which the runtime takes no new messages (its inbox "
+        "fills and ingest answers 503): the tracker workers' queues stay bounded",
+    )
+    tracker_backlog_min: int = Field(200, ge=1, description="... and at least this many")
     retrack_busy_inbox: int = Field(
         1000,
         ge=0,

@@ -151,3 +151,30 @@ def test_a_due_retrack_waits_while_the_runtime_is_overloaded_and_at_most_retrack
         assert rt._may_retrack(100.6)
     finally:
         store.close()
+
+
+T0_NS = 1_700_000_000_000_000_000
+
+
+def test_the_runtime_takes_no_new_messages_while_the_trackers_are_far_behind(tmp_path):
+    store = Store(tmp_path / "ht.sqlite").open()
+    try:
+        rt = Runtime(store, Settings(tracker_workers=0, tracker_backlog=4.0, tracker_backlog_min=10))
+        rt.start(rebuild=False)
+        rt.ready.wait(10)
+        rt._outstanding = 10**6  # drains sent to workers that never answer
+        time.sleep(0.1)
+        fix = UwbFixes(np.array([T0_NS]), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1))
+        for _ in range(5):
+            rt.submit_uwb("w", UwbBatch("tag", T0_NS, fixes=fix))
+        time.sleep(0.2)
+        assert rt.inbox_depth == 5  # left waiting: ingest's back-pressure sees them
+        assert rt._behind() and rt._backlog_max() == 10
+        rt._outstanding = 0
+        deadline = time.monotonic() + 5
+        while rt.inbox_depth and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert rt.inbox_depth == 0  # taken once the workers caught up
+        rt.stop()
+    finally:
+        store.close()

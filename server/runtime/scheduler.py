@@ -231,17 +231,13 @@ class Runtime:
         tick = self.settings.runtime_tick_s
         stop = False
         while not stop:
-            try:
-                msg = self._inbox.get(timeout=tick)
-            except queue.Empty:
-                msg = ()
-            while msg is not None:
-                if msg:
-                    self._accept(*msg)
-                try:
-                    msg = self._inbox.get_nowait()
-                except queue.Empty:
-                    break
+            if self._running and self._outstanding > self._backlog_max():
+                # The tracker workers are far behind: take nothing new (the inbox fills and ingest
+                # answers 503 + Retry-After) so that their queues do not grow without bound.
+                time.sleep(tick)
+                msg: tuple[str, str, Any, int] | tuple[()] | None = ()
+            else:
+                msg = self._take(tick)
             if msg is None or not self._running:
                 stop = True
             try:
@@ -257,6 +253,22 @@ class Runtime:
             except Exception as e:  # noqa: BLE001 - one bad batch must not stop every person's tracking
                 log.exception("runtime step failed")
                 self.error = e
+
+    def _take(self, timeout: float) -> tuple[str, str, Any, int] | tuple[()] | None:
+        """Accept every message waiting (the first waited for up to ``timeout``); None once the
+        stop sentinel came, else ()."""
+        try:
+            msg = self._inbox.get(timeout=timeout)
+        except queue.Empty:
+            return ()
+        while msg is not None:
+            if msg:
+                self._accept(*msg)
+            try:
+                msg = self._inbox.get_nowait()
+            except queue.Empty:
+                return ()
+        return None
 
     def _cmd(self, p: _Person, op: str, arg: Any) -> None:
         self._cmds.setdefault(p.shard, []).append((p.id, op, arg))
@@ -362,6 +374,9 @@ class Runtime:
         late source or a drain due are looked at."""
         now = time.monotonic()
         period = self.settings.runtime_uwb_drain_s
+        busy = self._behind()
+        if busy:  # bigger batches cost the tracker less per sample: the workers catch up
+            period = max(period, self.settings.runtime_busy_drain_s)
         for pid in list(self._queued | self._late | self._drain_due):
             p = self._persons.get(pid)
             if p is None:
@@ -377,7 +392,7 @@ class Runtime:
                 self._queued.discard(pid)
             if fed is not None:
                 p.drain_due_ns = fed.received_ns
-            if p.drain_due_ns is not None and (phone or force or now - p.last_drain >= period):
+            if p.drain_due_ns is not None and ((phone and not busy) or force or now - p.last_drain >= period):
                 self._drain(p, p.drain_due_ns)
             if p.drain_due_ns is not None:
                 self._drain_due.add(pid)
@@ -389,6 +404,15 @@ class Runtime:
                 self._retrack(p)
             if p.late is None and not p.retrack_due:
                 self._late.discard(pid)
+
+    def _backlog_max(self) -> int:
+        """Drains outstanding past which the runtime takes no new messages (``tracker_backlog``
+        per person, at least ``tracker_backlog_min``)."""
+        return max(self.settings.tracker_backlog_min, int(self.settings.tracker_backlog * len(self._persons)))
+
+    def _behind(self) -> bool:
+        """Whether the tracker workers are behind: more drains outstanding than persons."""
+        return self._outstanding > max(len(self._persons), 1)
 
     def _may_retrack(self, now: float) -> bool:
         """Whether a due re-track may run now: not while the runtime is overloaded
