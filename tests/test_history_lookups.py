@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tracker.pdr import History
 from tracker.settings import TrackerSettings
@@ -15,13 +16,14 @@ def _series(rng: np.random.Generator, n: int, gap_share: float) -> np.ndarray:
     return np.cumsum(dt).astype(np.int64)
 
 
-def test_covers_and_index_equal_the_sample_by_sample_check_and_searchsorted() -> None:
+@pytest.mark.parametrize("hot", [True, False])  # times kept as a list (Θ) or as an int64 array
+def test_covers_and_index_equal_the_sample_by_sample_check_and_searchsorted(hot: bool) -> None:
     rng = np.random.default_rng(3)
     gap_ns, slack_ns = 200_000_000, 50_000_000
     for gap_share in (0.0, 0.01):
         t = _series(rng, 3000, gap_share)
         # A short memory, so that the buffers are compacted while the series grows.
-        fast, plain = History(1, int(2e9), gap_ns), History(1, int(2e9))
+        fast, plain = History(1, int(2e9), gap_ns, hot=hot), History(1, int(2e9), hot=not hot)
         lo = 0
         while lo < len(t):
             hi = min(len(t), lo + int(rng.integers(1, 120)))

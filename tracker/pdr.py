@@ -11,6 +11,7 @@ stream was cut into chunks.
 from __future__ import annotations
 
 import bisect
+from array import array
 from dataclasses import dataclass, field
 from dataclasses import replace as dc_replace
 
@@ -53,14 +54,16 @@ class History:
     where such gaps start, so that the question costs two binary searches (None: not kept).
     """
 
-    def __init__(self, width: int, keep_ns: int, gap_ns: int | None = None) -> None:
+    def __init__(self, width: int, keep_ns: int, gap_ns: int | None = None, hot: bool = False) -> None:
         self._t = np.zeros(1024, dtype=np.int64)
         self._v = np.zeros((1024, width))
         self._n = 0
         self.keep_ns = keep_ns
-        # The times again as a Python list, for the scalar lookups of the filter (bisect on a list
-        # is several times cheaper than numpy's searchsorted on one Python int).
-        self._tl: list[int] = []
+        # The times again for the scalar lookups (bisect on a Python sequence is several times
+        # cheaper than numpy's searchsorted on one Python int): a list where the filter looks up
+        # at every prediction (``hot``: Θ), else an int64 array (8 B a sample against ~40 B; the
+        # lists were half of a tracker's memory, ~0.8 MiB, at 1 000 persons 0.8 GiB).
+        self._tl: list[int] | array[int] = [] if hot else array("q")
         # Scalar lookups of column 0 since the last append (the filter asks for Θ at the same
         # times for its two tracks): t -> value.
         self._memo: dict[int | float, float] = {}
@@ -85,7 +88,7 @@ class History:
             newest = int(t[-1])
             cut = int(np.searchsorted(self._t[: self._n], newest - self.keep_ns))
             keep = self._n - cut
-            size = max(len(self._t), 2 * (keep + m))
+            size = max(len(self._t), (3 * (keep + m)) // 2)  # compacted again after keep / 2 more
             nt = np.zeros(size, dtype=np.int64)
             nv = np.zeros((size, self._v.shape[1]))
             nt[:keep] = self._t[cut : self._n]
@@ -98,7 +101,10 @@ class History:
             tt = np.concatenate([self._t[self._n - 1 : self._n], t])  # with the last one before
             self._gap_starts.extend(tt[:-1][np.diff(tt) > self.gap_ns].tolist())
         self._t[self._n : self._n + m] = t
-        self._tl.extend(t.tolist())
+        if isinstance(self._tl, list):
+            self._tl.extend(t.tolist())
+        else:
+            self._tl.frombytes(np.ascontiguousarray(t, dtype=np.int64).tobytes())
         self._memo.clear()
         self._v[self._n : self._n + m] = v.reshape(m, -1)
         self._n += m
@@ -222,7 +228,9 @@ class PdrFrontEnd:
         self.steps = StepDetector(rate_hz, s)
         self.magcal = OnlineMagCal(s.magcal)
         self.k = int(round(s.window_steps * self.steps.l))
-        self.theta = History(1, int(60e9), int(s.imu_gap_s * 1e9))  # gyro heading integral Θ(t), rad
+        self.theta = History(
+            1, int(60e9), int(s.imu_gap_s * 1e9), hot=True
+        )  # gyro heading integral Θ(t), rad
         self.up = History(3, int(60e9))  # unit vertical in the phone frame
         self.acc = History(3, int(10e9))  # specific force, phone frame (m/s²), for the mounting
         self.gyro = History(3, int(10e9))  # bias-corrected rate, phone frame (rad/s)
