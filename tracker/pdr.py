@@ -38,6 +38,10 @@ from tracker.types import MOTION, STILL, UNKNOWN, TrackerEvent
 _COVERS_LOOP_MAX = 32
 
 
+#: Step ends kept before trimming to Θ's window is tried (amortises the trim; not a parameter).
+STEP_ENDS_TRIM_AT = 64
+
+
 @dataclass
 class FrontEndOutput:
     """What one call of :meth:`PdrFrontEnd.process` produced."""
@@ -344,6 +348,7 @@ class PdrFrontEnd:
                 self.last_step_end_ns = st.t_end_ns
                 # Known from their end, or (estimated ones) from when they were found.
                 self._step_ends.append(st.t_end_ns if st.found_ns is None else st.found_ns)
+            self._trim_step_ends()
             out.steps.extend(steps)
         self.moving = bool(moving[-1])
 
@@ -370,6 +375,7 @@ class PdrFrontEnd:
                 out.steps.extend(late)
                 # Known only from when they were found (t_i), whatever the chunking.
                 self._step_ends.extend(t_i for _ in late)
+                self._trim_step_ends()
                 self.last_step_end_ns = late[-1].t_end_ns
                 label_t = max(label_t, late[-1].t_end_ns)
         self.moving = now_moving
@@ -412,6 +418,16 @@ class PdrFrontEnd:
         """The causal activity (Eq. 1) at time t_ns: True while moving."""
         i = bisect.bisect_right(self._act_t, t_ns)
         return self._act_v[i - 1] if i else False
+
+    def _trim_step_ends(self) -> None:
+        """Forget step ends older than Θ's window before the newest, keeping the last one before
+        it (the filter asks about times within seconds of its data; a long-running server's
+        tracker must not grow by a step a second)."""
+        e = self._step_ends
+        if len(e) > STEP_ENDS_TRIM_AT:
+            cut = bisect.bisect_left(e, e[-1] - self.theta.keep_ns)
+            if cut > 1:
+                del e[: cut - 1]
 
     def last_step_end_before(self, t_ns: int) -> int | None:
         """End time of the last step that ended at or before t_ns."""

@@ -239,7 +239,7 @@ class PersonTracker:
             for k, v in self._front.counters.items():
                 c[k] = c.get(k, 0) + v
         c["beta_rejected"] = self.beta_learner.rejected
-        c["beta_samples"] = len(self.beta_learner.samples)
+        c["beta_samples"] = self.beta_learner.accepted
         return c
 
     # ------------------------------------------------------------------------------------------

@@ -124,6 +124,9 @@ class TrackerSettings:
     beta_outlier_sigmas: float = 3.0
     #: Relative floor of the robust sigma (a β_n within this fraction of the median is kept).
     beta_outlier_floor: float = 0.08
+    #: β windows remembered for Eq. 5's average and the outlier test: the last 1 000 (hours of
+    #: walking), so that a tracker on a long-running server does not grow without bound.
+    beta_samples_max: int = 1000
     #: Consecutive steps of one β window are at most this far apart (s): a missed step breaks it.
     beta_max_step_gap_s: float = 0.2
     #: Step-length noise as a fraction of the step (process noise Q) for a steady phone; the NIS

@@ -17,6 +17,7 @@ Step length, Eq. 4 (Weinberg): Δs_n = β·(a_M,n − a_m,n)^¼.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -317,7 +318,9 @@ class BetaLearner:
 
     def __init__(self, settings: TrackerSettings) -> None:
         self.s = settings
-        self.samples: list[tuple[float, float]] = []  # (β_n, weight)
+        # (β_n, weight) of the last beta_samples_max windows accepted; ``accepted`` counts them all
+        self.samples: deque[tuple[float, float]] = deque(maxlen=settings.beta_samples_max)
+        self.accepted = 0
         self.beta: float | None = None
         self.rejected = 0
 
@@ -337,6 +340,7 @@ class BetaLearner:
                 return False
         w = 1.0 / max(sigma_rel, 1e-3) ** 2
         self.samples.append((beta_n, w))
+        self.accepted += 1
         vals = np.array(self.samples)
         self.beta = float(np.sum(vals[:, 0] * vals[:, 1]) / np.sum(vals[:, 1]))
         return True
