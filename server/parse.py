@@ -657,7 +657,8 @@ def uwb_batches_fast(
     return out, stats
 
 
-def _json_body(raw: bytes) -> Any:
+def json_body(raw: bytes) -> Any:
+    """A request body as JSON (NaN literals read, as Python writes them), or :class:`MalformedJson`."""
     try:
         return json.loads(raw)
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
@@ -673,7 +674,7 @@ def parse_uwb(
     fast = uwb_batches_fast(raw, *args)
     if fast is not None:
         return fast
-    msg: UwbMessage = validate(UwbMessage, _json_body(raw))
+    msg: UwbMessage = validate(UwbMessage, json_body(raw))
     if not msg.fixes and not msg.ranges:
         raise BadInput("fixes, ranges: a UWB message needs at least one fix or range", field="fixes")
     return uwb_batches(msg, *args)

@@ -12,7 +12,6 @@ same functions (:func:`phone`, :func:`imu`, :func:`uwb`) in the main process.
 from __future__ import annotations
 
 import contextlib
-import json
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -26,12 +25,12 @@ from server.deps import MetricsDep, RuntimeDep, SettingsDep, StoreDep
 from server.errors import Busy, HumantrackError
 from server.parse import (
     ImuMessage,
-    MalformedJson,
     ParseStats,
     SensorLoggerMessage,
     UwbMessage,
     body_schema,
     imu_batch,
+    json_body,
     parse_uwb,
     sensorlogger_batch,
     validate,
@@ -45,7 +44,7 @@ router = APIRouter(prefix="/api/v1/ingest", tags=["ingest"])
 
 async def read_json(request: Request) -> Any:
     """The request body decoded as JSON (the size limit is enforced by the app's body middleware)."""
-    return _json(await request.body())
+    return json_body(await request.body())
 
 
 def _reply(res: IngestResult, stats: ParseStats, samples: int) -> dict[str, Any]:
@@ -136,19 +135,12 @@ async def ingest_imu(
     return await imu(await request.body(), received_ns, store, runtime, settings, metrics)
 
 
-def _json(raw: bytes) -> Any:
-    try:
-        return json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
-        raise MalformedJson(f"malformed JSON body: {e}") from e
-
-
 async def imu(
     raw: bytes, received_ns: int, store: Store, runtime: Runtime, settings: Settings, metrics: Metrics
 ) -> dict[str, Any]:
     """The /imu route's work on a raw body (also called for the ingest processes)."""
     with _counting_rejects(metrics, "imu"):
-        msg: ImuMessage = validate(ImuMessage, _json(raw))
+        msg: ImuMessage = validate(ImuMessage, json_body(raw))
         batch, stats = imu_batch(msg, received_ns, settings.max_clock_skew_s)
         return await phone("imu", batch, stats, store, runtime, settings, metrics)
 
