@@ -126,9 +126,7 @@ class Runtime:
         self._inbox: queue.SimpleQueue[tuple[str, str, Any, int] | None] = queue.SimpleQueue()
         self._persons: dict[str, _Person] = {}
         # Who _release looks at each tick (not every person): held data, a late source, a drain due.
-        self._queued: set[str] = set()
-        self._late: set[str] = set()
-        self._drain_due: set[str] = set()
+        self._watched: set[str] = set()
         self._views: dict[str, PersonView] = {}
         self._clocks: dict[str, ClockOffset] = {}
         self._seq = itertools.count()
@@ -309,7 +307,7 @@ class Runtime:
             self.backend.restart(i)
             for pid in [pid for pid, p in self._persons.items() if p.shard == i]:
                 del self._persons[pid]
-                self._unwatch(pid)
+                self._watched.discard(pid)
         self._outstanding = 0  # results of the dead worker never come; the rest are handled as they come
 
     def _clock(self, source: str) -> ClockOffset:
@@ -337,7 +335,7 @@ class Runtime:
             p = self._persons.pop(person_id, None)
             if p is not None:
                 self._cmd(p, "forget", None)
-            self._unwatch(person_id)
+            self._watched.discard(person_id)
             return
         _, t1 = data.t_range()
         if t1 is None:
@@ -346,11 +344,7 @@ class Runtime:
         self._clock(source).update(received_ns, t1)
         p = self._person(person_id)
         heapq.heappush(p.queues.setdefault(source, []), _Item(t1, next(self._seq), kind, data, received_ns))
-        self._queued.add(person_id)
-
-    def _unwatch(self, person_id: str) -> None:
-        for watched in (self._queued, self._late, self._drain_due):
-            watched.discard(person_id)
+        self._watched.add(person_id)
 
     def _next(self, p: _Person, watermark_ns: int) -> _Item | None:
         """Pop the item with the smallest server-clock time <= watermark across the person's sources.
@@ -377,10 +371,10 @@ class Runtime:
         busy = self._behind()
         if busy:  # bigger batches cost the tracker less per sample: the workers catch up
             period = max(period, self.settings.runtime_busy_drain_s)
-        for pid in list(self._queued | self._late | self._drain_due):
+        for pid in list(self._watched):
             p = self._persons.get(pid)
             if p is None:
-                self._unwatch(pid)
+                self._watched.discard(pid)
                 continue
             fed: _Item | None = None
             phone = False
@@ -388,22 +382,16 @@ class Runtime:
                 self._feed(p, item)
                 fed = item
                 phone = phone or item.kind == "phone"
-            if not any(p.queues.values()):
-                self._queued.discard(pid)
             if fed is not None:
                 p.drain_due_ns = fed.received_ns
             if p.drain_due_ns is not None and ((phone and not busy) or force or now - p.last_drain >= period):
                 self._drain(p, p.drain_due_ns)
-            if p.drain_due_ns is not None:
-                self._drain_due.add(pid)
-            else:
-                self._drain_due.discard(pid)
             if p.late is not None and now - p.late_fed_wall > self.settings.late_source_s:
                 p.retrack_due = True  # the late source's spool is over (it may end before the other)
             if p.retrack_due and self._may_retrack(now):
                 self._retrack(p)
-            if p.late is None and not p.retrack_due:
-                self._late.discard(pid)
+            if p.drain_due_ns is None and p.late is None and not p.retrack_due and not any(p.queues.values()):
+                self._watched.discard(pid)
 
     def _backlog_max(self) -> int:
         """Drains outstanding past which the runtime takes no new messages (``tracker_backlog``
@@ -507,13 +495,11 @@ class Runtime:
         late_ns = int(self.settings.late_source_s * NS)
         if other is not None and p.late is None and t0 < other - late_ns:
             p.late = (item.kind, t0)
-            self._late.add(p.id)
         p.fed_max[item.kind] = max(p.fed_max.get(item.kind, t1), t1)
         if p.late is not None and p.late[0] == item.kind:
             p.late_fed_wall = time.monotonic()
         if p.late is not None and p.late[0] == item.kind and (other is None or t1 >= other - late_ns):
             p.retrack_due = True
-            self._late.add(p.id)
 
     def _retrack(self, p: _Person) -> None:
         """Late data is in: the session's stored live track is replaced by a fresh tracker's, fed
