@@ -105,11 +105,12 @@ class Settings(BaseModel):
         "(a spool after a Wi-Fi outage): once it has caught up, the session is re-tracked from the store",
     )
     runtime_busy_drain_s: float = Field(
-        1.0,
+        0.25,
         ge=0,
         description="while the tracker workers are behind (more drains outstanding than persons), each person "
         "is drained at most this often (s), phone data too: bigger batches cost the tracker less per sample "
-        "(1 s of data per drain ~1.8 ms of CPU per walk-second, 0.25 s ~3.5 ms), so a busy server catches up",
+        "(1 s of data per drain ~1.8 ms of CPU per walk-second, 0.25 s ~3.5 ms). Not more: near saturation "
+        "(300 phones) the workers often count as behind, and 1 s put sample-to-pose p99 at 650-690 ms, 0.25 s at 242 ms",
     )
     tracker_backlog: float = Field(
         4.0,
