@@ -138,6 +138,7 @@ def test_throughput_rows_count_every_imu_sample(smoke: tuple[str, dict]) -> None
     assert [r["what"] for r in runs] == [
         "core, IMU only",
         "core, UWB fixes",
+        "core, offline windows",
         "humantrack track (subprocess)",
         "textbook EKF (subprocess)",
     ]
@@ -145,15 +146,17 @@ def test_throughput_rows_count_every_imu_sample(smoke: tuple[str, dict]) -> None
         cells = _row(text, r["what"])
         assert int(_num(cells[0])) == r["samples"] > 0
         assert _num(cells[-1]) > 0 and _num(cells[-2]) > 0
-    for r in runs[2:]:
+    for r in runs[3:]:
         assert r["returncode"] == 0 and r["rows"] > 0, r.get("stderr")
     assert len({r["samples"] for r in runs}) == 1  # --quick: the commands run on the same walk
     assert runs[0]["uwb_fixes"] == 0 < runs[1]["uwb_fixes"] == runs[2]["uwb_fixes"] == runs[3]["uwb_fixes"]
+    assert runs[4]["uwb_fixes"] == runs[1]["uwb_fixes"]
+    assert runs[2]["steps"] == runs[1]["steps"]  # the offline windows find the same steps
     assert set(runs[0]["sensors"]) >= {"gyroscope"}
     assert res["throughput"]["walk"]["duration_s"] >= bench_settings.QUICK_THROUGHPUT_WALK_S
     ratio = _row(text, "track / textbook EKF")
-    assert _num(ratio[0]) == pytest.approx(runs[2]["wall_s"] / runs[3]["wall_s"], abs=0.01)
-    assert _num(ratio[1]) == pytest.approx(runs[2]["cpu_s"] / runs[3]["cpu_s"], abs=0.01)
+    assert _num(ratio[0]) == pytest.approx(runs[3]["wall_s"] / runs[4]["wall_s"], abs=0.01)
+    assert _num(ratio[1]) == pytest.approx(runs[3]["cpu_s"] / runs[4]["cpu_s"], abs=0.01)
 
 
 def test_reference_polyline_thins_the_truth_and_keeps_its_ends() -> None:

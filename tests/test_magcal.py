@@ -307,3 +307,29 @@ def test_state_is_json_ready_and_bounded():
     assert isinstance(cal.fit, EllipseFit)
     assert s["radius"] == pytest.approx(FIELD_UT * np.sqrt(1.4), rel=0.02)
     np.testing.assert_allclose(s["matrix"], cal.fit.matrix)
+
+
+def test_each_reading_takes_the_calibration_in_force_when_it_was_read_whatever_the_chunking():
+    # The filter asks for headings of past readings: a reading read before the calibration was
+    # stable has none, even if the calibration is stable by the time the chunk ends.
+    rng = np.random.default_rng(4)
+    yaw = walk_yaw(5000)
+    xy = raw_readings(yaw, rng)
+    xy[3000:3200] += [15.0, 5.0]
+    t = np.arange(5000, dtype=np.int64) * DT_NS
+    runs = []
+    for chunk in (1, 13, 250, 5000):
+        cal = OnlineMagCal()
+        phis, valids = [], []
+        for a in range(0, 5000, chunk):
+            phi, valid = cal.add_apply(t[a : a + chunk], xy[a : a + chunk], yaw[a : a + chunk])
+            phis.append(phi)
+            valids.append(valid)
+        runs.append((np.concatenate(phis), np.concatenate(valids), cal.events))
+    phi0, v0, ev0 = runs[0]
+    t_stable = next(tt for tt, what in ev0 if what == "stable")
+    assert not v0[t < t_stable].any() and v0[t >= t_stable].any()
+    for phi, v, ev in runs[1:]:
+        assert ev == ev0
+        np.testing.assert_array_equal(v, v0)
+        np.testing.assert_array_equal(phi, phi0)

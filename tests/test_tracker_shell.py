@@ -9,8 +9,8 @@ import pytest
 
 from loggers import sim
 from tracker import ekf, fix_update, heading_update, range_update, step_update
-from tracker.feeding import offline_order
-from tracker.person import PersonTracker, run_tracker
+from tracker.feeding import feed_all, offline_order
+from tracker.person import PersonTracker
 from tracker.settings import TrackerSettings
 from tracker.types import ImuChunk, UwbFixes, UwbRanges
 from tracker.uwb import fix_model, is_body_shadowed, range_model
@@ -116,7 +116,9 @@ def test_a_range_update_is_ekf_update_with_the_range_model() -> None:
 
 def test_feed_of_any_item_equals_the_feed_by_kind() -> None:
     rec = _rec("warehouse_aisles")
-    a = run_tracker(rec.imu_chunks(), fixes=rec.fixes, ranges=rec.ranges, site=rec.site)
+    a = feed_all(
+        PersonTracker(TrackerSettings(), rec.site), offline_order(rec.imu_chunks(), rec.fixes, rec.ranges)
+    )
     tr = PersonTracker(TrackerSettings(), rec.site)
     poses = []
     for item in offline_order(rec.imu_chunks(), rec.fixes, rec.ranges):

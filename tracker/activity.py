@@ -7,13 +7,16 @@ threshold ('any'); 'all' requires both.
 Eq. 2: k = 3 l, with l the number of samples in one walking step (adapted by the step detector).
 
 The window ends at the sample being classified (causal). Its length k is set by the caller and may
-change between calls; the last samples are carried over, so any chunking gives the same output.
+change between calls; the last samples are carried over, so any chunking gives the same output, to
+the last bit (see :meth:`ActivityDetector.classify`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+
+from tracker.frames import row_dot
 
 
 def window_cov_trace(x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
@@ -48,13 +51,40 @@ def _cov_trace(
     np.cumsum(xc, axis=0, out=c1[1:])
     c2 = np.empty(len(x) + 1)
     c2[0] = 0.0
-    np.cumsum(np.einsum("ij,ij->i", xc, xc), out=c2[1:])
+    np.cumsum(row_dot(xc, xc), out=c2[1:])
     s1 = c1[hi] - c1[lo]
     s2 = c2[hi] - c2[lo]
     # tr cov = Σ E[x²] − E[x]²
-    tr = s2 / cnt - np.einsum("ij,ij->i", s1, s1) / cnt**2
+    tr = s2 / cnt - row_dot(s1, s1) / cnt**2
     return np.maximum(tr, 0.0)
 
+
+def _windows(
+    acc: NDArray[np.float64], gyro: NDArray[np.float64], ok: NDArray[np.bool_], m: int, k: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Eq. 1 over the windows of k rows ending at rows m, …, N−1 of acc, gyro (N, 3) (shorter where
+    they would reach before row 0), from running sums that start at row 0. Returns the acc and
+    gyro covariance traces (N−m,), the gyro window mean (N−m, 3) and whether the gyroscope had
+    data over the whole window (N−m,)."""
+    n = len(acc) - m
+    hi_i = np.arange(m + 1, m + n + 1)
+    lo_i = np.maximum(0, hi_i - k)
+    cnt = (hi_i - lo_i).astype(float)
+    hi = slice(m + 1, m + n + 1)
+    lo = slice(m + 1 - k, m + 1 - k + n) if m + 1 - k >= 0 else lo_i
+    va = _cov_trace(acc, hi, lo, cnt)
+    vg = _cov_trace(gyro, hi, lo, cnt)
+    c1 = np.empty((len(gyro) + 1, 3))
+    c1[0] = 0.0
+    np.cumsum(gyro, axis=0, out=c1[1:])
+    mean_rate = (c1[hi] - c1[lo]) / cnt[:, None]
+    okc = np.concatenate([[0], np.cumsum(~ok)])
+    return va, vg, mean_rate, (okc[hi] - okc[lo]) == 0
+
+
+#: Rows between the anchors of the running sums (see ActivityDetector.classify): the sums run
+#: over at most this many rows more than the window.
+ANCHOR_ROWS = 256
 
 #: (rad/s)²: a live gyroscope's window always has more variance than this (noise alone is ~1e-5).
 _DEAD_SENSOR_VAR = 1e-9
@@ -79,6 +109,7 @@ class ActivityDetector:
         self._tail_acc = np.zeros((0, 3))
         self._tail_gyro = np.zeros((0, 3))
         self._tail_gyro_ok = np.zeros(0, dtype=bool)
+        self._count = 0  # samples since the last reset
         self.hold: bool | None = None
         self._filled = 0
 
@@ -89,41 +120,36 @@ class ActivityDetector:
 
         acc: (N, 3) m/s² phone frame; gyro: (N, 3) rad/s phone frame, NaN rows where missing;
         k: window length in samples. Returns (moving (N,) bool, acc trace (N,), gyro trace (N,)).
+
+        Each window comes from running sums over the rows since its anchor: the row whose index
+        since the last reset is the last multiple of ``ANCHOR_ROWS`` at least k_max − 1 rows before
+        the window's end. Anchored by the window itself (not at the tail a chunk happens to
+        carry), the sums, hence a window near a threshold, are the same bits however the samples
+        were chunked.
         """
         n = len(acc)
         k = int(min(max(k, 4), self.k_max))
         ok = np.isfinite(gyro).all(axis=1)
         g = np.where(ok[:, None], gyro, 0.0)
-        # Only the last k−1 samples of the tail matter for this call's windows.
-        tail = max(k - 1, 0)
-        a_all = np.concatenate(
-            [self._tail_acc[len(self._tail_acc) - tail :] if tail else self._tail_acc[:0], acc]
+        a_all = np.concatenate([self._tail_acc, acc])
+        g_all = np.concatenate([self._tail_gyro, g])
+        ok_all = np.concatenate([self._tail_gyro_ok, ok])
+        m = len(a_all) - n  # rows carried
+        first = self._count - m  # index since the reset of a_all's row 0 (an anchor)
+        # Each window's sums start at its own anchor: the last multiple of ANCHOR_ROWS at least
+        # k_max − 1 rows before the window's end (so at or before its start), or the reset.
+        ends = self._count + np.arange(n)  # this call's rows, index since the reset
+        anchors = np.maximum(0, (ends - (self.k_max - 1)) // ANCHOR_ROWS * ANCHOR_ROWS)
+        cuts = [0, *(np.flatnonzero(np.diff(anchors)) + 1).tolist(), n]
+        parts = []
+        for i0, i1 in zip(cuts[:-1], cuts[1:], strict=True):
+            o = int(anchors[i0]) - first  # the anchor's row in a_all
+            parts.append(_windows(a_all[o : m + i1], g_all[o : m + i1], ok_all[o : m + i1], m + i0 - o, k))
+        va, vg, mean_rate, gyro_window_ok = (
+            np.concatenate([p[j] for p in parts]) if len(parts) > 1 else parts[0][j] for j in range(4)
         )
-        g_all = np.concatenate(
-            [self._tail_gyro[len(self._tail_gyro) - tail :] if tail else self._tail_gyro[:0], g]
-        )
-        ok_all = np.concatenate(
-            [self._tail_gyro_ok[len(self._tail_gyro_ok) - tail :] if tail else self._tail_gyro_ok[:0], ok]
-        )
-        m = len(a_all) - n
-        # The windows ending at this call's samples (indices into the running sums of a_all).
-        hi_i = np.arange(m + 1, m + n + 1)
-        lo_i = np.maximum(0, hi_i - k)
-        cnt = (hi_i - lo_i).astype(float)
-        # The same indices as slices where they are consecutive (hi always; lo once the tail is full).
-        hi = slice(m + 1, m + n + 1)
-        lo = slice(m + 1 - k, m + 1 - k + n) if m + 1 - k >= 0 else lo_i
-        va = _cov_trace(a_all, hi, lo, cnt)
-        vg = _cov_trace(g_all, hi, lo, cnt)
         # Norm of the window mean angular rate: a sustained turn, not noise or wobble.
-        c1 = np.empty((len(g_all) + 1, 3))
-        c1[0] = 0.0
-        np.cumsum(g_all, axis=0, out=c1[1:])
-        mean_rate = (c1[hi] - c1[lo]) / cnt[:, None]
         self.last_turn_rate = np.sqrt(np.add.reduce(mean_rate * mean_rate, axis=1))  # np.linalg.norm
-        # The gyroscope only votes where its whole window had data.
-        okc = np.concatenate([[0], np.cumsum(~ok_all)])
-        gyro_window_ok = (okc[hi] - okc[lo]) == 0
         # A gyroscope window without any noise is a dead or synthetic sensor (real ones always show
         # noise), not a person standing still: it does not vote.
         gyro_window_ok &= vg > _DEAD_SENSOR_VAR
@@ -145,13 +171,11 @@ class ActivityDetector:
                 self.hold = None
         else:
             moving_out = ~still
-        keep = self.k_max
-        if len(a_all) >= keep:  # the windows' rows already end with the k_max newest (k <= k_max)
-            self._tail_acc, self._tail_gyro, self._tail_gyro_ok = a_all[-keep:], g_all[-keep:], ok_all[-keep:]
-        else:
-            self._tail_acc = np.concatenate([self._tail_acc, acc])[-keep:]
-            self._tail_gyro = np.concatenate([self._tail_gyro, g])[-keep:]
-            self._tail_gyro_ok = np.concatenate([self._tail_gyro_ok, ok])[-keep:]
+        # Carry the rows from the next row's anchor.
+        self._count += n
+        anchor = max(0, (self._count - (self.k_max - 1)) // ANCHOR_ROWS * ANCHOR_ROWS)
+        cut = anchor - first
+        self._tail_acc, self._tail_gyro, self._tail_gyro_ok = a_all[cut:], g_all[cut:], ok_all[cut:]
         return moving_out, va, vg
 
     def reset(self, hold: bool | None = None) -> None:
@@ -159,6 +183,7 @@ class ActivityDetector:
         has refilled (None: classify the short windows)."""
         self.hold = hold
         self._filled = 0
+        self._count = 0
         self._tail_acc = np.zeros((0, 3))
         self._tail_gyro = np.zeros((0, 3))
         self._tail_gyro_ok = np.zeros(0, dtype=bool)

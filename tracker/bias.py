@@ -11,6 +11,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 
+def _sum_on(total: NDArray[np.float64], rows: NDArray[np.float64]) -> NDArray[np.float64]:
+    """total + the rows' sum, added one row at a time (np.cumsum adds in sequence), so that the
+    sums, hence the biases, are the same bits however the samples were chunked."""
+    if len(rows) == 0:
+        return total
+    return np.cumsum(np.concatenate([total[None, :], rows]), axis=0)[-1]
+
+
 class StandstillBias:
     """Running Eq. 3 averages over the current standstill.
 
@@ -76,9 +84,9 @@ class StandstillBias:
         g = gyro[start:]
         ok = np.isfinite(g).all(axis=1)
         self._n += len(a)
-        self._sum_acc += a.sum(axis=0)
+        self._sum_acc = _sum_on(self._sum_acc, a)
         self._n_gyro += int(ok.sum())
-        self._sum_gyro += g[ok].sum(axis=0)
+        self._sum_gyro = _sum_on(self._sum_gyro, g[ok])
 
     def update(self) -> bool:
         """Replace the biases by the current standstill's averages if it is long enough.

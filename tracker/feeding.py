@@ -1,10 +1,15 @@
 """Feeding a tracker: one item of any kind (:data:`FeedItem`), and a whole recording offline.
 
 Every consumer (``humantrack track``, the simulator's live delivery, a stored session's report, the
-benchmarks) hands a :class:`tracker.person.PersonTracker` its data through ``feed(item)`` and
-drains after each item: :func:`feed_all`. :func:`offline_order` is the order in which a whole
-recording is fed offline: every IMU chunk keyed by its last sample, UWB fixes and ranges cut into
-:data:`OFFLINE_UWB_PIECE_NS` pieces keyed by their last datum, sorted by (time, kind).
+benchmarks) hands a :class:`tracker.person.PersonTracker` its data through ``feed(item)``.
+:func:`offline_order` is the order of a whole recording: every IMU chunk keyed by its last sample,
+UWB fixes and ranges cut into :data:`OFFLINE_UWB_PIECE_NS` pieces keyed by their last datum, sorted
+by (time, kind). :func:`feed_all` drains after each item, as a live server does after each message;
+:func:`feed_windows` (offline: ``humantrack track``, reports, re-tracks) drains once per
+:data:`OFFLINE_WINDOW_S` of data, which gives the same track for any window length (feeding only
+buffers, and every stage of the tracker carries its state across chunks and drains) at a fraction
+of the per-drain cost. The two differ only where the live order itself matters: UWB fixes fed while
+the phone's samples for the same time have not arrived (a gap, a late source) are taken as UWB alone.
 """
 
 from __future__ import annotations
@@ -23,6 +28,11 @@ FeedItem = ImuChunk | UwbFixes | UwbRanges
 #: Offline, UWB data is handed over in pieces of this length (ns), as a live delivery would batch
 #: it (a quarter second: the runtime's delivery window), so that offline and live runs agree.
 OFFLINE_UWB_PIECE_NS = 250_000_000
+
+
+#: Offline, the tracker drains once per this much data (s): long enough that the per-drain work
+#: is a small part of the whole, short enough to bound what is held in memory in between.
+OFFLINE_WINDOW_S = 60.0
 
 
 class Feedable(Protocol):
@@ -70,6 +80,34 @@ def feed_all(tracker: Feedable, items: Iterable[FeedItem]) -> TrackerOutput:
     out = TrackerOutput()
     for item in items:
         tracker.feed(item)
+        out.extend(tracker.drain())
+    tracker.finish()
+    out.extend(tracker.drain())
+    return out
+
+
+def windows(items: Iterable[FeedItem], window_s: float = OFFLINE_WINDOW_S) -> list[list[FeedItem]]:
+    """``items`` in :func:`offline_order` cut into consecutive windows of ``window_s`` of data (by
+    the time of each item's last datum), for :func:`feed_windows`."""
+    window_ns = max(1, int(window_s * 1e9))
+    out: list[list[FeedItem]] = []
+    key = None
+    for item in items:
+        k = int(item.t_ns[-1]) // window_ns
+        if k != key:
+            out.append([])
+            key = k
+        out[-1].append(item)
+    return out
+
+
+def feed_windows(tracker: Feedable, groups: Iterable[list[FeedItem]]) -> TrackerOutput:
+    """Feed each window's items, draining after each window, then finish; returns everything the
+    tracker emitted (see the module docstring: the same for any window length)."""
+    out = TrackerOutput()
+    for group in groups:
+        for item in group:
+            tracker.feed(item)
         out.extend(tracker.drain())
     tracker.finish()
     out.extend(tracker.drain())

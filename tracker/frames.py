@@ -63,9 +63,21 @@ def unit_rows(v: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
+def row_dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The dot product of each row of ``a`` and ``b`` (N, C): (N,), column by column in order.
+
+    Not ``np.einsum("ij,ij->i")``: its vectorised loop adds in an order that depends on where the
+    rows lie in memory, so the same samples chunked differently differ in the last bit, and a
+    step or an activity decision near its threshold with them."""
+    out = a[:, 0] * b[:, 0]
+    for c in range(1, a.shape[1]):
+        out += a[:, c] * b[:, c]
+    return out
+
+
 def vertical(v: NDArray[np.float64], up: NDArray[np.float64]) -> NDArray[np.float64]:
     """Component of each row of ``v`` (N, 3) along the unit vertical ``up`` (N, 3) or (3,)."""
-    return np.einsum("ij,ij->i", v, up if up.shape == v.shape else np.broadcast_to(up, v.shape))
+    return row_dot(v, up if up.shape == v.shape else np.broadcast_to(up, v.shape))
 
 
 def reference_axis(up: NDArray[np.float64]) -> int:
@@ -99,7 +111,7 @@ def project_horizontal(mag: NDArray[np.float64], up: NDArray[np.float64], axis: 
     about the vertical turns this 2-D vector by −Δ.
     """
     e1, e2 = horizontal_basis(up, axis)
-    return stack_columns(np.einsum("ij,ij->i", mag, e1), np.einsum("ij,ij->i", mag, e2))
+    return stack_columns(row_dot(mag, e1), row_dot(mag, e2))
 
 
 def total_from_split(

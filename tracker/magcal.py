@@ -178,7 +178,15 @@ def calibrate(fit: EllipseFit, xy: NDArray[np.float64]) -> NDArray[np.float64]:
     Returns (N, 2) µT calibrated readings; undisturbed ones have norm ``fit.radius``.
     """
     p = np.asarray(xy, dtype=float).reshape(-1, 2)
-    return (p - fit.center) @ fit.matrix.T
+    # Written out rather than ``(p - center) @ C.T``: a matrix product's rounding depends on the
+    # number of rows, and the same readings chunked differently would give other headings.
+    (c00, c01), (c10, c11) = fit.matrix.tolist()
+    dx = p[:, 0] - float(fit.center[0])
+    dy = p[:, 1] - float(fit.center[1])
+    out = np.empty_like(p)
+    out[:, 0] = c00 * dx + c01 * dy
+    out[:, 1] = c10 * dx + c11 * dy
+    return out
 
 
 def heading(xy_cal: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -325,6 +333,10 @@ class OnlineMagCal:
         self._in_use: EllipseFit | None = None  # the stable calibration
         self._agree = 0  # consecutive refits that did not move
         self.events: list[tuple[int, str]] = []
+        # The last add's segments: (index of its last kept reading, calibration in use after it),
+        # and the kept readings' positions in the input (for add_apply).
+        self._marks: list[tuple[int, EllipseFit | None]] = []
+        self._kept = np.zeros(0, dtype=np.int64)
 
     # -- public state ---------------------------------------------------------------------------
     @property
@@ -369,9 +381,36 @@ class OnlineMagCal:
         self._n_seen += n
         keep = (idx % s.decimation == 0) & np.isfinite(p).all(axis=1)
         t, p, w = t[keep], p[keep], w[keep]
+        self._marks = []
         i = 0
         while i < len(p):
             i = self._consume(t, p, w, i)
+            self._marks.append((i - 1, self._in_use))
+        self._kept = np.flatnonzero(keep)
+
+    def add_apply(
+        self,
+        t_ns: NDArray[np.int64],
+        xy: NDArray[np.float64],
+        yaw: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """:meth:`add` the readings, then :meth:`apply` to each the calibration in force once it
+        was taken (a decision at a reading holds from that reading on), so that the headings do not
+        depend on how the readings were chunked. Returns (phi, valid) as :meth:`apply`."""
+        before = self._in_use
+        self.add(t_ns, xy, yaw)
+        p = np.asarray(xy, dtype=float).reshape(-1, 2)
+        phi, valid = np.full(len(p), np.nan), np.zeros(len(p), dtype=bool)
+        # Reading j (original position) takes the state after the last segment ending at or before j.
+        ends = self._kept[[k for k, _ in self._marks]] if self._marks else np.zeros(0, dtype=np.int64)
+        fits = [before] + [f for _, f in self._marks]
+        which = np.searchsorted(ends, np.arange(len(p)), side="right")
+        for g in np.unique(which).tolist():
+            f = fits[g]
+            if f is not None:
+                sel = which == g
+                phi[sel], valid[sel] = self._apply_fit(f, p[sel])
+        return phi, valid
 
     def _consume(self, t: NDArray[np.int64], p: NDArray[np.float64], w: NDArray[np.float64], i: int) -> int:
         """Process candidates from i up to the next decision point (refit or reset); return new i."""
@@ -490,9 +529,14 @@ class OnlineMagCal:
         p = np.asarray(xy, dtype=float).reshape(-1, 2)
         if self._in_use is None:
             return np.full(len(p), np.nan), np.zeros(len(p), dtype=bool)
-        cal = calibrate(self._in_use, p)
+        return self._apply_fit(self._in_use, p)
+
+    def _apply_fit(
+        self, f: EllipseFit, p: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        cal = calibrate(f, p)
         phi = -heading(cal)
-        ratio = np.sqrt(np.add.reduce(cal * cal, axis=1)) / self._in_use.radius  # np.linalg.norm's rows
+        ratio = np.sqrt(np.add.reduce(cal * cal, axis=1)) / f.radius  # np.linalg.norm's rows
         valid = np.isfinite(ratio) & (np.abs(ratio - 1.0) <= self.settings.norm_tolerance)
         return phi, valid
 

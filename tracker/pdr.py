@@ -83,14 +83,20 @@ class History:
     def v(self) -> NDArray[np.float64]:
         return self._v[: self._n]
 
-    def append(self, t: NDArray[np.int64], v: NDArray[np.float64]) -> None:
+    def append(self, t: NDArray[np.int64], v: NDArray[np.float64], floor_ns: int | None = None) -> None:
+        """Add samples (times increasing, after the last). floor_ns: the time up to which the
+        consumer has used the series (None: unknown); nothing newer than keep_ns before it, or
+        before the new samples, is dropped."""
         m = len(t)
         if m == 0:
             return
         if self._n + m > len(self._t):
-            # Compact: drop what is older than keep_ns, then grow if still needed.
-            newest = int(t[-1])
-            cut = int(np.searchsorted(self._t[: self._n], newest - self.keep_ns))
+            # Compact: drop what is older than keep_ns before the consumer's time and the new
+            # samples, then grow if still needed. (Not before the newest sample: the filter may
+            # be a long chunk behind the front end, and what it finds must not depend on how the
+            # data was chunked or when it was drained.)
+            ref = int(t[0]) if floor_ns is None else min(int(t[0]), floor_ns)
+            cut = int(np.searchsorted(self._t[: self._n], ref - self.keep_ns))
             keep = self._n - cut
             size = max(len(self._t), (3 * (keep + m)) // 2)  # compacted again after keep / 2 more
             nt = np.zeros(size, dtype=np.int64)
@@ -243,6 +249,10 @@ class PdrFrontEnd:
         self._theta_last = 0.0
         self._t_last: int | None = None
         self._n = 0  # samples processed (absolute index, for block boundaries)
+        # Phone time up to which the filter has consumed steps and fixes (its horizon; None: not
+        # yet): the histories keep their windows from here, however far ahead the samples are.
+        self.filter_t: int | None = None
+        self._floor: int | None = None
         self.moving = False
         self.activity_label = UNKNOWN
         self.last_step_end_ns: int | None = None
@@ -276,6 +286,9 @@ class PdrFrontEnd:
         first_boundary = (B - self._n % B) % B
         blocks = np.arange(first_boundary if first_boundary else B, len(t), B)
         gap_at = set(gaps.tolist())
+        # The histories keep their windows from the filter's time, or from this release's start
+        # (the filter has not consumed it yet, however long it is).
+        self._floor = int(t[0]) if self.filter_t is None else min(self.filter_t, int(t[0]))
         cuts = sorted({0, len(t), *gap_at, *blocks.tolist()})  # np.unique of them, in Python ints
         for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
             if lo in gap_at:
@@ -316,13 +329,15 @@ class PdrFrontEnd:
         prev = self._t_last if self._t_last is not None else int(t[0])
         dt = np.diff(np.concatenate([[prev], t])).astype(np.float64) / 1e9
         dt = np.minimum(np.maximum(dt, 0.0), self.s.max_interp_gap_s)  # np.clip's numbers
-        theta = self._theta_last + np.cumsum(w_v * dt)
+        # Summed on from the last value (np.cumsum adds in sequence): the same bits in any chunking.
+        theta = np.cumsum(np.concatenate([[self._theta_last], w_v * dt]))[1:]
         self._theta_last = float(theta[-1])
         self._t_last = int(t[-1])
-        self.theta.append(t, theta)
-        self.up.append(t, up)
-        self.acc.append(t, acc)
-        self.gyro.append(t, gyro_0)
+        floor = self._floor
+        self.theta.append(t, theta, floor)
+        self.up.append(t, up, floor)
+        self.acc.append(t, acc, floor)
+        self.gyro.append(t, gyro_0, floor)
         moving, _, _ = self.activity.classify(acc, gyro_c, self.k)
         # Eq. 3 only where the phone is at rest: standing still and not turning (a turn in place
         # is "still" for the activity, but its rate is no bias; a hand's wobble averages out).
@@ -420,12 +435,14 @@ class PdrFrontEnd:
         return self._act_v[i - 1] if i else False
 
     def _trim_step_ends(self) -> None:
-        """Forget step ends older than Θ's window before the newest, keeping the last one before
-        it (the filter asks about times within seconds of its data; a long-running server's
-        tracker must not grow by a step a second)."""
+        """Forget step ends older than Θ's window before the filter's time (or the newest end,
+        if earlier), keeping the last one before it (the filter asks about times within seconds
+        of its data; a long-running server's tracker must not grow by a step a second). Not
+        before the newest end alone: a long chunk puts it far ahead of the filter."""
         e = self._step_ends
         if len(e) > STEP_ENDS_TRIM_AT:
-            cut = bisect.bisect_left(e, e[-1] - self.theta.keep_ns)
+            ref = e[-1] if self._floor is None else min(e[-1], self._floor)
+            cut = bisect.bisect_left(e, ref - self.theta.keep_ns)
             if cut > 1:
                 del e[: cut - 1]
 
@@ -466,18 +483,20 @@ class PdrFrontEnd:
             self._mag_axis = reference_axis(up[0])
         h = project_horizontal(mag, up, self._mag_axis)
         yaw = np.asarray(self.theta.at(t), dtype=float)
-        self.magcal.add(t, h, yaw)
-        phi, valid = self.magcal.apply(h)
-        if self.magcal.stable:
-            self.counters["mag_rejected"] += int((~valid).sum())
-        self.mag.append(t, stack_columns(np.where(np.isnan(phi), 0.0, phi), valid.astype(float), yaw))
+        phi, valid = self.magcal.add_apply(t, h, yaw)
+        self.counters["mag_rejected"] += int(np.count_nonzero(np.isfinite(phi) & ~valid))
+        self.mag.append(
+            t,
+            stack_columns(np.where(np.isnan(phi), 0.0, phi), valid.astype(float), yaw),
+            int(t[0]) if self.filter_t is None else min(self.filter_t, int(t[0])),
+        )
         return [TrackerEvent(int(tt), "magcal", what) for tt, what in self.magcal.drain_events()]
 
     def mag_heading(self, t0: int, t1: int) -> tuple[float, float] | None:
         """The phone's magnetic yaw at t1 from the readings in [t0, t1], each carried to t1 by the
         gyro (φ_i + Θ(t1) − Θ(t_i)), circular mean; returns (yaw, circular spread) or None."""
-        if not self.magcal.stable or len(self.mag.t) == 0:
-            return None
+        if len(self.mag.t) == 0:
+            return None  # (readings taken before the calibration was stable are not valid)
         i0, i1 = self.mag.index(t0), self.mag.index(t1 + 1)
         if i1 - i0 < 3:
             return None

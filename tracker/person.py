@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
-from tracker.feeding import FeedItem, feed_all, offline_order
+from tracker.feeding import FeedItem, feed_windows, offline_order, windows
 from tracker.fix_offset import FixOffset
 from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
@@ -319,6 +319,8 @@ class PersonTracker:
             else:
                 self._on_range_epoch(horizon)
             self._evaluate_beta_windows(t)
+        if self._front is not None and schedule.NEVER < horizon < schedule.END:
+            self._front.filter_t = horizon
         self._out.events.extend(self.lag.events)  # lag: 'fix_lag' events
         self.lag.events.clear()
         self._out.events.extend(self.offset.events)  # 'fix_offset' events
@@ -661,10 +663,9 @@ class PersonTracker:
         self._last_heading_t = t
         z, sig = course
         f = self.fused
-        if self._front.magcal.stable:
-            m = self._front.mag_heading(ta, t)
-            if m is not None and m[1] < s.mag_gyro_consistency:
-                self._learn_mag_shift(t, ekf.wrap(z - m[0]))
+        m = self._front.mag_heading(ta, t)  # None unless calibrated readings cover [ta, t]
+        if m is not None and m[1] < s.mag_gyro_consistency:
+            self._learn_mag_shift(t, ekf.wrap(z - m[0]))
         if not f.heading_known:
             f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, s)
             f.heading_known = True
@@ -748,8 +749,10 @@ def run_tracker(
     clock_offset_ns: int = 0,
 ) -> TrackerOutput:
     """Run a whole recording through a PersonTracker (offline): IMU chunks in time order, UWB
-    interleaved by time (:func:`tracker.feeding.offline_order`). Returns everything it emitted."""
-    return feed_all(PersonTracker(settings, site, clock_offset_ns), offline_order(chunks, fixes, ranges))
+    interleaved by time (:func:`tracker.feeding.offline_order`), drained once per window of data
+    (:func:`tracker.feeding.feed_windows`). Returns everything it emitted."""
+    tr = PersonTracker(settings, site, clock_offset_ns)
+    return feed_windows(tr, windows(offline_order(chunks, fixes, ranges)))
 
 
 __all__ = ["PersonTracker", "run_tracker", "MOTION", "STILL"]

@@ -85,15 +85,22 @@ def _pinned(core: int | None) -> Callable[[], None]:
 
 
 def core_throughput(
-    rec: sim.Recording, with_uwb: bool, chunk_s: float = THROUGHPUT_CHUNK_S
+    rec: sim.Recording, with_uwb: bool, chunk_s: float = THROUGHPUT_CHUNK_S, offline: bool = False
 ) -> dict[str, Any]:
     """Tracker core speed on data already in memory: IMU samples (all sensors) per second.
 
-    The stream (``chunk_s`` chunks, UWB fixes interleaved when ``with_uwb``) is materialised first; the
-    process is pinned to one core while the tracker runs, then restored. Reports wall and CPU time."""
+    The stream (``chunk_s`` chunks, UWB fixes interleaved when ``with_uwb``) is materialised first
+    and drained after each item as a live server does, or (``offline``) in the offline order drained
+    once per :data:`tracker.feeding.OFFLINE_WINDOW_S` (the same track). The process is pinned to
+    one core while the tracker runs, then restored. Reports wall and CPU time."""
+    from tracker.feeding import OFFLINE_WINDOW_S, offline_order, windows
     from tracker.person import PersonTracker
 
     items: list[ImuChunk | UwbFixes | UwbRanges] = list(rec.stream(chunk_s, fixes=with_uwb, ranges=False))
+    groups = [items]
+    if offline:
+        imu = [it for it in items if isinstance(it, ImuChunk)]
+        groups = windows(offline_order(imu, rec.fixes if with_uwb else None), OFFLINE_WINDOW_S)
     n, sensors = imu_sample_count(rec)
     core = _one_core()
     before = os.sched_getaffinity(0) if core is not None else None
@@ -102,9 +109,13 @@ def core_throughput(
         tr = PersonTracker(site=rec.site)
         c0, t0 = time.process_time(), time.perf_counter()
         steps = 0
-        for item in items:
-            tr.feed(item)
-            steps += len(tr.drain().steps)
+        for group in groups:
+            for item in group:
+                tr.feed(item)
+                if not offline:
+                    steps += len(tr.drain().steps)
+            if offline:
+                steps += len(tr.drain().steps)
         tr.finish()
         steps += len(tr.drain().steps)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -112,7 +123,7 @@ def core_throughput(
         if before is not None:
             os.sched_setaffinity(0, before)
     return {
-        "what": "core, UWB fixes" if with_uwb else "core, IMU only",
+        "what": "core, offline windows" if offline else "core, UWB fixes" if with_uwb else "core, IMU only",
         "duration_s": rec.duration_s,
         "samples": n,
         "sensors": sensors,
@@ -188,6 +199,7 @@ def throughput_figures(
     rec = long_walk(walk_s, seed=0, mount=mount)
     shift = rec if shift_s is None else long_walk(shift_s, seed=0, mount=mount)
     runs = [core_throughput(rec, with_uwb=False), core_throughput(rec, with_uwb=True)]
+    runs.append(core_throughput(rec, with_uwb=True, offline=True))
     runs += command_throughput(shift)
     return {
         "walk": {

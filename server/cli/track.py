@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.feeding import OFFLINE_WINDOW_S
 from tracker.formats import (
     FormatError,
     PhoneRecording,
@@ -34,9 +35,9 @@ from tracker.formats import (
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
 from tracker.units import NS_PER_S
 
-#: Seconds of data handed to the tracker at a time: small enough to interleave sensors and UWB
-#: closely (the tracker's reorder window is short), large enough to keep per-call overhead low.
-FEED_WINDOW_S = 1.0
+#: Seconds of data handed to the tracker at a time: the offline drain window (the track does not
+#: depend on it: :mod:`tracker.feeding`), so that each window is one IMU chunk per sensor.
+FEED_WINDOW_S = OFFLINE_WINDOW_S
 SOURCES = ("fused", "pdr", "uwb", "all")
 #: Pose triggers that count as "a detected step" for the fused and pdr rows.
 STEP_TRIGGER = "step"

@@ -151,11 +151,11 @@ def process_inputs(inputs: Any, settings: TrackerSettings) -> Processed:
     """Run stored raw data (``server.store.SessionInputs``) through a fresh PersonTracker, offline,
     exactly as :func:`tracker.person.run_tracker` does, keeping the tracker to read its counters and
     magnetometer calibration (run_tracker returns the output only)."""
-    from tracker.feeding import feed_all, offline_order
+    from tracker.feeding import feed_windows, offline_order, windows
     from tracker.person import PersonTracker
 
     tr = PersonTracker(settings, inputs.site)
-    out = feed_all(tr, offline_order(inputs.chunks, inputs.fixes, inputs.ranges))
+    out = feed_windows(tr, windows(offline_order(inputs.chunks, inputs.fixes, inputs.ranges)))
     counters = tr.snapshot().counters
     return Processed(out, {str(k): int(v) for k, v in counters.items()}, _plain(tr.magcal_state()))
 
