@@ -4,7 +4,8 @@ every step and every event are the same for any window length, to the last bit.
 That needs every stage to carry its state across chunks exactly: the activity windows' running
 sums, the standstill sums, Θ, the magnetometer calibration (each reading takes the calibration in
 force when it was read) and the front end's histories (kept from the filter's time, not from the
-newest sample, which a long chunk puts far ahead of the filter)."""
+newest sample, which a long chunk puts far ahead of the filter); a pose's activity label is the
+one at its own time, and a step takes its length (β) when it first moves the filter."""
 
 from __future__ import annotations
 
@@ -31,16 +32,9 @@ def _run(rec, window_s: float, piece_s: float):
 
 
 def _digest(out):
-    """The fused track (time, position, heading, covariance: exact), the steps (times, extrema,
-    samples) and the events but for the values of 'step' and 'beta' (a step that begins where a
-    β window closes may take the β of either side: its reported length, and the PDR-only track,
-    may differ; the fused track does not)."""
-    fused = [(p.t_ns, p.x, p.y, repr(p.heading), p.cov.tobytes()) for p in out.poses if p.source == "fused"]
-    steps = [(s.t_start_ns, s.t_end_ns, s.a_max, s.a_min, s.samples) for s in out.steps]
-    events = sorted(
-        (e.t_ns, e.event, "" if e.event in ("step", "beta") else str(e.value)) for e in out.events
-    )
-    return fused, steps, events
+    """Every pose (repr: NaN headings compare equal), step and event."""
+    events = sorted((e.t_ns, e.event, str(e.value)) for e in out.events)
+    return repr(out.poses), list(out.steps), events
 
 
 @pytest.mark.parametrize("name", ["warehouse_aisles", "handheld_sparse"])
@@ -53,7 +47,7 @@ def test_the_offline_track_is_the_same_for_any_drain_window(name):
         got = _digest(_run(rec, window_s, piece_s))
         assert got[1] == ref[1], window_s
         assert got[2] == ref[2], window_s
-        assert got[0] == ref[0], window_s
+        assert got[0] == ref[0], window_s  # every pose: fused, PDR-only and UWB, with its label
 
 
 def test_run_tracker_is_the_windowed_offline_run():
@@ -63,4 +57,5 @@ def test_run_tracker_is_the_windowed_offline_run():
     b = _run(rec, 1.0, 1.0)
     assert _digest(a) == _digest(b)
     fused = np.array([[p.x, p.y] for p in a.poses if p.source == "fused"])
+    assert {p.activity for p in a.poses if p.source == "uwb"} >= {"still", "motion"}
     assert len(fused) > 50 and np.isfinite(fused).all()

@@ -258,6 +258,7 @@ class PdrFrontEnd:
         self.last_step_end_ns: int | None = None
         self._act_t: list[int] = []  # times where the (causal) activity changed ...
         self._act_v: list[bool] = []  # ... and the new state (True: moving)
+        self._act_start: tuple[int, bool] | None = None  # the first sample's time and state
         self._step_ends: list[int] = []  # end times of the steps found
         self._gap_end_ns: int | None = None  # first sample after the last IMU gap
         self._bridge: tuple[int | None, int] | None = None  # (last step end, gap end) to bridge
@@ -347,6 +348,7 @@ class PdrFrontEnd:
             self.activity_label = MOTION if bool(moving[0]) else STILL
             out.events.append(TrackerEvent(int(t[0]), "activity", self.activity_label))
             self.moving = bool(moving[0])
+            self._act_start = (int(t[0]), self.moving)
         # Steps in pieces between activity changes, so that the post-processing at a change
         # happens at that sample whatever the chunking.
         changes = set(np.flatnonzero(moving != np.concatenate([[self.moving], moving[:-1]])).tolist())
@@ -428,6 +430,15 @@ class PdrFrontEnd:
             )
             for a, b in zip(edges[:-1], edges[1:], strict=True)
         ]
+
+    def activity_at(self, t_ns: int) -> str:
+        """The causal activity label at time t_ns (:data:`MOTION`, :data:`STILL`, or
+        :data:`UNKNOWN` before the first sample): what the front end knew then, not now, so that a
+        pose's label does not depend on how far the samples have been processed."""
+        if self._act_start is None or t_ns < self._act_start[0]:
+            return UNKNOWN
+        i = bisect.bisect_right(self._act_t, t_ns)
+        return MOTION if (self._act_v[i - 1] if i else self._act_start[1]) else STILL
 
     def moving_at(self, t_ns: int) -> bool:
         """The causal activity (Eq. 1) at time t_ns: True while moving."""

@@ -443,7 +443,7 @@ class PersonTracker:
         if not f.ready or f.t is None:
             return
         # A step is motion, also one found late, after the change to standing still.
-        act = MOTION if trigger == "step" else (self._front.activity_label if self._front else UNKNOWN)
+        act = MOTION if trigger == "step" else (self._front.activity_at(f.t) if self._front else UNKNOWN)
         heading = float("nan")
         if f.heading_known:
             # θ is the pelvis yaw, which sways at the stride frequency; the person's heading (the
@@ -488,7 +488,7 @@ class PersonTracker:
         """A point of the UWB-only track (a master fix, or our multilateration of raw ranges)."""
         self._counts["uwb_fixes"] += 1
         self._last_uwb_xy = (x, y)
-        act = self._front.activity_label if self._front else UNKNOWN
+        act = self._front.activity_at(t) if self._front else UNKNOWN
         self._out.poses.append(Pose(t, x, y, float("nan"), "uwb", act, beta=self.beta, trigger="uwb"))
 
     def _on_fix(self, t: int, x: float, y: float, q: float) -> None:

@@ -169,7 +169,9 @@ def take_step_share(
     if frac is None:
         return 0.0
     share = max(frac - (ps.done if fused else ps.pdr_done), 0.0)
-    ds = length_of(ps) * share
+    # The length (hence the β it takes) only once the step moves the filter: a step found late is
+    # pending from when it is found, which depends on how far the samples have been processed.
+    ds = length_of(ps) * share if share > 0.0 else 0.0
     if fused:
         ps.done = frac
     else:
