@@ -224,3 +224,28 @@ def test_one_hertz_uwb_still_gives_the_heading_and_a_fused_track():
     assert any(e.event == "heading_init" for e in events)
     assert _mean_error(rec, poses, "fused") < 0.5
     assert _mean_error(rec, poses, "fused") < _mean_error(rec, poses, "pdr")
+
+
+def test_a_gross_clock_prior_is_kept_for_the_whole_walk():
+    # The server gives a tracker the offset of a clock not synchronised at all (>= 30 s). The
+    # clock learner (off by default) bounds what it learns around that prior; it had clipped the
+    # offset itself to ±clock_offset_max_s at the first fix while walking, throwing the prior away.
+    rec = _rec("paper_loop", 0)
+    shift = 90 * 1_000_000_000
+    f = rec.fixes
+    tr = PersonTracker(site=rec.site, clock_offset_ns=shift)
+    from tracker.feeding import feed_windows, offline_order, windows
+
+    # fed in the phone's time order (the server orders by the clock prior, as here), the master's
+    # times 90 s ahead
+    items = [
+        UwbFixes(it.t_ns + shift, it.x, it.y, it.z, it.quality) if isinstance(it, UwbFixes) else it
+        for it in offline_order(rec.imu_chunks(), f)
+    ]
+    out = feed_windows(tr, windows(items))
+    assert tr.clock_offset_ns == shift
+    ref = run_tracker(rec.imu_chunks(), fixes=rec.fixes, site=rec.site)
+    a = np.array([[p.x, p.y] for p in out.poses if p.source == "fused"])
+    b = np.array([[p.x, p.y] for p in ref.poses if p.source == "fused"])
+    assert len(a) == len(b) > 50
+    assert float(np.max(np.hypot(*(a - b).T))) < 1e-6

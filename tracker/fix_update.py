@@ -142,19 +142,25 @@ def adapt_q_scale(q_scale: float, dt: float, d2: float, s: TrackerSettings) -> f
 
 
 def clock_offset_step(
-    offset_ns: float, res: NDArray[np.float64], heading: float, speed: float, s: TrackerSettings
+    offset_ns: float,
+    res: NDArray[np.float64],
+    heading: float,
+    speed: float,
+    s: TrackerSettings,
+    prior_ns: float = 0.0,
 ) -> float:
     """The fix is where the person was e seconds earlier: ν ≈ −v e, e = −ν·v / |v|².
 
     offset_ns: UWB master minus phone clock (ns); res: (2,) innovation (m, GF); heading: θ (rad);
-    speed: walking speed (m/s). Returns the new offset (ns), moved by ``clock_learn_rate``·e and
-    bounded by ±``clock_offset_max_s``.
+    speed: walking speed (m/s); prior_ns: the offset the tracker was given. Returns the new offset
+    (ns), moved by ``clock_learn_rate``·e and kept within ±``clock_offset_max_s`` of the prior (not
+    of zero: a gross prior, a clock not synchronised at all, would be thrown away).
     """
     v0, v1 = speed * math.cos(heading), speed * math.sin(heading)
     r0, r1 = res.tolist()
     e = -(r0 * v0 + r1 * v1) / (v0 * v0 + v1 * v1)
     lim = s.clock_offset_max_s * 1e9
-    return _clip(offset_ns + s.clock_learn_rate * e * 1e9, -lim, lim)
+    return _clip(offset_ns + s.clock_learn_rate * e * 1e9, prior_ns - lim, prior_ns + lim)
 
 
 def run_spread(t_ns: NDArray[np.float64], res: NDArray[np.float64]) -> float:

@@ -81,6 +81,7 @@ class PersonTracker:
         self.site = site
         self._anchors = site.anchor_xyz() if site is not None else {}
         self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
+        self._clock_ns = self._clock_prior_ns = 0.0
         self.clock_offset_ns = float(clock_offset_ns)
         self._phone = PhoneStreams(self.s)
         self._counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
@@ -130,6 +131,16 @@ class PersonTracker:
         self._relative = False  # tracks started at the origin because no UWB had been seen
         self._interp_gap_ns = int(self.s.max_interp_gap_s * 1e9)
         self._imu_gap_ns = int(self.s.imu_gap_s * 1e9)
+
+    @property
+    def clock_offset_ns(self) -> float:
+        """UWB master clock minus phone clock (ns): the prior given, plus what is learned
+        (``clock_learn_rate``, off by default) within ±``clock_offset_max_s`` of it."""
+        return self._clock_ns
+
+    @clock_offset_ns.setter
+    def clock_offset_ns(self, value: float) -> None:
+        self._clock_ns = self._clock_prior_ns = float(value)
 
     def set_site(self, site: Site | None) -> None:
         """Use ``site`` from the next datum on (anchors for raw ranges, bounds for fixes).
@@ -606,6 +617,8 @@ class PersonTracker:
             self._uwb_sigma = sigma
 
     def _learn_clock(self, f: FilterState, res: NDArray[np.float64]) -> None:
+        if not self.s.clock_learn_rate:
+            return  # off (the default): the offset stays the prior
         if not f.heading_known or self._front is None or not self._front.moving_at(int(f.t or 0)):
             return
         if len(self.beta_learner.samples) < self.s.clock_min_beta_samples:
@@ -613,8 +626,8 @@ class PersonTracker:
         speed = self.snapshot_speed()
         if speed < self.s.clock_min_speed:
             return
-        self.clock_offset_ns = fix_update.clock_offset_step(
-            self.clock_offset_ns, res, float(f.x[2]), speed, self.s
+        self._clock_ns = fix_update.clock_offset_step(
+            self._clock_ns, res, float(f.x[2]), speed, self.s, self._clock_prior_ns
         )
 
     def snapshot_speed(self) -> float:
