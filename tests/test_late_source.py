@@ -108,7 +108,9 @@ def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_pat
         late = [UwbBatch(u.tag_id, t_mid + DELAY_NS, u.source, u.message_id, u.fixes) for u in uwb[:hu]]
         order = phone[:hp] + late + _in_time_order(phone[hp:], uwb[hu:])
     got, out, counters = _served(tmp_path, order)
-    assert _max_diff(got, ref) < 0.02
+    # Live drains after each message, a re-track once per window of data, offline once per 60 s:
+    # the same track, to the last bit, when no source is missing as a stretch is drained.
+    assert _max_diff(got, ref) < 1e-9
     retracks = [e for e in out.events if e.event == "retrack"]
     if case == "in_order":
         assert not retracks and counters["retracks"] == 0

@@ -40,6 +40,7 @@ from server.runtime.gauges import runtime_gauges
 from server.runtime.omlox import location
 from server.runtime.views import LastSeenTracker, PersonView
 from server.store import Store
+from tracker.feeding import OFFLINE_WINDOW_S
 from tracker.types import (
     ImuChunk,
     Pose,
@@ -539,9 +540,19 @@ class Runtime:
         p.last_t, p.session_id = {}, None
         self._retracking = True
         try:
-            for item in items:  # drained after each message, as live and offline
+            # Drained once per window of data, as offline (tracker.feeding.feed_windows): the
+            # stored track becomes the offline one, whatever order the data had come in.
+            window_ns = int(OFFLINE_WINDOW_S * NS)
+            key: int | None = None
+            last_received = 0
+            for item in items:
+                k = (item.key_ns - (shift if item.kind == "uwb" else 0)) // window_ns
+                if key is not None and k != key:
+                    self._drain(p, last_received, replay=True)
                 self._feed(p, item)
-                self._drain(p, item.received_ns, replay=True)
+                key, last_received = k, item.received_ns
+            if key is not None:
+                self._drain(p, last_received, replay=True)
             self._send()
         finally:
             self._retracking = False
