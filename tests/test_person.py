@@ -236,16 +236,14 @@ def test_a_gross_clock_prior_is_kept_for_the_whole_walk():
     tr = PersonTracker(site=rec.site, clock_offset_ns=shift)
     from tracker.feeding import feed_windows, offline_order, windows
 
-    # fed in the phone's time order (the server orders by the clock prior, as here), the master's
-    # times 90 s ahead
-    items = [
-        UwbFixes(it.t_ns + shift, it.x, it.y, it.z, it.quality) if isinstance(it, UwbFixes) else it
-        for it in offline_order(rec.imu_chunks(), f)
-    ]
-    out = feed_windows(tr, windows(items))
+    late = UwbFixes(f.t_ns + shift, f.x, f.y, f.z, f.quality)
+    out = feed_windows(tr, windows(offline_order(rec.imu_chunks(), late, None, shift), clock_offset_ns=shift))
     assert tr.clock_offset_ns == shift
     ref = run_tracker(rec.imu_chunks(), fixes=rec.fixes, site=rec.site)
     a = np.array([[p.x, p.y] for p in out.poses if p.source == "fused"])
     b = np.array([[p.x, p.y] for p in ref.poses if p.source == "fused"])
     assert len(a) == len(b) > 50
     assert float(np.max(np.hypot(*(a - b).T))) < 1e-6
+    # run_tracker orders the master's data by the phone's clock through the prior too
+    c = run_tracker(rec.imu_chunks(), fixes=late, site=rec.site, clock_offset_ns=shift)
+    assert repr(c.poses) == repr(out.poses)

@@ -55,22 +55,27 @@ def time_slices(t: NDArray[np.int64], step_ns: int = OFFLINE_UWB_PIECE_NS) -> li
 
 
 def offline_order(
-    chunks: Iterable[ImuChunk], fixes: UwbFixes | None = None, ranges: UwbRanges | None = None
+    chunks: Iterable[ImuChunk],
+    fixes: UwbFixes | None = None,
+    ranges: UwbRanges | None = None,
+    clock_offset_ns: int = 0,
 ) -> list[FeedItem]:
     """A whole recording as a feed: IMU chunks (phone clock, in time order) and UWB pieces (master
-    clock), interleaved by the time of their last datum, IMU first at equal times."""
+    clock), interleaved by the phone-clock time of their last datum (the master's minus
+    ``clock_offset_ns``, UWB master minus phone), IMU first at equal times."""
+    off = int(clock_offset_ns)
     items: list[tuple[int, int, FeedItem]] = [(int(c.t_ns[-1]), 0, c) for c in chunks if len(c)]
     if fixes is not None and len(fixes):
         for sl in time_slices(fixes.t_ns):
             f = UwbFixes(fixes.t_ns[sl], fixes.x[sl], fixes.y[sl], fixes.z[sl], fixes.quality[sl])
-            items.append((int(f.t_ns[-1]), 1, f))
+            items.append((int(f.t_ns[-1]) - off, 1, f))
     if ranges is not None and len(ranges):
         order = np.argsort(ranges.t_ns, kind="stable")
         t = ranges.t_ns[order]
         a = tuple(ranges.anchor[i] for i in order)
         r = ranges.range_m[order]
         for sl in time_slices(t):
-            items.append((int(t[sl.stop - 1]), 2, UwbRanges(t[sl], a[sl], r[sl])))
+            items.append((int(t[sl.stop - 1]) - off, 2, UwbRanges(t[sl], a[sl], r[sl])))
     return [item for _, _, item in sorted(items, key=lambda it: (it[0], it[1]))]
 
 
@@ -86,14 +91,18 @@ def feed_all(tracker: Feedable, items: Iterable[FeedItem]) -> TrackerOutput:
     return out
 
 
-def windows(items: Iterable[FeedItem], window_s: float = OFFLINE_WINDOW_S) -> list[list[FeedItem]]:
+def windows(
+    items: Iterable[FeedItem], window_s: float = OFFLINE_WINDOW_S, clock_offset_ns: int = 0
+) -> list[list[FeedItem]]:
     """``items`` in :func:`offline_order` cut into consecutive windows of ``window_s`` of data (by
-    the time of each item's last datum), for :func:`feed_windows`."""
+    the phone-clock time of each item's last datum: UWB times minus ``clock_offset_ns``), for
+    :func:`feed_windows`."""
     window_ns = max(1, int(window_s * 1e9))
+    off = int(clock_offset_ns)
     out: list[list[FeedItem]] = []
     key = None
     for item in items:
-        k = int(item.t_ns[-1]) // window_ns
+        k = (int(item.t_ns[-1]) - (0 if isinstance(item, ImuChunk) else off)) // window_ns
         if k != key:
             out.append([])
             key = k

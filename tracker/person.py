@@ -762,10 +762,12 @@ def run_tracker(
     clock_offset_ns: int = 0,
 ) -> TrackerOutput:
     """Run a whole recording through a PersonTracker (offline): IMU chunks in time order, UWB
-    interleaved by time (:func:`tracker.feeding.offline_order`), drained once per window of data
+    interleaved by phone-clock time (:func:`tracker.feeding.offline_order`; clock_offset_ns: UWB
+    master minus phone, the prior), drained once per window of data
     (:func:`tracker.feeding.feed_windows`). Returns everything it emitted."""
     tr = PersonTracker(settings, site, clock_offset_ns)
-    return feed_windows(tr, windows(offline_order(chunks, fixes, ranges)))
+    order = offline_order(chunks, fixes, ranges, clock_offset_ns)
+    return feed_windows(tr, windows(order, clock_offset_ns=clock_offset_ns))
 
 
 __all__ = ["PersonTracker", "run_tracker", "MOTION", "STILL"]
