@@ -4,6 +4,7 @@ report links, the live-map link; a token is needed (the app with its store and r
 from __future__ import annotations
 
 import re
+import time
 from pathlib import Path
 
 from server_fixtures import READ, SITE, client, fixes, messages, phone, wait_for
@@ -27,7 +28,20 @@ def test_index_lists_persons_sessions_track_links_and_the_live_map(tmp_path: Pat
             assert c.post("/api/v1/ingest/sensorlogger", json=m).status_code == 200
         assert c.post("/api/v1/ingest/uwb", json={"fixes": fixes(p, 10.0)}).status_code == 200
         wait_for(lambda: c.get("/api/v1/persons/alice").json().get("pose"), timeout=20.0)
+        # The fixes arrive after the phone's data: the session is re-tracked and the pose jumps from
+        # the phone-only start into the UWB frame. Read the page once the pose has settled, and
+        # compare it with the poses read just before and just after it.
+        last: list = [None]
 
+        def settled() -> bool:
+            pose = c.get("/api/v1/persons/alice").json().get("pose")
+            same, last[0] = pose is not None and pose == last[0], pose
+            if not same:
+                time.sleep(0.3)
+            return same
+
+        wait_for(settled, timeout=20.0)
+        before = c.get("/api/v1/persons/alice").json()["pose"]
         r = c.get(f"/?token={READ}", headers={"authorization": ""})
         assert r.status_code == 200 and "text/html" in r.headers["content-type"]
         html = r.text
@@ -35,9 +49,14 @@ def test_index_lists_persons_sessions_track_links_and_the_live_map(tmp_path: Pat
         assert row is not None
         cells = re.findall(r"<td[^>]*>(.*?)</td>", row.group(1), re.S)
         assert cells[0] == "Alice Example"
-        person = c.get("/api/v1/persons/alice").json()
+        after = c.get("/api/v1/persons/alice").json()["pose"]
         x, y = float(cells[1]), float(cells[2])
-        assert abs(x - person["pose"]["x"]) < 2.0 and abs(y - person["pose"]["y"]) < 2.0
+        assert any(abs(x - q["x"]) < 2.0 and abs(y - q["y"]) < 2.0 for q in (before, after)), (
+            x,
+            y,
+            before,
+            after,
+        )
         assert cells[3] in ("motion", "still", "unknown")
         assert f'data-session="{p.session_id}"' in html
         for src in ("fused", "pdr", "uwb"):
