@@ -126,10 +126,12 @@ def _drawn_between(
 ) -> tuple[int, float, float, tuple[float, float]]:
     """The person-coloured blob best matching a position between ``a`` (API, just before the
     screenshot) and ``b`` (just after): taking a screenshot with software WebGL takes a while.
+    The segment is extended back by half its length: the map draws what it was last sent, which on
+    a slow machine can be a push behind the API (a worker at 1.5 m/s drawn 0.9 m back was seen).
     Returns (pixels, centroid u, centroid v, the projected point it was found at)."""
     h = LiveMapSettings().body_height_m
     best = (0, float("nan"), float("nan"), _px(a[0], a[1], h))
-    for f in np.linspace(0.0, 1.0, 6):
+    for f in np.linspace(-0.5, 1.0, 10):
         uv = _px(a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), h)
         n, cu, cv = blob_near(mask, uv[0], uv[1], RADIUS_PX)
         if n > best[0]:
