@@ -91,6 +91,13 @@ def feed_all(tracker: Feedable, items: Iterable[FeedItem]) -> TrackerOutput:
     return out
 
 
+def window_index(t_last_ns: int, uwb: bool, window_ns: int, clock_offset_ns: int = 0) -> int:
+    """The offline window an item belongs to: its last datum's phone-clock time (ns; a UWB item's
+    master-clock time minus ``clock_offset_ns``) in units of ``window_ns``. Shared by
+    :func:`windows` and the server's re-track, so that both cut a recording alike."""
+    return (t_last_ns - (int(clock_offset_ns) if uwb else 0)) // window_ns
+
+
 def windows(
     items: Iterable[FeedItem], window_s: float = OFFLINE_WINDOW_S, clock_offset_ns: int = 0
 ) -> list[list[FeedItem]]:
@@ -98,11 +105,10 @@ def windows(
     the phone-clock time of each item's last datum: UWB times minus ``clock_offset_ns``), for
     :func:`feed_windows`."""
     window_ns = max(1, int(window_s * 1e9))
-    off = int(clock_offset_ns)
     out: list[list[FeedItem]] = []
     key = None
     for item in items:
-        k = (int(item.t_ns[-1]) - (0 if isinstance(item, ImuChunk) else off)) // window_ns
+        k = window_index(int(item.t_ns[-1]), not isinstance(item, ImuChunk), window_ns, clock_offset_ns)
         if k != key:
             out.append([])
             key = k

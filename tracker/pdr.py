@@ -266,6 +266,12 @@ class PdrFrontEnd:
         self._still_run_start: int | None = None
         self.counters = {"imu_samples": 0, "imu_gaps": 0, "mag_samples": 0, "mag_rejected": 0}
 
+    def _history_floor(self, first_t: int) -> int:
+        """The time from which the histories keep their windows for a release starting at
+        ``first_t`` (ns): the filter's time, or the release's start if the filter has not reached
+        it (it has not consumed the release yet, however long the release is)."""
+        return first_t if self.filter_t is None else min(self.filter_t, first_t)
+
     # -- accelerometer + gyroscope ---------------------------------------------------------------
     def process(
         self, t: NDArray[np.int64], acc: NDArray[np.float64], gyro: NDArray[np.float64]
@@ -287,9 +293,7 @@ class PdrFrontEnd:
         first_boundary = (B - self._n % B) % B
         blocks = np.arange(first_boundary if first_boundary else B, len(t), B)
         gap_at = set(gaps.tolist())
-        # The histories keep their windows from the filter's time, or from this release's start
-        # (the filter has not consumed it yet, however long it is).
-        self._floor = int(t[0]) if self.filter_t is None else min(self.filter_t, int(t[0]))
+        self._floor = self._history_floor(int(t[0]))
         cuts = sorted({0, len(t), *gap_at, *blocks.tolist()})  # np.unique of them, in Python ints
         for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
             if lo in gap_at:
@@ -499,7 +503,7 @@ class PdrFrontEnd:
         self.mag.append(
             t,
             stack_columns(np.where(np.isnan(phi), 0.0, phi), valid.astype(float), yaw),
-            int(t[0]) if self.filter_t is None else min(self.filter_t, int(t[0])),
+            self._history_floor(int(t[0])),
         )
         return [TrackerEvent(int(tt), "magcal", what) for tt, what in self.magcal.drain_events()]
 

@@ -93,14 +93,13 @@ def core_throughput(
     and drained after each item as a live server does, or (``offline``) in the offline order drained
     once per :data:`tracker.feeding.OFFLINE_WINDOW_S` (the same track). The process is pinned to
     one core while the tracker runs, then restored. Reports wall and CPU time."""
-    from tracker.feeding import OFFLINE_WINDOW_S, offline_order, windows
+    from tracker.feeding import feed_all, feed_windows, offline_order, windows
     from tracker.person import PersonTracker
 
     items: list[ImuChunk | UwbFixes | UwbRanges] = list(rec.stream(chunk_s, fixes=with_uwb, ranges=False))
-    groups = [items]
     if offline:
         imu = [it for it in items if isinstance(it, ImuChunk)]
-        groups = windows(offline_order(imu, rec.fixes if with_uwb else None), OFFLINE_WINDOW_S)
+        groups = windows(offline_order(imu, rec.fixes if with_uwb else None))
     n, sensors = imu_sample_count(rec)
     core = _one_core()
     before = os.sched_getaffinity(0) if core is not None else None
@@ -108,20 +107,12 @@ def core_throughput(
         _pinned(core)()
         tr = PersonTracker(site=rec.site)
         c0, t0 = time.process_time(), time.perf_counter()
-        steps = 0
-        for group in groups:
-            for item in group:
-                tr.feed(item)
-                if not offline:
-                    steps += len(tr.drain().steps)
-            if offline:
-                steps += len(tr.drain().steps)
-        tr.finish()
-        steps += len(tr.drain().steps)
+        out = feed_windows(tr, groups) if offline else feed_all(tr, items)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         if before is not None:
             os.sched_setaffinity(0, before)
+    steps = len(out.steps)
     return {
         "what": "core, offline windows" if offline else "core, UWB fixes" if with_uwb else "core, IMU only",
         "duration_s": rec.duration_s,

@@ -40,7 +40,7 @@ from server.runtime.gauges import runtime_gauges
 from server.runtime.omlox import location
 from server.runtime.views import LastSeenTracker, PersonView
 from server.store import Store
-from tracker.feeding import OFFLINE_WINDOW_S
+from tracker.feeding import OFFLINE_WINDOW_S, window_index
 from tracker.types import (
     ImuChunk,
     Pose,
@@ -546,7 +546,7 @@ class Runtime:
             key: int | None = None
             last_received = 0
             for item in items:
-                k = (item.key_ns - (shift if item.kind == "uwb" else 0)) // window_ns
+                k = window_index(item.key_ns, item.kind == "uwb", window_ns, shift)
                 if key is not None and k != key:
                     self._drain(p, last_received, replay=True)
                 self._feed(p, item)
