@@ -14,7 +14,7 @@ the phone's samples for the same time have not arrived (a gap, a late source) ar
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any, Protocol
 
 import numpy as np
@@ -51,6 +51,46 @@ def time_slices(t: NDArray[np.int64], step_ns: int = OFFLINE_UWB_PIECE_NS) -> li
         if hi > lo:
             out.append(slice(lo, int(hi)))
             lo = int(hi)
+    return out
+
+
+def imu_pieces(
+    chunks: Mapping[str, ImuChunk] | Iterable[ImuChunk], window_s: float = OFFLINE_WINDOW_S
+) -> list[ImuChunk]:
+    """Every sensor's samples (``chunks``: any pieces, or sensor -> all samples) cut into pieces on
+    the common grid of ``window_s`` (absolute: the grid of :func:`window_index`), in time order.
+
+    A sensor's pieces are joined first (sorted by time if they were not). On that grid, each
+    window's IMU piece is fed with the UWB data of the same window (:func:`windows`), also when
+    the input was a sensor's whole stream in one chunk (keyed by its last sample, it would come
+    after every fix). Only windows holding data are visited: gaps and a clock far from zero cost
+    nothing."""
+    parts: dict[str, list[ImuChunk]] = {}
+    for c in chunks.values() if isinstance(chunks, Mapping) else chunks:
+        if len(c):
+            parts.setdefault(c.sensor, []).append(c)
+    streams = []
+    for sensor, ps in parts.items():
+        if len(ps) == 1:
+            streams.append(ps[0])
+            continue
+        t = np.concatenate([p.t_ns for p in ps])
+        v = np.concatenate([p.xyz for p in ps])
+        if len(t) > 1 and bool(np.any(t[1:] < t[:-1])):
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+        streams.append(ImuChunk(sensor, t, v))
+    if not streams:
+        return []
+    window_ns = max(1, int(window_s * 1e9))
+    keys = np.unique(np.concatenate([c.t_ns // window_ns for c in streams]))
+    out = []
+    for c in streams:
+        bounds = np.searchsorted(c.t_ns, np.concatenate([keys, [keys[-1] + 1]]) * window_ns)
+        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+            if b > a:
+                out.append(ImuChunk(c.sensor, c.t_ns[a:b], c.xyz[a:b]))
+    out.sort(key=lambda c: int(c.t_ns[0]))  # stable: sensors keep their order within a window
     return out
 
 

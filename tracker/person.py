@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
-from tracker.feeding import FeedItem, feed_windows, offline_order, windows
+from tracker.feeding import FeedItem, feed_windows, imu_pieces, offline_order, windows
 from tracker.fix_offset import FixOffset
 from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
@@ -81,8 +81,8 @@ class PersonTracker:
         self.site = site
         self._anchors = site.anchor_xyz() if site is not None else {}
         self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
-        self._clock_ns = self._clock_prior_ns = 0.0
-        self.clock_offset_ns = float(clock_offset_ns)
+        self._clock_ns = self._clock_prior_ns = float(clock_offset_ns)
+        self._clock_event_due = False  # a prior given by the setter, not yet in the events
         self._phone = PhoneStreams(self.s)
         self._counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self._front: PdrFrontEnd | None = None
@@ -140,7 +140,19 @@ class PersonTracker:
 
     @clock_offset_ns.setter
     def clock_offset_ns(self, value: float) -> None:
-        self._clock_ns = self._clock_prior_ns = float(value)
+        """A new prior (the server's, from both clocks against its own). A change is in the events
+        ('clock_offset', s) at the newest phone time, or at the next datum's before any, so that a
+        re-track of the stored session (:mod:`server.reports.from_store`) takes the same prior."""
+        value = float(value)
+        if value != self._clock_prior_ns:
+            self._clock_event_due = True
+        self._clock_ns = self._clock_prior_ns = value
+        self._note_clock_prior(self._phone.last_seen())
+
+    def _note_clock_prior(self, t: int | None) -> None:
+        if self._clock_event_due and t is not None:
+            self._clock_event_due = False
+            self._out.events.append(TrackerEvent(t, "clock_offset", self._clock_prior_ns / 1e9))
 
     def set_site(self, site: Site | None) -> None:
         """Use ``site`` from the next datum on (anchors for raw ranges, bounds for fixes).
@@ -156,6 +168,9 @@ class PersonTracker:
     # ------------------------------------------------------------------------------------------
     def feed(self, item: FeedItem) -> None:
         """Buffer one item: phone samples of one sensor, UWB master fixes or raw anchor ranges."""
+        if self._clock_event_due and len(item.t_ns):
+            uwb = not isinstance(item, ImuChunk)
+            self._note_clock_prior(int(item.t_ns[0]) - (int(self._clock_prior_ns) if uwb else 0))
         if isinstance(item, ImuChunk):
             self.feed_imu(item)
         elif isinstance(item, UwbFixes):
@@ -761,12 +776,13 @@ def run_tracker(
     settings: TrackerSettings | None = None,
     clock_offset_ns: int = 0,
 ) -> TrackerOutput:
-    """Run a whole recording through a PersonTracker (offline): IMU chunks in time order, UWB
+    """Run a whole recording through a PersonTracker (offline): IMU chunks (any pieces, or each
+    sensor whole: cut on the window grid, :func:`tracker.feeding.imu_pieces`) in time order, UWB
     interleaved by phone-clock time (:func:`tracker.feeding.offline_order`; clock_offset_ns: UWB
     master minus phone, the prior), drained once per window of data
     (:func:`tracker.feeding.feed_windows`). Returns everything it emitted."""
     tr = PersonTracker(settings, site, clock_offset_ns)
-    order = offline_order(chunks, fixes, ranges, clock_offset_ns)
+    order = offline_order(imu_pieces(chunks), fixes, ranges, clock_offset_ns)
     return feed_windows(tr, windows(order, clock_offset_ns=clock_offset_ns))
 
 

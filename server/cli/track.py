@@ -17,9 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from tracker.feeding import OFFLINE_WINDOW_S
+from tracker.feeding import OFFLINE_WINDOW_S, imu_pieces
 from tracker.formats import (
     FormatError,
     PhoneRecording,
@@ -33,7 +31,6 @@ from tracker.formats import (
     write_track_csv,
 )
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
-from tracker.units import NS_PER_S
 
 #: Seconds of data handed to the tracker at a time: the offline drain window (the track does not
 #: depend on it: :mod:`tracker.feeding`), so that each window is one IMU chunk per sensor.
@@ -74,25 +71,6 @@ def _pick_tag(uwb: UwbData, tag: str | None) -> tuple[UwbFixes | None, UwbRanges
     elif tag not in tags:
         raise UsageError(f"{uwb.path}: no tag {tag!r} in the file (it has {', '.join(tags) or 'none'})")
     return uwb.fixes.get(tag), uwb.ranges.get(tag)
-
-
-def imu_pieces(chunks: dict[str, ImuChunk], window_s: float = FEED_WINDOW_S) -> list[ImuChunk]:
-    """Cut every sensor's samples into ``window_s`` pieces on a common grid, in time order.
-
-    Only windows holding data are visited, so gaps and a clock far from zero cost nothing."""
-    window_ns = max(1, int(window_s * NS_PER_S))
-    streams = [c for c in chunks.values() if len(c)]
-    if not streams:
-        return []
-    keys = np.unique(np.concatenate([c.t_ns // window_ns for c in streams]))
-    out = []
-    for c in streams:
-        bounds = np.searchsorted(c.t_ns, np.concatenate([keys, [keys[-1] + 1]]) * window_ns)
-        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-            if b > a:
-                out.append(ImuChunk(c.sensor, c.t_ns[a:b], c.xyz[a:b]))
-    out.sort(key=lambda c: int(c.t_ns[0]))  # stable: sensors keep their order within a window
-    return out
 
 
 def track(

@@ -36,6 +36,7 @@ class RecordingInputs:
     fixes: UwbFixes | None
     ranges: UwbRanges | None
     site: Site | None
+    clock_offset_ns: int = 0  # a recording's UWB times are in the phone's clock
 
 
 def recording_inputs(rec: Any) -> RecordingInputs:

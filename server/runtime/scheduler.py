@@ -526,12 +526,13 @@ class Runtime:
             _, t1 = b.t_range()
             if t1 is not None:
                 items.append(_Item(t1, next(self._seq), "phone", b, b.received_ns))
+        shift = int(p.clock_sent_ns or 0)
         if person.tag_id is not None:
             info = self.store.session(sid)
-            t0 = (info.started_ns or 0) - int(self.settings.session_margin_s * NS)
+            # the session's start in the master's clock (through the prior), less a margin
+            t0 = (info.started_ns or 0) + shift - int(self.settings.session_margin_s * NS)
             for u in self.store.uwb_batches(person.tag_id, t0, None):
                 items.append(_Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns))
-        shift = int(p.clock_sent_ns or 0)
         items.sort(key=lambda it: (it.key_ns - (shift if it.kind == "uwb" else 0), it.seq))
         self._cmd(p, "forget", None)
         self._cmd(p, "new", self.site)

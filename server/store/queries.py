@@ -116,8 +116,10 @@ class StoreQueries:
 
         chunks: one ImuChunk per sensor covering the whole session, time-ordered.
         fixes, ranges: the person's tag data (UWB master clock) within the session's phone-clock span
-        widened by ``margin_s`` on both sides (the two clocks differ by tens of ms), or None.
+        carried into the master's clock by the live tracker's clock prior (:meth:`clock_prior_ns`)
+        and widened by ``margin_s`` on both sides (the clocks' residual offset: tens of ms), or None.
         batches: the phone messages themselves (to replay them as they came).
+        clock_offset_ns: that prior, for the re-track (``process_inputs``).
         """
         info = self.session(session_id)
         batches = self.phone_batches(session_id)
@@ -131,11 +133,22 @@ class StoreQueries:
             order = np.argsort(t, kind="stable")
             chunks.append(ImuChunk(s, t[order], v[order]))
         fixes = ranges = None
+        off = self.clock_prior_ns(session_id)
         if info.tag_id is not None and info.started_ns is not None and info.ended_ns is not None:
             margin = int(margin_s * 1e9)
-            ub = self.uwb_batches(info.tag_id, info.started_ns - margin, info.ended_ns + margin)
+            ub = self.uwb_batches(info.tag_id, info.started_ns + off - margin, info.ended_ns + off + margin)
             fixes, ranges = merge_uwb(ub)
-        return SessionInputs(info, chunks, fixes, ranges, self.site(), batches)
+        return SessionInputs(info, chunks, fixes, ranges, self.site(), batches, off)
+
+    def clock_prior_ns(self, session_id: str) -> int:
+        """The clock prior (UWB master minus phone, ns) the session's live tracker was last given
+        (its last 'clock_offset' event: the runtime re-tracks the session with that one too), 0
+        without one."""
+        events = self._outputs(
+            "session_id = ? AND variant = ? AND kind = ?", (session_id, LIVE, EVENTS)
+        ).events
+        last = next((e for e in reversed(events) if e.event == "clock_offset"), None)
+        return round(float(last.value) * 1e9) if last is not None else 0
 
     def _outputs(self, where: str, args: tuple[Any, ...]) -> TrackerOutput:
         out = TrackerOutput()

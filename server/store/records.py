@@ -56,6 +56,7 @@ class SessionInputs:
     ranges: UwbRanges | None
     site: Site | None
     batches: list[PhoneBatch] = field(default_factory=list)
+    clock_offset_ns: int = 0  # the live tracker's clock prior, UWB master minus phone
 
 
 @dataclass
