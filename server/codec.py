@@ -10,32 +10,47 @@ from __future__ import annotations
 
 import json
 import struct
+import sys
 import zlib
 from typing import Any
 
 import numpy as np
+import orjson
 
 #: zlib level: 1 is ~5x faster than the default and loses little on this kind of data.
 ZLIB_LEVEL = 1
 _LEN = struct.Struct("<I")
+_LITTLE = sys.byteorder == "little"
 
 
 def pack(arrays: dict[str, Any]) -> bytes:
-    """Pack ``{name: ndarray | list[str]}``. Arrays keep dtype and shape; lists become JSON."""
+    """Pack ``{name: ndarray | list[str]}``. Arrays keep dtype and shape; lists become JSON.
+
+    Written for small bundles (a UWB tag's part of one message holds one or two fixes): no copy
+    of an array already contiguous and little-endian, the deltas in place of ``np.diff``'s
+    concatenation, the header by orjson (the same JSON as ``json.dumps`` of ASCII names)."""
     header: list[list[Any]] = []
     parts: list[bytes] = []
     for name, value in arrays.items():
         if isinstance(value, (list, tuple)):
             header.append([name, "json", [str(v) for v in value]])
             continue
-        a = np.ascontiguousarray(value)
-        delta = bool(name.startswith("t") and a.dtype.kind == "i" and a.ndim == 1 and len(a) > 0)
+        a = (
+            value
+            if isinstance(value, np.ndarray) and value.flags.c_contiguous
+            else np.ascontiguousarray(value)
+        )
+        delta = bool(a.dtype.kind == "i" and a.ndim == 1 and len(a) > 0 and name.startswith("t"))
         if delta:
-            a = np.diff(a, prepend=np.zeros(1, dtype=a.dtype))
-        a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+            d = np.empty_like(a)
+            d[0] = a[0]
+            np.subtract(a[1:], a[:-1], out=d[1:])
+            a = d
+        if a.dtype.byteorder == ">" or (a.dtype.byteorder == "=" and not _LITTLE):
+            a = a.astype(a.dtype.newbyteorder("<"))
         header.append([name, a.dtype.str, list(a.shape), delta])
         parts.append(a.tobytes())
-    head = json.dumps(header, separators=(",", ":")).encode()
+    head = orjson.dumps(header)
     return zlib.compress(_LEN.pack(len(head)) + head + b"".join(parts), ZLIB_LEVEL)
 
 

@@ -38,6 +38,34 @@ def test_codec_round_trips_bit_for_bit_and_is_compact():
     assert len(blob) < 2000 * (8 + 24) * 0.95  # the times compress to almost nothing
 
 
+def test_codec_takes_any_layout_and_byte_order_and_reads_its_old_blobs():
+    t = T0 + np.arange(7, dtype=np.int64) * 12_500_000
+    v = np.arange(21, dtype=float).reshape(7, 3)
+    arrays = {
+        "t:a": t.astype(">i8"),
+        "v:a": v.T.copy().T,
+        "v:b": v[::2],
+        "one": np.array([T0]),
+        "ids": ["A1", "é"],
+    }
+    back = codec.unpack(codec.pack(arrays))
+    assert back["t:a"].tolist() == t.tolist() and back["t:a"].dtype == np.dtype("<i8")
+    assert (
+        np.array_equal(back["v:a"], v) and np.array_equal(back["v:b"], v[::2]) and back["ids"] == ["A1", "é"]
+    )
+    assert back["one"].tolist() == [T0]
+    # a blob of the previous encoder (json.dumps header, np.diff deltas) reads as it was written
+    old = bytes.fromhex(
+        "7801f3606060888e562ab14a54d251b2c9b450d289368ed529292a4d8dd589562a8308a78185758c6275d212"
+        "738ac1329929c5400d59c5f979401d4a8e864ab1b1b10c0c5a66ffe64c1757d8b30f682a03038c0673e0c407"
+        "7b28d3014273406901282de200006fa31cee"
+    )
+    back = codec.unpack(old)
+    assert back["t:a"].tolist() == [T0, T0 + 12_500_000, T0 + 25_000_000]
+    assert back["v:a"].tolist() == [[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]] and back["ids"] == ["A1"]
+    assert codec.pack({"t:a": back["t:a"], "v:a": back["v:a"], "ids": ["A1"]}) == old
+
+
 def test_migrations_are_recorded_and_reopening_keeps_data(tmp_path):
     path = tmp_path / "h.db"
     with Store(path) as s:
