@@ -190,6 +190,9 @@ def test_the_guard_pulls_a_wrong_pdr_back_to_the_fixes():
     assert done
     assert any(e.event == "guard" for e in out.events)
     assert fused < 1.1 * alone
+    # the jump is drawn at once (the fused stream and the safety checks see it before the next step)
+    drawn = {p.t_ns for p in out.poses if p.source == "fused" and p.trigger == "reinit"}
+    assert {e.t_ns for e in out.events if e.event == "guard"} <= drawn
     done.clear()
     tr0, out0 = _track(rec, fixes, settings.replace(guard_min_fixes=0), hook=spoil)
     fused0, _ = _errors_at_fixes(rec, out0, fixes)

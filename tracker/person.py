@@ -121,6 +121,7 @@ class PersonTracker:
         self._gated_run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]] = []
         self._recent_steps: deque[tuple[int, float]] = deque()
         self._last_step_len = float("nan")
+        self._fused_drawn_t: int | None = None  # phone time of the last fused pose drawn
         self._last_uwb_xy: tuple[float, float] | None = None
         self._ranges_seen_t: int | None = None
         self._finished = False
@@ -485,6 +486,20 @@ class PersonTracker:
                     self.s,
                 )
         self._out.poses.append(f.pose(source, trigger, act, heading, L, self.beta))
+        if f is self.fused:
+            self._fused_drawn_t = int(f.t)
+
+    def _draw_between_steps(self, trigger: str) -> None:
+        """The fused pose after a UWB correction, while no step has drawn it for
+        ``fused_pose_between_steps_s`` (trigger 'uwb'), or after a re-initialisation (at once)."""
+        every = self.s.fused_pose_between_steps_s
+        f = self.fused
+        if not every or not f.ready or f.t is None:
+            return
+        last = self._fused_drawn_t
+        if trigger == "uwb" and last is not None and f.t - last < every * 1e9:
+            return
+        self._emit(f, "fused", trigger)
 
     # -- magnetometer (Eq. 9-10) -------------------------------------------------------------------
     def _mag_update(self, t0: int, t1: int) -> None:
@@ -540,6 +555,7 @@ class PersonTracker:
             f.ready = True
             self._uwb_hist.add(t, x, y, sigma)
             self._out.events.append(TrackerEvent(t, "reinit", "init"))
+            self._draw_between_steps("init")
             return
         self._advance_filter(f, t)
         self._advance_filter(self.pdr, t)
@@ -562,6 +578,7 @@ class PersonTracker:
             self._uwb_hist.add(t, x, y, sigma)
             self._uwb_hist.trim(t)
             self._uwb_heading(t)
+            self._draw_between_steps("uwb")
 
     def _walking(self, t: int) -> bool:
         """Walking at phone time t (ns), for the fixes' offset: the IMU is there at t (over a gap,
@@ -613,6 +630,7 @@ class PersonTracker:
         else:
             self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "guard", action))
+        self._draw_between_steps("reinit")  # the jump is seen at once
         return True
 
     def _adapt_q(self, t: int, d2: float) -> None:
@@ -663,6 +681,7 @@ class PersonTracker:
         self._gated_run.clear()
         self._counts["reinit"] += 1
         self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
+        self._draw_between_steps("reinit")
 
     def _uwb_heading(self, t: int) -> None:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
@@ -736,6 +755,7 @@ class PersonTracker:
                     f.t = t
                     f.ready = True
                     self._out.events.append(TrackerEvent(t, "reinit", "init"))
+                    self._draw_between_steps("init")
             return
         if self.s.uwb_mode != "auto":
             return
@@ -746,6 +766,8 @@ class PersonTracker:
             f.x, f.P, anchors, rng, tag_z, f.heading_known, self._range_sigma, self._shadow_bias, s
         )
         self._counts["ranges_gated"] += gated
+        if gated < len(epoch):
+            self._draw_between_steps("uwb")
         if not self._fixes and len(epoch) >= self.s.range_min_anchors:
             # No master fixes: the UWB-only track and the UWB history come from multilateration.
             res = multilaterate(anchors, rng, tag_z, x0=f.x[:2])

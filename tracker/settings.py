@@ -238,6 +238,12 @@ class TrackerSettings:
     uwb_heading_window_s: float = 3.0
     #: Fixes averaged at each end of a chord: half-width (s).
     chord_end_halfwidth_s: float = 0.3
+    #: The fused pose is drawn at each step (the paper's rate). While no step is drawn, it is also
+    #: drawn after a UWB correction at most this often (s), and at once after a re-initialisation:
+    #: a worker standing still, or one the fixes pulled back, moves on the map's stream and in the
+    #: safety checks as the fixes correct the filter (a step comes every ~0.5 s while walking, so
+    #: walking draws at steps only). 0: at steps only.
+    fused_pose_between_steps_s: float = 1.0
     #: Position random walk when the IMU says nothing about motion (IMU missing) (m/√s).
     no_imu_position_noise: float = 1.0
     #: Position random walk while standing still (m/√s).

@@ -250,7 +250,9 @@ class Pose:
     source: 'fused' (EKF PDR+UWB), 'pdr' (PDR only) or 'uwb' (the UWB fix itself).
     t_ns: phone clock for fused/pdr (UWB fixes are mapped into it by the estimated clock offset).
     cov: (3, 3) covariance of [x, y, heading]; NaN-filled where unknown (uwb source).
-    trigger: what produced it: 'step', 'uwb', 'init', 'reinit'.
+    trigger: what produced it: 'step' (the paper's rate; the track CSV's rows), 'uwb' (a fix's
+    correction while no step drew the fused pose for ``fused_pose_between_steps_s``), 'init',
+    'reinit' (the guard or a lock-out moved the filter to the fixes).
     """
 
     t_ns: int
