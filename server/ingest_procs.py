@@ -388,4 +388,8 @@ def worker_main(settings: Settings, hub_path: str, index: int, parent_pid: int) 
         ssl_certfile=str(settings.ssl_certfile) if settings.ssl_certfile else None,
         ssl_keyfile=str(settings.ssl_keyfile) if settings.ssl_keyfile else None,
     )
-    uvicorn.Server(config).run(sockets=[sock])
+    # Ctrl-C in a terminal reaches every process of the group: uvicorn shuts down gracefully
+    # (it stops taking connections, in-flight requests are answered or fail unacknowledged), then
+    # re-raises KeyboardInterrupt, which would print a traceback per process.
+    with contextlib.suppress(KeyboardInterrupt):
+        uvicorn.Server(config).run(sockets=[sock])

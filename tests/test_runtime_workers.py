@@ -123,6 +123,20 @@ def test_a_dead_worker_is_seen_and_replaced_and_its_replacement_tracks():
         workers.close()
 
 
+def test_a_ctrl_c_for_the_whole_process_group_leaves_the_workers_to_the_server():
+    workers = WorkerTrackers(1)
+    workers.start()
+    try:
+        os.kill(workers.procs[0].pid, signal.SIGINT)  # what a terminal's Ctrl-C sends it too
+        time.sleep(0.5)
+        assert workers.dead() == []
+        got = run_all(workers, ["erin"])
+        assert len(poses(got["erin"])) > 50
+    finally:
+        workers.close()
+    assert all(not pr.is_alive() for pr in workers.procs)
+
+
 def big_result_commands(person: str, n_fixes: int) -> list[Command]:
     """A new tracker fed ``n_fixes`` UWB fixes at 10 Hz, then drained: a result of megabytes of poses,
     far more than a pipe holds, so the worker is still writing it while nobody reads."""

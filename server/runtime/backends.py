@@ -14,6 +14,7 @@ import multiprocessing as mp
 import multiprocessing.connection as mp_connection
 import os
 import queue
+import signal
 import time
 import zlib
 from collections.abc import Callable
@@ -142,6 +143,10 @@ def _worker_main(inbox: Any, results: Connection, parent_pid: int, nice: int = 0
     reads as the end of that worker). Exits on ``None`` or when the server process that started it
     is gone (also after ``kill -9``). ``nice`` is added to the process's niceness (``tracker_nice``).
     """
+    # Ctrl-C in a terminal reaches every process of the group. The server stops its workers
+    # itself (None on the inbox) once it has drained them; a worker that died of the signal would
+    # lose its persons' last outputs, print a traceback and be restarted during the shutdown.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if nice and hasattr(os, "nice"):
         os.nice(nice)
     import tracker.person  # noqa: F401 - import before saying ready, not on the first person
