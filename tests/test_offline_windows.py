@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 
 from loggers import sim
-from server.cli.track import imu_pieces
-from tracker.feeding import feed_windows, offline_order, windows
+from tracker.feeding import feed_windows, imu_pieces, offline_order, windows
 from tracker.person import PersonTracker, run_tracker
 
 

@@ -12,7 +12,6 @@ from functools import lru_cache
 import numpy as np
 
 from loggers import sim
-from tracker.feeding import imu_pieces
 from tracker.person import run_tracker
 from tracker.settings import TrackerSettings
 
@@ -27,7 +26,7 @@ def _walk():
 
 def _run(settings: TrackerSettings | None = None):
     rec = _walk()
-    return rec, run_tracker(imu_pieces(rec.imu), fixes=rec.fixes, site=rec.site, settings=settings)
+    return rec, run_tracker(rec.imu.values(), fixes=rec.fixes, site=rec.site, settings=settings)
 
 
 def test_standing_still_the_fused_pose_follows_the_fixes_about_once_a_second():

@@ -156,6 +156,22 @@ def windows(
     return out
 
 
+def feed_offline(
+    tracker: Feedable,
+    chunks: Mapping[str, ImuChunk] | Iterable[ImuChunk],
+    fixes: UwbFixes | None = None,
+    ranges: UwbRanges | None = None,
+    clock_offset_ns: int = 0,
+) -> TrackerOutput:
+    """A whole recording through ``tracker`` offline: the IMU cut on the window grid
+    (:func:`imu_pieces`), UWB interleaved by phone-clock time (:func:`offline_order`;
+    clock_offset_ns: UWB master minus phone, the prior the tracker was made with), drained once
+    per window (:func:`feed_windows`). Returns everything it emitted."""
+    off = int(clock_offset_ns)
+    order = offline_order(imu_pieces(chunks), fixes, ranges, off)
+    return feed_windows(tracker, windows(order, clock_offset_ns=off))
+
+
 def feed_windows(tracker: Feedable, groups: Iterable[list[FeedItem]]) -> TrackerOutput:
     """Feed each window's items, draining after each window, then finish; returns everything the
     tracker emitted (see the module docstring: the same for any window length)."""

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
-from tracker.feeding import FeedItem, feed_windows, imu_pieces, offline_order, windows
+from tracker.feeding import FeedItem, feed_offline
 from tracker.fix_offset import FixOffset
 from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
@@ -803,9 +803,9 @@ def run_tracker(
     interleaved by phone-clock time (:func:`tracker.feeding.offline_order`; clock_offset_ns: UWB
     master minus phone, the prior), drained once per window of data
     (:func:`tracker.feeding.feed_windows`). Returns everything it emitted."""
-    tr = PersonTracker(settings, site, clock_offset_ns)
-    order = offline_order(imu_pieces(chunks), fixes, ranges, clock_offset_ns)
-    return feed_windows(tr, windows(order, clock_offset_ns=clock_offset_ns))
+    return feed_offline(
+        PersonTracker(settings, site, clock_offset_ns), chunks, fixes, ranges, clock_offset_ns
+    )
 
 
 __all__ = ["PersonTracker", "run_tracker", "MOTION", "STILL"]

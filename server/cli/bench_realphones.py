@@ -156,7 +156,7 @@ def run_walk(
     text: bytes, walk: str, rate_hz: float, sigma_m: float, outliers: float = 0.0, settings: Any = None
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes and score it (None: no waypoints or no fused rows)."""
-    from server.cli.track import imu_pieces, track_rows
+    from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
 
@@ -174,7 +174,7 @@ def run_walk(
     tf_ns = t0 + np.round(tf * NS_PER_S).astype(np.int64)
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
-    out = run_tracker(imu_pieces(rec.chunks), fixes=fixes, settings=settings)
+    out = run_tracker(rec.chunks.values(), fixes=fixes, settings=settings)
     rows = track_rows(out, "fused")
     if not rows:
         return None

@@ -17,7 +17,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from tracker.feeding import OFFLINE_WINDOW_S, imu_pieces
 from tracker.formats import (
     FormatError,
     PhoneRecording,
@@ -32,9 +31,6 @@ from tracker.formats import (
 )
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
 
-#: Seconds of data handed to the tracker at a time: the offline drain window (the track does not
-#: depend on it: :mod:`tracker.feeding`), so that each window is one IMU chunk per sensor.
-FEED_WINDOW_S = OFFLINE_WINDOW_S
 SOURCES = ("fused", "pdr", "uwb", "all")
 #: Pose triggers that count as "a detected step" for the fused and pdr rows.
 STEP_TRIGGER = "step"
@@ -78,15 +74,14 @@ def track(
     fixes: UwbFixes | None = None,
     ranges: UwbRanges | None = None,
     site: Site | None = None,
-    window_s: float = FEED_WINDOW_S,
 ) -> TrackerOutput:
-    """Run :func:`tracker.person.run_tracker` over a whole recording, the IMU fed ``window_s`` at a
-    time in time order (run_tracker interleaves the UWB data by time).
+    """Run :func:`tracker.person.run_tracker` over a whole recording (it cuts the IMU on its
+    window grid, :data:`tracker.feeding.OFFLINE_WINDOW_S`, and interleaves the UWB data by time).
 
     chunks: sensor -> all samples (sorted). fixes / ranges: one tag's UWB data. site: needed for ranges."""
     from tracker.person import run_tracker
 
-    return run_tracker(imu_pieces(chunks, window_s), fixes=fixes, ranges=ranges, site=site)
+    return run_tracker(chunks.values(), fixes=fixes, ranges=ranges, site=site)
 
 
 def track_rows(out: TrackerOutput, source: str = "all") -> list[Pose]:

@@ -152,13 +152,12 @@ def process_inputs(inputs: Any, settings: TrackerSettings) -> Processed:
     exactly as :func:`tracker.person.run_tracker` does, with the clock prior the live tracker had
     (``inputs.clock_offset_ns``), keeping the tracker to read its counters and magnetometer
     calibration (run_tracker returns the output only)."""
-    from tracker.feeding import feed_windows, imu_pieces, offline_order, windows
+    from tracker.feeding import feed_offline
     from tracker.person import PersonTracker
 
     off = int(inputs.clock_offset_ns)
     tr = PersonTracker(settings, inputs.site, off)
-    items = offline_order(imu_pieces(inputs.chunks), inputs.fixes, inputs.ranges, off)
-    out = feed_windows(tr, windows(items, clock_offset_ns=off))
+    out = feed_offline(tr, inputs.chunks, inputs.fixes, inputs.ranges, off)
     counters = tr.snapshot().counters
     return Processed(out, {str(k): int(v) for k, v in counters.items()}, _plain(tr.magcal_state()))
 
