@@ -121,6 +121,13 @@ def _px(x: float, y: float, z: float) -> tuple[float, float]:
     return project((x, y, z), pos, look, fov, VIEWPORT["width"], VIEWPORT["height"])
 
 
+#: A marker is ~40 px across, but its shaded half falls outside the colour tolerance in software
+#: WebGL (24 px of the lit half seen at times): 15 px of a person colour, where nothing else on
+#: the floor has that colour, is a marker. (The first screenshot is retaken, within its deadline,
+#: until every worker is drawn: a CI run caught one marker half-rendered, 11 px.)
+MIN_PERSON_PX = 15
+
+
 def _drawn_between(
     mask: np.ndarray, a: tuple[float, float], b: tuple[float, float]
 ) -> tuple[int, float, float, tuple[float, float]]:
@@ -173,7 +180,9 @@ def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, A
             img1 = screenshot(page, "livemap_1")
             pos1 = _positions(demo["api"])
             checked, missing = _anchors_drawn(img1)
-            if not missing or time.monotonic() > end:
+            people = color_mask(img1, list(PERSON_PALETTE), PERSON_TOL)
+            unseen = [n for n in pos1 if _drawn_between(people, before1[n], pos1[n])[0] < MIN_PERSON_PX]
+            if (not missing and not unseen) or time.monotonic() > end:
                 break
             time.sleep(1.0)
         time.sleep(4.0)
@@ -195,10 +204,7 @@ def test_live_map_draws_anchors_and_persons_and_a_walker_moves(demo: dict[str, A
     people = color_mask(img1, list(PERSON_PALETTE), PERSON_TOL)
     people2 = color_mask(img2, list(PERSON_PALETTE), PERSON_TOL)
     moved = []
-    # A marker is ~40 px across, but its shaded half falls outside the colour tolerance in software
-    # WebGL (24 px of the lit half seen at times): 15 px of a person colour, where nothing else on
-    # the floor has that colour, is a marker.
-    min_px = 15
+    min_px = MIN_PERSON_PX
     for name in pos1:
         n, cu, cv, (u, v) = _drawn_between(people, before1[name], pos1[name])
         assert n >= min_px, f"{name} not drawn near ({u:.0f}, {v:.0f}) in the first screenshot ({n} px)"
