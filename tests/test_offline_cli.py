@@ -110,15 +110,20 @@ def _by_source(rows):
     return {s: [p for p in rows if p.source == s] for s in ("fused", "pdr", "uwb")}
 
 
+def _step_rows(fused):
+    """The fused rows of detected steps (they have a step length; the rows between steps do not)."""
+    return [p for p in fused if np.isfinite(p.step_length)]
+
+
 def test_walk_with_uwb_gives_one_fused_and_one_pdr_row_per_step_and_one_uwb_row_per_fix(walk_run):
     proc = walk_run["proc"]
     assert proc.returncode == 0, proc.stderr
     rows = _by_source(walk_run["track"])
     n_fixes = len(np.arange(0.05, STILL_S + WALK_S + END_S, 0.1))
     assert len(rows["uwb"]) == n_fixes
-    assert len(rows["fused"]) == len(rows["pdr"])
+    steps = _step_rows(rows["fused"])
     assert abs(len(rows["pdr"]) - TRUE_STEPS) <= 3
-    assert [p.t_ns for p in rows["fused"]] == [p.t_ns for p in rows["pdr"]]
+    assert [p.t_ns for p in steps] == [p.t_ns for p in rows["pdr"]]
     times = [p.t_ns for p in walk_run["track"]]
     assert times == sorted(times)
     # the summary line says what was written
@@ -126,14 +131,32 @@ def test_walk_with_uwb_gives_one_fused_and_one_pdr_row_per_step_and_one_uwb_row_
     assert f"({len(rows['fused'])} fused, {len(rows['pdr'])} pdr, {n_fixes} uwb)" in proc.stdout
 
 
+def test_walk_fused_rows_cover_the_standstills_about_once_a_second(walk_run):
+    """Between steps the fused pose is in the track too (as in the server's track.csv): a reader
+    interpolating the track in time finds the standing worker where they stand, not sliding
+    towards their next step."""
+    fused = _by_source(walk_run["track"])["fused"]
+    steps = {p.t_ns for p in _step_rows(fused)}
+    between = [p for p in fused if p.t_ns not in steps]
+    t_s = np.array([(p.t_ns - T0) / 1e9 for p in between])
+    start, end = t_s[t_s < STILL_S], t_s[t_s > STILL_S + WALK_S + 1.0]
+    assert len(start) >= STILL_S - 2 and len(end) >= END_S - 2
+    assert np.all(np.diff(t_s) >= 0.99)  # at most one a second (fused_pose_between_steps_s)
+    for p, t in zip(between, t_s, strict=True):
+        if t < STILL_S or t > STILL_S + WALK_S + 1.0:
+            assert p.x == pytest.approx(float(_truth_x(np.array([t]))[0]), abs=0.3)
+            assert p.y == pytest.approx(START_XY[1], abs=0.3)
+
+
 def test_walk_fused_track_ends_where_the_walker_stopped(walk_run):
     fused = _by_source(walk_run["track"])["fused"]
     end_x = START_XY[0] + TRUE_STEPS * STEP_M
     assert fused[-1].x == pytest.approx(end_x, abs=1.0)
     assert fused[-1].y == pytest.approx(START_XY[1], abs=1.0)
-    lengths = np.array([p.step_length for p in fused])
+    steps = _step_rows(fused)
+    lengths = np.array([p.step_length for p in steps])
     assert np.all((lengths > 0.2) & (lengths < 1.5))
-    assert {p.activity for p in fused} == {"motion"}
+    assert {p.activity for p in steps} == {"motion"}
 
 
 def test_events_csv_lists_activity_changes_and_steps(walk_run):

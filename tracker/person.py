@@ -382,7 +382,8 @@ class PersonTracker:
         fused = f is self.fused
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
         sigma_ds = step_update.step_sigma(ds, self._q_scale, s)
-        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s)
+        handheld = self._mount.mode in mounting.HANDHELD_MODES
+        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s, dtheta, handheld)
         if f.heading_known and fused and ds:
             thm = float(f.x[2]) + 0.5 * dtheta
             disp = self._fix_noise.disp
@@ -391,7 +392,6 @@ class PersonTracker:
         moving = fe is not None and fe.moving_at(t)
         last_step = fe.last_step_end_before(t) if fe is not None else None
         stepless = last_step is None or t - last_step > s.stepless_motion_s * 1e9
-        handheld = self._mount.mode in mounting.HANDHELD_MODES
         q = step_update.position_noise(
             dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s
         )

@@ -88,10 +88,18 @@ def step_fraction(ps: PendingStep, t: int) -> float | None:
     return None
 
 
-def heading_sigma(dt: float, covered: bool, q_scale: float, s: TrackerSettings) -> float:
-    """σ_Δθ (rad) over dt (s): ``gyro_heading_noise``·√(dt·scale) with gyroscope data, else
-    ``no_imu_heading_rate_sigma``·dt."""
-    return s.gyro_heading_noise * math.sqrt(dt * q_scale) if covered else s.no_imu_heading_rate_sigma * dt
+def heading_sigma(
+    dt: float, covered: bool, q_scale: float, s: TrackerSettings, dtheta: float = 0.0, handheld: bool = False
+) -> float:
+    """σ_Δθ (rad) over dt (s): ``gyro_heading_noise``·√(dt·scale) with gyroscope data, and a turn
+    dtheta (rad) adds (``turn_heading_sigma_ratio``·Δθ)² (``_handheld`` in a hand) to its square;
+    else ``no_imu_heading_rate_sigma``·dt."""
+    if not covered:
+        return s.no_imu_heading_rate_sigma * dt
+    k = s.turn_heading_sigma_ratio_handheld if handheld else s.turn_heading_sigma_ratio
+    if k and dtheta:
+        return math.sqrt(s.gyro_heading_noise**2 * dt * q_scale + (k * dtheta) ** 2)
+    return s.gyro_heading_noise * math.sqrt(dt * q_scale)
 
 
 def predict(

@@ -32,8 +32,6 @@ from tracker.formats import (
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
 
 SOURCES = ("fused", "pdr", "uwb", "all")
-#: Pose triggers that count as "a detected step" for the fused and pdr rows.
-STEP_TRIGGER = "step"
 EXIT_USAGE = 2
 
 
@@ -85,16 +83,12 @@ def track(
 
 
 def track_rows(out: TrackerOutput, source: str = "all") -> list[Pose]:
-    """The track CSV's rows: fused and pdr poses of detected steps, uwb poses, in time order."""
-    keep = []
-    for p in out.poses:
-        if source != "all" and p.source != source:
-            continue
-        if p.source in ("fused", "pdr") and p.trigger != STEP_TRIGGER:
-            continue
-        if p.source not in ("fused", "pdr", "uwb"):
-            continue
-        keep.append(p)
+    """The track CSV's rows, in time order: every fused pose (at each detected step, and between
+    steps: after fixes while no step draws it, and at a re-initialisation), the pdr poses (at
+    steps) and the uwb poses. The same rows as the server's ``track.csv`` of the session: a track
+    that says where the worker was at any time, standing included (with the step rows alone, a
+    reader interpolating in time would slide a standing worker towards their next step)."""
+    keep = [p for p in out.poses if p.source in ("fused", "pdr", "uwb") and source in ("all", p.source)]
     keep.sort(key=lambda p: p.t_ns)  # stable: a step's rows keep the tracker's order
     return keep
 
