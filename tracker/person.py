@@ -132,6 +132,8 @@ class PersonTracker:
         self._relative = False  # tracks started at the origin because no UWB had been seen
         self._interp_gap_ns = int(self.s.max_interp_gap_s * 1e9)
         self._imu_gap_ns = int(self.s.imu_gap_s * 1e9)
+        # What both filters' predictions over the same interval share (see _advance_filter).
+        self._interval: tuple[int, int, bool, float, bool, bool] | None = None
 
     @property
     def clock_offset_ns(self) -> float:
@@ -322,6 +324,7 @@ class PersonTracker:
 
     def _run_filter(self) -> None:
         horizon = self._horizon()
+        self._interval = None  # the front end has moved on since the last run
         while True:
             cands = []
             if self._steps and self._steps[0].apply_t <= horizon:
@@ -377,8 +380,17 @@ class PersonTracker:
             return
         s, fe = self.s, self._front
         dt = (t - ft) / 1e9
-        covered = self._imu_covers(ft, t)
-        dtheta = self._theta(t) - self._theta(ft) if covered else 0.0
+        iv = self._interval
+        if iv is not None and iv[0] == ft and iv[1] == t:
+            # The other filter was just predicted over the same interval (at a fix, at a step).
+            _, _, covered, dtheta, moving, stepless = iv
+        else:
+            covered = self._imu_covers(ft, t)
+            dtheta = self._theta(t) - self._theta(ft) if covered else 0.0
+            moving = fe is not None and fe.moving_at(t)
+            last_step = fe.last_step_end_before(t) if fe is not None else None
+            stepless = last_step is None or t - last_step > s.stepless_motion_s * 1e9
+            self._interval = (ft, t, covered, dtheta, moving, stepless)
         fused = f is self.fused
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
         sigma_ds = step_update.step_sigma(ds, self._q_scale, s)
@@ -389,9 +401,6 @@ class PersonTracker:
             disp = self._fix_noise.disp
             disp[0] += ds * math.cos(thm)
             disp[1] += ds * math.sin(thm)
-        moving = fe is not None and fe.moving_at(t)
-        last_step = fe.last_step_end_before(t) if fe is not None else None
-        stepless = last_step is None or t - last_step > s.stepless_motion_s * 1e9
         q = step_update.position_noise(
             dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s
         )

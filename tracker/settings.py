@@ -142,10 +142,10 @@ class TrackerSettings:
     #: Heading noise of a turn, as a fraction of the turn the gyroscope measured (σ_Δθ² gains
     #: (ratio·Δθ)²): a phone gyroscope's scale-factor error (of the order of 1 %), phone fixed to
     #: the body ...
-    turn_heading_sigma_ratio: float = 0.0
+    turn_heading_sigma_ratio: float = 0.01
     #: ... and in a hand (mount modes in_front, swinging), where the hand turns the phone by more
     #: or less than the body turns.
-    turn_heading_sigma_ratio_handheld: float = 0.0
+    turn_heading_sigma_ratio_handheld: float = 0.1
     #: Rate (1/s) of the NIS consistency controller that scales the PDR process noise (heading,
     #: step length, walking position noise) so that the fixes' NIS stays χ²(2): ln s moves by at
     #: most rate/2 per second, so it adapts within a few seconds, a few fixes at 1 Hz (0: off).
