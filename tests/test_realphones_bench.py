@@ -67,3 +67,15 @@ def test_nis_figures_count_the_band_and_the_gated():
     assert math.isclose(mean, 21.01 / 3)
     assert math.isclose(band, 1 / 3)
     assert gated == 1
+
+
+def test_the_noise_seed_reaches_the_fixes_of_a_walk():
+    """``--seed``: another draw of the fix noise on the same walk (the default is the scorer's)."""
+    from pathlib import Path
+
+    text = (Path(__file__).parent / "fixtures" / "getsensordata.txt").read_bytes()
+    a, b = rb.run_walk(text, "w", 10.0, 0.3), rb.run_walk(text, "w", 10.0, 0.3, seed=rb.SEED)
+    c = rb.run_walk(text, "w", 10.0, 0.3, seed=rb.SEED + 1)
+    assert a is not None and b is not None and c is not None
+    assert a.fixes_m == b.fixes_m and a.fused_m == b.fused_m
+    assert c.fixes_m != a.fixes_m

@@ -153,9 +153,16 @@ def nis_figures(out: TrackerOutput) -> tuple[float, float, int]:
 
 
 def run_walk(
-    text: bytes, walk: str, rate_hz: float, sigma_m: float, outliers: float = 0.0, settings: Any = None
+    text: bytes,
+    walk: str,
+    rate_hz: float,
+    sigma_m: float,
+    outliers: float = 0.0,
+    settings: Any = None,
+    seed: int = SEED,
 ) -> WalkResult | None:
-    """Track one walk with synthesised fixes and score it (None: no waypoints or no fused rows)."""
+    """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
+    waypoints or no fused rows)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -170,7 +177,7 @@ def run_walk(
     t0 = refs[0].t_ns
     t_s = np.array([(r.t_ns - t0) / NS_PER_S for r in refs])
     xy = local_waypoints([r.lat for r in refs], [r.lon for r in refs])
-    tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers)
+    tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers, seed)
     tf_ns = t0 + np.round(tf * NS_PER_S).astype(np.int64)
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
@@ -208,18 +215,21 @@ def realphones_figures(
     settings_list: Sequence[tuple[str, float, float, float]] = SETTINGS,
     progress: Callable[[str], None] | None = None,
     tracker_settings: Any = None,
+    seed: int = SEED,
 ) -> dict[str, Any]:
-    """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source."""
+    """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
+    seed: of the fix noise (the reference scorer's by default; others show how much a walk's
+    figure owes to one draw of the noise)."""
     if source is None:
         return {"missing": f"no logfiles given (--realphones GITDIR or ${ENV_VAR})"}
     say = progress or (lambda _msg: None)
     texts = {w: read_logfile(source, w) for w in walks}
-    out: dict[str, Any] = {"source": source, "settings": []}
+    out: dict[str, Any] = {"source": source, "seed": seed, "settings": []}
     for name, rate, sigma, outl in settings_list:
         rows = []
         for w in walks:
             say(f"real phones: {w} at {name}")
-            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings)
+            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed)
             if r is not None:
                 rows.append(r)
         fixes = float(np.mean([r.fixes_m for r in rows])) if rows else float("nan")
@@ -330,9 +340,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("source", nargs="?", help=f"git directory or folder (default ${ENV_VAR})")
     ap.add_argument("walks", nargs="*", help="walk names (default the 20 development walks)")
     ap.add_argument("--setting", type=int, action="append", help="setting index 0-2 (default all)")
+    ap.add_argument(
+        "--seed", type=int, default=SEED, help=f"seed of the fix noise (default {SEED}, the scorer's)"
+    )
     a = ap.parse_args(argv)
     sel = [SETTINGS[i] for i in a.setting] if a.setting else list(SETTINGS)
-    fig = realphones_figures(source_from(a.source), a.walks or DEV_WALKS, sel)
+    fig = realphones_figures(source_from(a.source), a.walks or DEV_WALKS, sel, seed=a.seed)
     console = Console(width=200)
     if "missing" in fig:
         console.print(f"real phones: skipped ({fig['missing']})")
