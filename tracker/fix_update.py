@@ -36,7 +36,7 @@ _H_POSITION = np.array([[1.0, 0, 0], [0, 1.0, 0]])
 def position_update(
     x: NDArray[np.float64],
     P: NDArray[np.float64],
-    z: NDArray[np.float64],
+    z: NDArray[np.float64] | tuple[float, float],
     sigma: float,
     heading_known: bool,
     s: TrackerSettings,
@@ -48,7 +48,7 @@ def position_update(
     Returns (the update, the innovation ν = z − h(x) (2,) m, H (2, 3)).
     """
     x0, x1, th = x.tolist()
-    z0, z1 = z.tolist()
+    z0, z1 = z.tolist() if isinstance(z, np.ndarray) else z
     if heading_known:
         # h(x) = [x − L cos θ, y − L sin θ], H = [[1, 0, L sin θ], [0, 1, −L cos θ]] (uwb.fix_model)
         L = s.lever_arm_m
@@ -78,7 +78,7 @@ def quality_factor(q: float, s: TrackerSettings) -> float:
     return _clip(math.sqrt(s.uwb_quality_full / q), 1.0, s.uwb_quality_factor_max)
 
 
-def fix_difference2(x: float, y: float, prev: tuple[int, float, float], disp: NDArray[np.float64]) -> float:
+def fix_difference2(x: float, y: float, prev: tuple[int, float, float], disp: list[float]) -> float:
     """|d|², d = (z_k − z_{k−1}) − Δp_PDR: what the PDR cannot explain between two fixes.
 
     x, y: this fix (m, GF); prev: (t ns, x, y) the previous fix; disp: (2,) the PDR displacement
@@ -182,7 +182,7 @@ def run_spread(t_ns: NDArray[np.float64], res: NDArray[np.float64]) -> float:
     return float(np.sqrt(np.sum((centred - np.outer(tc, slope)) ** 2) / (len(res) - 2)))
 
 
-def lockout_due(run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]], s: TrackerSettings) -> bool:
+def lockout_due(run: list[tuple[int, NDArray[np.float64], tuple[float, float]]], s: TrackerSettings) -> bool:
     """Gating must not lock the filter out: True when the refused fixes in a row (phone t ns,
     ν (2,) m, z (2,) m) are at least ``lockout_min_fixes`` over ``lockout_s`` and consistent (spread
     within ``lockout_max_spread_m``). Inconsistent rejections (scattered NLOS) keep only the recent
@@ -199,7 +199,7 @@ def lockout_due(run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]],
 
 
 def lockout_reinit(
-    z: NDArray[np.float64],
+    z: NDArray[np.float64] | tuple[float, float],
     x: NDArray[np.float64],
     P: NDArray[np.float64],
     heading_known: bool,
@@ -305,7 +305,7 @@ class FixNoise:
 
     diff2: deque[float]
     prev: tuple[int, float, float] | None = None
-    disp: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    disp: list[float] = field(default_factory=lambda: [0.0, 0.0])
     sorted_diff2: list[float] = field(default_factory=list)
     #: Before the heading is known: the fix before ``prev``, and the last |second difference|² (m²).
     prev2: tuple[int, float, float] | None = None
@@ -342,7 +342,7 @@ def learn_fix_noise(
     t: phone time (ns); x, y: the fix (m, GF). Mutates ``state``."""
     prev, disp, prev2 = state.prev, state.disp, state.prev2
     state.prev, state.prev2 = (t, x, y), prev
-    state.disp = np.zeros(2)
+    state.disp = [0.0, 0.0]
     if s.uwb_sigma_source != "pdr_diff" or prev is None:
         return None
     if not heading_known:

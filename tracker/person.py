@@ -118,7 +118,7 @@ class PersonTracker:
         self._last_heading_t: int | None = None
         self._mag_shift_samples: list[float] = []
         self.mag_shift: float | None = None
-        self._gated_run: list[tuple[int, NDArray[np.float64], NDArray[np.float64]]] = []
+        self._gated_run: list[tuple[int, NDArray[np.float64], tuple[float, float]]] = []
         self._recent_steps: deque[tuple[int, float]] = deque()
         self._last_step_len = float("nan")
         self._fused_drawn_t: int | None = None  # phone time of the last fused pose drawn
@@ -549,7 +549,7 @@ class PersonTracker:
             and self._ranges_seen_t is not None
             and t - self._ranges_seen_t < self.s.ranges_recent_s * 1e9
         )
-        z = np.array([x, y])
+        z: tuple[float, float] = (x, y)
         f = self.fused
         if self._relative:
             # UWB arrived after a relative PDR start: the UWB frame takes over.
@@ -579,7 +579,7 @@ class PersonTracker:
                 self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum)
             if walking or self.s.fix_offset_standing:
                 dx, dy = self.offset.correction(float(f.x[2]))
-                z = np.array([x + dx, y + dy])
+                z = (x + dx, y + dy)
         else:
             self.offset.break_run()
         accepted = self._position_update(f, t, z, sigma)
@@ -594,14 +594,24 @@ class PersonTracker:
         whether it is must not depend on whether the samples after the gap have arrived yet), and
         the activity is motion or a step ended within ``stepless_motion_s`` (a blip of 'still'
         between two steps does not move the fixes by the whole offset)."""
-        if self._front is None or not self._imu_covers(t, t):
+        if self._front is None:
+            return False
+        iv = self._interval
+        if iv is not None and iv[1] == t:
+            # the filters were just predicted to t: [ft, t] covered means t is; moving and
+            # stepless (no step ended within stepless_motion_s) at t are known
+            _, _, covered, _, moving, stepless = iv
+            if not (covered or self._imu_covers(t, t)):
+                return False
+            return moving or not stepless
+        if not self._imu_covers(t, t):
             return False
         if self._front.moving_at(t):
             return True
         last = self._front.last_step_end_before(t)
         return last is not None and t - last <= self.s.stepless_motion_s * 1e9
 
-    def _position_update(self, f: FilterState, t: int, z: NDArray[np.float64], sigma: float) -> bool:
+    def _position_update(self, f: FilterState, t: int, z: tuple[float, float], sigma: float) -> bool:
         """Eq. 12 with one fix (:func:`tracker.fix_update.position_update`), then what it teaches."""
         u, res, H = fix_update.position_update(f.x, f.P, z, sigma, f.heading_known, self.s)
         self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
