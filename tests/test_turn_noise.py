@@ -24,16 +24,43 @@ def test_a_turn_adds_its_share_to_the_heading_variance():
     dt, q = 0.5, 2.0
     still = step_update.heading_sigma(dt, True, q, S)
     assert still == pytest.approx(S.gyro_heading_noise * math.sqrt(dt * q))
-    turn = 0.8
-    body = step_update.heading_sigma(dt, True, q, S, turn, handheld=False)
-    hand = step_update.heading_sigma(dt, True, q, S, -turn, handheld=True)
-    assert body**2 == pytest.approx(still**2 + (S.turn_heading_sigma_ratio * turn) ** 2)
-    assert hand**2 == pytest.approx(still**2 + (S.turn_heading_sigma_ratio_handheld * turn) ** 2)
+    turn2 = 0.8**2
+    body = step_update.heading_sigma(dt, True, q, S, turn2, handheld=False)
+    hand = step_update.heading_sigma(dt, True, q, S, turn2, handheld=True)
+    assert body**2 == pytest.approx(still**2 + S.turn_heading_sigma_ratio**2 * turn2)
+    assert hand**2 == pytest.approx(still**2 + S.turn_heading_sigma_ratio_handheld**2 * turn2)
     assert hand > body > still
     # without gyroscope data the heading is unknown at its own rate, turn or not
-    assert step_update.heading_sigma(dt, False, q, S, turn) == S.no_imu_heading_rate_sigma * dt
+    assert step_update.heading_sigma(dt, False, q, S, turn2) == S.no_imu_heading_rate_sigma * dt
     # off: the gyroscope's random walk alone, exactly
-    assert step_update.heading_sigma(dt, True, q, OFF, turn, True) == still
+    assert step_update.heading_sigma(dt, True, q, OFF, turn2, True) == still
+
+
+def _whole_turn_share(pieces: int, settings: TrackerSettings, turn: float = math.pi / 2) -> float:
+    """Σ of the pieces' shares (rad²) of one turn made at a steady rate over 1 s."""
+    T, total = 0.0, 0.0
+    for _ in range(pieces):
+        T, share = step_update.turn_share(T, turn / pieces, 1.0 / pieces, settings)
+        total += share
+    return total
+
+
+def test_a_turn_counts_as_one_however_the_fixes_split_it():
+    """A quarter turn in one prediction, or split by steps and 1 Hz or 10 Hz fixes, adds about its
+    whole square: the turn term does not fade with the fix rate."""
+    whole = (math.pi / 2) ** 2
+    assert _whole_turn_share(1, S) == pytest.approx(whole)
+    for pieces in (2, 5, 10, 40):
+        assert 0.8 * whole < _whole_turn_share(pieces, S) <= whole
+    # counted piece by piece (no memory), ten pieces would add a tenth of it
+    alone = replace(S, turn_heading_memory_s=0.0)
+    assert _whole_turn_share(10, alone) == pytest.approx(whole / 10)
+    # turning back adds nothing: a scale error cancels on the way back
+    T, _ = step_update.turn_share(0.0, 0.5, 0.25, S)
+    assert step_update.turn_share(T, -0.5, 0.25, S)[1] == 0.0
+    # a turn long ago is forgotten
+    T, _ = step_update.turn_share(0.0, 1.0, 0.5, S)
+    assert step_update.turn_share(T, 0.1, 60.0, S)[1] == pytest.approx(0.01, rel=1e-6)
 
 
 @cache

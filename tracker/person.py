@@ -395,7 +395,8 @@ class PersonTracker:
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
         sigma_ds = step_update.step_sigma(ds, self._q_scale, s)
         handheld = self._mount.mode in mounting.HANDHELD_MODES
-        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s, dtheta, handheld)
+        f.turn, turn2 = step_update.turn_share(f.turn, dtheta, dt, s)
+        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s, turn2, handheld)
         if f.heading_known and fused and ds:
             thm = float(f.x[2]) + 0.5 * dtheta
             disp = self._fix_noise.disp

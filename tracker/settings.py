@@ -139,13 +139,16 @@ class TrackerSettings:
     magcal: MagCalSettings = field(default_factory=lambda: MagCalSettings(refit_every=60))
     #: Gyro heading random walk (rad/√s) in Q, for a steady phone (scaled like the step noise).
     gyro_heading_noise: float = 0.01
-    #: Heading noise of a turn, as a fraction of the turn the gyroscope measured (σ_Δθ² gains
-    #: (ratio·Δθ)²): a phone gyroscope's scale-factor error (of the order of 1 %), phone fixed to
-    #: the body ...
+    #: Heading noise of a turn, as a fraction of the whole turn the gyroscope measured (a turn of
+    #: Θ adds (ratio·Θ)² to the heading variance, shared by its predictions, step_update.turn_share):
+    #: a phone gyroscope's scale-factor error (of the order of 1 %), phone fixed to the body ...
     turn_heading_sigma_ratio: float = 0.01
     #: ... and in a hand (mount modes in_front, swinging), where the hand turns the phone by more
-    #: or less than the body turns.
-    turn_heading_sigma_ratio_handheld: float = 0.1
+    #: or less than the body turns: 6 % (chosen on the 20 dev walks over five noise seeds).
+    turn_heading_sigma_ratio_handheld: float = 0.06
+    #: A turn is one manoeuvre: its pieces (split at steps and fixes) count as one turn while
+    #: they come within about this long (s), so the turn term does not depend on the fix rate.
+    turn_heading_memory_s: float = 2.0
     #: Rate (1/s) of the NIS consistency controller that scales the PDR process noise (heading,
     #: step length, walking position noise) so that the fixes' NIS stays χ²(2): ln s moves by at
     #: most rate/2 per second, so it adapts within a few seconds, a few fixes at 1 Hz (0: off).

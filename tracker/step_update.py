@@ -31,6 +31,8 @@ class FilterState:
     t: int | None = None
     ready: bool = False  # position set
     heading_known: bool = False
+    #: The recent turn (rad), for the heading noise of a turn (:func:`turn_share`).
+    turn: float = 0.0
 
     @classmethod
     def unknown(cls, s: TrackerSettings) -> FilterState:
@@ -41,6 +43,7 @@ class FilterState:
         """Take the other filter's state (the PDR-only track anchored at the fused one)."""
         self.x, self.P = other.x.copy(), other.P.copy()
         self.t, self.ready, self.heading_known = other.t, other.ready, other.heading_known
+        self.turn = other.turn
 
     def pose(
         self, source: str, trigger: str, activity: str, heading: float, step_length: float, beta: float
@@ -88,17 +91,36 @@ def step_fraction(ps: PendingStep, t: int) -> float | None:
     return None
 
 
+def turn_share(turn: float, dtheta: float, dt: float, s: TrackerSettings) -> tuple[float, float]:
+    """The recent turn (rad) after one more prediction, and this prediction's share of its squared
+    turn (rad²), for the turn term of the heading noise (:func:`heading_sigma`).
+
+    A gyroscope's scale error (or a hand that turns more or less than the body) errs by a share of
+    a whole turn, not independently in each piece of it: a turn is one manoeuvre. So the turn is
+    accumulated, forgetting with the time constant ``turn_heading_memory_s``,
+    T ← T·e^(−dt/τ) + Δθ, and each prediction adds T_new² − T_old² (0 when turning back), which
+    sums to the whole turn's square however the turn was split (at steps, at 1 Hz or 10 Hz fixes).
+    With ``turn_heading_memory_s`` 0 every piece counts alone (Δθ²).
+    turn: T before (rad); dtheta: Δθ (rad); dt: the prediction's span (s)."""
+    tau = s.turn_heading_memory_s
+    if tau <= 0:
+        return turn, dtheta * dtheta
+    before = turn * math.exp(-dt / tau)
+    after = before + dtheta
+    return after, max(after * after - before * before, 0.0)
+
+
 def heading_sigma(
-    dt: float, covered: bool, q_scale: float, s: TrackerSettings, dtheta: float = 0.0, handheld: bool = False
+    dt: float, covered: bool, q_scale: float, s: TrackerSettings, turn2: float = 0.0, handheld: bool = False
 ) -> float:
-    """σ_Δθ (rad) over dt (s): ``gyro_heading_noise``·√(dt·scale) with gyroscope data, and a turn
-    dtheta (rad) adds (``turn_heading_sigma_ratio``·Δθ)² (``_handheld`` in a hand) to its square;
-    else ``no_imu_heading_rate_sigma``·dt."""
+    """σ_Δθ (rad) over dt (s): ``gyro_heading_noise``·√(dt·scale) with gyroscope data, and the
+    turn's share turn2 (rad², :func:`turn_share`) adds ``turn_heading_sigma_ratio``²·turn2
+    (``_handheld`` in a hand) to its square; else ``no_imu_heading_rate_sigma``·dt."""
     if not covered:
         return s.no_imu_heading_rate_sigma * dt
     k = s.turn_heading_sigma_ratio_handheld if handheld else s.turn_heading_sigma_ratio
-    if k and dtheta:
-        return math.sqrt(s.gyro_heading_noise**2 * dt * q_scale + (k * dtheta) ** 2)
+    if k and turn2:
+        return math.sqrt(s.gyro_heading_noise**2 * dt * q_scale + k * k * turn2)
     return s.gyro_heading_noise * math.sqrt(dt * q_scale)
 
 
