@@ -5,8 +5,10 @@
 
 PHONE is any recording :func:`tracker.formats.read_phone` reads (Sensor Logger push JSON Lines, a
 Sensor Logger zipped-CSV export folder or .zip, a GetSensorData/IPIN logfile, an Oxford step-counter
-CSV). The track has one ``pdr`` and one ``fused`` row per detected step and one ``uwb`` row per UWB
-fix; ``--source`` keeps one kind. ``--uwb`` and ``--site`` are optional (PDR only); UWB ranges need
+CSV). The track has one ``pdr`` and one ``fused`` row per detected step, ``fused`` rows between
+steps (about one a second after the fixes' corrections while no step draws the pose, and at a
+re-initialisation: rows with no step length), and one ``uwb`` row per UWB fix; ``--source`` keeps
+one kind. ``--uwb`` and ``--site`` are optional (PDR only); UWB ranges need
 the site's anchors. Problems with the input files are reported as "PATH:LINE: what was expected,
 what was found" on stderr with exit code 2.
 """
