@@ -48,7 +48,7 @@ def position_update(
     Returns (the update, the innovation ν = z − h(x) (2,) m, H (2, 3)).
     """
     x0, x1, th = x.tolist()
-    z0, z1 = z.tolist() if isinstance(z, np.ndarray) else z
+    z0, z1 = z
     if heading_known:
         # h(x) = [x − L cos θ, y − L sin θ], H = [[1, 0, L sin θ], [0, 1, −L cos θ]] (uwb.fix_model)
         L = s.lever_arm_m

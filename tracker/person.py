@@ -378,7 +378,7 @@ class PersonTracker:
             return
         if t <= ft:
             return
-        s, fe = self.s, self._front
+        s = self.s
         dt = (t - ft) / 1e9
         iv = self._interval
         if iv is not None and iv[0] == ft and iv[1] == t:
@@ -387,9 +387,7 @@ class PersonTracker:
         else:
             covered = self._imu_covers(ft, t)
             dtheta = self._theta(t) - self._theta(ft) if covered else 0.0
-            moving = fe is not None and fe.moving_at(t)
-            last_step = fe.last_step_end_before(t) if fe is not None else None
-            stepless = last_step is None or t - last_step > s.stepless_motion_s * 1e9
+            moving, stepless = self._motion_at(t)
             self._interval = (ft, t, covered, dtheta, moving, stepless)
         fused = f is self.fused
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
@@ -590,6 +588,15 @@ class PersonTracker:
             self._uwb_heading(t)
             self._draw_between_steps("uwb")
 
+    def _motion_at(self, t: int) -> tuple[bool, bool]:
+        """(moving, stepless) at phone time t (ns): the causal activity, and no step ended within
+        ``stepless_motion_s`` before t (so a step says nothing of where the walker goes)."""
+        fe = self._front
+        if fe is None:
+            return False, True
+        last = fe.last_step_end_before(t)
+        return fe.moving_at(t), last is None or t - last > self.s.stepless_motion_s * 1e9
+
     def _walking(self, t: int) -> bool:
         """Walking at phone time t (ns), for the fixes' offset: the IMU is there at t (over a gap,
         whether it is must not depend on whether the samples after the gap have arrived yet), and
@@ -599,18 +606,15 @@ class PersonTracker:
             return False
         iv = self._interval
         if iv is not None and iv[1] == t:
-            # the filters were just predicted to t: [ft, t] covered means t is; moving and
-            # stepless (no step ended within stepless_motion_s) at t are known
+            # the filters were just predicted to t: [ft, t] covered means t is, and the motion
+            # at t is known
             _, _, covered, _, moving, stepless = iv
-            if not (covered or self._imu_covers(t, t)):
-                return False
-            return moving or not stepless
-        if not self._imu_covers(t, t):
+        else:
+            covered = False
+            moving, stepless = self._motion_at(t)
+        if not (covered or self._imu_covers(t, t)):
             return False
-        if self._front.moving_at(t):
-            return True
-        last = self._front.last_step_end_before(t)
-        return last is not None and t - last <= self.s.stepless_motion_s * 1e9
+        return moving or not stepless
 
     def _position_update(self, f: FilterState, t: int, z: tuple[float, float], sigma: float) -> bool:
         """Eq. 12 with one fix (:func:`tracker.fix_update.position_update`), then what it teaches."""
