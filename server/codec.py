@@ -8,7 +8,6 @@ the arrays that were packed (bit for bit).
 
 from __future__ import annotations
 
-import json
 import struct
 import sys
 import zlib
@@ -40,7 +39,7 @@ def pack(arrays: dict[str, Any]) -> bytes:
             if isinstance(value, np.ndarray) and value.flags.c_contiguous
             else np.ascontiguousarray(value)
         )
-        delta = bool(a.dtype.kind == "i" and a.ndim == 1 and len(a) > 0 and name.startswith("t"))
+        delta = a.ndim == 1 and len(a) > 1 and a.dtype.kind == "i" and name.startswith("t")
         if delta:
             d = np.empty_like(a)
             d[0] = a[0]
@@ -55,10 +54,11 @@ def pack(arrays: dict[str, Any]) -> bytes:
 
 
 def unpack(blob: bytes) -> dict[str, Any]:
-    """Inverse of :func:`pack`."""
+    """Inverse of :func:`pack` (the store reads a UWB tag's fix or two per row: no numpy call
+    that costs more than the data)."""
     raw = zlib.decompress(blob)
     (n,) = _LEN.unpack_from(raw, 0)
-    header = json.loads(raw[_LEN.size : _LEN.size + n])
+    header = orjson.loads(raw[_LEN.size : _LEN.size + n])
     pos = _LEN.size + n
     out: dict[str, Any] = {}
     for entry in header:
@@ -66,10 +66,20 @@ def unpack(blob: bytes) -> dict[str, Any]:
         if dtype == "json":
             out[name] = list(entry[2])
             continue
-        shape, delta = tuple(entry[2]), entry[3]
-        dt = np.dtype(dtype)
-        count = int(np.prod(shape)) if shape else 1
-        a = np.frombuffer(raw, dtype=dt, count=count, offset=pos).reshape(shape)
+        shape, delta = entry[2], entry[3]
+        dt = _DTYPES.get(dtype)
+        if dt is None:
+            dt = _DTYPES.setdefault(dtype, np.dtype(dtype))
+        count = 1
+        for d in shape:
+            count *= d
+        a = np.frombuffer(raw, dtype=dt, count=count, offset=pos)
+        if len(shape) != 1:
+            a = a.reshape(shape)
         pos += count * dt.itemsize
-        out[name] = np.cumsum(a, dtype=dt) if delta else a.copy()
+        out[name] = np.cumsum(a, dtype=dt) if delta and count > 1 else a.copy()
     return out
+
+
+#: Header dtype strings already met (np.dtype of a string costs microseconds).
+_DTYPES: dict[str, np.dtype[Any]] = {}

@@ -547,12 +547,13 @@ def _fast_times(values: list[int], center_ns: int, half_ns: int) -> NDArray[np.i
     return t
 
 
-def _groups(tags: list[str]) -> dict[str, NDArray[np.intp]]:
-    """Indices of each tag's entries, in message order."""
+def _groups(tags: list[str]) -> dict[str, list[int] | NDArray[np.intp]]:
+    """Indices of each tag's entries, in message order (a list for a tag's single entry, the
+    common case, else an array)."""
     out: dict[str, list[int]] = {}
     for i, tag in enumerate(tags):
         out.setdefault(tag, []).append(i)
-    return {tag: np.array(ix, dtype=np.intp) for tag, ix in out.items()}
+    return {tag: ix if len(ix) == 1 else np.array(ix, dtype=np.intp) for tag, ix in out.items()}
 
 
 def uwb_batches_fast(
@@ -608,11 +609,17 @@ def uwb_batches_fast(
                 stats.drop("outside_site", int(outside.sum()))
             keep &= inside
         xyzq[:, 2:][~np.isfinite(xyzq[:, 2:])] = nan  # as the slow path's finite(): ±inf is no value
+        cols = [np.ascontiguousarray(xyzq[:, c]) for c in range(4)]
         for tag, ix in groups.items():
+            if len(ix) == 1:  # the common case, a fix per tag: views, no copies
+                i = int(ix[0])
+                if keep[i]:
+                    sl = slice(i, i + 1)
+                    fixes[tag] = UwbFixes.trusted(t[sl], *(c[sl] for c in cols))
+                continue
             ix = ix[keep[ix]]
             if len(ix):
-                a = xyzq[ix]
-                fixes[tag] = UwbFixes(t[ix], a[:, 0], a[:, 1], a[:, 2], a[:, 3])
+                fixes[tag] = UwbFixes.trusted(t[ix], *(c[ix] for c in cols))
     if msg.ranges:
         g = msg.ranges
         tags = _fast_ids([r.tag for r in g])
@@ -639,6 +646,7 @@ def uwb_batches_fast(
                 stats.drop("unknown_anchor", int((keep & ~on_site).sum()))
             keep &= on_site
         for tag, ix in groups.items():
+            ix = np.asarray(ix, dtype=np.intp)
             ix = ix[keep[ix]]
             if len(ix):
                 ranges[tag] = UwbRanges(t[ix], tuple(anchors[i] for i in ix), d[ix])

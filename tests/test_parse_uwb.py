@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 
 import numpy as np
 import pytest
 
 from server.errors import HumantrackError
 from server.parse import UwbMessage, parse_uwb, uwb_batches, uwb_batches_fast, validate
-from tracker.types import Anchor, Site
+from tracker.types import Anchor, Site, UwbFixes, UwbRanges
 
 NOW = 1_750_000_000_000_000_000
 SKEW_S = 86400.0
@@ -76,6 +77,7 @@ def test_a_well_formed_master_message_gives_the_validating_paths_batches_drops_a
         got = fast(raw, site)
         assert got is not None
         same(got, slow(raw, site))
+        same(pickle.loads(pickle.dumps(got)), got)  # as an ingest process hands them over
     if site is not None:
         assert got[1].dropped.get("outside_site", 0) > 0 and got[1].dropped.get("unknown_anchor", 0) > 0
     assert got[1].dropped.get("bad_range", 0) > 0
@@ -127,3 +129,19 @@ def test_a_bad_body_is_refused_with_the_validating_paths_words(raw: bytes, words
     with pytest.raises(HumantrackError) as e:
         parse_uwb(raw, NOW, None, _Settings)
     assert words in str(e.value)
+
+
+def test_fixes_and_ranges_cross_a_process_bit_for_bit_small_or_large() -> None:
+    rng = np.random.default_rng(5)
+    for n in (0, 1, 2, 32, 33, 500):
+        t = NOW + np.sort(rng.integers(0, 10**9, n))
+        z = np.where(rng.random(n) < 0.3, np.nan, rng.normal(size=n))
+        f = UwbFixes(t, rng.normal(size=n), rng.normal(size=n), z, rng.integers(0, 100, n))
+        g = pickle.loads(pickle.dumps(f))
+        for name in ("t_ns", "x", "y", "z", "quality"):
+            a, b = getattr(f, name), getattr(g, name)
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+        r = UwbRanges(t, tuple(f"A{i % 4}" for i in range(n)), rng.uniform(0, 50, n))
+        s = pickle.loads(pickle.dumps(r))
+        assert s.anchor == r.anchor and s.t_ns.tobytes() == r.t_ns.tobytes() and s.t_ns.dtype == np.int64
+        assert s.range_m.tobytes() == r.range_m.tobytes() and s.range_m.dtype == np.float64

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import sqlite3
+import struct
+import zlib
 
 import numpy as np
 
@@ -64,6 +66,13 @@ def test_codec_takes_any_layout_and_byte_order_and_reads_its_old_blobs():
     assert back["t:a"].tolist() == [T0, T0 + 12_500_000, T0 + 25_000_000]
     assert back["v:a"].tolist() == [[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]] and back["ids"] == ["A1"]
     assert codec.pack({"t:a": back["t:a"], "v:a": back["v:a"], "ids": ["A1"]}) == old
+    # one UWB fix: the previous encoder delta-flagged its single time, this one stores it plain;
+    # both read the same
+    head = b'[["tf","<i8",[1],true],["fx","<f8",[1],false]]'
+    body = struct.pack("<I", len(head)) + head + np.array([T0]).tobytes() + np.array([1.5]).tobytes()
+    for blob in (zlib.compress(body), codec.pack({"tf": np.array([T0]), "fx": np.array([1.5])})):
+        back = codec.unpack(blob)
+        assert back["tf"].tolist() == [T0] and back["tf"].dtype == np.int64 and back["fx"].tolist() == [1.5]
 
 
 def test_migrations_are_recorded_and_reopening_keeps_data(tmp_path):

@@ -88,6 +88,48 @@ class UwbFixes:
     def __len__(self) -> int:
         return len(self.t_ns)
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # A tag's part of one master message holds a fix or two, and a numpy array pickles at
+        # several µs each whatever its size: as Python lists, a fix crosses a process in a tenth
+        # of that, bit for bit (floats and ints are exact in lists, NaN included).
+        if len(self.t_ns) > _SMALL:
+            return (UwbFixes, (self.t_ns, self.x, self.y, self.z, self.quality))
+        cols = (self.t_ns.tolist(), self.x.tolist(), self.y.tolist(), self.z.tolist(), self.quality.tolist())
+        return (_small_fixes, cols)
+
+    @classmethod
+    def trusted(
+        cls,
+        t_ns: NDArray[np.int64],
+        x: NDArray[np.float64],
+        y: NDArray[np.float64],
+        z: NDArray[np.float64],
+        quality: NDArray[np.float64],
+    ) -> UwbFixes:
+        """Fixes from arrays that are already what ``__post_init__`` makes (1-D, int64 times and
+        float64 values, one length), without its checks: for parsers that checked them (µs per
+        tag at ten messages a second per tag)."""
+        f = object.__new__(cls)
+        object.__setattr__(f, "t_ns", t_ns)
+        object.__setattr__(f, "x", x)
+        object.__setattr__(f, "y", y)
+        object.__setattr__(f, "z", z)
+        object.__setattr__(f, "quality", quality)
+        return f
+
+
+def _small_fixes(t: list[int], x: list[float], y: list[float], z: list[float], q: list[float]) -> UwbFixes:
+    """Inverse of :meth:`UwbFixes.__reduce__` for small bundles (already checked when made)."""
+    f64 = np.float64
+    return UwbFixes.trusted(
+        np.array(t, dtype=np.int64), np.array(x, dtype=f64), np.array(y, dtype=f64),
+        np.array(z, dtype=f64), np.array(q, dtype=f64),
+    )  # fmt: skip
+
+
+#: Bundles up to this many values are pickled as Python lists (see UwbFixes.__reduce__).
+_SMALL = 32
+
 
 @dataclass(frozen=True, eq=False)
 class UwbRanges:
@@ -114,6 +156,20 @@ class UwbRanges:
 
     def __len__(self) -> int:
         return len(self.t_ns)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        if len(self.t_ns) > _SMALL:
+            return (UwbRanges, (self.t_ns, self.anchor, self.range_m))
+        return (_small_ranges, (self.t_ns.tolist(), self.anchor, self.range_m.tolist()))
+
+
+def _small_ranges(t: list[int], anchor: tuple[str, ...], r: list[float]) -> UwbRanges:
+    """Inverse of :meth:`UwbRanges.__reduce__` for small bundles."""
+    g = object.__new__(UwbRanges)
+    object.__setattr__(g, "t_ns", np.array(t, dtype=np.int64))
+    object.__setattr__(g, "anchor", anchor)
+    object.__setattr__(g, "range_m", np.array(r, dtype=np.float64))
+    return g
 
 
 @dataclass(frozen=True)
