@@ -13,6 +13,8 @@ from server import codec
 from server.batches import PhoneBatch, UwbBatch
 from server.errors import Conflict
 from server.store import Person, Store
+from server.store import transactions as tx
+from server.store.migrations import migrate
 from server.store.safety import MIGRATION as SAFETY_MIGRATION  # issue 11
 from tracker.types import Pose, Site, StepEvent, TrackerEvent, TrackerOutput, UwbFixes
 
@@ -145,3 +147,38 @@ def test_variants_and_references_round_trip(tmp_path):
         assert s.variants("s1") == ["pdr_only"]
         s.put_reference("s1", "truth", {"points": [[0, 1, 2]]})
         assert s.reference("s1", "truth") == {"points": [[0, 1, 2]]} and s.references("s1") == ["truth"]
+
+
+def _tag_part(tag: str, mid: str | None, k: int, source: str = "m1") -> UwbBatch:
+    t = np.array([T0 + k * 100_000_000], dtype=np.int64)
+    return UwbBatch(tag, T0 + k, source=source, message_id=mid, fixes=UwbFixes(t, [float(k)], [1.0]))
+
+
+def test_a_master_message_stores_a_row_per_new_tag_part_as_the_per_tag_insert_did(tmp_path):
+    """insert_uwb_batches (a message in a few statements) against insert_uwb_batch per tag."""
+    messages = [
+        [_tag_part("a", "1", 0), _tag_part("b", "1", 0)],
+        [_tag_part("a", "1", 0), _tag_part("b", "1", 0)],  # re-sent: nothing new
+        [_tag_part("a", "1", 0), _tag_part("c", "1", 0)],  # the same id with a new tag
+        [_tag_part("a", "1", 0, source="m2"), _tag_part("a", None, 1), _tag_part("a", None, 1)],
+        [_tag_part("d", "2", 2), _tag_part("d", "2", 3)],  # one tag twice in a message
+    ]
+    got = {}
+    for name in ("batched", "per_tag"):
+        conn = sqlite3.connect(tmp_path / f"{name}.db", isolation_level=None)
+        migrate(conn)
+        results = []
+        for m in messages:
+            if name == "batched":
+                results.append([(r.stored, r.person_id) for r in tx.insert_uwb_batches(conn, m, True)])
+            else:
+                results.append(
+                    [(r.stored, r.person_id) for r in (tx.insert_uwb_batch(conn, b, True) for b in m)]
+                )
+        rows = conn.execute(
+            "SELECT source, message_id, tag_id, t_min_ns, n_fixes, data FROM uwb_batches ORDER BY id"
+        ).fetchall()
+        got[name] = (results, rows, conn.execute("SELECT id, tag_id FROM persons ORDER BY id").fetchall())
+    assert got["batched"] == got["per_tag"]
+    assert [s for s, _ in got["batched"][0][1]] == [False, False]
+    assert len(got["batched"][1]) == 7

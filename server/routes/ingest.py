@@ -184,16 +184,18 @@ async def store_uwb(
     metrics.messages.labels("uwb", "stored" if new or not batches else "duplicate").inc()
     metrics.drop(stats.dropped)
     for b, r in new:
-        metrics.samples.labels("uwb_fix").inc(b.n_fixes)
-        metrics.samples.labels("uwb_range").inc(b.n_ranges)
         if r.person_id is not None:
             runtime.submit_uwb(r.person_id, b)
+    n_fixes, n_ranges = sum(b.n_fixes for b, _ in new), sum(b.n_ranges for b, _ in new)
+    if new:
+        metrics.samples.labels("uwb_fix").inc(n_fixes)
+        metrics.samples.labels("uwb_range").inc(n_ranges)
     return {
         "status": "ok",
         "stored": bool(new),
         "duplicate": bool(batches) and not new,
-        "fixes": sum(b.n_fixes for b, _ in new),
-        "ranges": sum(b.n_ranges for b, _ in new),
+        "fixes": n_fixes,
+        "ranges": n_ranges,
         "dropped": stats.dropped,
         "tags": {b.tag_id: r.person_id for b, r in zip(batches, results, strict=True)},
     }

@@ -131,7 +131,7 @@ class Store(StoreQueries, SafetyMethods):
 
     async def ingest_uwb(self, batches: list[UwbBatch], auto_register: bool) -> list[IngestResult]:
         """Store the tags' parts of one UWB message in one request (idempotent with a message id)."""
-        fut = self._w().submit(lambda conn: [tx.insert_uwb_batch(conn, b, auto_register) for b in batches])
+        fut = self._w().submit(lambda conn: tx.insert_uwb_batches(conn, batches, auto_register))
         return await asyncio.wrap_future(fut)
 
     def append_live(

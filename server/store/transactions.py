@@ -93,6 +93,60 @@ def insert_uwb_batch(conn: sqlite3.Connection, b: UwbBatch, auto_register: bool)
     return IngestResult(stored=cur.rowcount > 0, person_id=person)
 
 
+def insert_uwb_batches(
+    conn: sqlite3.Connection, batches: list[UwbBatch], auto_register: bool
+) -> list[IngestResult]:
+    """Writer-side: store the tags' parts of one UWB message, as :func:`insert_uwb_batch` each (a
+    row per tag, idempotent with a message id), in a few statements for the whole message: a
+    master's message holds every tag it saw, and a statement per tag cost ~50 µs of CPU."""
+    persons = persons_for(conn, "tag_id", [b.tag_id for b in batches], auto_register)
+    stored_before: set[tuple[str, str, str]] = set()
+    for source, mid in {(b.source, b.message_id) for b in batches if b.message_id is not None}:
+        rows = conn.execute(
+            "SELECT tag_id FROM uwb_batches WHERE source = ? AND message_id = ?", (source, mid)
+        ).fetchall()
+        stored_before.update((source, mid, r[0]) for r in rows)
+    values, results = [], []
+    for b in batches:
+        key = (b.source, b.message_id, b.tag_id)
+        new = b.message_id is None or key not in stored_before
+        if new:
+            if b.message_id is not None:
+                stored_before.add(key)  # the same tag twice in one message: stored once
+            t0, t1 = b.t_range()
+            values.append(
+                (b.source, b.message_id, b.tag_id, b.received_ns, t0, t1, b.n_fixes, b.n_ranges, b.pack())
+            )
+        results.append(IngestResult(stored=new, person_id=persons[b.tag_id]))
+    conn.executemany(
+        "INSERT INTO uwb_batches (source, message_id, tag_id, received_ns, t_min_ns, t_max_ns, n_fixes, "
+        "n_ranges, data) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        values,
+    )
+    return results
+
+
+def persons_for(
+    conn: sqlite3.Connection, column: str, values: list[str], auto_register: bool
+) -> dict[str, str]:
+    """:func:`person_for` of many devices or tags: {value: person id}, one query for the known ones."""
+    out: dict[str, str] = {}
+    unique = list(dict.fromkeys(values))
+    for i in range(0, len(unique), _IN_CHUNK):
+        part = unique[i : i + _IN_CHUNK]
+        marks = ",".join("?" * len(part))
+        rows = conn.execute(f"SELECT {column}, id FROM persons WHERE {column} IN ({marks})", part).fetchall()
+        out.update((str(v), str(pid)) for v, pid in rows)
+    for v in unique:
+        if v not in out:
+            out[v] = person_for(conn, column, v, auto_register)  # registers it, or refuses
+    return out
+
+
+#: Values per ``IN (...)`` query (SQLite allows at least 999 parameters).
+_IN_CHUNK = 500
+
+
 def put_person(conn: sqlite3.Connection, person: Person) -> Person:
     """Create or update a person; a device or tag given to it is taken from whoever had it.
 
