@@ -132,6 +132,31 @@ def test_fix_noise_is_learned_from_what_the_pdr_cannot_explain():
     assert abs(tr2._uwb_sigma - tr._uwb_sigma) < 0.1
 
 
+def _learned_sigma(corr_s: float, pair_s: float, sigma: float = 0.3, seed: int = 4) -> float:
+    """fix_update.learn_fix_noise over 60 s of 10 Hz fixes of a still walker (the PDR explains
+    nothing), noise ``sigma`` per axis correlated over ``corr_s`` (first-order Gauss-Markov)."""
+    from tracker.fix_update import FixNoise, learn_fix_noise
+
+    s = TrackerSettings(uwb_sigma_pair_s=pair_s, uwb_sigma_window=400)
+    rng = np.random.default_rng(seed)
+    rho = math.exp(-0.1 / corr_s) if corr_s else 0.0
+    e, state, out = np.zeros(2), FixNoise.new(s), None
+    for k in range(600):
+        e = rho * e + math.sqrt(1 - rho**2) * rng.normal(0.0, sigma, 2)
+        got = learn_fix_noise(state, k * NS // 10, float(e[0]), float(e[1]), True, s)
+        out = got if got is not None else out
+    return out
+
+
+def test_the_fix_noise_is_learned_whole_when_consecutive_fixes_err_alike():
+    # White noise: pairs half a second apart learn what consecutive ones do, the truth.
+    assert abs(_learned_sigma(0.0, 0.5) - 0.3) < 0.03 and abs(_learned_sigma(0.0, 0.0) - 0.3) < 0.03
+    # Noise correlated over 0.3 s: consecutive 10 Hz fixes (ρ 0.72) see half of it; pairs 0.5 s
+    # apart (ρ 0.19) see ~90 %.
+    assert _learned_sigma(0.3, 0.0) < 0.6 * 0.3
+    assert _learned_sigma(0.3, 0.5) > 0.8 * 0.3
+
+
 def test_beta_is_not_biased_up_by_noisy_one_hertz_fixes():
     rec = _rec()
     fixes = _truth_fixes(rec)

@@ -310,6 +310,10 @@ class FixNoise:
     #: Before the heading is known: the fix before ``prev``, and the last |second difference|² (m²).
     prev2: tuple[int, float, float] | None = None
     second2: deque[float] = field(default_factory=deque)
+    #: With a known heading: the recent fixes (t ns, x m, y m, and the PDR displacement summed up
+    #: to them, m GF), the partners of later fixes ``uwb_sigma_pair_s`` on; the running sum.
+    recent: deque[tuple[int, float, float, float, float]] = field(default_factory=deque)
+    cum: tuple[float, float] = (0.0, 0.0)
 
     @classmethod
     def new(cls, s: TrackerSettings) -> FixNoise:
@@ -336,20 +340,39 @@ class FixNoise:
 def learn_fix_noise(
     state: FixNoise, t: int, x: float, y: float, heading_known: bool, s: TrackerSettings
 ) -> float | None:
-    """One fix into the learner (``uwb_sigma_source`` 'pdr_diff'): |d|² of :func:`fix_difference2`
-    for fixes ``uwb_sigma_max_gap_s`` apart or closer with a known heading, and once there are
-    ``uwb_sigma_min_pairs``, σ from :func:`noise_sigma` of the window's median (m; None: not yet).
-    t: phone time (ns); x, y: the fix (m, GF). Mutates ``state``."""
+    """One fix into the learner (``uwb_sigma_source`` 'pdr_diff'): with a known heading, |d|² of
+    :func:`fix_difference2` between this fix and the latest one at least ``uwb_sigma_pair_s``
+    before it (at most ``uwb_sigma_max_gap_s``), and once there are ``uwb_sigma_min_pairs``, σ from
+    :func:`noise_sigma` of the window's median (m; None: not yet). t: phone time (ns); x, y: the
+    fix (m, GF). Mutates ``state``.
+
+    Why not the fix just before: fix errors are correlated in time (a master's smoothing, the
+    multipath of a place, the body's shadow), and the difference of two errors ρ-correlated has
+    2σ²(1 − ρ) per axis, not 2σ². 10 Hz fixes whose errors are correlated over 0.5 s have ρ ≈ 0.8
+    from one to the next: their difference says σ is under half of what it is, and the filter
+    follows the fixes instead of averaging them (simulated belt walk with such 0.3 m noise:
+    fused/UWB-only 0.86 with consecutive pairs, 0.69 with pairs 0.5 s apart, 0.70 with the true σ).
+    Over ``uwb_sigma_pair_s`` such errors have largely decorrelated, and the PDR's displacement is
+    still good to centimetres; for white noise both give the same σ."""
     prev, disp, prev2 = state.prev, state.disp, state.prev2
     state.prev, state.prev2 = (t, x, y), prev
     state.disp = [0.0, 0.0]
     if s.uwb_sigma_source != "pdr_diff" or prev is None:
         return None
     if not heading_known:
+        state.recent.clear()
         return _learn_from_second_differences(state, t, x, y, prev, prev2, s)
-    if t - prev[0] > s.uwb_sigma_max_gap_s * 1e9:
+    cx, cy = state.cum[0] + disp[0], state.cum[1] + disp[1]
+    state.cum = (cx, cy)
+    recent = state.recent
+    recent.append((t, x, y, cx, cy))
+    latest = t - int(s.uwb_sigma_pair_s * 1e9)  # the partner's latest time
+    while len(recent) > 2 and recent[1][0] <= latest:
+        recent.popleft()
+    tj, xj, yj, cxj, cyj = recent[0]
+    if tj > latest or t - tj > s.uwb_sigma_max_gap_s * 1e9:
         return None
-    state.add(fix_difference2(x, y, prev, disp))
+    state.add(fix_difference2(x, y, (tj, xj, yj), [cx - cxj, cy - cyj]))
     if len(state.diff2) < s.uwb_sigma_min_pairs:
         return None
     return noise_sigma(state.median(), s)

@@ -191,7 +191,15 @@ class TrackerSettings:
     uwb_sigma_window: int = 60
     #: ... pairs needed before it replaces uwb_sigma_init ...
     uwb_sigma_min_pairs: int = 8
-    #: ... and the longest fix interval used (s): over longer ones the PDR's own drift counts.
+    #: ... fixes paired at least this far apart (s): fix errors correlated over less (a master's
+    #: smoothing, the body's shadow) have partly decorrelated, and the pair sees more of the fixes'
+    #: noise than consecutive fixes at 10 Hz do (tracker/fix_update.py: learn_fix_noise). About a
+    #: step: longer pairs see still more of it, but also more of a hand-held PDR's own error
+    #: (simulated hand-held walks with 0.3 m noise correlated over 0.5 s: fused/UWB-only 0.90 with
+    #: consecutive pairs, 0.76 at 0.5 s, 0.80 at 1.5 s; belt-worn 0.86, 0.69, 0.67). A 1 Hz source
+    #: pairs consecutive fixes as before ...
+    uwb_sigma_pair_s: float = 0.5
+    #: ... and at most this far (s): over longer ones the PDR's own drift counts.
     uwb_sigma_max_gap_s: float = 2.0
     #: Before the heading is known the noise comes from second differences of fixes whose two
     #: intervals differ by at most this share (a dropped fix breaks the even spacing).

@@ -29,7 +29,8 @@ What it simulates (``simulate(scenario, seed) -> Recording``):
   segment-box test), dropouts, rare outliers and outages; stamped in the UWB master clock (phone
   clock + offset, optional drift). A simulated master multilaterates each epoch with its own plain
   least squares (>= 3 anchors), as a cheap real master does; optionally its fixes carry extra
-  white noise (``fix_sigma_m``), an along-track body-shadow bias and a master latency
+  white or correlated noise (``fix_sigma_m``, ``fix_noise_corr_s``), an along-track body-shadow
+  bias and a master latency
   (``fix_lag_s``: a fix reports where the blinker was that long before its time stamp).
 - Ground truth: the body centre at 100 Hz (phone clock), heading, activity, per-step times and
   lengths, per-range flags, and the hidden parameters.
@@ -69,6 +70,7 @@ from loggers.sim.scenarios import (
     PERSON_STEP_PER_SPEED_S,
     PERSON_SWAY_YAW_DEG,
     SCENARIOS,
+    correlated_fixes,
     handheld_loop,
     handheld_sparse,
     lagging_fixes,
@@ -112,6 +114,7 @@ __all__ = [
     "UwbParams",
     "Walk",
     "WalkerParams",
+    "correlated_fixes",
     "handheld_loop",
     "handheld_sparse",
     "lagging_fixes",

@@ -361,6 +361,9 @@ class UwbParams:
     The master's fixes (all off by default; ranges are never changed by these):
     fix_sigma_m: extra white noise (m, std per axis) on each fix, after the solve (1 Hz fixes with
     σ = 1 m are ``rate_hz=1.0, fix_sigma_m=1.0``: the range noise adds a few cm).
+    fix_noise_corr_s: the ``fix_sigma_m`` noise correlated over this long (s; first-order
+    Gauss-Markov from fix to fix; 0: white): a master that smooths its solutions, the multipath of
+    a place, the body's shadow. Real fix errors are correlated from one 10 Hz fix to the next.
     fix_lag_s: master latency (s): a fix is stamped ``fix_lag_s`` after the ranges it was solved
     from, so it reports where the blinker was that long before its time stamp (fixes stamped past
     the end of the walk are dropped). Real masters lag by some 0.1–0.3 s (solve and report cycle).
@@ -394,6 +397,7 @@ class UwbParams:
     anchor_range_repeats: int = 10
     master_min_anchors: int = 3
     fix_sigma_m: float = 0.0
+    fix_noise_corr_s: float = 0.0
     fix_lag_s: float = 0.0
     fix_along_track_bias_m: float = 0.0
 

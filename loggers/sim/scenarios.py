@@ -225,6 +225,20 @@ def lagging_fixes(seed: int = 0, mount: str = "paper_zup") -> Scenario:
     return sc.with_uwb(fix_lag_s=LAGGING_FIX_LAG_S)
 
 
+#: UWB of the correlated-fixes scenario: this much extra noise (m, std per axis), correlated over
+#: this long (s): a master that smooths its solutions, multipath that moves with the walker.
+CORRELATED_FIX_SIGMA_M = 0.3
+CORRELATED_FIX_CORR_S = 0.5
+
+
+def correlated_fixes(seed: int = 0, mount: str = "paper_zup") -> Scenario:
+    """paper_loop (same person, phone and mount) whose fixes carry CORRELATED_FIX_SIGMA_M of noise
+    correlated over CORRELATED_FIX_CORR_S: consecutive 10 Hz fixes err alike, so their difference
+    understates the noise."""
+    sc = replace(paper_loop(seed, mount), name="correlated_fixes")
+    return sc.with_uwb(fix_sigma_m=CORRELATED_FIX_SIGMA_M, fix_noise_corr_s=CORRELATED_FIX_CORR_S)
+
+
 #: Scenario factories by name: ``SCENARIOS[name](seed) -> Scenario``.
 SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "paper_line": paper_line,
@@ -233,4 +247,5 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "handheld_loop": handheld_loop,
     "handheld_sparse": handheld_sparse,
     "lagging_fixes": lagging_fixes,
+    "correlated_fixes": correlated_fixes,
 }

@@ -126,9 +126,26 @@ def _degrade_fixes(
         hd = np.interp(t_epoch, t_grid, heading)
         xy -= u.fix_along_track_bias_m * np.stack([np.cos(hd), np.sin(hd)], axis=1)
     if u.fix_sigma_m:
-        xy += _rng(seed, "fix_noise").normal(0.0, u.fix_sigma_m, xy.shape)
+        xy += _fix_noise(_rng(seed, "fix_noise"), t_epoch, u.fix_sigma_m, u.fix_noise_corr_s)
     t_rep = t_epoch + u.fix_lag_s
     return _master_ns(sc, t0_ns, t_rep), xy, ok & (t_rep <= float(t_grid[-1]))
+
+
+def _fix_noise(
+    rng: np.random.Generator, t_s: NDArray[np.float64], sigma: float, corr_s: float
+) -> NDArray[np.float64]:
+    """(E, 2) fix errors (m) at the epochs t_s (s): white with std ``sigma`` per axis, or with
+    ``corr_s`` > 0 first-order Gauss-Markov (e_k = ρ e_{k−1} + √(1 − ρ²) w_k, ρ = e^(−Δt/corr_s)):
+    the same std at every fix, correlated over ``corr_s``."""
+    w = rng.normal(0.0, sigma, (len(t_s), 2))
+    if corr_s <= 0 or len(t_s) == 0:
+        return w
+    rho = np.exp(-np.diff(t_s, prepend=t_s[0]) / corr_s)
+    e = np.empty_like(w)
+    e[0] = w[0]
+    for k in range(1, len(w)):
+        e[k] = rho[k] * e[k - 1] + math.sqrt(1.0 - rho[k] ** 2) * w[k]
+    return e
 
 
 def _master_ns(sc: Scenario, t0_ns: int, t_s: NDArray[np.float64]) -> NDArray[np.int64]:

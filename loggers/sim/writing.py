@@ -102,6 +102,7 @@ def write_recording(rec: Recording, folder: str | Path) -> dict[str, Path]:
     if u.fix_sigma_m or u.fix_lag_s or u.fix_along_track_bias_m:  # written only when set
         meta["uwb_fixes"] = {
             "fix_sigma_m": u.fix_sigma_m,
+            "fix_noise_corr_s": u.fix_noise_corr_s,
             "fix_lag_s": u.fix_lag_s,
             "fix_along_track_bias_m": u.fix_along_track_bias_m,
         }

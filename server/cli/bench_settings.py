@@ -18,7 +18,7 @@ PAPER_LIKE: tuple[str, ...] = ("paper_line", "paper_loop")
 AISLES = "warehouse_aisles"
 #: Scenarios with a hand-held phone or degraded fixes (issue 9): the fused track must not be worse
 #: than the fixes alone, in the mean nor at p95.
-HARD_FIXES: tuple[str, ...] = ("handheld_loop", "handheld_sparse", "lagging_fixes")
+HARD_FIXES: tuple[str, ...] = ("handheld_loop", "handheld_sparse", "lagging_fixes", "correlated_fixes")
 SOURCES: tuple[str, ...] = ("pdr", "uwb", "fused")
 #: Scoring: 'path' = the paper's (distance to the reference path), 'time' = the live map's.
 SCORINGS: tuple[str, ...] = ("path", "time")
