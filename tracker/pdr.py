@@ -211,6 +211,10 @@ class History:
         return stack_columns(*cols_at) if t.ndim == 1 else np.stack(cols_at, axis=-1)
 
 
+#: Runs without gyroscope data kept before the oldest are trimmed (older than Θ's window).
+NO_GYRO_TRIM_AT = 64
+
+
 class PdrFrontEnd:
     """Online Section III processing of one phone.
 
@@ -247,6 +251,10 @@ class PdrFrontEnd:
         self.mag = History(3, int(30e9))  # magnetometer: [phi (rad, unwrapped NaN-free), valid, ok]
         self._mag_axis: int | None = None
         self._theta_last = 0.0
+        # Runs of samples without gyroscope data (no gyroscope at all, or its gaps): first and
+        # last sample time (ns) of each, in order; Θ does not turn over them (see gyro_missing).
+        self._nogyro_t0: list[int] = []
+        self._nogyro_t1: list[int] = []
         self._t_last: int | None = None
         self._n = 0  # samples processed (absolute index, for block boundaries)
         # Phone time up to which the filter has consumed steps and fixes (its horizon; None: not
@@ -328,7 +336,10 @@ class PdrFrontEnd:
         else:
             a_v = vertical(acc, up) - np.sqrt(np.add.reduce(g_lp * g_lp, axis=1))  # np.linalg.norm
         gyro_c = gyro - self.bias.gyro
-        gyro_0 = np.where(np.isnan(gyro_c), 0.0, gyro_c)  # rows without gyroscope data: 0
+        nan = np.isnan(gyro_c)
+        gyro_0 = np.where(nan, 0.0, gyro_c)  # rows without gyroscope data: 0
+        if nan.any():
+            self._note_no_gyro(t, nan.any(axis=1))
         w_v = vertical(gyro_0, up)
         # Θ: the gyro heading, integrated over every sample (turns while standing are kept).
         prev = self._t_last if self._t_last is not None else int(t[0])
@@ -372,6 +383,29 @@ class PdrFrontEnd:
             self._trim_step_ends()
             out.steps.extend(steps)
         self.moving = bool(moving[-1])
+
+    def _note_no_gyro(self, t: NDArray[np.int64], missing: NDArray[np.bool_]) -> None:
+        """Record the runs of rows of t without gyroscope data; a run that goes on from the last
+        segment's last row extends that run (so any chunking gives the same runs)."""
+        edges = np.flatnonzero(np.diff(np.concatenate([[False], missing, [False]]).astype(np.int8)))
+        t0s, t1s = self._nogyro_t0, self._nogyro_t1
+        prev = self._t_last  # set by the caller after this: still the last segment's last row
+        for a, b in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
+            if a == 0 and t1s and prev is not None and t1s[-1] == prev:
+                t1s[-1] = int(t[b - 1])
+            else:
+                t0s.append(int(t[a]))
+                t1s.append(int(t[b - 1]))
+        if len(t0s) > NO_GYRO_TRIM_AT and self._floor is not None:
+            cut = bisect.bisect_left(t1s, self._floor - self.theta.keep_ns)
+            del t0s[:cut], t1s[:cut]
+
+    def gyro_missing(self, t0: int, t1: int) -> bool:
+        """Whether a sample in [t0, t1] (ns) had no gyroscope data: Θ does not say how the phone
+        turned then (a phone without a gyroscope, or a gap in its stream), however well the
+        accelerometer covers the interval."""
+        i = bisect.bisect_left(self._nogyro_t1, t0)  # the first run ending at or after t0
+        return i < len(self._nogyro_t0) and self._nogyro_t0[i] <= t1
 
     def _activity_change(self, t_i: int, now_moving: bool, out: FrontEndOutput) -> None:
         """An activity change at t_i, with the post-processing of Section III.C: a change to

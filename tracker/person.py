@@ -363,7 +363,8 @@ class PersonTracker:
     def _imu_covers(self, t0: int, t1: int) -> bool:
         if self._front is None:
             return False
-        return self._front.theta.covers(t0, t1, self._interp_gap_ns, self._imu_gap_ns)
+        fe = self._front
+        return fe.theta.covers(t0, t1, self._interp_gap_ns, self._imu_gap_ns) and not fe.gyro_missing(t0, t1)
 
     def _length(self, ps: PendingStep) -> float:
         if ps.length is None:
