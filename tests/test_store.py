@@ -154,8 +154,21 @@ def _tag_part(tag: str, mid: str | None, k: int, source: str = "m1") -> UwbBatch
     return UwbBatch(tag, T0 + k, source=source, message_id=mid, fixes=UwbFixes(t, [float(k)], [1.0]))
 
 
+def _insert_uwb_part(conn: sqlite3.Connection, b: UwbBatch) -> tuple[bool, str]:
+    """The store's former per-tag insert (a statement per tag part, INSERT OR IGNORE on the
+    unique source, message id and tag): the reference for the batched one."""
+    person = tx.person_for(conn, "tag_id", b.tag_id, True)
+    t0, t1 = b.t_range()
+    cur = conn.execute(
+        "INSERT OR IGNORE INTO uwb_batches (source, message_id, tag_id, received_ns, t_min_ns, "
+        "t_max_ns, n_fixes, n_ranges, data) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        (b.source, b.message_id, b.tag_id, b.received_ns, t0, t1, b.n_fixes, b.n_ranges, b.pack()),
+    )
+    return cur.rowcount > 0, person
+
+
 def test_a_master_message_stores_a_row_per_new_tag_part_as_the_per_tag_insert_did(tmp_path):
-    """insert_uwb_batches (a message in a few statements) against insert_uwb_batch per tag."""
+    """insert_uwb_batches (a message in a few statements) against the former insert per tag."""
     messages = [
         [_tag_part("a", "1", 0), _tag_part("b", "1", 0)],
         [_tag_part("a", "1", 0), _tag_part("b", "1", 0)],  # re-sent: nothing new
@@ -172,9 +185,7 @@ def test_a_master_message_stores_a_row_per_new_tag_part_as_the_per_tag_insert_di
             if name == "batched":
                 results.append([(r.stored, r.person_id) for r in tx.insert_uwb_batches(conn, m, True)])
             else:
-                results.append(
-                    [(r.stored, r.person_id) for r in (tx.insert_uwb_batch(conn, b, True) for b in m)]
-                )
+                results.append([_insert_uwb_part(conn, b) for b in m])
         rows = conn.execute(
             "SELECT source, message_id, tag_id, t_min_ns, n_fixes, data FROM uwb_batches ORDER BY id"
         ).fetchall()

@@ -81,24 +81,13 @@ def insert_phone_batch(conn: sqlite3.Connection, b: PhoneBatch, auto_register: b
     return IngestResult(stored=True, person_id=person, session_new=row is None, frame=frame)
 
 
-def insert_uwb_batch(conn: sqlite3.Connection, b: UwbBatch, auto_register: bool) -> IngestResult:
-    """Writer-side: store one tag's part of a UWB message (idempotent when it has a message id)."""
-    person = person_for(conn, "tag_id", b.tag_id, auto_register)
-    t0, t1 = b.t_range()
-    cur = conn.execute(
-        "INSERT OR IGNORE INTO uwb_batches (source, message_id, tag_id, received_ns, t_min_ns, "
-        "t_max_ns, n_fixes, n_ranges, data) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        (b.source, b.message_id, b.tag_id, b.received_ns, t0, t1, b.n_fixes, b.n_ranges, b.pack()),
-    )
-    return IngestResult(stored=cur.rowcount > 0, person_id=person)
-
-
 def insert_uwb_batches(
     conn: sqlite3.Connection, batches: list[UwbBatch], auto_register: bool
 ) -> list[IngestResult]:
-    """Writer-side: store the tags' parts of one UWB message, as :func:`insert_uwb_batch` each (a
-    row per tag, idempotent with a message id), in a few statements for the whole message: a
-    master's message holds every tag it saw, and a statement per tag cost ~50 µs of CPU."""
+    """Writer-side: store the tags' parts of one UWB message, a row per tag (idempotent with a
+    message id: a part already stored under its source, message id and tag is not stored again),
+    in a few statements for the whole message: a master's message holds every tag it saw, and a
+    statement per tag cost ~50 µs of CPU."""
     persons = persons_for(conn, "tag_id", [b.tag_id for b in batches], auto_register)
     stored_before: set[tuple[str, str, str]] = set()
     for source, mid in {(b.source, b.message_id) for b in batches if b.message_id is not None}:
