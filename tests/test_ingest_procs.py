@@ -43,6 +43,8 @@ def start(db: Path, port: int, ingest_port: int) -> subprocess.Popen:
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=Path(__file__).parents[1]
     )
     wait_for(lambda: _up(port) and _up(ingest_port), timeout=90, period=0.2)
+    # each ingest process binds the port itself: the first one up answers before the second listens
+    wait_for(lambda: len(ingest_pids(proc, ingest_port)) == 2, timeout=90, period=0.2)
     return proc
 
 
@@ -107,7 +109,7 @@ def test_ingest_processes_store_and_track_and_a_kill_9_of_any_server_process_los
             )
             assert r.status_code == 401
             pids = ingest_pids(proc, iport)
-            assert len(pids) == 2
+            assert len(pids) == 2  # start() waited for both
 
             send(60, kill_at=30, victim=lambda: os.kill(pids[0], signal.SIGKILL))
             wait_for(lambda: len(ingest_pids(proc, iport)) == 2, timeout=60, period=0.2)  # replaced
