@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
+from tracker.clock import ClockSearch
 from tracker.feeding import FeedItem, feed_offline
 from tracker.fix_offset import FixOffset
 from tracker.lag import FixLag
@@ -64,6 +65,7 @@ COUNTERS = (
     *("mag_rejected", "steps", "uwb_fixes", "uwb_dropped_nonfinite", "uwb_outside_site", "uwb_gated"),
     *("uwb_late", "ranges", "ranges_gated", "ranges_unknown_anchor", "reinit", "guard", "mag_updates"),
     "mag_gated",
+    "uwb_clock_dropped",
 )
 
 
@@ -101,6 +103,11 @@ class PersonTracker:
         self._uwb_sigma = self.s.uwb_sigma_init
         self.lag = FixLag(self.s)  # the fixes' lag behind the walker (tracker/lag.py)
         self.offset = FixOffset(self.s)  # where the fixes sit on the body (tracker/fix_offset.py)
+        # A clock offset of seconds between phone and master, found in the walk (tracker/clock.py),
+        # on top of the prior (ns).
+        self.clock = ClockSearch(self.s)
+        self._clock_found_ns = 0.0
+        self._clock_floor_tu: int | None = None  # UWB master time before which data is dropped
         self._path_cum = (0.0, 0.0)  # the fused filter's path, integrated (m, GF)
         # Fix noise from what the PDR cannot explain: fix-to-fix displacement minus the PDR's.
         self._fix_noise = fix_update.FixNoise.new(self.s)
@@ -138,8 +145,9 @@ class PersonTracker:
     @property
     def clock_offset_ns(self) -> float:
         """UWB master clock minus phone clock (ns): the prior given, plus what is learned
-        (``clock_learn_rate``, off by default) within ±``clock_offset_max_s`` of it."""
-        return self._clock_ns
+        (``clock_learn_rate``, off by default) within ±``clock_offset_max_s`` of it, plus an
+        offset of seconds found in the walk (:mod:`tracker.clock`, event ``clock_found``)."""
+        return self._clock_ns + self._clock_found_ns
 
     @clock_offset_ns.setter
     def clock_offset_ns(self, value: float) -> None:
@@ -149,6 +157,8 @@ class PersonTracker:
         value = float(value)
         if value != self._clock_prior_ns:
             self._clock_event_due = True
+            self._clock_found_ns = 0.0  # found against the old prior
+            self.clock.applied()  # and its fixes collected under it
         self._clock_ns = self._clock_prior_ns = value
         self._note_clock_prior(self._phone.last_seen())
 
@@ -326,6 +336,8 @@ class PersonTracker:
         horizon = self._horizon()
         self._interval = None  # the front end has moved on since the last run
         while True:
+            if self._clock_floor_tu is not None:
+                self._drop_before_clock_floor()
             cands = []
             if self._steps and self._steps[0].apply_t <= horizon:
                 cands.append((self._steps[0].apply_t, 1, "step"))
@@ -345,10 +357,14 @@ class PersonTracker:
             elif kind == "fix":
                 tu, x, y, q = self._fixes.popleft()
                 self.lag.add_fix(int(tu - self.clock_offset_ns), x, y)  # lag: before it is applied
+                self.clock.add_fix(int(tu - self.clock_offset_ns), x, y)
                 self._on_fix(t, x, y, q)
             else:
                 self._on_range_epoch(horizon)
             self._evaluate_beta_windows(t)
+            if self.clock.found is not None:
+                self._apply_clock_found(t)
+                horizon = self._horizon()  # the UWB data's phone times moved
         if self._front is not None and schedule.NEVER < horizon < schedule.END:
             self._front.filter_t = horizon
         self._out.events.extend(self.lag.events)  # lag: 'fix_lag' events
@@ -405,7 +421,11 @@ class PersonTracker:
             dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s
         )
         f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q)
-        if fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
+        if fused:
+            # the gyroscope path (tracker/clock.py), its steps at the prior β: β is learned from
+            # the fixes, whose times are in question
+            self.clock.add_path(t, ds * self.s.beta_prior / self.beta if self.beta else ds, dtheta)
+            # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta
             dx, dy = ds * math.cos(thm), ds * math.sin(thm)
             self.lag.add_path(t, dx, dy, f.heading_known)
@@ -588,6 +608,43 @@ class PersonTracker:
             self._uwb_hist.trim(t)
             self._uwb_heading(t)
             self._draw_between_steps("uwb")
+
+    def _drop_before_clock_floor(self) -> None:
+        """UWB data from before the time the clock was moved at (see _apply_clock_found)."""
+        floor = self._clock_floor_tu
+        lag = self.lag.lag_ns
+        while self._fixes and self._fixes[0][0] - lag < floor:
+            self._fixes.popleft()
+            self._counts["uwb_clock_dropped"] += 1
+        while self._ranges and self._ranges[0][0] < floor:
+            self._ranges.popleft()
+            self._counts["uwb_clock_dropped"] += 1
+
+    def _apply_clock_found(self, t: int) -> None:
+        """The walk showed the fixes ``clock.found`` seconds off (:mod:`tracker.clock`): move the
+        offset by it. What was learned from the fixes at their wrong times goes (their body-frame
+        offset, the fix noise's pairs, the lag), UWB data now before the filter's time is dropped
+        (the stretch had its fixes, at the wrong times), and the fused position is loosened to the
+        fixes' noise so that the next ones place it (event ``clock_found``: the offset found, s)."""
+        d = self.clock.found * 1e9
+        self.clock.applied()
+        self._clock_found_ns += d
+        if self._uwb_first_t is not None:
+            self._uwb_first_t = int(self._uwb_first_t - d)
+        if self._uwb_last_t is not None:
+            self._uwb_last_t = int(self._uwb_last_t - d)
+        f = self.fused
+        # UWB data now before the filter's time, queued or still to come, is dropped (at the
+        # master-clock time it maps to: whatever has arrived yet, the same data goes).
+        self._clock_floor_tu = int((f.t if f.t is not None else t) + self.clock_offset_ns)
+        self.offset = FixOffset(self.s)
+        # A clock found off: what is left of it (a few tenths of a second) is learned as a lag.
+        self.lag = FixLag(self.s.replace(fix_lag_learn=self.s.clock_found_learns_lag or self.s.fix_lag_learn))
+        self._fix_noise = fix_update.FixNoise.new(self.s)
+        self._guard_run = fix_update.GuardRun()
+        if f.ready:
+            f.x, f.P = fix_update.guard_reinit(f.x, f.P, np.zeros(2), 2.0 * self._uwb_sigma, self.s)
+        self._out.events.append(TrackerEvent(t, "clock_found", round(self._clock_found_ns / 1e9, 3)))
 
     def _motion_at(self, t: int) -> tuple[bool, bool]:
         """(moving, stepless) at phone time t (ns): the causal activity, and no step ended within

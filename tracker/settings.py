@@ -287,6 +287,51 @@ class TrackerSettings:
     clock_min_beta_samples: int = 5
     #: Minimum speed for clock-offset learning (m/s).
     clock_min_speed: float = 0.5
+    #: A clock offset between phone and master found in the walk (tracker/clock.py): the search
+    #: range, ± (s; 0 = off). Offsets up to the server's clock_prior_min_s (30 s) are not given
+    #: to the trackers (they depend on the delivery), so the search covers them.
+    clock_search_s: float = 30.0
+    #: Its grid (s): half a second over the whole range, then a tenth around the best, where a
+    #: parabola refines the minimum.
+    clock_search_grid_s: float = 0.5
+    clock_search_fine_grid_s: float = 0.1
+    #: Fixes per window (s), how often a window is evaluated (s), and how much of the gyroscope
+    #: path after the window's end is waited for (s: fixes early by this much are fully seen).
+    clock_search_window_s: float = 45.0
+    clock_search_hop_s: float = 10.0
+    #: After this many windows in a row with a clear minimum at the current offset, the hop
+    #: doubles, at most this many times (10 s -> 40 s: the search costs a few % of the tracker).
+    clock_search_calm_windows: int = 3
+    clock_search_calm_doublings: int = 2
+    clock_search_after_s: float = 20.0
+    #: Fixes a window needs, and at most (evenly thinned beyond: 10 Hz fixes say no more than 4 Hz
+    #: ones about an offset of seconds: 60 in 45 s).
+    clock_search_min_fixes: int = 20
+    clock_search_max_fixes: int = 60
+    #: Fixes farther than this many robust σ from the best fit are left out (NLOS).
+    clock_search_outlier_sigmas: float = 3.0
+    #: The smallest offset corrected (s): below, a lag is the fix offset's (tracker/fix_offset.py).
+    clock_search_min_s: float = 1.0
+    #: A window says something when its best J is at most this share of J's median over the grid
+    #: (the path turned or changed speed: a straight walk fits every τ alike) ...
+    clock_search_sharpness: float = 0.4
+    #: ... and it is decisive when the best τ also fits at most this share of J(0) (mean squared
+    #: residual) ...
+    clock_search_max_ratio: float = 0.7
+    #: ... by at least this likelihood ratio n·ΔJ/σ̂² (σ̂² = J(τ̂)/2: in units of the fixes' own noise;
+    #: a grid of 300 τ searched, so far beyond a single χ²(1) test's 10).
+    clock_search_min_lr: float = 40.0
+    #: ... and beats every τ farther than this from it (s) by as much (a walk that repeats itself
+    #: fits a shift by its period too: then it cannot say).
+    clock_search_unique_s: float = 2.0
+    #: Decisive windows must agree within this (s) over this span of their ends (s: half a
+    #: window apart at least, so that they do not share most of their fixes); windows that say
+    #: nothing between them do not count, one with a clear minimum at the current offset starts
+    #: again.
+    clock_search_agree_s: float = 0.5
+    clock_search_confirm_s: float = 20.0
+    #: Once an offset was found, learn what is left of it as the fixes' lag (tracker/lag.py).
+    clock_found_learns_lag: bool = True
     #: The fixes' lag behind the walker (tracker/lag.py), learned from the data: on/off. Off by
     #: default: on the 20 IPIN dev walks (fixes made without lag) it learns the timing errors of
     #: the waypoint-linear fixes and the step segmentation and makes 10 Hz fixes worse (pooled
