@@ -102,12 +102,18 @@ def _costs(
     n = len(tf)
     # Normal equations of z ≈ a + b·P + d·T per τ (Hermitian 3×3; T real, the same for every τ).
     sp, spp = P.sum(axis=1), np.sum(np.abs(P) ** 2, axis=1)
-    spt = np.conj(P) @ T
+    Pc = np.conj(P)
+    # Products as sums, not BLAS matrix-vector calls: those start threads for (100, 60) complex
+    # arrays and cost ten times more on a busy machine.
+    spt = np.sum(Pc * T[None, :], axis=1)
     G = np.empty((len(grid), 3, 3), dtype=np.complex128)
     G[:, 0, 0], G[:, 0, 1], G[:, 0, 2] = n, sp, T.sum()
     G[:, 1, 0], G[:, 1, 1], G[:, 1, 2] = np.conj(sp), spp, spt
-    G[:, 2, 0], G[:, 2, 1], G[:, 2, 2] = T.sum(), np.conj(spt), T @ T
-    r = np.stack([np.full(len(grid), z.sum()), np.conj(P) @ z, np.full(len(grid), T @ z)], axis=1)
+    G[:, 2, 0], G[:, 2, 1], G[:, 2, 2] = T.sum(), np.conj(spt), np.sum(T * T)
+    r = np.stack(
+        [np.full(len(grid), z.sum()), np.sum(Pc * z[None, :], axis=1), np.full(len(grid), np.sum(T * z))],
+        axis=1,
+    )
     G += 1e-9 * np.eye(3)[None]  # a path standing still: b undetermined, not singular
     coef = np.linalg.solve(G, r[..., None])[..., 0]
     res = z[None, :] - (coef[:, 0:1] + coef[:, 1:2] * P + coef[:, 2:3] * T[None, :])
@@ -194,25 +200,37 @@ class ClockSearch:
         # The decisive windows in a row that agree (window end ns, window), oldest first.
         self._run: list[tuple[int, OffsetWindow]] = []
         self._calm = 0  # informative windows in a row with nothing to correct
+        self._on = bool(s.clock_search_s)
+        self._after_ns = int(s.clock_search_after_s * 1e9)
+        self._flat = False  # the last point ends a stretch without displacement
 
     def add_path(self, t: int, ds: float, dtheta: float) -> None:
         """The walker moved ds m up to phone time t ns while the gyroscope turned by dtheta rad."""
-        if not self.s.clock_search_s:
+        if not self._on:
             return
-        if self._pt and t <= self._pt[-1]:
+        pt = self._pt
+        if pt and t <= pt[-1]:
             return
-        th = self._phi + 0.5 * dtheta
+        if ds:
+            th = self._phi + 0.5 * dtheta
+            cx, cy = self._cum
+            self._cum = (cx + ds * math.cos(th), cy + ds * math.sin(th))
+            self._flat = False
+            pt.append(t)
+            self._pxy.append(self._cum)
+        elif self._flat:
+            pt[-1] = t  # standing: the flat stretch's end moves on (its start is the point before)
+        else:
+            self._flat = True
+            pt.append(t)
+            self._pxy.append(self._cum)
         self._phi += dtheta
-        self._cum = (self._cum[0] + ds * math.cos(th), self._cum[1] + ds * math.sin(th))
-        self._pt.append(t)
-        self._pxy.append(self._cum)
-        s = self.s
-        while self._next_end is not None and t >= self._next_end + int(s.clock_search_after_s * 1e9):
+        while self._next_end is not None and t >= self._next_end + self._after_ns:
             self._evaluate(self._next_end)
 
     def add_fix(self, t: int, x: float, y: float) -> None:
         """A fix at phone time t ns (the current offset applied), position (x, y) m GF."""
-        if not self.s.clock_search_s or not self._pt:
+        if not self._on or not self._pt:
             return
         if self._fixes and t < self._fixes[-1][0]:
             return
