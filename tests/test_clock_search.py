@@ -201,3 +201,19 @@ def test_the_offset_found_does_not_depend_on_how_the_data_is_chunked_and_drained
         t, xy, _ = poses_of(out, "fused")
         assert np.array_equal(t[: before.sum()], t_ref[before])
         assert float(np.max(np.hypot(*(xy[: before.sum()] - xy_ref[before]).T))) < 0.02
+
+
+def test_delivered_live_in_real_time_a_master_clock_behind_the_phones_is_found():
+    """The master's messages arrive when their fixes were taken (its clock 4 s behind what the
+    tracker is told): found, and the track after it is better than without the search."""
+    rec = _aisles(-4.0)
+    prior = rec.clock_offset_ns + int(4.0 * NS)
+    errors = []
+    for settings in (None, S.replace(clock_search_s=0.0)):
+        tr = PersonTracker(settings, rec.site, clock_offset_ns=prior)
+        out = feed_all(tr, rec.stream(0.25))
+        errors.append(_errors(rec, out, rec.t_start_ns + 110 * NS))
+        if settings is None:
+            assert [e for e in out.events if e.event == "clock_found"]
+    (searched, fixes), (unsearched, _) = errors
+    assert searched < fixes < unsearched, errors
