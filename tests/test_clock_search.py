@@ -87,16 +87,20 @@ def test_a_walk_that_repeats_itself_cannot_say():
 
 
 def _feed(search: ClockSearch, t, xy, tf, z) -> None:
-    """The path's increments (as the gyroscope turns and the steps move) and the fixes, in time order."""
-    heading = np.unwrap(np.arctan2(np.diff(xy[:, 1]), np.diff(xy[:, 0])))
+    """Steps of 0.5 s along the path (as the front end finds them, with the path's own heading)
+    and the fixes, in time order, the filter's time following."""
+    step = NS // 2
     j = 0
-    for k in range(1, len(t)):
-        while j < len(tf) and tf[j] <= t[k]:
+    for k0 in range(0, len(t) - 25, 25):  # 25 samples at 50 Hz: 0.5 s
+        k1 = k0 + 25
+        d = xy[k1] - xy[k0]
+        search.add_step(
+            int(t[k1]), int(t[k0]), int(t[k1]), float(np.hypot(*d)), float(np.arctan2(d[1], d[0]))
+        )
+        while j < len(tf) and tf[j] <= t[k1]:
             search.add_fix(int(tf[j]), float(z[j, 0]), float(z[j, 1]))
             j += 1
-        ds = float(np.hypot(*(xy[k] - xy[k - 1])))
-        dth = float(heading[k - 1] - heading[k - 2]) if k > 1 else 0.0
-        search.add_path(int(t[k]), ds, dth)
+        search.tick(int(t[k1]) - step)
         if search.found is not None:
             return
 
@@ -203,17 +207,21 @@ def test_the_offset_found_does_not_depend_on_how_the_data_is_chunked_and_drained
         assert float(np.max(np.hypot(*(xy[: before.sum()] - xy_ref[before]).T))) < 0.02
 
 
-def test_delivered_live_in_real_time_a_master_clock_behind_the_phones_is_found():
-    """The master's messages arrive when their fixes were taken (its clock 4 s behind what the
-    tracker is told): found, and the track after it is better than without the search."""
-    rec = _aisles(-4.0)
-    prior = rec.clock_offset_ns + int(4.0 * NS)
+@pytest.mark.parametrize("offset_s", [-4.0, 5.0])
+def test_delivered_live_in_real_time_a_master_clock_off_by_seconds_is_found(offset_s):
+    """The master's messages arrive when their fixes were taken, its clock seconds off what the
+    tracker is told. Ahead by 5 s, its fixes look 5 s ahead of the phone's data: the filter runs
+    on UWB alone, as for a phone gone quiet, and the search still has the front end's steps.
+    Found either way, and the track after it is better than the fixes, and than without it."""
+    rec = _aisles(offset_s)
+    prior = rec.clock_offset_ns - int(offset_s * NS)
     errors = []
     for settings in (None, S.replace(clock_search_s=0.0)):
         tr = PersonTracker(settings, rec.site, clock_offset_ns=prior)
         out = feed_all(tr, rec.stream(0.25))
         errors.append(_errors(rec, out, rec.t_start_ns + 110 * NS))
         if settings is None:
-            assert [e for e in out.events if e.event == "clock_found"]
+            found = [e for e in out.events if e.event == "clock_found"]
+            assert len(found) == 1 and abs(float(found[0].value) - offset_s) < 0.4, found
     (searched, fixes), (unsearched, _) = errors
     assert searched < fixes < unsearched, errors

@@ -8,8 +8,8 @@ where the walker was at that time, and the fusion is worse than the fixes alone.
 no receive time at all. This module finds such an offset from the walk itself.
 
 Over a window of fixes z_k at their phone times t_k (the current offset applied) and the walker's
-gyroscope path p(t) (the step displacements integrated with the gyroscope's heading change alone,
-nothing learned from the fixes), the model, in complex numbers (x + iy), is
+gyroscope path p(t) (the steps the front end found, at the prior β, along the gyroscope's heading Θ:
+nothing learned from the fixes, and nothing that depends on the filter), the model, in complex numbers (x + iy), is
 
     z_k = a + b·p(t_k − τ) + d·(t_k − t̄) + n_k,
 
@@ -181,20 +181,20 @@ def search_offset(
 class ClockSearch:
     """The running search of one person (see the module docstring).
 
-    Feed the gyroscope path (``add_path``: each prediction's displacement, the heading change
-    from the gyroscope alone) and the fixes (``add_fix``: their phone times with the current
-    offset). ``found`` is a decided correction (s) the caller applies (and then calls
-    ``applied``), or None.
+    Feed the steps as the front end finds them (``add_step``: their times, length at the prior β
+    and gyroscope heading Θ; independent of the filter, so a filter running on UWB alone while the
+    phone's data looks late still has the path), the fixes as the filter takes them (``add_fix``:
+    their phone times with the current offset), and the filter's time (``tick``: windows are
+    evaluated when the filter passes their end + ``clock_search_after_s``). ``found`` is a
+    decided correction (s) the caller applies (and then calls ``applied``), or None.
     """
 
     def __init__(self, s: TrackerSettings) -> None:
         self.s = s
         self.found: float | None = None
         self.windows: list[OffsetWindow] = []  # every window evaluated (diagnostics)
-        self._pt: deque[int] = deque()
-        self._pxy: deque[tuple[float, float]] = deque()
-        self._phi = 0.0
-        self._cum = (0.0, 0.0)
+        # The steps as the front end finds them: (known at ns, start ns, end ns, dx m, dy m).
+        self._steps: deque[tuple[int, int, int, float, float]] = deque()
         self._fixes: deque[tuple[int, float, float]] = deque()
         self._next_end: int | None = None
         # The decisive windows in a row that agree (window end ns, window), oldest first.
@@ -202,35 +202,48 @@ class ClockSearch:
         self._calm = 0  # informative windows in a row with nothing to correct
         self._on = bool(s.clock_search_s)
         self._after_ns = int(s.clock_search_after_s * 1e9)
-        self._flat = False  # the last point ends a stretch without displacement
+        self._known_ns = int(s.clock_search_step_known_s * 1e9)
 
-    def add_path(self, t: int, ds: float, dtheta: float) -> None:
-        """The walker moved ds m up to phone time t ns while the gyroscope turned by dtheta rad."""
+    def add_step(self, known_t: int, t_start: int, t_end: int, length: float, theta: float) -> None:
+        """A step the front end found (at phone time known_t ns: its end, or when a late one was
+        found): from t_start to t_end ns, length m, along the gyroscope heading Θ (rad) mid-step."""
         if not self._on:
             return
-        pt = self._pt
-        if pt and t <= pt[-1]:
-            return
-        if ds:
-            th = self._phi + 0.5 * dtheta
-            cx, cy = self._cum
-            self._cum = (cx + ds * math.cos(th), cy + ds * math.sin(th))
-            self._flat = False
-            pt.append(t)
-            self._pxy.append(self._cum)
-        elif self._flat:
-            pt[-1] = t  # standing: the flat stretch's end moves on (its start is the point before)
-        else:
-            self._flat = True
-            pt.append(t)
-            self._pxy.append(self._cum)
-        self._phi += dtheta
+        self._steps.append((known_t, t_start, t_end, length * math.cos(theta), length * math.sin(theta)))
+
+    def tick(self, t: int) -> None:
+        """The filter has reached phone time t ns: evaluate the windows due by then."""
         while self._next_end is not None and t >= self._next_end + self._after_ns:
             self._evaluate(self._next_end)
 
+    def _path(self, upto: int) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
+        """The gyroscope path from the steps known by ``upto`` (ns), flat between steps and
+        after the last one up to ``upto``; None without steps. Only steps known well before the
+        filter's time are used, so that live and offline see the same ones."""
+        pt: list[int] = []
+        pxy: list[tuple[float, float]] = []
+        cx = cy = 0.0
+        for known, t0, t1, dx, dy in self._steps:
+            if known > upto:
+                break
+            if pt and t0 <= pt[-1]:
+                t0 = pt[-1]
+            else:
+                pt.append(t0)
+                pxy.append((cx, cy))
+            cx, cy = cx + dx, cy + dy
+            pt.append(max(t1, t0 + 1))
+            pxy.append((cx, cy))
+        if not pt:
+            return None
+        if upto > pt[-1]:
+            pt.append(upto)
+            pxy.append((cx, cy))
+        return np.array(pt, dtype=np.int64), np.array(pxy, dtype=np.float64)
+
     def add_fix(self, t: int, x: float, y: float) -> None:
         """A fix at phone time t ns (the current offset applied), position (x, y) m GF."""
-        if not self._on or not self._pt:
+        if not self._on:
             return
         if self._fixes and t < self._fixes[-1][0]:
             return
@@ -265,7 +278,8 @@ class ClockSearch:
                 f = [f[i] for i in np.linspace(0, len(f) - 1, s.clock_search_max_fixes).round().astype(int)]
             a = np.array(f, dtype=np.float64)
             t_fix = np.array([fx[0] for fx in f], dtype=np.int64)
-            est = search_offset(t_fix, a[:, 1:3], np.fromiter(self._pt, np.int64), np.array(self._pxy), s)
+            path = self._path(end + self._after_ns - self._known_ns)
+            est = None if path is None else search_offset(t_fix, a[:, 1:3], path[0], path[1], s)
             if est is not None:
                 self.windows.append(est)
                 if est.decisive(s):
@@ -284,6 +298,5 @@ class ClockSearch:
         while self._fixes and self._fixes[0][0] < keep_from:
             self._fixes.popleft()
         path_from = keep_from - int((s.clock_search_s + 1.0) * 1e9)
-        while len(self._pt) > 2 and self._pt[1] < path_from:
-            self._pt.popleft()
-            self._pxy.popleft()
+        while self._steps and self._steps[0][2] < path_from:
+            self._steps.popleft()

@@ -315,8 +315,14 @@ class PersonTracker:
         tm, vm = self._phone.done_upto(int(t[-1]))
         self._out.events.extend(self._front.process_mag(tm, vm))
         self._out.events.extend(fe.events)
+        theta = self._front.theta
         for st in fe.steps:
             self._steps.append(PendingStep(st))
+            if not st.bridged:  # the gyroscope path (tracker/clock.py), at the prior β
+                known = st.t_end_ns if st.found_ns is None else max(st.found_ns, st.t_end_ns)
+                mid = theta.at_time((st.t_start_ns + st.t_end_ns) // 2)
+                length = weinberg_length(self.s.beta_prior, st.a_max, st.a_min)
+                self.clock.add_step(known, st.t_start_ns, st.t_end_ns, length, mid)
 
     # -- the filter's horizon ------------------------------------------------------------------
     def _horizon(self) -> int:
@@ -362,6 +368,7 @@ class PersonTracker:
             else:
                 self._on_range_epoch(horizon)
             self._evaluate_beta_windows(t)
+            self.clock.tick(t)
             if self.clock.found is not None:
                 self._apply_clock_found(t)
                 horizon = self._horizon()  # the UWB data's phone times moved
@@ -421,11 +428,7 @@ class PersonTracker:
             dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s
         )
         f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q)
-        if fused:
-            # the gyroscope path (tracker/clock.py), its steps at the prior β: β is learned from
-            # the fixes, whose times are in question
-            self.clock.add_path(t, ds * self.s.beta_prior / self.beta if self.beta else ds, dtheta)
-            # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
+        if fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta
             dx, dy = ds * math.cos(thm), ds * math.sin(thm)
             self.lag.add_path(t, dx, dy, f.heading_known)

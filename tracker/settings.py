@@ -304,6 +304,10 @@ class TrackerSettings:
     clock_search_calm_windows: int = 3
     clock_search_calm_doublings: int = 2
     clock_search_after_s: float = 20.0
+    #: A window uses the steps the front end knew this long before the filter's time at its
+    #: evaluation (s): a step is found a little after it ends, and live and offline must see the
+    #: same steps.
+    clock_search_step_known_s: float = 2.0
     #: Fixes a window needs, and at most (evenly thinned beyond: 10 Hz fixes say no more than 4 Hz
     #: ones about an offset of seconds: 60 in 45 s).
     clock_search_min_fixes: int = 20
