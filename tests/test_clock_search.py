@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
+import time
 from functools import lru_cache
 
 import numpy as np
 import pytest
 
 from loggers import sim
+from server.batches import PhoneBatch, UwbBatch
 from server.cli.bench_scenarios import make_scenario, poses_of
+from server.config import Settings
+from server.runtime import Runtime
+from server.store import Person, Store
 from tracker.clock import ClockSearch, search_offset
 from tracker.feeding import feed_all, feed_offline, imu_pieces, offline_order
 from tracker.person import PersonTracker
 from tracker.settings import TrackerSettings
-from tracker.types import TrackerOutput
+from tracker.types import ImuChunk, TrackerOutput, UwbFixes
 
 S = TrackerSettings()
 NS = 1_000_000_000
@@ -225,3 +231,49 @@ def test_delivered_live_in_real_time_a_master_clock_off_by_seconds_is_found(offs
             assert len(found) == 1 and abs(float(found[0].value) - offset_s) < 0.4, found
     (searched, fixes), (unsearched, _) = errors
     assert searched < fixes < unsearched, errors
+
+
+def test_the_server_stores_a_session_whose_masters_clock_was_found_seconds_off(tmp_path):
+    """Through the runtime and the store, as ``serve`` runs it: a master 5 s ahead, its messages
+    received when their fixes were taken. The stored session says what was found, and its track
+    after it is near the fixes."""
+    rec = _aisles(5.0)
+    delay = 50_000_000  # the network's
+    order: list[PhoneBatch | UwbBatch] = []
+    sensors: dict = {}
+    for item in rec.stream(0.25):
+        if isinstance(item, ImuChunk):
+            sensors[item.sensor] = (item.t_ns, item.xyz)
+            continue
+        assert isinstance(item, UwbFixes)
+        if sensors:
+            t1 = max(int(t[-1]) for t, _ in sensors.values())
+            order.append(PhoneBatch("ph", "s1", len(order), t1 + delay, sensors))
+            sensors = {}
+        received = int(rec.uwb_to_phone_ns(item.t_ns[-1:])[0]) + delay  # the server's clock is the phone's
+        order.append(UwbBatch("tag", received, "master", f"u{len(order)}", item))
+    store = Store(tmp_path / "ht.sqlite").open()
+    try:
+        store.put_site(rec.site)
+        store.put_person(Person("w", device_id="ph", tag_id="tag"))
+        rt = Runtime(store, Settings(tracker_workers=0))
+        rt.start(rebuild=False)
+        rt.ready.wait(10)
+        for b in order:
+            if isinstance(b, PhoneBatch):
+                asyncio.run(store.ingest_phone(b, False))
+                rt.submit_phone("w", b)
+            else:
+                asyncio.run(store.ingest_uwb([b], False))
+                rt.submit_uwb("w", b)
+            time.sleep(0.001)
+        rt.stop()
+        store.wait_written()
+        out = store.session_output("s1")
+    finally:
+        store.close()
+    found = [e for e in out.events if e.event == "clock_found"]
+    assert len(found) == 1 and abs(float(found[0].value) - 5.0) < 0.4, found
+    assert not [e for e in out.events if e.event == "clock_offset"]  # no prior: 5 s is not gross
+    fused, fixes = _errors(rec, out, found[0].t_ns + 10 * NS)
+    assert fused < 1.3 * fixes, (fused, fixes)
