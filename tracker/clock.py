@@ -48,6 +48,8 @@ from numpy.typing import NDArray
 
 from tracker.settings import TrackerSettings
 
+#: Windows kept for diagnostics (an hour of walking at the longest hop).
+WINDOWS_KEPT = 100
 #: Robust σ of a normal variable from its median absolute deviation; |n| of a 2-D normal is
 #: Rayleigh, whose median is σ·√(2 ln 2).
 _RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))
@@ -192,7 +194,7 @@ class ClockSearch:
     def __init__(self, s: TrackerSettings) -> None:
         self.s = s
         self.found: float | None = None
-        self.windows: list[OffsetWindow] = []  # every window evaluated (diagnostics)
+        self.windows: deque[OffsetWindow] = deque(maxlen=WINDOWS_KEPT)  # the last evaluated (diagnostics)
         # The steps as the front end finds them: (known at ns, start ns, end ns, dx m, dy m).
         self._steps: deque[tuple[int, int, int, float, float]] = deque()
         self._fixes: deque[tuple[int, float, float]] = deque()
