@@ -79,3 +79,25 @@ def test_the_noise_seed_reaches_the_fixes_of_a_walk():
     assert a is not None and b is not None and c is not None
     assert a.fixes_m == b.fixes_m and a.fused_m == b.fused_m
     assert c.fixes_m != a.fixes_m
+
+
+def test_a_clock_shift_stamps_the_fixes_late(monkeypatch):
+    """``--clock-shift``: the fixes as a master whose clock is off would stamp them (the fixes
+    alone are still scored at their true times)."""
+    from pathlib import Path
+
+    import tracker.person
+
+    seen = []
+    real = tracker.person.run_tracker
+
+    def spy(chunks, fixes=None, **kw):
+        seen.append(np.asarray(fixes.t_ns))
+        return real(chunks, fixes=fixes, **kw)
+
+    monkeypatch.setattr(tracker.person, "run_tracker", spy)
+    text = (Path(__file__).parent / "fixtures" / "getsensordata.txt").read_bytes()
+    a, b = rb.run_walk(text, "w", 10.0, 0.3), rb.run_walk(text, "w", 10.0, 0.3, shift_s=0.0)
+    c = rb.run_walk(text, "w", 10.0, 0.3, shift_s=3.0)
+    assert a == b and c is not None
+    assert np.all(np.abs(seen[2] - seen[0] - 3 * rb.NS_PER_S) <= 1)

@@ -160,9 +160,11 @@ def run_walk(
     outliers: float = 0.0,
     settings: Any = None,
     seed: int = SEED,
+    shift_s: float = 0.0,
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
-    waypoints or no fused rows)."""
+    waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
+    master whose clock is off; the fixes alone are scored at their true times."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -178,7 +180,7 @@ def run_walk(
     t_s = np.array([(r.t_ns - t0) / NS_PER_S for r in refs])
     xy = local_waypoints([r.lat for r in refs], [r.lon for r in refs])
     tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers, seed)
-    tf_ns = t0 + np.round(tf * NS_PER_S).astype(np.int64)
+    tf_ns = t0 + np.round((tf + shift_s) * NS_PER_S).astype(np.int64)
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
     out = run_tracker(rec.chunks.values(), fixes=fixes, settings=settings)
@@ -189,7 +191,7 @@ def run_walk(
     X = np.array([p.x for p in rows])
     Y = np.array([p.y for p in rows])
     ef, eu = [], []
-    tfn = tf_ns.astype(float)
+    tfn = (tf_ns - int(round(shift_s * NS_PER_S))).astype(float)
     for r, (ex, ny) in zip(refs[1:], xy[1:], strict=True):
         tn = float(r.t_ns)
         if tn < tt[0] or tn > tt[-1]:
@@ -201,8 +203,8 @@ def run_walk(
     nis_mean, nis_band, gated = nis_figures(out)
     counts: dict[str, int] = {}
     for e in out.events:
-        if e.event in ("reinit", "guard", "mount"):
-            key = f"{e.event}:{e.value}"
+        if e.event in ("reinit", "guard", "mount", "clock_found"):
+            key = e.event if e.event == "clock_found" else f"{e.event}:{e.value}"
             counts[key] = counts.get(key, 0) + 1
     return WalkResult(
         walk, float(np.mean(eu)), float(np.mean(ef)), len(ef), nis_mean, nis_band, gated, counts
@@ -216,6 +218,7 @@ def realphones_figures(
     progress: Callable[[str], None] | None = None,
     tracker_settings: Any = None,
     seed: int = SEED,
+    shift_s: float = 0.0,
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
@@ -224,12 +227,12 @@ def realphones_figures(
         return {"missing": f"no logfiles given (--realphones GITDIR or ${ENV_VAR})"}
     say = progress or (lambda _msg: None)
     texts = {w: read_logfile(source, w) for w in walks}
-    out: dict[str, Any] = {"source": source, "seed": seed, "settings": []}
+    out: dict[str, Any] = {"source": source, "seed": seed, "clock_shift_s": shift_s, "settings": []}
     for name, rate, sigma, outl in settings_list:
         rows = []
         for w in walks:
             say(f"real phones: {w} at {name}")
-            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed)
+            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed, shift_s)
             if r is not None:
                 rows.append(r)
         fixes = float(np.mean([r.fixes_m for r in rows])) if rows else float("nan")
@@ -271,8 +274,10 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
 
     tables = []
     for s in fig["settings"]:
+        shift = fig.get("clock_shift_s") or 0.0
+        late = f", fixes stamped {shift:g} s late" if shift else ""
         t = Table(
-            title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}"
+            title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{late}"
         )
         for c in (
             "walk",
@@ -331,7 +336,8 @@ def run_and_print(arg: str | None, console: Any) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N]``: the tables alone."""
+    """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N] [--seed N]
+    [--clock-shift S]``: the tables alone."""
     import argparse
 
     from rich.console import Console
@@ -343,9 +349,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--seed", type=int, default=SEED, help=f"seed of the fix noise (default {SEED}, the scorer's)"
     )
+    ap.add_argument(
+        "--clock-shift",
+        type=float,
+        default=0.0,
+        help="stamp the fixes this many seconds late, as a master whose clock is off (default 0)",
+    )
     a = ap.parse_args(argv)
     sel = [SETTINGS[i] for i in a.setting] if a.setting else list(SETTINGS)
-    fig = realphones_figures(source_from(a.source), a.walks or DEV_WALKS, sel, seed=a.seed)
+    fig = realphones_figures(
+        source_from(a.source), a.walks or DEV_WALKS, sel, seed=a.seed, shift_s=a.clock_shift
+    )
     console = Console(width=200)
     if "missing" in fig:
         console.print(f"real phones: skipped ({fig['missing']})")
