@@ -207,8 +207,8 @@ class ClockSearch:
         self._known_ns = int(s.clock_search_step_known_s * 1e9)
 
     def add_step(self, known_t: int, t_start: int, t_end: int, length: float, theta: float) -> None:
-        """A step the front end found (at phone time known_t ns: its end, or when a late one was
-        found): from t_start to t_end ns, length m, along the gyroscope heading Θ (rad) mid-step."""
+        """A step the front end found (at phone time known_t ns: when the filter applies it, its
+        end or when a late one was found): from t_start to t_end ns, length m, along the gyroscope heading Θ (rad) mid-step."""
         if not self._on:
             return
         self._steps.append((known_t, t_start, t_end, length * math.cos(theta), length * math.sin(theta)))

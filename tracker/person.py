@@ -317,12 +317,12 @@ class PersonTracker:
         self._out.events.extend(fe.events)
         theta = self._front.theta
         for st in fe.steps:
-            self._steps.append(PendingStep(st))
+            ps = PendingStep(st)
+            self._steps.append(ps)
             if not st.bridged:  # the gyroscope path (tracker/clock.py), at the prior β
-                known = st.t_end_ns if st.found_ns is None else max(st.found_ns, st.t_end_ns)
                 mid = theta.at_time((st.t_start_ns + st.t_end_ns) // 2)
                 length = weinberg_length(self.s.beta_prior, st.a_max, st.a_min)
-                self.clock.add_step(known, st.t_start_ns, st.t_end_ns, length, mid)
+                self.clock.add_step(ps.apply_t, st.t_start_ns, st.t_end_ns, length, mid)
 
     # -- the filter's horizon ------------------------------------------------------------------
     def _horizon(self) -> int:
@@ -362,8 +362,9 @@ class PersonTracker:
                 self._on_step(self._steps.popleft())
             elif kind == "fix":
                 tu, x, y, q = self._fixes.popleft()
-                self.lag.add_fix(int(tu - self.clock_offset_ns), x, y)  # lag: before it is applied
-                self.clock.add_fix(int(tu - self.clock_offset_ns), x, y)
+                tp = int(tu - self.clock_offset_ns)  # phone time, the lag not applied
+                self.lag.add_fix(tp, x, y)
+                self.clock.add_fix(tp, x, y)
                 self._on_fix(t, x, y, q)
             else:
                 self._on_range_epoch(horizon)

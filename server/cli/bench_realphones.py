@@ -180,7 +180,8 @@ def run_walk(
     t_s = np.array([(r.t_ns - t0) / NS_PER_S for r in refs])
     xy = local_waypoints([r.lat for r in refs], [r.lon for r in refs])
     tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers, seed)
-    tf_ns = t0 + np.round((tf + shift_s) * NS_PER_S).astype(np.int64)
+    tf_true = t0 + np.round(tf * NS_PER_S).astype(np.int64)  # where the fixes are scored
+    tf_ns = tf_true + int(round(shift_s * NS_PER_S))  # as they are stamped
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
     out = run_tracker(rec.chunks.values(), fixes=fixes, settings=settings)
@@ -191,7 +192,7 @@ def run_walk(
     X = np.array([p.x for p in rows])
     Y = np.array([p.y for p in rows])
     ef, eu = [], []
-    tfn = (tf_ns - int(round(shift_s * NS_PER_S))).astype(float)
+    tfn = tf_true.astype(float)
     for r, (ex, ny) in zip(refs[1:], xy[1:], strict=True):
         tn = float(r.t_ns)
         if tn < tt[0] or tn > tt[-1]:
