@@ -327,3 +327,56 @@ def test_gravity_in_g_alone_marks_ios_unstandardised_and_is_scaled():
 def test_example_body_is_a_valid_sixty_reading_message():
     m = parse_push(example_body(60), NOW, DAY)
     assert m.n_samples == 60 and set(m.sensors) == {"totalacceleration", "gyroscope", "magnetometer"}
+
+
+_run_name = st.sampled_from(
+    [
+        "gyroscope",
+        "totalacceleration",
+        "accelerometeruncalibrated",
+        "Gyroscope",
+        "location",
+        "battery",
+        "gravity",
+    ]
+)
+_value = st.one_of(st.floats(-50, 50), st.none(), st.just("x"))
+
+
+@st.composite
+def _runs_message(draw):
+    """Well-formed messages in runs of one name (as Sensor Logger sends them), with the cases the
+    columnar fast path must hand over to the general one: a name in two runs, one stream under two
+    names, a missing or null value, a time going back inside a run or at a run's start, a reading a
+    day off the server clock (of a known sensor or of an ignored one)."""
+    payload = []
+    for name in draw(st.lists(_run_name, min_size=1, max_size=4)):
+        t = NOW + draw(st.integers(-(10**9), 10**9))
+        for _ in range(draw(st.integers(1, 5))):
+            t += draw(st.sampled_from([12_500_000] * 6 + [0, -1, 3 * DAY]))
+            values = {
+                c: draw(_value) if draw(st.integers(0, 9)) == 0 else draw(st.floats(-50, 50)) for c in "xyz"
+            }
+            if draw(st.integers(0, 19)) == 0:
+                values.pop("y")
+            payload.append({"name": name, "time": t, "values": values})
+    return _body(payload)
+
+
+@given(obj=_runs_message())
+@settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+def test_messages_in_runs_give_the_general_paths_columns_or_its_first_error(obj):
+    body = json.dumps(obj).encode()
+    try:
+        fast = parse_push(body, NOW, DAY)
+    except PushError as e:
+        with pytest.raises(PushError) as slow_e:
+            parse_push_object(obj, NOW, DAY)
+        assert (str(slow_e.value), slow_e.value.kind, slow_e.value.field) == (str(e), e.kind, e.field)
+        return
+    slow = parse_push_object(obj, NOW, DAY)
+    assert list(fast.sensors) == list(slow.sensors)
+    for s in fast.sensors:
+        np.testing.assert_array_equal(fast.sensors[s][0], slow.sensors[s][0])
+        np.testing.assert_array_equal(fast.sensors[s][1], slow.sensors[s][1])
+    assert (fast.dropped, fast.ignored, fast.uncalibrated) == (slow.dropped, slow.ignored, slow.uncalibrated)

@@ -131,7 +131,7 @@ class PushError(ValueError):
         super().__init__(message if kind == "json" else f"{field}: {message}")
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class PushMessage:
     """One message, columnar. sensors: our sensor name -> (t_ns (N,) int64 epoch ns phone clock,
     xyz (N, 3) float64 in the units and frame the phone sent), in message order.
@@ -201,84 +201,88 @@ def parse_push(body: bytes | str, now_ns: int | None = None, max_skew_ns: int | 
         return PushMessage(msg.messageId, msg.sessionId, msg.deviceId, test=True)
     n = len(payload)
     names = [r.name for r in payload]
-    t = np.array([r.time for r in payload], dtype=np.int64)
-    vals = [r.values for r in payload]
+    times = [r.time for r in payload]
+    t = np.fromiter(times, np.int64, n)
+    xs = [r.values.x for r in payload]
+    ys = [r.values.y for r in payload]
+    zs = [r.values.z for r in payload]
     xyz = np.empty((n, 3))
-    xyz[:, 0] = [v.x for v in vals]  # None -> NaN
-    xyz[:, 1] = [v.y for v in vals]
-    xyz[:, 2] = [v.z for v in vals]
-    fast = _columns_in_runs(msg.messageId, msg.sessionId, msg.deviceId, names, t, xyz, now_ns, max_skew_ns)
+    xyz[:, 0] = xs  # None -> NaN
+    xyz[:, 1] = ys
+    xyz[:, 2] = zs
+    # msgspec refuses NaN and Infinity literals and numbers beyond float range, so a value can only
+    # be non-finite here where it was null or missing (None)
+    some_none = None in xs or None in ys or None in zs
+    fast = _columns_in_runs(msg, names, times, t, xyz, some_none, now_ns, max_skew_ns)
     if fast is not None:
         return fast
     codes_l = [_CODES.get(nm, -1) for nm in names]
     return _columns(msg.messageId, msg.sessionId, msg.deviceId, names, codes_l, t, xyz, now_ns, max_skew_ns)
 
 
-def _code(name: str) -> int:
-    c = _CODES.get(name, -1)
-    return _CODES.get(name.lower(), -1) if c == -1 else c
-
-
 def _columns_in_runs(
-    message_id: int,
-    session_id: str,
-    device_id: str,
+    msg: _Message,
     names: list[str],
+    times: list[int],
     t: Times,
     xyz: Values,
+    some_none: bool,
     now_ns: int | None,
     max_skew_ns: int | None,
 ) -> PushMessage | None:
-    """The common case in a handful of numpy calls, or None when it is not that case.
+    """The common case with list operations in C and a numpy call or two, or None when it is not
+    that case.
 
-    The common case: each known stream is one run of consecutive readings (Sensor Logger sends
-    sensor after sensor), every known value finite, no time error. Then each stream is a slice."""
+    The common case: each reading name is one run of consecutive readings (Sensor Logger sends
+    sensor after sensor), each known stream under one name, every known value finite, no time
+    error. Then each stream is a slice. times: ``t`` as Python ints."""
     n = len(names)
-    if n == 0:
-        return None
-    cuts = [k for k in range(1, n) if names[k] != names[k - 1]]
-    starts = [0, *cuts]
-    ends = [*cuts, n]
     runs: dict[int, tuple[int, int]] = {}
     ignored: dict[str, int] = {}
-    for a, b in zip(starts, ends, strict=True):
-        c = _CODES.get(names[a], -1)
+    starts: list[int] = []
+    a = 0
+    while a < n:
+        name = names[a]
+        b = a + names.count(name)  # no earlier run has this name: its own check below would have failed
+        if names[a:b].count(name) != b - a:
+            return None  # a name in several runs (interleaved sensors)
+        c = _CODES.get(name, -1)
         if c == -1:
-            c = _CODES.get(names[a].lower(), -1)
+            c = _CODES.get(name.lower(), -1)
         if c == -1:
-            ignored[names[a]] = ignored.get(names[a], 0) + b - a
+            ignored[name] = b - a
         elif c in runs:
-            return None  # a stream in several runs (interleaved sensors)
+            return None  # one stream under two names ("Gyroscope" and "gyroscope")
         else:
             runs[c] = (a, b)
+        if a:
+            starts.append(a)
+        a = b
     if not runs:
         return None
-    if not ignored:  # one sum: NaN or ±inf if any value is not finite
-        if not math.isfinite(float(xyz.sum())):
-            return None
-    elif not all(math.isfinite(float(xyz[a:b].sum())) for a, b in runs.values()):
+    if some_none and (not ignored or not all(math.isfinite(float(xyz[a:b].sum())) for a, b in runs.values())):
         return None  # readings to drop
-    if now_ns is not None and max_skew_ns is not None:
-        if int(t.min()) < now_ns - max_skew_ns or int(t.max()) > now_ns + max_skew_ns:
-            return None
-    if len(runs) == 1 and not ignored:
-        if np.any(t[1:] < t[:-1]):
-            return None
-    else:
-        boundaries = set(starts)
-        if any(int(k) + 1 not in boundaries for k in np.flatnonzero(t[1:] < t[:-1])):
-            return None  # backwards inside a run: the general path judges (and names it)
+    back = t[1:] < t[:-1]
+    for a in starts:  # a time going back where a run starts is not backwards
+        back[a - 1] = False
+    if np.count_nonzero(back):
+        return None  # backwards inside a run: the general path judges (and names it)
+    if now_ns is not None and max_skew_ns is not None:  # each run in time order: its ends are its extremes
+        lo, hi = now_ns - max_skew_ns, now_ns + max_skew_ns
+        for a, b in runs.values():
+            if times[a] < lo or times[b - 1] > hi:
+                return None
     sensors: Sensors = {}
     uncal: list[str] = []
-    for k, s in enumerate(SENSORS):
-        ab = runs.get(2 * k)
-        if ab is None:
-            ab = runs.get(2 * k + 1)
-            if ab is None:
+    for c in sorted(runs):  # SENSORS' order, a calibrated stream (even code) before its uncalibrated form
+        s = SENSORS[c >> 1]
+        if c & 1:
+            if s in sensors:
                 continue
             uncal.append(s)
-        sensors[s] = (t[ab[0] : ab[1]], xyz[ab[0] : ab[1]])
-    return PushMessage(message_id, session_id, device_id, sensors, tuple(uncal), 0, ignored)
+        a, b = runs[c]
+        sensors[s] = (t[a:b], xyz[a:b])
+    return PushMessage(msg.messageId, msg.sessionId, msg.deviceId, sensors, tuple(uncal), 0, ignored)
 
 
 def _columns(
@@ -563,15 +567,16 @@ def example_body(n_readings: int = 60, t0_ns: int = 1_700_000_000_000_000_000, s
 
 def bench(
     n_readings: int = 60,
-    number: int = 500,
-    repeat: int = 7,
+    number: int = 200,
+    repeat: int = 30,
     others: dict[str, Callable[[bytes], Any]] | None = None,
     emit: Callable[[str], None] = print,
 ) -> dict[str, float]:
     """Print and return CPU µs per message of :func:`parse_push` (and of ``others``, same body).
 
     Process CPU time (not wall time, which on a shared machine counts other people's work), best
-    of ``repeat`` runs of ``number`` parses each. The skew check is on, as in the server."""
+    of ``repeat`` short runs of ``number`` parses each (many short runs: a neighbour's burst on a
+    shared machine spoils some of them, not the best). The skew check is on, as in the server."""
     body = example_body(n_readings)
     now = 1_700_000_000_000_000_000
     funcs: dict[str, Callable[[bytes], Any]] = {
