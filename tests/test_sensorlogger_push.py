@@ -41,7 +41,7 @@ def _both(obj: dict, now: int | None = NOW):
     """Parse through the typed fast path (bytes) and the slow path (decoded object); both must agree."""
     fast = parse_push(json.dumps(obj).encode(), now, DAY)
     slow = parse_push_object(obj, now, DAY)
-    assert fast.sensors.keys() == slow.sensors.keys()
+    assert list(fast.sensors) == list(slow.sensors)  # in SENSORS' order on both
     for s in fast.sensors:
         assert fast.sensors[s][0].tolist() == slow.sensors[s][0].tolist()
         assert fast.sensors[s][1].tolist() == slow.sensors[s][1].tolist()
@@ -66,6 +66,11 @@ def test_interleaved_sensors_are_grouped_in_message_order():
     m = _both(_body(payload))
     assert m.sensors["gyroscope"][1][:, 0].tolist() == [1, 3, 5]
     assert m.sensors["magnetometer"][0].tolist() == [NOW, NOW + 2, NOW + 4]
+    # a stream back after another's run, whose readings add up to the first run's length
+    names = ["gyroscope", "totalacceleration", "totalacceleration", "gyroscope", "magnetometer"]
+    m = _both(_body([_reading(nm, NOW + k, x=k) for k, nm in enumerate(names)]))
+    assert m.sensors["gyroscope"][1][:, 0].tolist() == [0, 3]
+    assert m.sensors["totalacceleration"][1][:, 0].tolist() == [1, 2]
 
 
 def test_other_sensors_are_ignored_and_counted_by_name_and_names_are_case_blind():
@@ -366,17 +371,11 @@ def _runs_message(draw):
 @given(obj=_runs_message())
 @settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck), database=None)
 def test_messages_in_runs_give_the_general_paths_columns_or_its_first_error(obj):
-    body = json.dumps(obj).encode()
     try:
-        fast = parse_push(body, NOW, DAY)
+        parse_push(json.dumps(obj).encode(), NOW, DAY)
     except PushError as e:
         with pytest.raises(PushError) as slow_e:
             parse_push_object(obj, NOW, DAY)
         assert (str(slow_e.value), slow_e.value.kind, slow_e.value.field) == (str(e), e.kind, e.field)
         return
-    slow = parse_push_object(obj, NOW, DAY)
-    assert list(fast.sensors) == list(slow.sensors)
-    for s in fast.sensors:
-        np.testing.assert_array_equal(fast.sensors[s][0], slow.sensors[s][0])
-        np.testing.assert_array_equal(fast.sensors[s][1], slow.sensors[s][1])
-    assert (fast.dropped, fast.ignored, fast.uncalibrated) == (slow.dropped, slow.ignored, slow.uncalibrated)
+    _both(obj)
