@@ -5,6 +5,7 @@ headless Chromium that also saves docs/img/livemap-safety.png."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 import time
@@ -145,6 +146,17 @@ def test_adapter_turns_the_service_state_into_fences_robots_highlights_and_event
     assert any("Ben near agv-1" in r for r in sv.events)
     assert ad.safety_view().fences is sv.fences  # the fence views are built once per fence set
     assert RuntimeAdapter(None, _Store(), safety=lambda: None).safety_view() is None
+
+
+def test_event_rows_are_newest_first_by_the_events_times_not_the_order_they_came_in() -> None:
+    svc, _, t = scenario()
+    late = svc.state.recent[0]  # the oldest event, emitted again last (a person whose poses lag)
+    svc.state = dataclasses.replace(svc.state, recent=(*svc.state.recent[1:], late))
+    ad = RuntimeAdapter(None, _Store(), clock=lambda: t, safety=lambda: svc)
+    rows = ad.safety_view().events
+    times = [time.strptime(r.split(" ", 1)[0], "%H:%M:%S") for r in rows]
+    assert late.time_ns < max(e.time_ns for e in svc.state.recent)  # came in last, not the newest
+    assert times == sorted(times, reverse=True)
 
 
 @pytest.fixture

@@ -245,9 +245,13 @@ class RuntimeAdapter:
         in_danger = frozenset(
             p for p, fs in state.inside.items() if any(kinds.get(f) in s.danger_kinds for f in fs)
         )
+        # Newest first by the events' own times: the service emits them as each person's poses
+        # come in, and one person's may come later than another's (or a fence exit is decided a
+        # moment after the position that ended the stay), so emission order is not time order.
+        # Ties: the later emitted first.
         rows = tuple(
             self._event_row(ev, state.fences)
-            for ev in reversed(state.recent)
+            for ev in sorted(reversed(state.recent), key=lambda e: e.time_ns, reverse=True)
             if getattr(ev, "event_type", None) in s.event_types_shown
             or getattr(ev, "collision_type", None) in s.event_types_shown
         )
