@@ -211,8 +211,10 @@ def parse_push(body: bytes | str, now_ns: int | None = None, max_skew_ns: int | 
     xyz[:, 1] = ys
     xyz[:, 2] = zs
     # msgspec refuses NaN and Infinity literals and numbers beyond float range, so a value can only
-    # be non-finite here where it was null or missing (None)
-    some_none = None in xs or None in ys or None in zs
+    # be non-finite here where it was null or missing (None -> NaN): one sum says whether any was
+    # (cheaper than looking for None in the lists; a sum that overflows only sends the message
+    # down the per-run check)
+    some_none = not math.isfinite(float(xyz.sum()))
     fast = _columns_in_runs(msg, names, times, t, xyz, some_none, now_ns, max_skew_ns)
     if fast is not None:
         return fast
