@@ -278,10 +278,10 @@ class ClockSearch:
         if len(f) >= s.clock_search_min_fixes:
             if len(f) > s.clock_search_max_fixes:
                 f = [f[i] for i in np.linspace(0, len(f) - 1, s.clock_search_max_fixes).round().astype(int)]
-            a = np.array(f, dtype=np.float64)
             t_fix = np.array([fx[0] for fx in f], dtype=np.int64)
+            z = np.array([fx[1:] for fx in f], dtype=np.float64)
             path = self._path(end + self._after_ns - self._known_ns)
-            est = None if path is None else search_offset(t_fix, a[:, 1:3], path[0], path[1], s)
+            est = None if path is None else search_offset(t_fix, z, path[0], path[1], s)
             if est is not None:
                 self.windows.append(est)
                 if est.decisive(s):
