@@ -126,10 +126,10 @@ def test_fix_noise_is_learned_from_what_the_pdr_cannot_explain():
     rec = _rec()
     fixes = _truth_fixes(rec)
     tr, _ = _track(rec, fixes, _overconfident(rec, q_adapt_rate=0.0))
-    assert 0.8 < tr._uwb_sigma < 1.25  # the truth is 1 m, whatever the PDR's errors
+    assert 0.8 < tr.fix.sigma < 1.25  # the truth is 1 m, whatever the PDR's errors
     # The same with a good PDR: the PDR's errors do not move the estimate.
     tr2, _ = _track(rec, fixes, TrackerSettings())
-    assert abs(tr2._uwb_sigma - tr._uwb_sigma) < 0.1
+    assert abs(tr2.fix.sigma - tr.fix.sigma) < 0.1
 
 
 def _learned_sigma(corr_s: float, pair_s: float, sigma: float = 0.3, seed: int = 4) -> float:
@@ -178,7 +178,7 @@ def test_process_noise_of_an_overconfident_pdr_grows_and_the_fix_nis_stays_near_
     t_half = rec.truth.t_ns[0] + (rec.truth.t_ns[-1] - rec.truth.t_ns[0]) // 2
     late = np.array([n.d2 for n in out.nis if n.t_ns > t_half])
     above = float(np.mean(late > 2 * math.log(2)))  # a χ²(2) exceeds its median half of the time
-    assert tr._q_scale > 1.5
+    assert tr.fix.q_scale > 1.5
     assert 0.35 < above < 0.7  # about 46 fixes: ±0.07
 
 

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
 from tracker.clock import ClockSearch
 from tracker.feeding import FeedItem, feed_offline
+from tracker.fix_correction import LOCKOUT, REINIT, REWEIGHT, UPDATED, FixCorrector
 from tracker.fix_offset import FixOffset
 from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
@@ -100,7 +101,6 @@ class PersonTracker:
         self._pdr_anchored = False
         self.beta_learner = BetaLearner(self.s)
         self.beta = self.s.beta_prior
-        self._uwb_sigma = self.s.uwb_sigma_init
         self.lag = FixLag(self.s)  # the fixes' lag behind the walker (tracker/lag.py)
         self.offset = FixOffset(self.s)  # where the fixes sit on the body (tracker/fix_offset.py)
         # A clock offset of seconds between phone and master, found in the walk (tracker/clock.py),
@@ -109,15 +109,11 @@ class PersonTracker:
         self._clock_found_ns = 0.0
         self._clock_floor_tu: int | None = None  # UWB master time before which data is dropped
         self._path_cum = (0.0, 0.0)  # the fused filter's path, integrated (m, GF)
-        # Fix noise from what the PDR cannot explain: fix-to-fix displacement minus the PDR's.
-        self._fix_noise = fix_update.FixNoise.new(self.s)
-        # PDR process-noise scale, adapted so that the fixes' NIS stays χ²(2) (see _adapt_q).
-        self._q_scale = 1.0
-        self._q_last_t: int | None = None
+        # What the fixes teach (tracker/fix_correction.py): their noise, the PDR's process-noise
+        # scale, the guard's and the gate's runs.
+        self.fix = FixCorrector(self.s)
         # Carrying mode and the phone's rotation relative to the walking direction (_mount_stride).
         self._mount = mounting.MountState()
-        # Fixes in a row whose innovation is outside their own noise (see _guard).
-        self._guard_run = fix_update.GuardRun()
         self._range_sigma = self.s.range_sigma_init
         self._shadow_bias = 0.0
         self._uwb_hist = UwbHistory(self.s)
@@ -125,7 +121,6 @@ class PersonTracker:
         self._last_heading_t: int | None = None
         self._mag_shift_samples: list[float] = []
         self.mag_shift: float | None = None
-        self._gated_run: list[tuple[int, NDArray[np.float64], tuple[float, float]]] = []
         self._recent_steps: deque[tuple[int, float]] = deque()
         self._last_step_len = float("nan")
         self._fused_drawn_t: int | None = None  # phone time of the last fused pose drawn
@@ -416,17 +411,17 @@ class PersonTracker:
             self._interval = (ft, t, covered, dtheta, moving, stepless)
         fused = f is self.fused
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
-        sigma_ds = step_update.step_sigma(ds, self._q_scale, s)
+        sigma_ds = step_update.step_sigma(ds, self.fix.q_scale, s)
         handheld = self._mount.mode in mounting.HANDHELD_MODES
         f.turn, turn2 = step_update.turn_share(f.turn, dtheta, dt, s)
-        sig_th = step_update.heading_sigma(dt, covered, self._q_scale, s, turn2, handheld)
+        sig_th = step_update.heading_sigma(dt, covered, self.fix.q_scale, s, turn2, handheld)
         if f.heading_known and fused and ds:
             thm = float(f.x[2]) + 0.5 * dtheta
-            disp = self._fix_noise.disp
+            disp = self.fix.noise.disp
             disp[0] += ds * math.cos(thm)
             disp[1] += ds * math.sin(thm)
         q = step_update.position_noise(
-            dt, covered, moving, stepless, f.heading_known, handheld, self._q_scale, s
+            dt, covered, moving, stepless, f.heading_known, handheld, self.fix.q_scale, s
         )
         f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q)
         if fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
@@ -468,7 +463,7 @@ class PersonTracker:
             self._emit(self.fused, "fused", "step", L)
             self._emit(self.pdr, "pdr", "step", L)
         beta.close_window(
-            self._beta, self._uwb_hist.position, self._fix_noise.known(self.s), self.beta, self.s
+            self._beta, self._uwb_hist.position, self.fix.noise.known(self.s), self.beta, self.s
         )
 
     def _mount_stride(self, t: int) -> None:
@@ -567,7 +562,7 @@ class PersonTracker:
 
     def _on_fix(self, t: int, x: float, y: float, q: float) -> None:
         self._emit_uwb(t, x, y)
-        sigma = self._uwb_sigma * fix_update.quality_factor(q, self.s)
+        sigma = self.fix.sigma * fix_update.quality_factor(q, self.s)
         use_ranges = (
             self.s.uwb_mode == "auto"
             and self._ranges_seen_t is not None
@@ -596,7 +591,7 @@ class PersonTracker:
             self._uwb_hist.add(t, x, y, sigma)
             self._uwb_hist.trim(t)
             return
-        self._learn_fix_noise(t, x, y)
+        self.fix.learn_noise(t, x, y, f.heading_known)  # from what the PDR cannot explain
         if f.heading_known:
             walking = self._walking(t)
             if walking:
@@ -644,10 +639,9 @@ class PersonTracker:
         self.offset = FixOffset(self.s)
         # A clock found off: what is left of it (a few tenths of a second) is learned as a lag.
         self.lag = FixLag(self.s.replace(fix_lag_learn=self.s.clock_found_learns_lag or self.s.fix_lag_learn))
-        self._fix_noise = fix_update.FixNoise.new(self.s)
-        self._guard_run = fix_update.GuardRun()
+        self.fix.forget_fixes()
         if f.ready:
-            f.x, f.P = fix_update.guard_reinit(f.x, f.P, np.zeros(2), 2.0 * self._uwb_sigma, self.s)
+            f.x, f.P = fix_update.guard_reinit(f.x, f.P, np.zeros(2), 2.0 * self.fix.sigma, self.s)
         self._out.events.append(TrackerEvent(t, "clock_found", round(self._clock_found_ns / 1e9, 3)))
 
     def _motion_at(self, t: int) -> tuple[bool, bool]:
@@ -679,63 +673,37 @@ class PersonTracker:
         return moving or not stepless
 
     def _position_update(self, f: FilterState, t: int, z: tuple[float, float], sigma: float) -> bool:
-        """Eq. 12 with one fix (:func:`tracker.fix_update.position_update`), then what it teaches."""
-        u, res, H = fix_update.position_update(f.x, f.P, z, sigma, f.heading_known, self.s)
-        self._out.nis.append(Innovation(t, u.d2, 2, u.accepted))
-        self._adapt_q(t, u.d2)
-        if self._guard(f, t, res, sigma):
+        """Eq. 12 with one fix and what it teaches (:meth:`FixCorrector.correct`): the events and
+        counters of what it did, and the pose drawn at once after a jump. Returns True when the
+        fix moved the filter (an update, or the guard's re-weighting or re-initialisation)."""
+        fe = self._front
+        heading = float(f.x[2])  # before the update: the clock learner's walking direction
+        c = self.fix.correct(f, t, z, sigma, f.heading_known and fe is not None and fe.moving_at(t))
+        self._out.nis.append(Innovation(t, c.d2, 2, c.accepted))
+        action = c.action
+        if action == UPDATED:
+            self._learn_clock(f, heading, c.res)
             return True
-        if self.s.uwb_sigma_source == "innovation":
-            self._uwb_sigma = fix_update.covariance_matching_sigma(
-                res, H @ f.P @ H.T, sigma, self._uwb_sigma, self.s
-            )
-        if not u.accepted:
-            self._counts["uwb_gated"] += 1
-            self._out.events.append(TrackerEvent(t, "uwb_gated", round(u.d2, 2)))
-            self._gated_run.append((t, res, z))
-            self._check_lockout(f, t)
-            return False
-        self._gated_run.clear()
-        # Clock offset: the fix is where the person was e seconds earlier: ν ≈ −v e.
-        self._learn_clock(f, res)
-        f.x, f.P = u.x, u.P
-        return True
-
-    def _guard(self, f: FilterState, t: int, res: NDArray[np.float64], sigma: float) -> bool:
-        """Never worse than the fixes (:func:`tracker.fix_update.guard`): a consistent run of fixes
-        outside their own noise re-weights the filter (event ``guard`` ``reweight``; the process
-        noise scale to its maximum), and if it goes on, re-initialises it (``guard`` ``reinit``).
-        Returns True when the fix was handled here."""
-        s = self.s
-        action, f.x, f.P = fix_update.guard(self._guard_run, t, f.x, f.P, res, sigma, f.heading_known, s)
-        if action == "none":
-            return False
-        self._counts["guard"] += 1
-        if action == "reweight":
-            self._q_scale = s.q_scale_max
-        else:
+        if action in (REWEIGHT, REINIT):
+            # Never worse than the fixes: a consistent run of fixes outside their own noise
+            # re-weighted the filter, and as it went on, re-initialised it.
+            self._counts["guard"] += 1
+            self._counts["reinit"] += action == REINIT
+            self._out.events.append(TrackerEvent(t, "guard", action))
+            self._draw_between_steps("reinit")  # the jump is seen at once
+            return True
+        self._counts["uwb_gated"] += 1
+        self._out.events.append(TrackerEvent(t, "uwb_gated", round(c.d2, 2)))
+        if action == LOCKOUT:
+            # Gating must not lock the filter out: consistent fixes that kept being refused.
             self._counts["reinit"] += 1
-        self._out.events.append(TrackerEvent(t, "guard", action))
-        self._draw_between_steps("reinit")  # the jump is seen at once
-        return True
+            self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
+            self._draw_between_steps("reinit")
+        return False
 
-    def _adapt_q(self, t: int, d2: float) -> None:
-        """The PDR's process-noise scale from the fixes' NIS while walking with a known heading
-        (:func:`tracker.fix_update.adapt_q_scale`)."""
-        if not self.fused.heading_known or not self.s.q_adapt_rate:
-            return
-        last, self._q_last_t = self._q_last_t, t
-        if last is None or self._front is None or not self._front.moving_at(t):
-            return
-        self._q_scale = fix_update.adapt_q_scale(self._q_scale, (t - last) / 1e9, d2, self.s)
-
-    def _learn_fix_noise(self, t: int, x: float, y: float) -> None:
-        """The fix noise from what the PDR cannot explain (:func:`tracker.fix_update.learn_fix_noise`)."""
-        sigma = fix_update.learn_fix_noise(self._fix_noise, t, x, y, self.fused.heading_known, self.s)
-        if sigma is not None:
-            self._uwb_sigma = sigma
-
-    def _learn_clock(self, f: FilterState, res: NDArray[np.float64]) -> None:
+    def _learn_clock(self, f: FilterState, heading: float, res: NDArray[np.float64]) -> None:
+        """Clock offset: the fix is where the person was e seconds earlier, ν ≈ −v e
+        (:func:`tracker.fix_update.clock_offset_step`; heading: θ before the fix's update, rad)."""
         if not self.s.clock_learn_rate:
             return  # off (the default): the offset stays the prior
         if not f.heading_known or self._front is None or not self._front.moving_at(int(f.t or 0)):
@@ -746,7 +714,7 @@ class PersonTracker:
         if speed < self.s.clock_min_speed:
             return
         self._clock_ns = fix_update.clock_offset_step(
-            self._clock_ns, res, float(f.x[2]), speed, self.s, self._clock_prior_ns
+            self._clock_ns, res, heading, speed, self.s, self._clock_prior_ns
         )
 
     def snapshot_speed(self) -> float:
@@ -756,18 +724,6 @@ class PersonTracker:
         w = self.s.speed_window_s
         dist = sum(length for t, length in self._recent_steps if t >= self.fused.t - w * 1e9)
         return dist / w
-
-    def _check_lockout(self, f: FilterState, t: int) -> None:
-        """Gating must not lock the filter out (:func:`tracker.fix_update.lockout_due`): consistent
-        UWB that keeps being refused means the filter is lost; it re-initialises from UWB."""
-        if not fix_update.lockout_due(self._gated_run, self.s):
-            return
-        z = self._gated_run[-1][2]
-        f.x, f.P = fix_update.lockout_reinit(z, f.x, f.P, f.heading_known, self._uwb_sigma, self.s)
-        self._gated_run.clear()
-        self._counts["reinit"] += 1
-        self._out.events.append(TrackerEvent(t, "reinit", "uwb_lockout"))
-        self._draw_between_steps("reinit")
 
     def _uwb_heading(self, t: int) -> None:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
@@ -869,7 +825,7 @@ class PersonTracker:
         """β samples from the windows whose end has passed (:func:`tracker.beta.due_samples`)."""
         if not self._beta.closed:
             return
-        for tb, sample in beta.due_samples(self._beta, now, self._uwb_hist.position, self._uwb_sigma, self.s):
+        for tb, sample in beta.due_samples(self._beta, now, self._uwb_hist.position, self.fix.sigma, self.s):
             if self.beta_learner.offer(*sample):
                 assert self.beta_learner.beta is not None
                 self.beta = self.beta_learner.beta
