@@ -175,7 +175,7 @@ def test_the_walks_of_the_bench_find_nothing_at_their_own_clock():
         tr = PersonTracker(None, rec.site, clock_offset_ns=rec.clock_offset_ns)
         out = feed_offline(tr, rec.imu.values(), rec.fixes, clock_offset_ns=rec.clock_offset_ns)
         assert not [e for e in out.events if e.event == "clock_found"], name
-        assert tr.clock.windows, name
+        assert tr.clock.search.windows, name
 
 
 def _live(rec: sim.Recording, chunk_s: float, prior: int) -> TrackerOutput:

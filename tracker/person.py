@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracker import beta, ekf, fix_update, heading_update, mounting, range_update, schedule, step_update
-from tracker.clock import ClockSearch
+from tracker.clock_offset import ClockOffset
 from tracker.feeding import FeedItem, feed_offline
 from tracker.fix_correction import LOCKOUT, REINIT, REWEIGHT, UPDATED, FixCorrector
 from tracker.fix_offset import FixOffset
@@ -84,8 +84,8 @@ class PersonTracker:
         self.site = site
         self._anchors = site.anchor_xyz() if site is not None else {}
         self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
-        self._clock_ns = self._clock_prior_ns = float(clock_offset_ns)
-        self._clock_event_due = False  # a prior given by the setter, not yet in the events
+        # UWB master minus phone clock: the prior, what the fixes teach, what the walk shows.
+        self.clock = ClockOffset(self.s, clock_offset_ns)
         self._phone = PhoneStreams(self.s)
         self._counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self._front: PdrFrontEnd | None = None
@@ -103,11 +103,6 @@ class PersonTracker:
         self.beta = self.s.beta_prior
         self.lag = FixLag(self.s)  # the fixes' lag behind the walker (tracker/lag.py)
         self.offset = FixOffset(self.s)  # where the fixes sit on the body (tracker/fix_offset.py)
-        # A clock offset of seconds between phone and master, found in the walk (tracker/clock.py),
-        # on top of the prior (ns).
-        self.clock = ClockSearch(self.s)
-        self._clock_found_ns = 0.0
-        self._clock_floor_tu: int | None = None  # UWB master time before which data is dropped
         self._path_cum = (0.0, 0.0)  # the fused filter's path, integrated (m, GF)
         # What the fixes teach (tracker/fix_correction.py): their noise, the PDR's process-noise
         # scale, the guard's and the gate's runs.
@@ -142,25 +137,20 @@ class PersonTracker:
         """UWB master clock minus phone clock (ns): the prior given, plus what is learned
         (``clock_learn_rate``, off by default) within ±``clock_offset_max_s`` of it, plus an
         offset of seconds found in the walk (:mod:`tracker.clock`, event ``clock_found``)."""
-        return self._clock_ns + self._clock_found_ns
+        return self.clock.ns
 
     @clock_offset_ns.setter
     def clock_offset_ns(self, value: float) -> None:
         """A new prior (the server's, from both clocks against its own). A change is in the events
         ('clock_offset', s) at the newest phone time, or at the next datum's before any, so that a
         re-track of the stored session (:mod:`server.reports.from_store`) takes the same prior."""
-        value = float(value)
-        if value != self._clock_prior_ns:
-            self._clock_event_due = True
-            self._clock_found_ns = 0.0  # found against the old prior
-            self.clock.applied()  # and its fixes collected under it
-        self._clock_ns = self._clock_prior_ns = value
+        self.clock.set_prior(value)
         self._note_clock_prior(self._phone.last_seen())
 
     def _note_clock_prior(self, t: int | None) -> None:
-        if self._clock_event_due and t is not None:
-            self._clock_event_due = False
-            self._out.events.append(TrackerEvent(t, "clock_offset", self._clock_prior_ns / 1e9))
+        ev = self.clock.prior_event(t)
+        if ev is not None:
+            self._out.events.append(ev)
 
     def set_site(self, site: Site | None) -> None:
         """Use ``site`` from the next datum on (anchors for raw ranges, bounds for fixes).
@@ -176,9 +166,9 @@ class PersonTracker:
     # ------------------------------------------------------------------------------------------
     def feed(self, item: FeedItem) -> None:
         """Buffer one item: phone samples of one sensor, UWB master fixes or raw anchor ranges."""
-        if self._clock_event_due and len(item.t_ns):
+        if self.clock.event_due and len(item.t_ns):
             uwb = not isinstance(item, ImuChunk)
-            self._note_clock_prior(int(item.t_ns[0]) - (int(self._clock_prior_ns) if uwb else 0))
+            self._note_clock_prior(int(item.t_ns[0]) - (int(self.clock.prior_ns) if uwb else 0))
         if isinstance(item, ImuChunk):
             self.feed_imu(item)
         elif isinstance(item, UwbFixes):
@@ -317,7 +307,7 @@ class PersonTracker:
             if not st.bridged:  # the gyroscope path (tracker/clock.py), at the prior β
                 mid = theta.at_time((st.t_start_ns + st.t_end_ns) // 2)
                 length = weinberg_length(self.s.beta_prior, st.a_max, st.a_min)
-                self.clock.add_step(ps.apply_t, st.t_start_ns, st.t_end_ns, length, mid)
+                self.clock.search.add_step(ps.apply_t, st.t_start_ns, st.t_end_ns, length, mid)
 
     # -- the filter's horizon ------------------------------------------------------------------
     def _horizon(self) -> int:
@@ -337,7 +327,7 @@ class PersonTracker:
         horizon = self._horizon()
         self._interval = None  # the front end has moved on since the last run
         while True:
-            if self._clock_floor_tu is not None:
+            if self.clock.floor_tu is not None:
                 self._drop_before_clock_floor()
             cands = []
             if self._steps and self._steps[0].apply_t <= horizon:
@@ -359,13 +349,13 @@ class PersonTracker:
                 tu, x, y, q = self._fixes.popleft()
                 tp = int(tu - self.clock_offset_ns)  # phone time, the lag not applied
                 self.lag.add_fix(tp, x, y)
-                self.clock.add_fix(tp, x, y)
+                self.clock.search.add_fix(tp, x, y)
                 self._on_fix(t, x, y, q)
             else:
                 self._on_range_epoch(horizon)
             self._evaluate_beta_windows(t)
-            self.clock.tick(t)
-            if self.clock.found is not None:
+            self.clock.search.tick(t)
+            if self.clock.search.found is not None:
                 self._apply_clock_found(t)
                 horizon = self._horizon()  # the UWB data's phone times moved
         if self._front is not None and schedule.NEVER < horizon < schedule.END:
@@ -610,7 +600,7 @@ class PersonTracker:
 
     def _drop_before_clock_floor(self) -> None:
         """UWB data from before the time the clock was moved at (see _apply_clock_found)."""
-        floor = self._clock_floor_tu
+        floor = self.clock.floor_tu
         lag = self.lag.lag_ns
         while self._fixes and self._fixes[0][0] - lag < floor:
             self._fixes.popleft()
@@ -620,14 +610,12 @@ class PersonTracker:
             self._counts["uwb_clock_dropped"] += 1
 
     def _apply_clock_found(self, t: int) -> None:
-        """The walk showed the fixes ``clock.found`` seconds off (:mod:`tracker.clock`): move the
+        """The walk showed the fixes ``clock.search.found`` seconds off (:mod:`tracker.clock`): move the
         offset by it. What was learned from the fixes at their wrong times goes (their body-frame
         offset, the fix noise's pairs, the lag), UWB data now before the filter's time is dropped
         (the stretch had its fixes, at the wrong times), and the fused position is loosened to the
         fixes' noise so that the next ones place it (event ``clock_found``: the offset found, s)."""
-        d = self.clock.found * 1e9
-        self.clock.applied()
-        self._clock_found_ns += d
+        d = self.clock.take_found()
         if self._uwb_first_t is not None:
             self._uwb_first_t = int(self._uwb_first_t - d)
         if self._uwb_last_t is not None:
@@ -635,14 +623,14 @@ class PersonTracker:
         f = self.fused
         # UWB data now before the filter's time, queued or still to come, is dropped (at the
         # master-clock time it maps to: whatever has arrived yet, the same data goes).
-        self._clock_floor_tu = int((f.t if f.t is not None else t) + self.clock_offset_ns)
+        self.clock.floor_tu = int((f.t if f.t is not None else t) + self.clock_offset_ns)
         self.offset = FixOffset(self.s)
         # A clock found off: what is left of it (a few tenths of a second) is learned as a lag.
         self.lag = FixLag(self.s.replace(fix_lag_learn=self.s.clock_found_learns_lag or self.s.fix_lag_learn))
         self.fix.forget_fixes()
         if f.ready:
             f.x, f.P = fix_update.guard_reinit(f.x, f.P, np.zeros(2), 2.0 * self.fix.sigma, self.s)
-        self._out.events.append(TrackerEvent(t, "clock_found", round(self._clock_found_ns / 1e9, 3)))
+        self._out.events.append(TrackerEvent(t, "clock_found", round(self.clock.found_ns / 1e9, 3)))
 
     def _motion_at(self, t: int) -> tuple[bool, bool]:
         """(moving, stepless) at phone time t (ns): the causal activity, and no step ended within
@@ -713,9 +701,7 @@ class PersonTracker:
         speed = self.snapshot_speed()
         if speed < self.s.clock_min_speed:
             return
-        self._clock_ns = fix_update.clock_offset_step(
-            self._clock_ns, res, heading, speed, self.s, self._clock_prior_ns
-        )
+        self.clock.learn(res, heading, speed)
 
     def snapshot_speed(self) -> float:
         """Walking speed (m/s): the step lengths of the last ``speed_window_s``."""
