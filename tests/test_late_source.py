@@ -111,10 +111,10 @@ def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_pat
     # Live drains after each message, a re-track once per window of data, offline once per 60 s:
     # the same track, to the last bit, when no source is missing as a stretch is drained. (A live
     # tracker is not finished when the server stops: the fixes after the phone's last processed
-    # sample wait for the phone, while offline they are taken at the end; the last fused pose
-    # drawn after such a fix may be missing live.)
+    # sample wait for the phone, while offline they are taken at the end; the fused poses drawn
+    # after such fixes may be missing live.)
     tail = ref[:, 0] > got[-1, 0]
-    assert tail.sum() <= 1 and (ref[-1, 0] - got[-1, 0]) < 2e9  # one pose, a second or two after
+    assert (ref[-1, 0] - got[-1, 0]) < 2e9  # only the last second or two's poses
     assert _max_diff(got, ref[~tail]) < 1e-9
     retracks = [e for e in out.events if e.event == "retrack"]
     if case == "in_order":

@@ -131,17 +131,22 @@ def test_walk_with_uwb_gives_one_fused_and_one_pdr_row_per_step_and_one_uwb_row_
     assert f"({len(rows['fused'])} fused, {len(rows['pdr'])} pdr, {n_fixes} uwb)" in proc.stdout
 
 
-def test_walk_fused_rows_cover_the_standstills_about_once_a_second(walk_run):
-    """Between steps the fused pose is in the track too (as in the server's track.csv): a reader
-    interpolating the track in time finds the standing worker where they stand, not sliding
-    towards their next step."""
+def test_walk_fused_rows_follow_the_fixes_between_steps(walk_run):
+    """Between steps the fused pose is in the track too (as in the server's track.csv), at the
+    10 Hz fixes' rate: a reader interpolating the track in time finds the standing worker where
+    they stand, not sliding towards their next step, and the walker between two steps."""
     fused = _by_source(walk_run["track"])["fused"]
     steps = {p.t_ns for p in _step_rows(fused)}
     between = [p for p in fused if p.t_ns not in steps]
     t_s = np.array([(p.t_ns - T0) / 1e9 for p in between])
     start, end = t_s[t_s < STILL_S], t_s[t_s > STILL_S + WALK_S + 1.0]
-    assert len(start) >= STILL_S - 2 and len(end) >= END_S - 2
-    assert np.all(np.diff(t_s) >= 0.99)  # at most one a second (fused_pose_between_steps_s)
+    assert len(start) >= 8 * (STILL_S - 2) and len(end) >= 8 * (END_S - 2)
+    walking = t_s[(t_s > STILL_S + 2.0) & (t_s < STILL_S + WALK_S - 1.0)]
+    assert len(walking) >= 5 * (WALK_S - 3.0)  # walking too, beside the ~2 steps a second
+    # a fix draws when no pose has been drawn for 0.05 s (fused_pose_between_steps_s)
+    drawn = sorted(fused, key=lambda p: p.t_ns)
+    gaps = [(b.t_ns - a.t_ns) / 1e9 for a, b in zip(drawn, drawn[1:], strict=False) if b.t_ns not in steps]
+    assert min(gaps) >= 0.05
     for p, t in zip(between, t_s, strict=True):
         if t < STILL_S or t > STILL_S + WALK_S + 1.0:
             assert p.x == pytest.approx(float(_truth_x(np.array([t]))[0]), abs=0.3)

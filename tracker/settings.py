@@ -256,12 +256,17 @@ class TrackerSettings:
     uwb_heading_window_s: float = 3.0
     #: Fixes averaged at each end of a chord: half-width (s).
     chord_end_halfwidth_s: float = 0.3
-    #: The fused pose is drawn at each step (the paper's rate). While no step is drawn, it is also
-    #: drawn after a UWB correction at most this often (s), and at once after a re-initialisation:
-    #: a worker standing still, or one the fixes pulled back, moves on the map's stream and in the
-    #: safety checks as the fixes correct the filter (a step comes every ~0.5 s while walking, so
-    #: walking draws at steps only). 0: at steps only.
-    fused_pose_between_steps_s: float = 1.0
+    #: The fused pose is drawn at each step (the paper's rate), after a UWB correction when none
+    #: has been drawn for this long (s), and at once after a re-initialisation: a worker standing
+    #: still, or one the fixes pulled back, moves on the map's stream and in the safety checks as
+    #: the fixes correct the filter, and a walker is drawn at the fixes' rate, not only at steps. A
+    #: step comes every ~0.5 s, in which a walker goes 0.7 m and may turn a corner: drawn at steps
+    #: only, the stream, the safety checks and a reader interpolating the track in time cut the
+    #: corner between two steps' poses (on the 20 IPIN dev walks with 10 Hz fixes of 5 cm noise,
+    #: fused/fixes at the waypoints 1.31 drawn at steps and after a second standing, 0.73 drawn
+    #: every 0.1 s). 0.05: every fix of a master up to 20 Hz (a 10 Hz master's fixes come 0.1 s
+    #: apart give or take its clock's jitter). 0: at steps only.
+    fused_pose_between_steps_s: float = 0.05
     #: Position random walk when the IMU says nothing about motion (IMU missing) (m/√s).
     no_imu_position_noise: float = 1.0
     #: Position random walk while standing still (m/√s).
