@@ -2,18 +2,36 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import Any
-
-import numpy as np
 
 from tracker.types import Pose
 from tracker.units import NS_PER_S as NS
 
 
+@functools.lru_cache(maxsize=1024)
+def _iso_second(t_s: int) -> str:
+    """UTC date and time of a whole second (every pose of a second shares it: cached)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t_s))
+
+
 def _iso(t_ns: int) -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t_ns // NS)) + f".{(t_ns % NS) // 1_000_000:03d}Z"
+    return f"{_iso_second(t_ns // NS)}.{(t_ns % NS) // 1_000_000:03d}Z"
+
+
+def _accuracy(cov: Any) -> float | None:
+    """√ of the larger eigenvalue of the xy block of a (3, 3) covariance (m), None when unknown.
+    The 2×2 symmetric block [[a, b], [b, d]] in closed form: λ = (a + d)/2 + √(((a − d)/2)² + b²)
+    (numpy's eigvalsh costs more per pose than the rest of the location)."""
+    if getattr(cov, "shape", None) != (3, 3):
+        return None
+    a, b, d = cov.item(0), cov.item(1), cov.item(4)
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(d)):
+        return None
+    h = 0.5 * (a - d)
+    return math.sqrt(max(0.5 * (a + d) + math.sqrt(h * h + b * b), 0.0))
 
 
 def location(
@@ -42,9 +60,9 @@ def location(
     }
     if sent_ns is not None:
         loc["timestamp_sent"] = _iso(sent_ns)
-    cov = np.asarray(pose.cov, dtype=float)
-    if cov.shape == (3, 3) and np.isfinite(cov[:2, :2]).all():
-        loc["accuracy"] = round(float(math.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0))), 4)
+    acc = _accuracy(pose.cov)
+    if acc is not None:
+        loc["accuracy"] = round(acc, 4)
     if math.isfinite(pose.heading):
         loc["true_heading"] = round(math.degrees(pose.heading) % 360.0, 2)
     return loc

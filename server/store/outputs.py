@@ -18,9 +18,9 @@ def pack_poses(poses: list[Pose]) -> bytes:
     return codec.pack(
         {
             "t": np.array([p.t_ns for p in poses], dtype=np.int64),
-            "xyh": np.array([[p.x, p.y, p.heading] for p in poses], dtype=np.float64).reshape(-1, 3),
-            "lb": np.array([[p.step_length, p.beta] for p in poses], dtype=np.float64).reshape(-1, 2),
-            "cov": np.array([np.asarray(p.cov, dtype=float).reshape(9) for p in poses]).reshape(-1, 9),
+            "xyh": np.array([(p.x, p.y, p.heading) for p in poses], dtype=np.float64).reshape(-1, 3),
+            "lb": np.array([(p.step_length, p.beta) for p in poses], dtype=np.float64).reshape(-1, 2),
+            "cov": np.array([p.cov for p in poses], dtype=np.float64).reshape(-1, 9),
             "source": [p.source for p in poses],
             "activity": [p.activity for p in poses],
             "trigger": [p.trigger for p in poses],
