@@ -39,7 +39,6 @@ class ClockOffset:
         self.prior_ns = float(prior_ns)
         self.learned_ns = self.prior_ns  # the prior plus what the fixes taught (clock_learn_rate)
         self.found_ns = 0.0  # found in the walk, on top
-        self.ns = self.learned_ns + self.found_ns
         self.search = ClockSearch(s)
         #: UWB master time (ns) before which data is dropped, once an offset was found.
         self.floor_tu: int | None = None
@@ -54,7 +53,11 @@ class ClockOffset:
             self.found_ns = 0.0
             self.search.applied()
         self.learned_ns = self.prior_ns = value
-        self.ns = self.learned_ns + self.found_ns
+
+    @property
+    def ns(self) -> float:
+        """The offset in use (ns): what was learned on top of the prior, plus what was found."""
+        return self.learned_ns + self.found_ns
 
     @property
     def event_due(self) -> bool:
@@ -75,7 +78,6 @@ class ClockOffset:
         self.learned_ns = fix_update.clock_offset_step(
             self.learned_ns, res, heading, speed, self.s, self.prior_ns
         )
-        self.ns = self.learned_ns + self.found_ns
 
     def take_found(self) -> float:
         """The offset the search found (s) moves the clock: returns it in ns. The search starts
@@ -86,5 +88,4 @@ class ClockOffset:
         d = found * 1e9
         self.search.applied()
         self.found_ns += d
-        self.ns = self.learned_ns + self.found_ns
         return d
