@@ -70,3 +70,21 @@ def test_gyroscope_gaps_are_the_same_runs_however_the_samples_are_chunked():
     t0 = int(next(iter(rec.imu.values())).t_ns[0])
     starts = [(a - t0) / 1e9 for a in runs[0][0]]
     assert len(starts) == 2 and abs(starts[0] - 20) < 0.2 and abs(starts[1] - 40.5) < 0.2
+
+
+def test_the_imu_does_not_cover_an_interval_with_a_gyroscope_gap_though_the_accelerometer_does():
+    rec = _walk()
+    tr = PersonTracker()
+    for c in imu_pieces(_with_gyro_gaps(rec), 60.0):
+        tr.feed(c)
+    tr.finish()
+    fe = tr._front
+    gap0 = fe._nogyro_t0[0]
+    second = int(1e9)
+    assert fe.imu_covers(gap0 - 3 * second, gap0 - second)
+    assert not fe.imu_covers(gap0 - second, gap0 + second)
+    # the same intervals, asked of Θ alone: it has samples all along
+    s = tr.s
+    assert fe.theta.covers(
+        gap0 - second, gap0 + second, int(s.max_interp_gap_s * 1e9), int(s.imu_gap_s * 1e9)
+    )

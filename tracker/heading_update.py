@@ -1,6 +1,7 @@
 """Heading corrections, Section IV, Eq. 9–11: the UWB course, the magnetometer, the stride heading.
 
-Pure functions; :class:`tracker.person.PersonTracker` decides when to call them. Frames: GF
+Pure functions, and the learner of the magnetometer's shift (:class:`MagShift`);
+:class:`tracker.person.PersonTracker` decides when to call them. Frames: GF
 (x east, y north, θ from x counter-clockwise, rad); Θ is the gyro integral (rad, phone-time line).
 """
 
@@ -15,6 +16,7 @@ from numpy.typing import NDArray
 
 from tracker import ekf, frames
 from tracker.settings import TrackerSettings
+from tracker.types import TrackerEvent
 
 #: H of a heading measurement: Eq. 9, C = [0 0 1].
 H_HEADING = np.array([[0.0, 0.0, 1.0]])
@@ -105,6 +107,30 @@ def mag_shift_estimate(samples: Sequence[float], s: TrackerSettings) -> float | 
     if spread > s.mag_shift_max_spread:
         return None
     return math.atan2(sn, c)
+
+
+class MagShift:
+    """Section IV: the constant shift (rad) between the magnetic heading and the GF, learned from
+    the UWB courses (:func:`mag_shift_estimate` of the last ``mag_shift_samples_max``); ``value``
+    None until they agree."""
+
+    def __init__(self, s: TrackerSettings) -> None:
+        self.s = s
+        self.samples: list[float] = []
+        self.value: float | None = None
+
+    def add(self, t: int, shift: float) -> TrackerEvent | None:
+        """One course's shift z_UWB − ψ_mag (rad, wrapped) at phone time t (ns). Returns the
+        event 'mag_shift' (rad) when the estimate is new or moved by ``mag_shift_event_rad``."""
+        s = self.s
+        self.samples = (self.samples + [shift])[-s.mag_shift_samples_max :]
+        new = mag_shift_estimate(self.samples, s)
+        if new is None:
+            return None
+        old, self.value = self.value, new
+        if old is None or abs(ekf.wrap(new - old)) > s.mag_shift_event_rad:
+            return TrackerEvent(t, "mag_shift", round(new, 4))
+        return None
 
 
 def stride_heading(

@@ -273,6 +273,8 @@ class PdrFrontEnd:
         self._recent_steps: list[RawStep] = []
         self._still_run_start: int | None = None
         self.counters = {"imu_samples": 0, "imu_gaps": 0, "mag_samples": 0, "mag_rejected": 0}
+        self._interp_gap_ns = int(s.max_interp_gap_s * 1e9)
+        self._imu_gap_ns = int(s.imu_gap_s * 1e9)
 
     def _history_floor(self, first_t: int) -> int:
         """The time from which the histories keep their windows for a release starting at
@@ -406,6 +408,14 @@ class PdrFrontEnd:
         accelerometer covers the interval."""
         i = bisect.bisect_left(self._nogyro_t1, t0)  # the first run ending at or after t0
         return i < len(self._nogyro_t0) and self._nogyro_t0[i] <= t1
+
+    def imu_covers(self, t0: int, t1: int) -> bool:
+        """Whether the IMU says how the phone turned over [t0, t1] (ns): Θ covers it (samples
+        within ``max_interp_gap_s`` of both ends, no gap over ``imu_gap_s`` between) and every
+        sample in it had gyroscope data (:meth:`gyro_missing`)."""
+        return self.theta.covers(t0, t1, self._interp_gap_ns, self._imu_gap_ns) and not self.gyro_missing(
+            t0, t1
+        )
 
     def _activity_change(self, t_i: int, now_moving: bool, out: FrontEndOutput) -> None:
         """An activity change at t_i, with the post-processing of Section III.C: a change to

@@ -58,7 +58,7 @@ from tracker.types import (
 )
 from tracker.uwb import multilaterate
 from tracker.uwb_history import UwbHistory
-from tracker.uwb_intake import queue_fixes, queue_ranges
+from tracker.uwb_intake import UwbIntake
 
 #: The tracker's own counters (the front end adds its own: samples, gaps, magnetometer readings).
 COUNTERS = (
@@ -82,19 +82,14 @@ class PersonTracker:
     ) -> None:
         self.s = settings or TrackerSettings()
         self.site = site
-        self._anchors = site.anchor_xyz() if site is not None else {}
-        self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
         # UWB master minus phone clock: the prior, what the fixes teach, what the walk shows.
         self.clock = ClockOffset(self.s, clock_offset_ns)
         self._phone = PhoneStreams(self.s)
         self._counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self._front: PdrFrontEnd | None = None
         self._released_t: int | None = None  # phone time up to which IMU samples are processed
-        self._imu_last_t: int | None = None
-        self._uwb_last_t: int | None = None  # phone-clock time of the newest UWB datum
         self._steps: deque[PendingStep] = deque()
-        self._fixes: deque[tuple[int, float, float, float]] = deque()  # UWB clock
-        self._ranges: deque[tuple[int, str, float]] = deque()  # UWB clock
+        self._uwb = UwbIntake(self.s, site)  # the fixes and ranges queued (UWB clock)
         self._out = TrackerOutput()
         self.fused = FilterState.unknown(self.s)
         self.pdr = FilterState.unknown(self.s)
@@ -109,26 +104,18 @@ class PersonTracker:
         self.fix = FixCorrector(self.s)
         # Carrying mode and the phone's rotation relative to the walking direction (_mount_stride).
         self._mount = mounting.MountState()
-        self._range_sigma = self.s.range_sigma_init
-        self._shadow_bias = 0.0
+        self._range = range_update.RangeNoise(self.s.range_sigma_init)
         self._uwb_hist = UwbHistory(self.s)
         self._beta = beta.BetaWindows()
         self._last_heading_t: int | None = None
-        self._mag_shift_samples: list[float] = []
-        self.mag_shift: float | None = None
-        self._recent_steps: deque[tuple[int, float]] = deque()
-        self._last_step_len = float("nan")
+        self._mag_shift = heading_update.MagShift(self.s)
+        self._record = step_update.StepRecord()  # the steps applied: speed, stride, last length
         self._fused_drawn_t: int | None = None  # phone time of the last fused pose drawn
         self._last_uwb_xy: tuple[float, float] | None = None
-        self._ranges_seen_t: int | None = None
         self._finished = False
         self._dirty = False
         self._phone_fed = False  # phone samples fed since the last release
-        self._uwb_first_t: int | None = None
-        self._stride = step_update.StrideClock()
         self._relative = False  # tracks started at the origin because no UWB had been seen
-        self._interp_gap_ns = int(self.s.max_interp_gap_s * 1e9)
-        self._imu_gap_ns = int(self.s.imu_gap_s * 1e9)
         # What both filters' predictions over the same interval share (see _advance_filter).
         self._interval: tuple[int, int, bool, float, bool, bool] | None = None
 
@@ -158,8 +145,7 @@ class PersonTracker:
         Everything learned stays: β, the magnetometer calibration, the filter state and its history.
         """
         self.site = site
-        self._anchors = site.anchor_xyz() if site is not None else {}
-        self._bounds = site.bounds(self.s.site_margin_m) if site is not None else None
+        self._uwb.set_site(site)
 
     # ------------------------------------------------------------------------------------------
     # feeding
@@ -188,14 +174,12 @@ class PersonTracker:
 
     def feed_uwb_fixes(self, fixes: UwbFixes) -> None:
         """UWB master positions (GF, master clock). Non-finite and far-off-site fixes are refused."""
-        for t in queue_fixes(fixes, self._bounds, self._fixes, self._counts):
-            self._note_uwb_time(t)
+        self._uwb.add_fixes(fixes, self.clock_offset_ns, self._counts)
         self._dirty = True
 
     def feed_uwb_ranges(self, ranges: UwbRanges) -> None:
         """Raw anchor ranges (master clock). Ranges to anchors the site does not know are counted."""
-        for t in queue_ranges(ranges, self._anchors, self._ranges, self._counts):
-            self._note_uwb_time(t)
+        self._uwb.add_ranges(ranges, self.clock_offset_ns, self._counts)
         self._dirty = True
 
     def finish(self) -> None:
@@ -223,7 +207,7 @@ class PersonTracker:
         self._advance()
         f = self.fused
         speed = self.snapshot_speed()
-        data_t = max([t for t in (self._imu_last_t, self._uwb_last_t) if t is not None], default=None)
+        data_t = max([t for t in (self._released_t, self._uwb.last_t) if t is not None], default=None)
         act = self._front.activity_label if self._front is not None else UNKNOWN
         return TrackerSnapshot(
             t_ns=f.t if f.ready else None,
@@ -234,7 +218,7 @@ class PersonTracker:
             activity=act,
             speed=speed if act == MOTION else 0.0,
             beta=self.beta,
-            step_length=self._last_step_len,
+            step_length=self._record.last_length,
             steps=self._counts["steps"],
             heading_known=f.heading_known,
             data_t_ns=data_t,
@@ -242,6 +226,11 @@ class PersonTracker:
             pdr_xy=(float(self.pdr.x[0]), float(self.pdr.x[1])) if self.pdr.ready else None,
             last_uwb_xy=self._last_uwb_xy,
         )
+
+    @property
+    def mag_shift(self) -> float | None:
+        """The shift (rad) between the magnetic heading and the GF learned from UWB, None before."""
+        return self._mag_shift.value
 
     def magcal_state(self) -> dict | None:
         """The magnetometer calibration (Fig. 3) or None before any magnetometer data."""
@@ -269,12 +258,6 @@ class PersonTracker:
     # ------------------------------------------------------------------------------------------
     # the engine
     # ------------------------------------------------------------------------------------------
-    def _note_uwb_time(self, t_uwb: int) -> None:
-        t = int(t_uwb - self.clock_offset_ns)
-        if self._uwb_first_t is None:
-            self._uwb_first_t = t
-        self._uwb_last_t = t if self._uwb_last_t is None else max(self._uwb_last_t, t)
-
     def _advance(self) -> None:
         if not self._dirty:
             return
@@ -295,7 +278,6 @@ class PersonTracker:
             self._front = PdrFrontEnd(self.s, imu_rate(t, self.s))
             self._front.gravity.reset_to(acc[: self.s.start_samples].mean(axis=0))
         fe = self._front.process(t, acc, self._phone.gyro_at(t))
-        self._imu_last_t = int(t[-1])
         self._released_t = int(t[-1])
         tm, vm = self._phone.done_upto(int(t[-1]))
         self._out.events.extend(self._front.process_mag(tm, vm))
@@ -315,8 +297,8 @@ class PersonTracker:
         open_since = self._front.steps.open_since_ns() if self._front is not None else None
         return schedule.horizon(
             self._finished,
-            self._uwb_first_t,
-            self._uwb_last_t,
+            self._uwb.first_t,
+            self._uwb.last_t,
             self._phone.last_seen(),
             self._released_t,
             open_since,
@@ -332,12 +314,13 @@ class PersonTracker:
             cands = []
             if self._steps and self._steps[0].apply_t <= horizon:
                 cands.append((self._steps[0].apply_t, 1, "step"))
-            if self._fixes:
-                tf = int(self._fixes[0][0] - self.clock_offset_ns) - self.lag.lag_ns
+            uwb = self._uwb
+            if uwb.fixes:
+                tf = int(uwb.fixes[0][0] - self.clock_offset_ns) - self.lag.lag_ns
                 if tf <= horizon:
                     cands.append((tf, 0, "fix"))
-            if self._ranges:
-                tr = int(self._ranges[0][0] - self.clock_offset_ns)
+            if uwb.ranges:
+                tr = int(uwb.ranges[0][0] - self.clock_offset_ns)
                 if tr <= horizon:
                     cands.append((tr, 0, "range"))
             if not cands:
@@ -346,7 +329,7 @@ class PersonTracker:
             if kind == "step":
                 self._on_step(self._steps.popleft())
             elif kind == "fix":
-                tu, x, y, q = self._fixes.popleft()
+                tu, x, y, q = uwb.fixes.popleft()
                 tp = int(tu - self.clock_offset_ns)  # phone time, the lag not applied
                 self.lag.add_fix(tp, x, y)
                 self.clock.search.add_fix(tp, x, y)
@@ -370,10 +353,7 @@ class PersonTracker:
         return self._front.theta.at_time(t) if self._front is not None else 0.0
 
     def _imu_covers(self, t0: int, t1: int) -> bool:
-        if self._front is None:
-            return False
-        fe = self._front
-        return fe.theta.covers(t0, t1, self._interp_gap_ns, self._imu_gap_ns) and not fe.gyro_missing(t0, t1)
+        return self._front is not None and self._front.imu_covers(t0, t1)
 
     def _length(self, ps: PendingStep) -> float:
         if ps.length is None:
@@ -436,12 +416,8 @@ class PersonTracker:
         dur = max((r.t_end_ns - r.t_start_ns) / 1e9, 1e-3)
         step = StepEvent(r.t_start_ns, r.t_end_ns, r.a_max, r.a_min, (th1 - th0) / dur, L, r.samples)
         self._counts["steps"] += 1
-        self._last_step_len = L
-        self._recent_steps.append((r.t_end_ns, L))
-        if r.found_ns is None and self._stride.add(r.t_end_ns - r.t_start_ns):
+        if self._record.add(r.t_start_ns, r.t_end_ns, L, r.found_ns is not None, self.s):
             self._mount_stride(r.t_end_ns)
-        while self._recent_steps and self._recent_steps[0][0] < r.t_end_ns - self.s.speed_history_s * 1e9:
-            self._recent_steps.popleft()
         self._out.steps.append(step)
         self._out.events.append(TrackerEvent(r.t_end_ns, "step", round(L, 4)))
         self._mag_update(r.t_start_ns, r.t_end_ns)
@@ -463,7 +439,14 @@ class PersonTracker:
             return
         f = self.fused
         f.P, events = mounting.on_stride(
-            self._mount, self._front, t, self._stride.stride_ns, float(f.x[2]), f.P, f.heading_known, self.s
+            self._mount,
+            self._front,
+            t,
+            self._record.stride.stride_ns,
+            float(f.x[2]),
+            f.P,
+            f.heading_known,
+            self.s,
         )
         self._out.events.extend(TrackerEvent(t, "mount", v) for v in events)
 
@@ -474,7 +457,7 @@ class PersonTracker:
 
     def _ensure_started(self, t: int) -> None:
         """With no UWB at all, the tracks start at the origin with heading 0 (relative PDR)."""
-        if self.fused.ready or self._fixes or self._ranges or self._uwb_hist:
+        if self.fused.ready or self._uwb.queued or self._uwb_hist:
             return
         for f in (self.fused, self.pdr):
             f.x = np.zeros(3)
@@ -494,12 +477,12 @@ class PersonTracker:
             # θ is the pelvis yaw, which sways at the stride frequency; the person's heading (the
             # walking direction) is its average over the last stride (two steps).
             heading = float(f.x[2])
-            if trigger == "step" and self._front is not None and self._stride.stride_ns:
+            if trigger == "step" and self._front is not None and self._record.stride.stride_ns:
                 heading = heading_update.walking_heading(
                     heading,
                     self._front.theta,
                     int(f.t),
-                    self._stride.stride_ns,
+                    self._record.stride.stride_ns,
                     self._theta(int(f.t)),
                     self.s,
                 )
@@ -555,8 +538,8 @@ class PersonTracker:
         sigma = self.fix.sigma * fix_update.quality_factor(q, self.s)
         use_ranges = (
             self.s.uwb_mode == "auto"
-            and self._ranges_seen_t is not None
-            and t - self._ranges_seen_t < self.s.ranges_recent_s * 1e9
+            and self._uwb.ranges_seen_t is not None
+            and t - self._uwb.ranges_seen_t < self.s.ranges_recent_s * 1e9
         )
         z: tuple[float, float] = (x, y)
         f = self.fused
@@ -600,14 +583,7 @@ class PersonTracker:
 
     def _drop_before_clock_floor(self) -> None:
         """UWB data from before the time the clock was moved at (see _apply_clock_found)."""
-        floor = self.clock.floor_tu
-        lag = self.lag.lag_ns
-        while self._fixes and self._fixes[0][0] - lag < floor:
-            self._fixes.popleft()
-            self._counts["uwb_clock_dropped"] += 1
-        while self._ranges and self._ranges[0][0] < floor:
-            self._ranges.popleft()
-            self._counts["uwb_clock_dropped"] += 1
+        self._counts["uwb_clock_dropped"] += self._uwb.drop_before(self.clock.floor_tu, self.lag.lag_ns)
 
     def _apply_clock_found(self, t: int) -> None:
         """The walk showed the fixes ``clock.search.found`` seconds off (:mod:`tracker.clock`): move the
@@ -616,10 +592,7 @@ class PersonTracker:
         (the stretch had its fixes, at the wrong times), and the fused position is loosened to the
         fixes' noise so that the next ones place it (event ``clock_found``: the offset found, s)."""
         d = self.clock.take_found()
-        if self._uwb_first_t is not None:
-            self._uwb_first_t = int(self._uwb_first_t - d)
-        if self._uwb_last_t is not None:
-            self._uwb_last_t = int(self._uwb_last_t - d)
+        self._uwb.shift(d)
         f = self.fused
         # UWB data now before the filter's time, queued or still to come, is dropped (at the
         # master-clock time it maps to: whatever has arrived yet, the same data goes).
@@ -705,11 +678,7 @@ class PersonTracker:
 
     def snapshot_speed(self) -> float:
         """Walking speed (m/s): the step lengths of the last ``speed_window_s``."""
-        if not self._recent_steps or self.fused.t is None:
-            return 0.0
-        w = self.s.speed_window_s
-        dist = sum(length for t, length in self._recent_steps if t >= self.fused.t - w * 1e9)
-        return dist / w
+        return self._record.speed(self.fused.t, self.s)
 
     def _uwb_heading(self, t: int) -> None:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
@@ -740,7 +709,9 @@ class PersonTracker:
         f = self.fused
         m = self._front.mag_heading(ta, t)  # None unless calibrated readings cover [ta, t]
         if m is not None and m[1] < s.mag_gyro_consistency:
-            self._learn_mag_shift(t, ekf.wrap(z - m[0]))
+            ev = self._mag_shift.add(t, ekf.wrap(z - m[0]))
+            if ev is not None:
+                self._out.events.append(ev)
         if not f.heading_known:
             f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, s)
             f.heading_known = True
@@ -753,31 +724,22 @@ class PersonTracker:
         if u.accepted:
             f.x, f.P = u.x, u.P
 
-    def _learn_mag_shift(self, t: int, shift_n: float) -> None:
-        """Section IV: the constant shift between magnetic heading and the GF, learned from UWB."""
-        self._mag_shift_samples = (self._mag_shift_samples + [shift_n])[-self.s.mag_shift_samples_max :]
-        new = heading_update.mag_shift_estimate(self._mag_shift_samples, self.s)
-        if new is not None:
-            if self.mag_shift is None or abs(ekf.wrap(new - self.mag_shift)) > self.s.mag_shift_event_rad:
-                self._out.events.append(TrackerEvent(t, "mag_shift", round(new, 4)))
-            self.mag_shift = new
-
     # -- raw ranges --------------------------------------------------------------------------------
     def _on_range_epoch(self, horizon: int) -> None:
         """One epoch of ranges (same master time within range_epoch_s): UWB-only multilateration
         and, in 'auto' mode, one scalar EKF update per anchor."""
-        t0u = self._ranges[0][0]
-        epoch = range_update.pop_epoch(self._ranges, int(self.s.range_epoch_s * 1e9))
+        t0u = self._uwb.ranges[0][0]
+        epoch = range_update.pop_epoch(self._uwb.ranges, int(self.s.range_epoch_s * 1e9))
         t = int(t0u - self.clock_offset_ns)
-        self._ranges_seen_t = t
+        self._uwb.ranges_seen_t = t
         self._counts["ranges"] += len(epoch)
         tag_z = self.site.tag_height_m if self.site is not None else self.s.default_tag_height_m
-        anchors = np.array([self._anchors[a] for _, a, _ in epoch])
+        anchors = np.array([self._uwb.anchors[a] for _, a, _ in epoch])
         rng = np.array([r for _, _, r in epoch])
         f = self.fused
         if not f.ready:
             if len(epoch) >= self.s.range_min_anchors:
-                init = range_update.range_init(anchors, rng, tag_z, self._range_sigma, self.s)
+                init = range_update.range_init(anchors, rng, tag_z, self._range.sigma, self.s)
                 if init is not None:
                     f.x, f.P = init
                     f.t = t
@@ -790,19 +752,20 @@ class PersonTracker:
         self._advance_filter(f, t)
         self._advance_filter(self.pdr, t)
         s = self.s
-        f.x, f.P, self._range_sigma, self._shadow_bias, gated = range_update.epoch_update(
-            f.x, f.P, anchors, rng, tag_z, f.heading_known, self._range_sigma, self._shadow_bias, s
+        rn = self._range
+        f.x, f.P, rn.sigma, rn.shadow_bias, gated = range_update.epoch_update(
+            f.x, f.P, anchors, rng, tag_z, f.heading_known, rn.sigma, rn.shadow_bias, s
         )
         self._counts["ranges_gated"] += gated
         if gated < len(epoch):
             self._draw_between_steps("uwb")
-        if not self._fixes and len(epoch) >= self.s.range_min_anchors:
+        if not self._uwb.fixes and len(epoch) >= self.s.range_min_anchors:
             # No master fixes: the UWB-only track and the UWB history come from multilateration.
             res = multilaterate(anchors, rng, tag_z, x0=f.x[:2])
             if res is not None and res.ok:
                 x, y = float(res.xy[0]), float(res.xy[1])
                 self._emit_uwb(t, x, y)
-                self._uwb_hist.add(t, x, y, max(self._range_sigma, s.range_fix_sigma_min_m))
+                self._uwb_hist.add(t, x, y, max(self._range.sigma, s.range_fix_sigma_min_m))
                 self._uwb_hist.trim(t)
                 self._uwb_heading(t)
 

@@ -1,7 +1,7 @@
 """Raw UWB anchor ranges in the EKF, Section IV, Eq. 12 with h(x) = |anchor − blinker|.
 
 Pure functions; :class:`tracker.person.PersonTracker` keeps the learned range noise and body-shadow
-bias and calls them once per anchor of a range epoch. Frames: GF (m, m, rad).
+bias (:class:`RangeNoise`) and calls them once per anchor of a range epoch. Frames: GF (m, m, rad).
 """
 
 from __future__ import annotations
@@ -16,6 +16,15 @@ from numpy.typing import NDArray
 from tracker import ekf
 from tracker.settings import TrackerSettings
 from tracker.uwb import is_body_shadowed, multilaterate, range_model
+
+
+@dataclass
+class RangeNoise:
+    """What the ranges have taught so far: their σ (m, from ``range_sigma_init``) and the bias (m)
+    a body between anchor and blinker adds to a range."""
+
+    sigma: float
+    shadow_bias: float = 0.0
 
 
 @dataclass(frozen=True)

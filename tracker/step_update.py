@@ -9,6 +9,7 @@ Frames: GF (m, m, rad); times: phone clock (ns).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -224,3 +225,32 @@ class StrideClock:
         self.stride_ns = int(sum(self.durs)) if len(self.durs) == 2 else 0
         self.parity ^= 1
         return bool(self.stride_ns) and self.parity == 0
+
+
+@dataclass
+class StepRecord:
+    """The steps the filter has applied: the last one's length (m), the ends (phone ns) and
+    lengths of those within ``speed_history_s`` of the newest (for the walking speed), and the
+    stride they make (:class:`StrideClock`, of the steps found in time)."""
+
+    stride: StrideClock = field(default_factory=StrideClock)
+    recent: deque[tuple[int, float]] = field(default_factory=deque)
+    last_length: float = float("nan")
+
+    def add(self, t_start: int, t_end: int, length: float, found_late: bool, s: TrackerSettings) -> bool:
+        """One step applied, [t_start, t_end] ns of ``length`` m (found_late: found after its end,
+        it does not time the stride). Returns True when it ends a stride (:meth:`StrideClock.add`)."""
+        self.last_length = length
+        self.recent.append((t_end, length))
+        stride_end = not found_late and self.stride.add(t_end - t_start)
+        while self.recent and self.recent[0][0] < t_end - s.speed_history_s * 1e9:
+            self.recent.popleft()
+        return stride_end
+
+    def speed(self, t: int | None, s: TrackerSettings) -> float:
+        """Walking speed (m/s) at phone time t (ns): the lengths of the steps that ended within
+        ``speed_window_s`` before it, over that window; 0 without steps (or t None)."""
+        if not self.recent or t is None:
+            return 0.0
+        w = s.speed_window_s
+        return sum(length for te, length in self.recent if te >= t - w * 1e9) / w

@@ -1,6 +1,8 @@
 """UWB data as it is fed: checked and queued for the filter (UWB master clock).
 
-Pure checks on each datum; :class:`tracker.person.PersonTracker` owns the queues and counters.
+Pure checks on each datum (:func:`queue_fixes`, :func:`queue_ranges`), and :class:`UwbIntake`, the
+queues of one person with the site they are checked against and the phone-clock times the data
+reach; :class:`tracker.person.PersonTracker` keeps one and the counters.
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker.types import UwbFixes, UwbRanges
+from tracker.settings import TrackerSettings
+from tracker.types import Site, UwbFixes, UwbRanges
 
 
 def queue_fixes(
@@ -67,3 +70,68 @@ def queue_ranges(
         queue.append((int(t), str(a), float(r)))
         accepted.append(int(t))
     return accepted
+
+
+class UwbIntake:
+    """The UWB data of one person fed and not yet consumed by the filter.
+
+    ``fixes`` (t ns master clock, x m, y m, quality) and ``ranges`` (t ns master clock, anchor id,
+    range m) are queued in time order, checked against the site (its anchors and its bounds, with
+    ``site_margin_m``). ``first_t`` and ``last_t`` are the phone-clock times (ns) of the first and
+    the newest datum queued, through the clock offset at the time it was fed; ``ranges_seen_t`` the
+    phone time of the last epoch of raw ranges the filter consumed.
+    """
+
+    def __init__(self, s: TrackerSettings, site: Site | None) -> None:
+        self.s = s
+        self.fixes: deque[tuple[int, float, float, float]] = deque()
+        self.ranges: deque[tuple[int, str, float]] = deque()
+        self.first_t: int | None = None
+        self.last_t: int | None = None
+        self.ranges_seen_t: int | None = None
+        self.set_site(site)
+
+    def set_site(self, site: Site | None) -> None:
+        """Check the data fed from now on against ``site`` (None: any anchor is unknown, any fix inside)."""
+        self.anchors = site.anchor_xyz() if site is not None else {}
+        self.bounds = site.bounds(self.s.site_margin_m) if site is not None else None
+
+    def add_fixes(self, fixes: UwbFixes, offset_ns: float, counts: dict[str, int]) -> None:
+        """Queue master fixes (:func:`queue_fixes`); offset_ns: UWB master minus phone clock (ns)."""
+        for t in queue_fixes(fixes, self.bounds, self.fixes, counts):
+            self._note(t, offset_ns)
+
+    def add_ranges(self, ranges: UwbRanges, offset_ns: float, counts: dict[str, int]) -> None:
+        """Queue raw ranges (:func:`queue_ranges`); offset_ns: UWB master minus phone clock (ns)."""
+        for t in queue_ranges(ranges, self.anchors, self.ranges, counts):
+            self._note(t, offset_ns)
+
+    def _note(self, t_uwb: int, offset_ns: float) -> None:
+        t = int(t_uwb - offset_ns)
+        if self.first_t is None:
+            self.first_t = t
+        self.last_t = t if self.last_t is None else max(self.last_t, t)
+
+    @property
+    def queued(self) -> bool:
+        """Whether fixes or ranges wait for the filter."""
+        return bool(self.fixes or self.ranges)
+
+    def shift(self, d_ns: float) -> None:
+        """The clock offset moved by d_ns (ns): the data's phone times move by −d_ns."""
+        if self.first_t is not None:
+            self.first_t = int(self.first_t - d_ns)
+        if self.last_t is not None:
+            self.last_t = int(self.last_t - d_ns)
+
+    def drop_before(self, floor_tu: int, lag_ns: int) -> int:
+        """Drop the fixes whose time less the lag, and the ranges whose time, is before floor_tu
+        (ns, master clock). Returns how many were dropped."""
+        n = 0
+        while self.fixes and self.fixes[0][0] - lag_ns < floor_tu:
+            self.fixes.popleft()
+            n += 1
+        while self.ranges and self.ranges[0][0] < floor_tu:
+            self.ranges.popleft()
+            n += 1
+        return n

@@ -1,0 +1,49 @@
+"""StepRecord: the steps the filter has applied give the walking speed, the stride and the last length."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from tracker.settings import TrackerSettings
+from tracker.step_update import StepRecord
+
+S = TrackerSettings()
+
+
+def _walk(rec: StepRecord, n: int, dur_s: float, length: float, t0_s: float = 0.0) -> list[bool]:
+    ends = []
+    for i in range(n):
+        t0 = int((t0_s + i * dur_s) * 1e9)
+        ends.append(rec.add(t0, t0 + int(dur_s * 1e9), length, False, S))
+    return ends
+
+
+def test_every_second_step_ends_a_stride_and_a_step_found_late_does_not_time_it() -> None:
+    rec = StepRecord()
+    assert math.isnan(rec.last_length) and rec.speed(0, S) == 0.0
+    assert _walk(rec, 4, 0.5, 0.7) == [False, True, False, True]
+    assert rec.stride.stride_ns == int(1e9)
+    assert not rec.add(int(2e9), int(2.6e9), 0.8, True, S)  # found late: no stride, but applied
+    assert rec.last_length == 0.8 and rec.stride.stride_ns == int(1e9)
+
+
+def test_the_speed_is_the_steps_of_the_last_window_over_its_length() -> None:
+    rec = StepRecord()
+    _walk(rec, 40, 0.5, 0.7)  # 1.4 m/s for 20 s
+    t_end = int(20e9)
+    # within a step's length over the window (a step ending at the window's start counts)
+    assert rec.speed(t_end, S) == pytest.approx(1.4, abs=0.7 / S.speed_window_s + 1e-9)
+    assert rec.speed(None, S) == 0.0
+    # Standing still afterwards: the window empties.
+    assert rec.speed(t_end + int((S.speed_window_s + 0.01) * 1e9), S) == 0.0
+
+
+def test_only_the_steps_of_the_speed_history_are_kept() -> None:
+    rec = StepRecord()
+    n = int(3 * S.speed_history_s / 0.5)
+    _walk(rec, n, 0.5, 0.7)
+    newest = rec.recent[-1][0]
+    assert rec.recent[0][0] >= newest - S.speed_history_s * 1e9
+    assert len(rec.recent) <= S.speed_history_s / 0.5 + 1
