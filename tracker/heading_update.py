@@ -1,7 +1,8 @@
 """Heading corrections, Section IV, Eq. 9–11: the UWB course, the magnetometer, the stride heading.
 
-Pure functions, and the learner of the magnetometer's shift (:class:`MagShift`);
-:class:`tracker.person.PersonTracker` decides when to call them. Frames: GF
+Pure functions, the UWB course's schedule (:class:`UwbCourse`) and the learner of the
+magnetometer's shift (:class:`MagShift`); :class:`tracker.person.PersonTracker` decides when to
+call them. Frames: GF
 (x east, y north, θ from x counter-clockwise, rad); Θ is the gyro integral (rad, phone-time line).
 """
 
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +18,10 @@ from numpy.typing import NDArray
 from tracker import ekf, frames
 from tracker.settings import TrackerSettings
 from tracker.types import TrackerEvent
+
+if TYPE_CHECKING:
+    from tracker.pdr import PdrFrontEnd
+    from tracker.uwb_history import UwbHistory
 
 #: H of a heading measurement: Eq. 9, C = [0 0 1].
 H_HEADING = np.array([[0.0, 0.0, 1.0]])
@@ -48,6 +53,42 @@ def uwb_course(
     z = ekf.wrap(course + theta_b - 0.5 * (theta_b + theta_a))
     sig = math.sqrt((sig_a**2 + sig_b**2) / chord**2 + s.uwb_heading_sigma_floor**2)
     return z, sig
+
+
+class UwbCourse:
+    """When Eq. 11 measures: at most once per ``uwb_heading_window_s``·``uwb_heading_spacing``,
+    over the last ``uwb_heading_window_s`` of a walk the IMU covers and that turns by at most
+    ``uwb_heading_max_turn``, between UWB positions of enough fixes (two at
+    ``uwb_heading_two_fix_rate_hz`` and above, else one)."""
+
+    def __init__(self, s: TrackerSettings) -> None:
+        self.s = s
+        self.last_t: int | None = None  # phone time (ns) of the last course measured
+
+    def measure(self, t: int, fe: PdrFrontEnd, hist: UwbHistory) -> tuple[float, float, int] | None:
+        """The course (:func:`uwb_course`) ending at phone time t (ns), from the front end's
+        activity and Θ and the UWB history: (z rad, σ_z rad, the stretch's start t_a ns), or None
+        when none is due or the stretch does not give one."""
+        s = self.s
+        if not fe.moving_at(t):
+            return None
+        if self.last_t is not None and t - self.last_t < s.uwb_heading_window_s * s.uwb_heading_spacing * 1e9:
+            return None
+        ta = t - int(s.uwb_heading_window_s * 1e9)
+        if not fe.imu_covers(ta, t):
+            return None
+        th_a, th_b = fe.theta.at_time(ta), fe.theta.at_time(t)
+        if abs(th_b - th_a) > s.uwb_heading_max_turn:
+            return None
+        pa, pb = hist.position(ta), hist.position(t)
+        need = 2 if hist.rate() >= s.uwb_heading_two_fix_rate_hz else 1
+        if pa is None or pb is None or pa[2] < need or pb[2] < need:
+            return None
+        course = uwb_course(pa[0], pa[1], pb[0], pb[1], th_a, th_b, s)
+        if course is None:
+            return None
+        self.last_t = t
+        return course[0], course[1], ta
 
 
 def heading_init(

@@ -107,7 +107,7 @@ class PersonTracker:
         self._range = range_update.RangeNoise(self.s.range_sigma_init)
         self._uwb_hist = UwbHistory(self.s)
         self._beta = beta.BetaWindows()
-        self._last_heading_t: int | None = None
+        self._course = heading_update.UwbCourse(self.s)  # Eq. 11's schedule
         self._mag_shift = heading_update.MagShift(self.s)
         self._record = step_update.StepRecord()  # the steps applied: speed, stride, last length
         self._fused_drawn_t: int | None = None  # phone time of the last fused pose drawn
@@ -684,28 +684,12 @@ class PersonTracker:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
         initialisation, Section IV)."""
         s = self.s
-        if self._front is None or not self._front.moving_at(t):
+        if self._front is None:
             return
-        if (
-            self._last_heading_t is not None
-            and t - self._last_heading_t < s.uwb_heading_window_s * s.uwb_heading_spacing * 1e9
-        ):
-            return
-        ta = t - int(s.uwb_heading_window_s * 1e9)
-        if not self._imu_covers(ta, t):
-            return
-        if abs(self._theta(t) - self._theta(ta)) > s.uwb_heading_max_turn:
-            return
-        pa = self._uwb_hist.position(ta)
-        pb = self._uwb_hist.position(t)
-        need = 2 if self._uwb_hist.rate() >= s.uwb_heading_two_fix_rate_hz else 1
-        if pa is None or pb is None or pa[2] < need or pb[2] < need:
-            return
-        course = heading_update.uwb_course(pa[0], pa[1], pb[0], pb[1], self._theta(ta), self._theta(t), s)
+        course = self._course.measure(t, self._front, self._uwb_hist)
         if course is None:
             return
-        self._last_heading_t = t
-        z, sig = course
+        z, sig, ta = course
         f = self.fused
         m = self._front.mag_heading(ta, t)  # None unless calibrated readings cover [ta, t]
         if m is not None and m[1] < s.mag_gyro_consistency:
