@@ -314,10 +314,16 @@ class FixNoise:
     #: to them, m GF), the partners of later fixes ``uwb_sigma_pair_s`` on; the running sum.
     recent: deque[tuple[int, float, float, float, float]] = field(default_factory=deque)
     cum: tuple[float, float] = (0.0, 0.0)
+    #: The errors' correlation in time, from the same differences at two lags (FixCorrelation).
+    corr: FixCorrelation | None = None
 
     @classmethod
     def new(cls, s: TrackerSettings) -> FixNoise:
-        return cls(deque(maxlen=s.uwb_sigma_window), second2=deque(maxlen=s.uwb_sigma_window))
+        return cls(
+            deque(maxlen=s.uwb_sigma_window),
+            second2=deque(maxlen=s.uwb_sigma_window),
+            corr=FixCorrelation.new(s) if s.uwb_corr_learn else None,
+        )
 
     def known(self, s: TrackerSettings) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""
@@ -337,6 +343,128 @@ class FixNoise:
         return a[n // 2] if n % 2 else (a[n // 2 - 1] + a[n // 2]) / 2
 
 
+class SortedWindow:
+    """The last ``n`` values in arrival order and the same values sorted (for a median or a
+    trimmed mean without sorting at each one)."""
+
+    def __init__(self, n: int) -> None:
+        self.order: deque[float] = deque(maxlen=n)
+        self.sorted: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+    def add(self, v: float) -> None:
+        """One value into the window (the oldest leaves when it is full)."""
+        if len(self.order) == self.order.maxlen:
+            del self.sorted[bisect.bisect_left(self.sorted, self.order[0])]
+        self.order.append(v)
+        bisect.insort(self.sorted, v)
+
+    def trimmed_mean(self, share: float) -> float:
+        """The mean of the smallest ``share`` of the values (NaN when empty)."""
+        m = max(1, int(len(self.sorted) * share))
+        return sum(self.sorted[:m]) / m if self.sorted else float("nan")
+
+
+def variogram_ratio(tau: float, h_short: float, h_long: float) -> float:
+    """D(h_short)/D(h_long) of errors with an exponential correlation exp(−|Δ|/τ) (τ, lags in s):
+    a difference of two such errors Δ apart has 2σ²(1 − e^{−Δ/τ}) per axis. 1 for white noise
+    (τ = 0), h_short/h_long as τ grows without bound."""
+    if tau <= 0:
+        return 1.0
+    return (1.0 - math.exp(-h_short / tau)) / (1.0 - math.exp(-h_long / tau))
+
+
+def correlation_time(q: float, h_short: float, h_long: float, tau_max: float) -> float:
+    """τ (s) whose :func:`variogram_ratio` is q, by bisection (it falls as τ grows): 0 for q ≥ 1,
+    ``tau_max`` where even that does not bring the ratio down to q."""
+    if not q < 1.0 or not 0.0 < h_short < h_long:
+        return 0.0
+    if q <= variogram_ratio(tau_max, h_short, h_long):
+        return tau_max
+    lo, hi = 0.0, tau_max
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if variogram_ratio(mid, h_short, h_long) > q:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@dataclass
+class FixCorrelation:
+    """The fix errors' correlation in time, learned from what the PDR cannot explain at two lags.
+
+    For each fix with a known heading, d = (z_k − z_j) − Δp_PDR, with j the fix just before (the
+    short lag: a fix interval, under half of ``uwb_sigma_pair_s``) and with j the partner of
+    :func:`learn_fix_noise` (the long lag, ``uwb_sigma_pair_s`` or more). Errors with an exponential
+    correlation over τ have E|d|² = 4σ²(1 − e^{−Δ/τ}) at lag Δ (:func:`variogram_ratio`): white
+    noise gives the same at both lags, correlated noise less at the short one. The PDR's
+    displacement over half a second is good to centimetres, so its own error hardly enters either.
+
+    Each lag keeps its last ``uwb_corr_window`` |d|² and lags. Every ``uwb_corr_refit_pairs`` long
+    pairs, from ``uwb_corr_min_pairs`` of each on, the ratio q of their means over the smallest
+    ``uwb_corr_trim`` (NLOS outliers left out, the same share of both) gives τ
+    (:func:`correlation_time`, at most ``uwb_corr_tau_max_s``); q ≥ ``uwb_corr_white_ratio`` is
+    white noise (τ = 0): the ratio's own noise, and the PDR's displacement over the long lag, are
+    a few hundredths of it. A source below 4 Hz has no short lag and stays white.
+    """
+
+    short: SortedWindow
+    long: SortedWindow
+    short_lag: deque[float]
+    long_lag: deque[float]
+    tau: float = 0.0  # s: the correlation time (0: white)
+    h_long: float = 0.0  # s: the long pairs' mean lag at the last fit
+    since_fit: int = 0
+
+    @classmethod
+    def new(cls, s: TrackerSettings) -> FixCorrelation:
+        n = s.uwb_corr_window
+        return cls(SortedWindow(n), SortedWindow(n), deque(maxlen=n), deque(maxlen=n))
+
+    def add_short(self, d2: float, lag_ns: int) -> None:
+        """|d|² (m²) of two consecutive fixes lag_ns apart."""
+        self.short.add(d2)
+        self.short_lag.append(lag_ns / 1e9)
+
+    def add_long(self, d2: float, lag_ns: int, s: TrackerSettings) -> None:
+        """|d|² (m²) of a long pair lag_ns apart; refits τ when due."""
+        self.long.add(d2)
+        self.long_lag.append(lag_ns / 1e9)
+        self.since_fit += 1
+        if self.since_fit >= s.uwb_corr_refit_pairs:
+            self.since_fit = 0
+            self.fit(s)
+
+    def ratio(self, s: TrackerSettings) -> float | None:
+        """q = D(short)/D(long) from the trimmed means; None before ``uwb_corr_min_pairs`` of each."""
+        if len(self.short) < s.uwb_corr_min_pairs or len(self.long) < s.uwb_corr_min_pairs:
+            return None
+        d_long = self.long.trimmed_mean(s.uwb_corr_trim)
+        return self.short.trimmed_mean(s.uwb_corr_trim) / d_long if d_long > 0 else None
+
+    def fit(self, s: TrackerSettings) -> None:
+        """τ from the windows (see the class docstring)."""
+        q = self.ratio(s)
+        if q is None or q >= s.uwb_corr_white_ratio:
+            self.tau = 0.0
+            return
+        h_s = sum(self.short_lag) / len(self.short_lag)
+        self.h_long = sum(self.long_lag) / len(self.long_lag)
+        self.tau = correlation_time(q, h_s, self.h_long, s.uwb_corr_tau_max_s)
+
+    def sill(self, s: TrackerSettings) -> float:
+        """The factor on the σ of the long pairs (:func:`noise_sigma`, which takes the noise for
+        white) that gives the noise's own level: pairs h apart see 1 − e^{−h/τ} of its variance, so
+        σ = σ_pairs/√(1 − e^{−h/τ}), at most ``uwb_corr_sill_max``; exactly 1 while it is white."""
+        if not self.tau:
+            return 1.0
+        return min(1.0 / math.sqrt(1.0 - math.exp(-self.h_long / self.tau)), s.uwb_corr_sill_max)
+
+
 def learn_fix_noise(
     state: FixNoise, t: int, x: float, y: float, heading_known: bool, s: TrackerSettings
 ) -> float | None:
@@ -353,7 +481,13 @@ def learn_fix_noise(
     follows the fixes instead of averaging them (simulated belt walk with such 0.3 m noise:
     fused/UWB-only 0.86 with consecutive pairs, 0.69 with pairs 0.5 s apart, 0.70 with the true σ).
     Over ``uwb_sigma_pair_s`` such errors have largely decorrelated, and the PDR's displacement is
-    still good to centimetres; for white noise both give the same σ."""
+    still good to centimetres; for white noise both give the same σ. What they have not (errors
+    correlated over a second or more: a master's heavier smoothing, a walk through one place's
+    multipath) the same differences at a fix's own interval tell (:class:`FixCorrelation`): σ is
+    then the noise's level, σ of the pairs times :meth:`FixCorrelation.sill` (within
+    ``uwb_sigma_min``–``uwb_sigma_max``), and the fixes are not taken for better than they are
+    (simulated belt walks of another simulator, 0.25 m noise correlated over 0.5, 1 and 2 s:
+    fused/UWB-only 0.53 → 0.47, 0.69 → 0.62, 0.75 → 0.70; white noise: the same to the bit)."""
     prev, disp, prev2 = state.prev, state.disp, state.prev2
     state.prev, state.prev2 = (t, x, y), prev
     state.disp = [0.0, 0.0]
@@ -365,6 +499,11 @@ def learn_fix_noise(
     cx, cy = state.cum[0] + disp[0], state.cum[1] + disp[1]
     state.cum = (cx, cy)
     recent = state.recent
+    corr = state.corr
+    if corr is not None and recent:
+        tp, xp, yp, cxp, cyp = recent[-1]  # the fix just before: the short lag
+        if 0 < t - tp < s.uwb_sigma_pair_s * 1e9 / 2:
+            corr.add_short(fix_difference2(x, y, (tp, xp, yp), [cx - cxp, cy - cyp]), t - tp)
     recent.append((t, x, y, cx, cy))
     latest = t - int(s.uwb_sigma_pair_s * 1e9)  # the partner's latest time
     while len(recent) > 2 and recent[1][0] <= latest:
@@ -372,10 +511,15 @@ def learn_fix_noise(
     tj, xj, yj, cxj, cyj = recent[0]
     if tj > latest or t - tj > s.uwb_sigma_max_gap_s * 1e9:
         return None
-    state.add(fix_difference2(x, y, (tj, xj, yj), [cx - cxj, cy - cyj]))
+    d2 = fix_difference2(x, y, (tj, xj, yj), [cx - cxj, cy - cyj])
+    state.add(d2)
+    if corr is not None:
+        corr.add_long(d2, t - tj, s)
     if len(state.diff2) < s.uwb_sigma_min_pairs:
         return None
-    return noise_sigma(state.median(), s)
+    sigma = noise_sigma(state.median(), s)
+    sill = corr.sill(s) if corr is not None else 1.0
+    return sigma if sill == 1.0 else _clip(sigma * sill, s.uwb_sigma_min, s.uwb_sigma_max)
 
 
 def _learn_from_second_differences(

@@ -201,6 +201,31 @@ class TrackerSettings:
     uwb_sigma_pair_s: float = 0.5
     #: ... and at most this far (s): over longer ones the PDR's own drift counts.
     uwb_sigma_max_gap_s: float = 2.0
+    #: The fix errors' correlation in time (tracker/fix_update.py: FixCorrelation), from what the
+    #: PDR cannot explain over two lags, consecutive fixes and the pairs above: a master that smooths
+    #: its fixes, or the multipath of a place walked through slowly, makes errors that do not
+    #: average out fix by fix, and a filter that takes them for white follows them. Learned and
+    #: used (False: every fix's error independent, as Eq. 12 has it) ...
+    uwb_corr_learn: bool = True
+    #: ... over this many pairs of each lag (half a minute at 10 Hz: the ratio of two noisy means
+    #: must be good to a few per cent to tell white noise from correlated) ...
+    uwb_corr_window: int = 300
+    #: ... from this many on ...
+    uwb_corr_min_pairs: int = 100
+    #: ... each the mean of its smallest share (NLOS outliers and the pairs they make left out) ...
+    uwb_corr_trim: float = 0.8
+    #: ... refitted every this many pairs ...
+    uwb_corr_refit_pairs: int = 10
+    #: ... where a ratio of the short lag's mean |d|² to the long lag's at or above this is white
+    #: noise (the ratio's own noise over the window is a few hundredths, and the PDR's displacement
+    #: over the long lag adds a little; errors correlated over 0.1 s would give 0.64 at 10 Hz, and
+    #: raise σ by 0.3 %) ...
+    uwb_corr_white_ratio: float = 0.8
+    #: ... with a correlation time of at most this (s) ...
+    uwb_corr_tau_max_s: float = 2.0
+    #: ... and the noise's level (its sill, which pairs at the long lag see only in part) at most
+    #: this factor over what they see.
+    uwb_corr_sill_max: float = 2.0
     #: Before the heading is known the noise comes from second differences of fixes whose two
     #: intervals differ by at most this share (a dropped fix breaks the even spacing).
     uwb_second_diff_spacing: float = 0.3
