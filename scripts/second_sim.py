@@ -1,6 +1,6 @@
 """A second, independent walk simulator: a check of the tracker on data ``loggers.sim`` did not make.
 
-    python scripts/second_sim.py [--seeds 0,1] [--out DIR] [--setting NAME=VALUE ...]
+    python scripts/second_sim.py [--seeds 0,1] [--out DIR] [--only TEXT] [--setting NAME=VALUE ...]
 
 The tracker is tuned on real walks and checked on the bench's own simulator; a second simulator,
 written apart from it with other choices at every step, shows what holds on walks neither was
@@ -14,7 +14,8 @@ ahead, white or first-order Gauss-Markov noise, NLOS outliers and an optional la
 
 Each walk is tracked by ``humantrack track``'s code (:func:`server.cli.track.track`, offline) and
 scored as the live map is ("time": the fused pose against where the walker was at its time), beside
-the fixes alone (each against where the walker was at the fix's true time). ``--setting`` runs a
+the fixes alone (each against where the walker was at the fix's true time; in an outage there are
+none to score, while the fused track goes on with the PDR). ``--setting`` runs a
 second column with TrackerSettings fields changed (``uwb_corr_learn=false``), to compare.
 Prints a row per walk and the mean ratio per variant.
 """
@@ -57,7 +58,8 @@ SITE = {
 @dataclass(frozen=True)
 class Variant:
     """One kind of walk: the phone's carry and the fixes' rate, noise (m per axis), correlation
-    time (s, 0 white), lag (s) and outlier share."""
+    time (s, 0 white), lag (s), outlier share and an outage (no fixes for outage_s from a
+    third of the walk on)."""
 
     name: str
     mount: str = "belt"
@@ -66,6 +68,7 @@ class Variant:
     corr_s: float = 0.0
     lag_s: float = 0.0
     outliers: float = 0.03
+    outage_s: float = 0.0
 
 
 VARIANTS = (
@@ -81,6 +84,8 @@ VARIANTS = (
     Variant("belt, correlated 2 s", corr_s=2.0),
     Variant("front, correlated 1 s, lag 0.1 s", mount="front", corr_s=1.0, lag_s=0.1),
     Variant("pocket, correlated 1 s", mount="pocket", corr_s=1.0),
+    Variant("belt, a 30 s outage", outage_s=30.0),
+    Variant("front, a 60 s outage", mount="front", outage_s=60.0),
 )
 
 
@@ -212,6 +217,9 @@ def write_walk(out: Path, var: Variant, seed: int) -> None:
     ang, dist = rng.uniform(0, 2 * math.pi, bad.sum()), rng.uniform(1.0, 3.0, bad.sum())
     fx[bad] += dist * np.cos(ang)
     fy[bad] += dist * np.sin(ang)
+    if var.outage_s:
+        gone = (tf >= t[-1] / 3) & (tf < t[-1] / 3 + var.outage_s)
+        tf, fx, fy, k = tf[~gone], fx[~gone], fy[~gone], int((~gone).sum())
     t_master = T0_NS + np.round(tf * 1e9).astype(np.int64) + CLOCK_OFFSET_NS
     with open(out / "uwb.csv", "w", encoding="utf-8") as fh:
         fh.write("time_ns,tag,x,y\n")
@@ -247,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="0,1", help="comma-separated seeds (default 0,1)")
     p.add_argument("--out", help="keep the walks in this folder (default: a temporary one)")
+    p.add_argument("--only", default="", help="only the walks whose name holds this text")
     p.add_argument(
         "--setting",
         action="append",
@@ -270,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
                 else ""
             )
         )
-        for var in VARIANTS:
+        for var in (v for v in VARIANTS if args.only in v.name):
             ratios, others = [], []
             for seed in seeds:
                 d = root / f"{var.name.replace(' ', '_').replace(',', '')}_{seed}"
