@@ -59,7 +59,8 @@ SITE = {
 class Variant:
     """One kind of walk: the phone's carry and the fixes' rate, noise (m per axis), correlation
     time (s, 0 white), lag (s), outlier share and an outage (no fixes for outage_s from a
-    third of the walk on)."""
+    third of the walk on); the phone's rate (FS_HZ / phone_every) and whether it sends the
+    accelerometer split into gravity and the rest (Android's calibrated sensors)."""
 
     name: str
     mount: str = "belt"
@@ -69,6 +70,8 @@ class Variant:
     lag_s: float = 0.0
     outliers: float = 0.03
     outage_s: float = 0.0
+    phone_every: int = 1
+    split: bool = False
 
 
 VARIANTS = (
@@ -84,6 +87,9 @@ VARIANTS = (
     Variant("belt, correlated 2 s", corr_s=2.0),
     Variant("front, correlated 1 s, lag 0.1 s", mount="front", corr_s=1.0, lag_s=0.1),
     Variant("pocket, correlated 1 s", mount="pocket", corr_s=1.0),
+    Variant("belt, phone at 50 Hz", phone_every=2),
+    Variant("front, phone at 50 Hz, split", mount="front", phone_every=2, split=True),
+    Variant("pocket, accelerometer split", mount="pocket", split=True),
     Variant("belt, a 30 s outage", outage_s=30.0),
     Variant("front, a 60 s outage", mount="front", outage_s=60.0),
 )
@@ -167,11 +173,12 @@ def write_walk(out: Path, var: Variant, seed: int) -> None:
     field = np.array([0.0, 22.0, -42.0])
     hard = rng.normal(0, 15, 3)
     yaw_dot, roll_dot = np.gradient(yaw, dt), np.gradient(roll, dt)
-    acc, gyr, mag = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    acc, gyr, mag, grav = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     for i in range(n):
         body = _rot(2, yaw[i]) @ _rot(0, roll[i])  # body → world
         phone = body @ M  # phone → world
         acc[i] = phone.T @ force[i]
+        grav[i] = phone.T @ np.array([0.0, 0.0, G])
         gyr[i] = M.T @ (np.array([roll_dot[i], 0.0, 0.0]) + body.T @ np.array([0.0, 0.0, yaw_dot[i]]))
         rack = np.array([12.0, -8.0, 5.0]) if 10 < x[i] < 14 and y[i] < 4 else 0.0
         mag[i] = phone.T @ (field + rack) + hard
@@ -183,14 +190,16 @@ def write_walk(out: Path, var: Variant, seed: int) -> None:
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "phone.jsonl", "w", encoding="utf-8") as fh:
         per = int(FS_HZ)
+        e = var.phone_every
+        if var.split:  # Android's calibrated accelerometer (gravity removed) and its gravity sensor
+            accel = [("accelerometer", stamps[0], acc - grav, e), ("gravity", stamps[0], grav, e)]
+        else:
+            accel = [("totalacceleration", stamps[0], acc, e)]
+        sensors = [*accel, ("gyroscope", stamps[1], gyr, e), ("magnetometer", stamps[2], mag, 2 * e)]
         for m, i0 in enumerate(range(0, n, per), 1):
             payload = [
                 {"name": name, "time": int(ts[i]), "values": {"x": vv[i, 0], "y": vv[i, 1], "z": vv[i, 2]}}
-                for name, ts, vv, every in (
-                    ("totalacceleration", stamps[0], acc, 1),
-                    ("gyroscope", stamps[1], gyr, 1),
-                    ("magnetometer", stamps[2], mag, 2),  # 50 Hz
-                )
+                for name, ts, vv, every in sensors
                 for i in range(i0, min(n, i0 + per))
                 if i % every == 0
             ]
