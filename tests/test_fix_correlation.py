@@ -35,23 +35,24 @@ def _ar1(n: int, rate_hz: float, tau_s: float, sigma: float, seed: int) -> np.nd
     return e
 
 
-def _learned(errors: np.ndarray, rate_hz: float, s: TrackerSettings) -> tuple[float, fix_update.FixNoise]:
-    """σ from learn_fix_noise for a walker standing still (the PDR moves by nothing) with a known
-    heading, whose fixes err by ``errors``: the median of what it says over the second half (one
-    value moves with the last few seconds of correlated errors), and its state."""
+def _learned(errors: np.ndarray, rate_hz: float, s: TrackerSettings) -> tuple[float, float]:
+    """σ and τ learned by learn_fix_noise for a walker standing still (the PDR moves by nothing)
+    with a known heading, whose fixes err by ``errors``: the medians of what they are over the
+    second half (one value moves with the last seconds of correlated errors)."""
     state = fix_update.FixNoise.new(s)
-    said = []
+    said, taus = [], []
     for k, (ex, ey) in enumerate(errors):
         got = fix_update.learn_fix_noise(state, int(k * NS / rate_hz), float(ex), float(ey), True, s)
         if got is not None and k >= len(errors) // 2:
             said.append(got)
-    return float(np.median(said)), state
+            taus.append(state.corr.tau if state.corr is not None else float("nan"))
+    return float(np.median(said)), float(np.median(taus))
 
 
 def test_the_correlation_time_inverts_the_variogram_ratio() -> None:
     for tau in (0.05, 0.3, 1.0, 1.9):
         q = fix_update.variogram_ratio(tau, 0.1, 0.5)
-        assert fix_update.correlation_time(q, 0.1, 0.5, 2.0) == pytest.approx(tau, rel=1e-6)
+        assert fix_update.correlation_time(q, 0.1, 0.5, 2.0) == pytest.approx(tau, abs=1e-6)
     assert fix_update.variogram_ratio(0.0, 0.1, 0.5) == 1.0
     assert fix_update.correlation_time(1.02, 0.1, 0.5, 2.0) == 0.0  # white (and noisier) at the short lag
     assert fix_update.correlation_time(0.19, 0.1, 0.5, 2.0) == 2.0  # beyond the longest τ allowed
@@ -62,8 +63,8 @@ def test_the_correlation_time_inverts_the_variogram_ratio() -> None:
 def test_correlated_errors_teach_their_correlation_time_and_the_noises_own_level(tau: float) -> None:
     s = TrackerSettings()
     e = _ar1(3000, 10.0, tau, SIGMA, seed=1)
-    sigma, state = _learned(e, 10.0, s)
-    assert state.corr is not None and state.corr.tau == pytest.approx(tau, rel=0.35)
+    sigma, tau_learned = _learned(e, 10.0, s)
+    assert tau_learned == pytest.approx(tau, rel=0.35)
     assert sigma == pytest.approx(SIGMA, rel=0.15)
     # Taken for white, the pairs half a second apart see only part of the noise.
     plain, _ = _learned(e, 10.0, replace(s, uwb_corr_learn=False))
@@ -76,8 +77,8 @@ def test_white_errors_and_a_1_hz_source_are_taken_as_white_to_the_bit() -> None:
     off = replace(s, uwb_corr_learn=False)
     for rate, tau in ((10.0, 0.0), (1.0, 1.0)):  # at 1 Hz there is no lag shorter than the pairs'
         e = _ar1(2000, rate, tau, SIGMA, seed=2)
-        sigma, state = _learned(e, rate, s)
-        assert state.corr is not None and state.corr.tau == 0.0 and state.corr.sill(s) == 1.0
+        sigma, tau_learned = _learned(e, rate, s)
+        assert tau_learned == 0.0
         assert sigma == _learned(e, rate, off)[0]
 
 

@@ -356,10 +356,11 @@ class SortedWindow:
 
     def add(self, v: float) -> None:
         """One value into the window (the oldest leaves when it is full)."""
-        if len(self.order) == self.order.maxlen:
-            del self.sorted[bisect.bisect_left(self.sorted, self.order[0])]
-        self.order.append(v)
-        bisect.insort(self.sorted, v)
+        order, srt = self.order, self.sorted
+        if len(order) == order.maxlen:
+            del srt[bisect.bisect_left(srt, order[0])]
+        order.append(v)
+        bisect.insort(srt, v)
 
     def trimmed_mean(self, share: float) -> float:
         """The mean of the smallest ``share`` of the values (NaN when empty)."""
@@ -376,6 +377,10 @@ def variogram_ratio(tau: float, h_short: float, h_long: float) -> float:
     return (1.0 - math.exp(-h_short / tau)) / (1.0 - math.exp(-h_long / tau))
 
 
+#: Bisection steps of :func:`correlation_time`: τ to ``tau_max``·2⁻²⁴ (0.1 µs at 2 s).
+CORRELATION_TIME_STEPS = 24
+
+
 def correlation_time(q: float, h_short: float, h_long: float, tau_max: float) -> float:
     """τ (s) whose :func:`variogram_ratio` is q, by bisection (it falls as τ grows): 0 for q ≥ 1,
     ``tau_max`` where even that does not bring the ratio down to q."""
@@ -384,7 +389,7 @@ def correlation_time(q: float, h_short: float, h_long: float, tau_max: float) ->
     if q <= variogram_ratio(tau_max, h_short, h_long):
         return tau_max
     lo, hi = 0.0, tau_max
-    for _ in range(40):
+    for _ in range(CORRELATION_TIME_STEPS):
         mid = 0.5 * (lo + hi)
         if variogram_ratio(mid, h_short, h_long) > q:
             lo = mid

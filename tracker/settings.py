@@ -214,8 +214,9 @@ class TrackerSettings:
     uwb_corr_min_pairs: int = 100
     #: ... each the mean of its smallest share (NLOS outliers and the pairs they make left out) ...
     uwb_corr_trim: float = 0.8
-    #: ... refitted every this many pairs ...
-    uwb_corr_refit_pairs: int = 10
+    #: ... refitted every this many pairs (5 s at 10 Hz: the correlation of a source changes
+    #: slowly, and a fit costs some 20 µs) ...
+    uwb_corr_refit_pairs: int = 50
     #: ... where a ratio of the short lag's mean |d|² to the long lag's at or above this is white
     #: noise (the ratio's own noise over the window is a few hundredths, and the PDR's displacement
     #: over the long lag adds a little; errors correlated over 0.1 s would give 0.64 at 10 Hz, and
