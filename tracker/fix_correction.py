@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from tracker import fix_update
 from tracker.settings import TrackerSettings
 from tracker.step_update import FilterState
+from tracker.types import TrackerEvent
 
 #: What a fix did to the filter (:attr:`Correction.action`).
 UPDATED, GATED, LOCKOUT, REWEIGHT, REINIT = "updated", "gated", "lockout", "reweight", "reinit"
@@ -63,6 +64,9 @@ class FixCorrector:
         self._guard_run = fix_update.GuardRun()
         #: Fixes refused in a row (phone t ns, ν (2,) m, z (2,) m).
         self._gated_run: list[tuple[int, NDArray[np.float64], tuple[float, float]]] = []
+        #: 'fix_noise' (σ m) and 'fix_corr' (τ s) events as what is learned moves; the caller drains.
+        self.events: list[TrackerEvent] = []
+        self._reported: tuple[float | None, float] = (None, 0.0)  # σ and τ last reported
 
     def forget_fixes(self) -> None:
         """The fixes were at the wrong times (a clock offset found): the noise learner's pairs and
@@ -76,6 +80,23 @@ class FixCorrector:
         sigma = fix_update.learn_fix_noise(self.noise, t, x, y, heading_known, self.s)
         if sigma is not None:
             self.sigma = sigma
+            self._report(t)
+
+    def _report(self, t: int) -> None:
+        """Events of the noise learned: 'fix_noise' (σ, m) when it has moved by
+        ``uwb_sigma_report_rel`` of the last reported, 'fix_corr' (τ, s; 0 white) when the errors'
+        correlation time has moved by ``uwb_corr_report_s`` or turned white or correlated."""
+        s = self.s
+        sig, tau = self._reported
+        if sig is None or abs(self.sigma - sig) >= s.uwb_sigma_report_rel * sig:
+            sig = self.sigma
+            self.events.append(TrackerEvent(t, "fix_noise", round(sig, 3)))
+        corr = self.noise.corr
+        new_tau = corr.tau if corr is not None else 0.0
+        if abs(new_tau - tau) >= s.uwb_corr_report_s or (new_tau == 0.0) != (tau == 0.0):
+            tau = new_tau
+            self.events.append(TrackerEvent(t, "fix_corr", round(tau, 2)))
+        self._reported = (sig, tau)
 
     def correct(
         self, f: FilterState, t: int, z: tuple[float, float], sigma: float, moving: bool

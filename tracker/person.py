@@ -347,6 +347,8 @@ class PersonTracker:
         self.lag.events.clear()
         self._out.events.extend(self.offset.events)  # 'fix_offset' events
         self.offset.events.clear()
+        self._out.events.extend(self.fix.events)  # 'fix_noise' and 'fix_corr' events
+        self.fix.events.clear()
 
     # -- prediction ------------------------------------------------------------------------------
     def _theta(self, t: int) -> float:

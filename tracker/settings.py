@@ -227,6 +227,14 @@ class TrackerSettings:
     #: ... and the noise's level (its sill, which pairs at the long lag see only in part) at most
     #: this factor over what they see.
     uwb_corr_sill_max: float = 2.0
+    #: The learned fix noise is reported (event 'fix_noise', m) when it has moved by this share of
+    #: the value last reported: the median of 60 pairs wanders by a tenth or so within a few
+    #: seconds, a quarter is the source or the place changing (a simulated warehouse's NLOS
+    #: aisles: some 10 events a minute; a clean walk: a few) ...
+    uwb_sigma_report_rel: float = 0.25
+    #: ... and its correlation time (event 'fix_corr', s) by this much, or from white to
+    #: correlated and back.
+    uwb_corr_report_s: float = 0.2
     #: Before the heading is known the noise comes from second differences of fixes whose two
     #: intervals differ by at most this share (a dropped fix breaks the even spacing).
     uwb_second_diff_spacing: float = 0.3

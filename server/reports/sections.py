@@ -225,7 +225,8 @@ def activity(v: VariantData, data: ReportInput, rs: ReportSettings, start: int, 
 
 
 def learning(v: VariantData, rs: ReportSettings, t0: int) -> dict[str, Any]:
-    """β, step length, samples per step l, biases, magnetometer calibration; when each became stable."""
+    """β, step length, samples per step l, biases, the UWB fix noise and its correlation time,
+    magnetometer calibration; when each became stable."""
     out: dict[str, Any] = {}
     tb, beta = _event_series(v.events, "beta")
     tl, ell = _event_series(v.events, "samples_per_step")
@@ -251,6 +252,10 @@ def learning(v: VariantData, rs: ReportSettings, t0: int) -> dict[str, Any]:
     series("samples_per_step", tl, ell, stable_since(tl, ell, rs.l_rel_tol, 0.0), "samples")
     series("gyro_bias", tg, gyro, stable_since(tg, gyro, 0.0, rs.gyro_bias_abs_tol), "rad/s")
     series("acc_bias", ta, acc, stable_since(ta, acc, 0.0, rs.acc_bias_abs_tol), "m/s²")
+    tn, sig = _event_series(v.events, "fix_noise")
+    series("fix_sigma", tn, sig, stable_since(tn, sig, rs.fix_sigma_rel_tol, 0.0), "m")
+    tc, tau = _event_series(v.events, "fix_corr")
+    series("fix_corr", tc, tau, None, "s")
     series("step_length", steps_t, lengths, None, "m")
     out["step_length"]["mean"] = float(np.nanmean(lengths)) if len(lengths) else None
     out["step_samples"] = {"t_s": _secs(steps_t, t0), "value": samples}

@@ -25,6 +25,7 @@ class ReportSettings:
     residual_max_dt_s: a range is compared with the track only if an estimate lies within this time.
     beta_rel_tol, l_rel_tol: β / l count as stable once they stay within this fraction of their final value.
     gyro_bias_abs_tol (rad/s), acc_bias_abs_tol (m/s²): the same for the biases, as absolute bands.
+    fix_sigma_rel_tol: the learned UWB fix noise σ, the same as a fraction (it follows the place).
     """
 
     stop_speed_mps: float = 0.1
@@ -41,4 +42,5 @@ class ReportSettings:
     l_rel_tol: float = 0.10
     gyro_bias_abs_tol: float = 0.002
     acc_bias_abs_tol: float = 0.02
+    fix_sigma_rel_tol: float = 0.25
     figures: FigureSettings = field(default_factory=FigureSettings)
