@@ -100,7 +100,7 @@ def _fixes(rec: sim.Recording, tau_s: float, seed: int) -> UwbFixes:
 def test_a_walk_with_fixes_correlated_over_a_second_is_tracked_better_than_taking_them_for_white() -> None:
     rec = _walk()
     fixes = _fixes(rec, 1.0, seed=4)
-    errs, sigmas = {}, {}
+    errs, sigmas, taus = {}, {}, {}
     for learn in (True, False):
         tr = PersonTracker(replace(TrackerSettings(), uwb_corr_learn=learn), rec.site, rec.clock_offset_ns)
         for item in (*rec.imu.values(), fixes):
@@ -109,8 +109,11 @@ def test_a_walk_with_fixes_correlated_over_a_second_is_tracked_better_than_takin
         out = tr.drain()
         errs[learn] = float(position_errors(rec, out)["time"]["fused"].mean())
         sigmas[learn] = tr.fix.sigma
+        taus[learn] = [float(e.value) for e in out.events if e.event == "fix_corr"]
     assert errs[True] < 0.95 * errs[False]
     assert abs(sigmas[True] - SIGMA) < abs(sigmas[False] - SIGMA)
+    # what was learned is in the events: the correlation time, which white fixes never show
+    assert taus[True] and 0.3 < taus[True][-1] <= TrackerSettings().uwb_corr_tau_max_s and taus[False] == []
 
 
 def test_white_fixes_give_the_same_track_to_the_bit_whether_the_correlation_is_learned_or_not() -> None:

@@ -84,6 +84,12 @@ def session(
     for k in range(20):
         ev.append(TrackerEvent(int(T0 + (11 + k) * NS), "beta", 0.45 + 0.1 * np.exp(-k / 3)))
         ev.append(TrackerEvent(int(T0 + (11 + k) * NS), "samples_per_step", 40 + 5 * np.exp(-k / 2)))
+    # the fix noise learned: 0.5 m at first, 0.3 m from 25 s on; correlated over 0.8 s from 40 s on
+    ev += [
+        TrackerEvent(int(T0 + t * NS), "fix_noise", v)
+        for t, v in ((3, 0.5), (15, 0.4), (25, 0.3), (50, 0.32))
+    ]
+    ev += [TrackerEvent(int(T0 + 40 * NS), "fix_corr", 0.8)]
     ang = rng.uniform(0, 2 * np.pi, 300)
     cmat, centre, radius = np.array([[1.2, 0.1], [0.1, 0.8]]), np.array([12.0, -5.0]), 20.0
     raw = centre + radius * np.column_stack([np.cos(ang), np.sin(ang)]) @ np.linalg.inv(cmat).T
@@ -222,6 +228,9 @@ def test_learning_reports_final_values_and_when_they_settled(full) -> None:
     assert lr["magcal"]["stable_since_s"] == pytest.approx(20.0)
     assert lr["magcal"]["state"]["radius_uT"] == 20.0
     assert lr["acc_bias"]["updates"] == 0 and lr["acc_bias"]["final"] is None
+    assert lr["fix_sigma"]["updates"] == 4 and lr["fix_sigma"]["final"] == 0.32
+    assert lr["fix_sigma"]["stable_since_s"] == pytest.approx(25.0)  # within 25 % of 0.32 m from then
+    assert lr["fix_corr"]["final"] == 0.8 and lr["fix_corr"]["t_s"] == pytest.approx([40.0])
 
 
 def test_stable_since_known_answers() -> None:
