@@ -41,12 +41,12 @@ chunking or delivery speed.
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections import deque
 
 from tracker.settings import TrackerSettings
 from tracker.types import TrackerEvent
+from tracker.windows import SortedWindow
 
 
 def pair_regressors(th_j: float, th_k: float, dP: tuple[float, float]) -> tuple[complex, complex]:
@@ -78,8 +78,7 @@ class FixOffset:
         self._m12 = self._r1 = self._r2 = 0j
         self._beta0 = complex(*self.prior)
         self._beta, self._gamma = self._beta0, 0j
-        self._abs_res: deque[float] = deque(maxlen=s.fix_offset_noise_pairs)
-        self._abs_sorted: list[float] = []  # the same values sorted, for their median
+        self._abs_res = SortedWindow(s.fix_offset_noise_pairs)  # the pairs' |ν|, for their median
         self._sig: float | None = None
         self._reported = self.prior
         self._decay_t: int | None = None
@@ -142,12 +141,10 @@ class FixOffset:
             q = (abs(g1) ** 2 * d + abs(g2) ** 2 * a - 2.0 * (g1 * b * g2.conjugate()).real) / det
             if abs(res) ** 2 / (sig**2 * (1.0 + q)) > s.fix_offset_outlier_sigmas**2:
                 return
-        self._add_abs_res(abs(res))
+        self._abs_res.add(abs(res))
         if len(self._abs_res) >= s.fix_offset_min_pairs:
             # Robust σ per axis of the pairs' residuals: |ν| is Rayleigh(σ), median σ·√(ln 4).
-            a, n = self._abs_sorted, len(self._abs_sorted)
-            median = a[n // 2] if n % 2 else (a[n // 2 - 1] + a[n // 2]) / 2  # statistics.median
-            self._sig = median / math.sqrt(math.log(4.0))
+            self._sig = self._abs_res.median() / math.sqrt(math.log(4.0))
         dt = (t - self._decay_t) / 1e9 if self._decay_t is not None else 0.0
         self._decay_t = t
         fade = 0.5 ** (dt / s.fix_offset_half_life_s)
@@ -157,13 +154,6 @@ class FixOffset:
         self._r1 = fade * self._r1 + w * g1.conjugate() * e
         self._r2 = fade * self._r2 + w * g2.conjugate() * e
         self._update(t)
-
-    def _add_abs_res(self, v: float) -> None:
-        """One pair's |ν| (m) into the window (the oldest leaves when full) and its sorted copy."""
-        if len(self._abs_res) == self._abs_res.maxlen:
-            del self._abs_sorted[bisect.bisect_left(self._abs_sorted, self._abs_res[0])]
-        self._abs_res.append(v)
-        bisect.insort(self._abs_sorted, v)
 
     def _update(self, t: int) -> None:
         s = self.s

@@ -16,7 +16,6 @@ Frames: GF (m, m, rad); times: phone clock (ns).
 
 from __future__ import annotations
 
-import bisect
 import math
 import statistics
 from collections import deque
@@ -28,6 +27,7 @@ from numpy.typing import NDArray
 from tracker import ekf
 from tracker.settings import TrackerSettings
 from tracker.uwb import fix_model
+from tracker.windows import SortedWindow
 
 #: H of a fix while the heading is unknown: the body centre, no lever arm.
 _H_POSITION = np.array([[1.0, 0, 0], [0, 1.0, 0]])
@@ -300,13 +300,12 @@ def guard_reinit(
 @dataclass
 class FixNoise:
     """The fix-noise learner's state: the previous fix (phone t ns, x m, y m), the fused PDR
-    displacement since it (2,) m GF, and the last |d|² (m², at most ``uwb_sigma_window``, in
-    arrival order, and the same values sorted for the median)."""
+    displacement since it (2,) m GF, and the last |d|² (m², at most ``uwb_sigma_window``, in a
+    sorted window for the median)."""
 
-    diff2: deque[float]
+    diff2: SortedWindow
     prev: tuple[int, float, float] | None = None
     disp: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    sorted_diff2: list[float] = field(default_factory=list)
     #: Before the heading is known: the fix before ``prev``, and the last |second difference|² (m²).
     prev2: tuple[int, float, float] | None = None
     second2: deque[float] = field(default_factory=deque)
@@ -320,7 +319,7 @@ class FixNoise:
     @classmethod
     def new(cls, s: TrackerSettings) -> FixNoise:
         return cls(
-            deque(maxlen=s.uwb_sigma_window),
+            SortedWindow(s.uwb_sigma_window),
             second2=deque(maxlen=s.uwb_sigma_window),
             corr=FixCorrelation.new(s) if s.uwb_corr_learn else None,
         )
@@ -328,44 +327,6 @@ class FixNoise:
     def known(self, s: TrackerSettings) -> bool:
         """The fix noise has been learned (not the initial guess) or is learned otherwise."""
         return s.uwb_sigma_source != "pdr_diff" or len(self.diff2) >= s.uwb_sigma_min_pairs
-
-    def add(self, d2: float) -> None:
-        """One |d|² (m²): into the window (the oldest leaves when full) and its sorted copy."""
-        if self.diff2.maxlen is not None and len(self.diff2) == self.diff2.maxlen:
-            old = self.diff2[0]
-            del self.sorted_diff2[bisect.bisect_left(self.sorted_diff2, old)]
-        self.diff2.append(d2)
-        bisect.insort(self.sorted_diff2, d2)
-
-    def median(self) -> float:
-        """The median of the window (m²), as ``statistics.median`` of it."""
-        a, n = self.sorted_diff2, len(self.sorted_diff2)
-        return a[n // 2] if n % 2 else (a[n // 2 - 1] + a[n // 2]) / 2
-
-
-class SortedWindow:
-    """The last ``n`` values in arrival order and the same values sorted (for a median or a
-    trimmed mean without sorting at each one)."""
-
-    def __init__(self, n: int) -> None:
-        self.order: deque[float] = deque(maxlen=n)
-        self.sorted: list[float] = []
-
-    def __len__(self) -> int:
-        return len(self.order)
-
-    def add(self, v: float) -> None:
-        """One value into the window (the oldest leaves when it is full)."""
-        order, srt = self.order, self.sorted
-        if len(order) == order.maxlen:
-            del srt[bisect.bisect_left(srt, order[0])]
-        order.append(v)
-        bisect.insort(srt, v)
-
-    def trimmed_mean(self, share: float) -> float:
-        """The mean of the smallest ``share`` of the values (NaN when empty)."""
-        m = max(1, int(len(self.sorted) * share))
-        return sum(self.sorted[:m]) / m if self.sorted else float("nan")
 
 
 def variogram_ratio(tau: float, h_short: float, h_long: float) -> float:
@@ -517,12 +478,12 @@ def learn_fix_noise(
     if tj > latest or t - tj > s.uwb_sigma_max_gap_s * 1e9:
         return None
     d2 = fix_difference2(x, y, (tj, xj, yj), [cx - cxj, cy - cyj])
-    state.add(d2)
+    state.diff2.add(d2)
     if corr is not None:
         corr.add_long(d2, t - tj, s)
     if len(state.diff2) < s.uwb_sigma_min_pairs:
         return None
-    sigma = noise_sigma(state.median(), s)
+    sigma = noise_sigma(state.diff2.median(), s)
     sill = corr.sill(s) if corr is not None else 1.0
     return sigma if sill == 1.0 else _clip(sigma * sill, s.uwb_sigma_min, s.uwb_sigma_max)
 
