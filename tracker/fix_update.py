@@ -452,8 +452,8 @@ def learn_fix_noise(
     multipath) the same differences at a fix's own interval tell (:class:`FixCorrelation`): σ is
     then the noise's level, σ of the pairs times :meth:`FixCorrelation.sill` (within
     ``uwb_sigma_min``–``uwb_sigma_max``), and the fixes are not taken for better than they are
-    (simulated belt walks of another simulator, 0.25 m noise correlated over 0.5, 1 and 2 s:
-    fused/UWB-only 0.53 → 0.47, 0.69 → 0.62, 0.75 → 0.70; white noise: the same to the bit)."""
+    (scripts/second_sim.py, belt walks with 0.25 m noise correlated over 0.5, 1 and 2 s:
+    fused/fixes 0.57 → 0.53, 0.70 → 0.64, 0.79 → 0.74; white noise: the same to the bit)."""
     prev, disp, prev2 = state.prev, state.disp, state.prev2
     state.prev, state.prev2 = (t, x, y), prev
     state.disp = [0.0, 0.0]

@@ -229,8 +229,8 @@ class TrackerSettings:
     uwb_corr_sill_max: float = 2.0
     #: The learned fix noise is reported (event 'fix_noise', m) when it has moved by this share of
     #: the value last reported: the median of 60 pairs wanders by a tenth or so within a few
-    #: seconds, a quarter is the source or the place changing (a simulated warehouse's NLOS
-    #: aisles: some 10 events a minute; a clean walk: a few) ...
+    #: seconds, a quarter is the source or the place changing (the bench's simulated 10 Hz walks,
+    #: whose fixes' noise follows the racks' NLOS: 6–14 events a minute; a 1 Hz walk: about one) ...
     uwb_sigma_report_rel: float = 0.25
     #: ... and its correlation time (event 'fix_corr', s) by this much, or from white to
     #: correlated and back.
