@@ -133,7 +133,19 @@ class Settings(BaseModel):
     session_margin_s: float = Field(
         5.0, description="UWB data this far outside a session's span belongs to it"
     )
-    replay_max_s: float = Field(6 * 3600.0, description="on restart, replay at most this much recent data")
+    replay_max_s: float = Field(
+        6 * 3600.0,
+        description="on restart, a person's latest session is rebuilt if it had data this recently",
+    )
+    rebuild_window_s: float = Field(
+        120.0,
+        ge=0,
+        description="on restart, each tracker is rebuilt from this much of its person's newest data (s of "
+        "data before the newest stored message; 0: the whole latest session). Replaying costs what tracking "
+        "did: a whole shift of hundreds of persons would keep the live map blind, and ingest answering 503, "
+        "for tens of minutes; two minutes of data place the walker and learn the fixes' noise and the heading "
+        "again, and the report re-tracks the whole session as before",
+    )
     track_flush_s: float = Field(0.5, description="how often live tracks are written to the store")
     tracker_workers: int = Field(
         1,

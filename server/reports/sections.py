@@ -328,6 +328,13 @@ def data_quality(data: ReportInput, v: VariantData, rs: ReportSettings, t0: int)
     out["logger_gaps"] = [
         {"t_s": (t - t0) / NS, "seconds": sec, "reason": reason} for t, sec, reason in q.logger_gaps
     ]
+    # The server's own breaks in the live track: a restart's rebuild from the newest data (value:
+    # the seconds replayed), a re-track after late data (value: which).
+    out["server"] = [
+        {"t_s": (int(e.t_ns) - t0) / NS, "event": e.event, "value": e.value}
+        for e in v.events
+        if e.event in ("rebuild", "retrack")
+    ]
     if q.uwb_fix_times is None or not len(q.uwb_fix_times):
         out["missing"].append("no UWB fixes in this session: UWB rate, gaps and UWB-only track unavailable")
     else:

@@ -20,9 +20,10 @@ chunks, drain) and gets back each drained person's output and snapshot:
    published to WebSocket subscribers, and each person's snapshot is replaced (readers such as the
    API and the live map get a consistent copy, never a tracker half-way through an update).
 
-On start, each person's tracker is rebuilt by replaying their stored raw data (their latest
-session and their tag's data since), and any poses the previous process computed but had not yet
-written are written then, so the stored track continues without a gap.
+On start, each person's tracker is rebuilt by replaying their newest stored raw data (the last
+``rebuild_window_s`` of their latest session and of their tag's data; 0: all of the session), and
+any poses the previous process computed but had not yet written are written then, so the stored
+track continues without a gap (event ``rebuild`` when only part of the session was replayed).
 
 The tracker is the only thing that does signal processing; this package only moves data.
 

@@ -58,6 +58,9 @@ log = logging.getLogger("humantrack.runtime")
 
 #: During a rebuild, drain a replayed person's tracker after this many messages (bounds memory).
 REPLAY_DRAIN_EVERY = 200
+#: ns: a rebuild from part of a session reads the messages whose first sample is at most this much
+#: before the part's start (a phone message holds a second or so; a longer one is left out).
+REBUILD_SPAN_MAX_NS = 600 * NS
 
 
 @dataclass(order=True)
@@ -648,18 +651,32 @@ class Runtime:
     # ------------------------------------------------------------------ rebuild after restart
 
     def _rebuild(self) -> None:
-        """Replay each person's recent stored data through a fresh tracker (see the module docstring)."""
+        """Replay each person's newest stored data through a fresh tracker (see the module
+        docstring): the last ``rebuild_window_s`` of it, each source on its own clock (0: the whole
+        latest session, and the tag's data since it began). A rebuild from part of a session says
+        so in its events (``rebuild``: the seconds of phone data replayed)."""
         self._replaying = True
         horizon = time.time_ns() - int(self.settings.replay_max_s * NS)
         margin = int(self.settings.session_margin_s * NS)
+        window = int(self.settings.rebuild_window_s * NS)
+        rebuilt: list[tuple[_Person, str, int, float]] = []  # the persons rebuilt from part of a session
         for person in self.store.persons():
             items: list[tuple[str, _Item]] = []
             start: int | None = None
+            cut: tuple[str, int] | None = None  # (session, phone time) where a partial replay starts
             if person.device_id is not None:
                 sessions = [s for s in self.store.sessions(person.id) if s.last_received_ns >= horizon]
                 if sessions:
+                    sid = sessions[0].id
                     start = sessions[0].started_ns
-                    for b in self.store.phone_batches(sessions[0].id):
+                    newest = self.store.newest_phone_t(sid) if window else None
+                    if newest is not None and start is not None and newest - window > start:
+                        start = newest - window
+                        cut = (sid, start)
+                        batches = self.store.phone_batches(sid, start, REBUILD_SPAN_MAX_NS)
+                    else:
+                        batches = self.store.phone_batches(sid)
+                    for b in batches:
                         _, t1 = b.t_range()
                         if t1 is not None:
                             items.append(
@@ -670,6 +687,9 @@ class Runtime:
                             )
             if person.tag_id is not None:
                 t0 = horizon if start is None else start - margin
+                newest_uwb = self.store.newest_uwb_t(person.tag_id) if window else None
+                if newest_uwb is not None:  # the last part of the tag's data, on its own clock
+                    t0 = max(t0, newest_uwb - window - margin)
                 for u in self.store.uwb_batches(person.tag_id, t0, None):
                     items.append(
                         (
@@ -690,10 +710,20 @@ class Runtime:
                 if k % REPLAY_DRAIN_EVERY == 0 or k == len(ordered):
                     self._drain(p, item.received_ns, replay=True)
                     self._send()
+            if cut is not None:
+                t_newest = max((it.key_ns for _, it in items if it.kind == "phone"), default=cut[1])
+                t_event = p.write_after_ns if p.write_after_ns is not None else t_newest
+                rebuilt.append((p, cut[0], t_event, (t_newest - cut[1]) / NS))
             p.write_after_ns = None
         self._replaying = False
         self._send()
         self._wait_results()
+        for p, sid, t_event, span_s in rebuilt:
+            if p.pending_session != sid:
+                self._flush_person(p)
+                p.pending_session = sid
+            p.pending.events.append(TrackerEvent(t_event, "rebuild", round(span_s, 1)))
+            log.info("person %s: tracker rebuilt from the last %.0f s of session %s", p.id, span_s, sid)
         self._flush(force=True)
 
 

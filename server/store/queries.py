@@ -91,14 +91,40 @@ class StoreQueries:
         r = self._reader().execute("SELECT frame FROM sessions WHERE id = ?", (session_id,)).fetchone()
         return None if r is None else r[0]
 
-    def phone_batches(self, session_id: str) -> list[PhoneBatch]:
-        """A session's phone messages, each decoded, ordered by their first sample time."""
-        rows = self._reader().execute(
-            "SELECT device_id, session_id, message_id, received_ns, data FROM phone_batches "
-            "WHERE session_id = ? ORDER BY t_min_ns, message_id",
-            (session_id,),
-        )
+    def phone_batches(
+        self, session_id: str, t0_ns: int | None = None, span_max_ns: int = 0
+    ) -> list[PhoneBatch]:
+        """A session's phone messages, each decoded, ordered by their first sample time.
+
+        t0_ns: only the messages with samples at or after it (phone clock), looked up by the
+        index on their first sample: those whose first sample is at most ``span_max_ns`` before
+        t0_ns (a message spans a second or so; one spanning more is left out)."""
+        q = "SELECT device_id, session_id, message_id, received_ns, data FROM phone_batches WHERE session_id = ?"
+        args: tuple[Any, ...] = (session_id,)
+        if t0_ns is not None:
+            q += " AND t_min_ns >= ? AND t_max_ns >= ?"
+            args = (session_id, t0_ns - span_max_ns, t0_ns)
+        rows = self._reader().execute(q + " ORDER BY t_min_ns, message_id", args)
         return [PhoneBatch.unpack(r[0], r[1], r[2], r[3], r[4]) for r in rows]
+
+    def newest_phone_t(self, session_id: str) -> int | None:
+        """The first sample time (phone clock, ns) of a session's newest message: its data's end,
+        to within a message (from the index, without reading the messages)."""
+        (t,) = (
+            self._reader()
+            .execute("SELECT MAX(t_min_ns) FROM phone_batches WHERE session_id = ?", (session_id,))
+            .fetchone()
+        )
+        return None if t is None else int(t)
+
+    def newest_uwb_t(self, tag_id: str) -> int | None:
+        """The same for a tag's UWB batches (master clock, ns)."""
+        (t,) = (
+            self._reader()
+            .execute("SELECT MAX(t_min_ns) FROM uwb_batches WHERE tag_id = ?", (tag_id,))
+            .fetchone()
+        )
+        return None if t is None else int(t)
 
     def uwb_batches(self, tag_id: str, t0_ns: int | None = None, t1_ns: int | None = None) -> list[UwbBatch]:
         """A tag's UWB batches overlapping [t0_ns, t1_ns] (master clock), ordered by time."""
