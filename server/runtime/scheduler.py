@@ -58,8 +58,9 @@ log = logging.getLogger("humantrack.runtime")
 
 #: During a rebuild, drain a replayed person's tracker after this many messages (bounds memory).
 REPLAY_DRAIN_EVERY = 200
-#: ns: a rebuild from part of a session reads the messages whose first sample is at most this much
-#: before the part's start (a phone message holds a second or so; a longer one is left out).
+#: ns: a rebuild from part of a session reads the messages (and UWB batches) whose first sample is
+#: at most this much before the part's start, by the store's index on it (a message holds a second
+#: or so; a longer one is left out), instead of reading every older one to test its end.
 REBUILD_SPAN_MAX_NS = 600 * NS
 
 
@@ -688,9 +689,11 @@ class Runtime:
             if person.tag_id is not None:
                 t0 = horizon if start is None else start - margin
                 newest_uwb = self.store.newest_uwb_t(person.tag_id) if window else None
+                span: int | None = None
                 if newest_uwb is not None:  # the last part of the tag's data, on its own clock
                     t0 = max(t0, newest_uwb - window - margin)
-                for u in self.store.uwb_batches(person.tag_id, t0, None):
+                    span = REBUILD_SPAN_MAX_NS
+                for u in self.store.uwb_batches(person.tag_id, t0, None, span):
                     items.append(
                         (
                             self._source("uwb", u),

@@ -126,14 +126,20 @@ class StoreQueries:
         )
         return None if t is None else int(t)
 
-    def uwb_batches(self, tag_id: str, t0_ns: int | None = None, t1_ns: int | None = None) -> list[UwbBatch]:
-        """A tag's UWB batches overlapping [t0_ns, t1_ns] (master clock), ordered by time."""
+    def uwb_batches(
+        self, tag_id: str, t0_ns: int | None = None, t1_ns: int | None = None, span_max_ns: int | None = None
+    ) -> list[UwbBatch]:
+        """A tag's UWB batches overlapping [t0_ns, t1_ns] (master clock), ordered by time.
+
+        span_max_ns: only batches whose first fix is at most this much before t0_ns, found by the
+        index (without it every older batch of the tag is read to test its end)."""
         lo = -(2**62) if t0_ns is None else t0_ns
         hi = 2**62 if t1_ns is None else t1_ns
+        first = -(2**62) if t0_ns is None or span_max_ns is None else t0_ns - span_max_ns
         rows = self._reader().execute(
-            "SELECT tag_id, received_ns, data FROM uwb_batches WHERE tag_id = ? AND t_max_ns >= ? "
-            "AND t_min_ns <= ? ORDER BY t_min_ns, id",
-            (tag_id, lo, hi),
+            "SELECT tag_id, received_ns, data FROM uwb_batches WHERE tag_id = ? AND t_min_ns >= ? "
+            "AND t_max_ns >= ? AND t_min_ns <= ? ORDER BY t_min_ns, id",
+            (tag_id, first, lo, hi),
         )
         return [UwbBatch.unpack(r[0], r[1], r[2]) for r in rows]
 
