@@ -146,6 +146,15 @@ class Settings(BaseModel):
         "for tens of minutes; two minutes of data place the walker and learn the fixes' noise and the heading "
         "again, and the report re-tracks the whole session as before",
     )
+    retrack_window_s: float = Field(
+        120.0,
+        ge=0,
+        description="a re-track after late data starts this much (s of data) before the late data's oldest "
+        "time, with a fresh tracker, and replaces the stored live track from that time on only (0: the whole "
+        "session is re-tracked). Re-tracking a whole shift costs what tracking it did (four hours of a person "
+        "~30 s of a tracker worker, while its other persons wait); two minutes place the walker and learn "
+        "the fixes' noise and the heading again, as for a restart (rebuild_window_s)",
+    )
     track_flush_s: float = Field(0.5, description="how often live tracks are written to the store")
     tracker_workers: int = Field(
         1,

@@ -20,6 +20,8 @@ import pytest
 from loggers import sim
 from server.batches import PhoneBatch, UwbBatch
 from server.config import Settings
+from server.reports.build import build_report
+from server.reports.from_store import load_report_input
 from server.runtime import Runtime
 from server.store import Person, Store
 from tracker.person import PersonTracker, run_tracker
@@ -57,13 +59,36 @@ def _offline(rec, phone: list[PhoneBatch]) -> np.ndarray:
     return np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"])
 
 
-def _served(tmp: Path, order: list[PhoneBatch | UwbBatch]):
+def _served(
+    tmp: Path,
+    order: list[PhoneBatch | UwbBatch],
+    settings: Settings | None = None,
+    report: bool = False,
+    stored_while_reading: int = 0,
+):
+    """Deliver ``order`` to a runtime (each message stored, then submitted, as ingest does); the
+    session's stored fused track, output and counters, and its report's HTML if asked.
+
+    stored_while_reading: once the runtime has read a session's phone messages from the store,
+    it waits until this many more messages have been delivered (ingest goes on meanwhile)."""
     rec, _, _ = _walk()
     store = Store(tmp / "ht.sqlite").open()
+    delivered = [0]
+    if stored_while_reading:
+        read = store.phone_batches
+
+        def reading(*args, **kwargs):
+            batches = read(*args, **kwargs)
+            until, deadline = delivered[0] + stored_while_reading, time.monotonic() + 10
+            while delivered[0] < min(until, len(order)) and time.monotonic() < deadline:
+                time.sleep(0.001)
+            return batches
+
+        store.phone_batches = reading  # type: ignore[method-assign]
     try:
         store.put_site(rec.site)
         store.put_person(Person("w", device_id="ph", tag_id="tag"))
-        rt = Runtime(store, Settings(tracker_workers=0))
+        rt = Runtime(store, settings or Settings(tracker_workers=0))
         rt.start(rebuild=False)
         rt.ready.wait(10)
         for b in order:
@@ -73,11 +98,18 @@ def _served(tmp: Path, order: list[PhoneBatch | UwbBatch]):
             else:
                 asyncio.run(store.ingest_uwb([b], False))
                 rt.submit_uwb("w", b)
+            delivered[0] += 1
             time.sleep(0.002)
         rt.stop()
         store.wait_written()
         out = store.session_output("s1")
-        return np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"]), out, rt.counters
+        html = build_report(load_report_input(store, "s1")).html if report else None
+        return (
+            np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"]),
+            out,
+            rt.counters,
+            html,
+        )
     finally:
         store.close()
 
@@ -107,7 +139,7 @@ def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_pat
         t_mid = phone[hp - 1].received_ns
         late = [UwbBatch(u.tag_id, t_mid + DELAY_NS, u.source, u.message_id, u.fixes) for u in uwb[:hu]]
         order = phone[:hp] + late + _in_time_order(phone[hp:], uwb[hu:])
-    got, out, counters = _served(tmp_path, order)
+    got, out, counters, _ = _served(tmp_path, order)
     # Live drains after each message, a re-track once per window of data, offline once per 60 s:
     # the same track, to the last bit, when no source is missing as a stretch is drained. (A live
     # tracker is not finished when the server stops: the fixes after the phone's last processed
@@ -122,6 +154,83 @@ def test_the_served_track_equals_the_offline_track_whatever_the_delivery(tmp_pat
     else:
         kind = "uwb" if case == "fixes_late" else "phone"
         assert [e.value for e in retracks] == [f"late {kind} data"] and counters["retracks"] == 1
+
+
+def _late_in_mid_walk(phone: list[PhoneBatch], uwb: list[UwbBatch]):
+    """The order of delivery when the phone's third quarter is spooled after a Wi-Fi outage: in
+    time order, but that quarter after the fixes for it. Also the late messages."""
+    hp, p3 = len(phone) // 2, 3 * len(phone) // 4
+    t_a, t_b = phone[hp].t_range()[0], phone[p3].t_range()[0]
+    t_spool = phone[p3].received_ns  # the spool is delivered when the outage ends
+    late = [
+        PhoneBatch(b.device_id, b.session_id, b.message_id, t_spool + DELAY_NS, b.sensors)
+        for b in phone[hp:p3]
+    ]
+    order = (
+        _in_time_order(phone[:hp], [u for u in uwb if u.t_range()[1] < t_a])
+        + [u for u in uwb if t_a <= u.t_range()[1] < t_b]
+        + late
+        + _in_time_order(phone[p3:], [u for u in uwb if u.t_range()[1] >= t_b])
+    )
+    return order, late
+
+
+@pytest.mark.parametrize("window_s", [0.0, 10.0])
+def test_a_retrack_after_late_data_in_mid_walk_starts_a_window_before_it(tmp_path, window_s):
+    """The phone's third quarter arrives after the fixes for it (a Wi-Fi outage in mid-walk). With
+    ``retrack_window_s`` the re-track starts that long before the late data and replaces the stored
+    track from the late time on: what was stored before stays as it was (the offline track), and a
+    tracker warmed up on 10 s of data goes on as well as the one that saw all of it. 0: the whole
+    session, and the stored track is the offline one."""
+    rec, phone, uwb = _walk()
+    ref = _offline(rec, phone)
+    order, late = _late_in_mid_walk(phone, uwb)
+    t_a = late[0].t_range()[0]
+    settings = Settings(tracker_workers=0, retrack_window_s=window_s)
+    got, out, counters, html = _served(tmp_path, order, settings, report=True)
+    (event,) = [e for e in out.events if e.event == "retrack"]
+    t_late = event.t_ns
+    assert abs(t_late - t_a) < 0.5e9
+    n = order.index(late[-1]) + 1  # messages stored once the late source has caught up (to 2 s)
+    assert np.all(np.diff(got[:, 0]) > 0) and np.diff(got[:, 0]).max() < 0.5e9  # no gap, no duplicate
+    if window_s == 0:
+        assert "the whole session re-tracked after late phone data" in html
+        assert event.value == "late phone data" and n - 20 <= counters["retracked_messages"] <= n
+        tail = ref[:, 0] > got[-1, 0]
+        assert _max_diff(got, ref[~tail]) < 1e-9
+        return
+    assert event.value == "late phone data, re-tracked from 10 s before it"
+    assert "after late phone data, re-tracked from 10 s before it (the track after it" in html
+    # from 10 s before the walk's middle to where the late phone data ends: 10 + 19 of its first 58 s
+    assert 0.4 * n < counters["retracked_messages"] < 0.6 * n
+    before = got[:, 0] < t_late
+    assert _max_diff(got[before], ref[ref[:, 0] < t_late]) < 1e-9  # kept as stored
+
+    def err(a: np.ndarray) -> np.ndarray:
+        t = rec.truth.t_ns
+        return np.hypot(
+            a[:, 1] - np.interp(a[:, 0], t, rec.truth.x), a[:, 2] - np.interp(a[:, 0], t, rec.truth.y)
+        )
+
+    e_got, e_ref = err(got[~before]), err(ref[ref[:, 0] >= t_late])
+    assert e_got.mean() < e_ref.mean() + 0.1 and np.percentile(e_got, 95) < np.percentile(e_ref, 95) + 0.1
+
+
+def test_messages_stored_while_a_retrack_reads_the_store_come_to_the_tracker_once_and_in_order(tmp_path):
+    """Ingest goes on while a re-track reads the store: here 40 messages (5 s of data) are stored
+    between its read of the phone messages and its read of the fixes. Both are read in one
+    snapshot, so the re-track sees none of them and they come to the tracker live: the stored
+    track is the offline one. (Read apart, those fixes came 5 s ahead of the phone data, were
+    taken as UWB alone, and the track was metres off for 20 s.)"""
+    rec, phone, uwb = _walk()
+    ref = _offline(rec, phone)
+    order, _ = _late_in_mid_walk(phone, uwb)
+    settings = Settings(tracker_workers=0, retrack_window_s=0)
+    got, out, counters, _ = _served(tmp_path, order, settings, stored_while_reading=40)
+    assert counters["retracks"] == 1
+    tail = ref[:, 0] > got[-1, 0]
+    assert (ref[-1, 0] - got[-1, 0]) < 2e9
+    assert _max_diff(got, ref[~tail]) < 1e-9
 
 
 def test_when_the_tracker_is_drained_does_not_change_the_track_over_a_phone_gap():

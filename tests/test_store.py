@@ -149,6 +149,44 @@ def test_variants_and_references_round_trip(tmp_path):
         assert s.reference("s1", "truth") == {"points": [[0, 1, 2]]} and s.references("s1") == ["truth"]
 
 
+def test_cutting_the_live_track_keeps_what_is_older_than_the_cut_even_inside_a_chunk(tmp_path):
+    def out(k0: int, k1: int) -> TrackerOutput:  # one chunk of each kind, a second apart
+        ts = [T0 + k * 1_000_000_000 for k in range(k0, k1)]
+        return TrackerOutput(
+            [Pose(t, 1.0, 2.0, 0.5, "fused", "motion", 0.7, 0.4, np.eye(3), "step") for t in ts],
+            [StepEvent(t - 5, t, 2.0, -1.0, 0.1, 0.7, 40) for t in ts],
+            [TrackerEvent(t, "beta", 0.41) for t in ts],
+        )
+
+    with Store(tmp_path / "h.db") as s:
+        _ingest(s, _batch(1))
+        for k0 in (0, 4, 8):
+            s.append_live("p", "s1", out(k0, k0 + 4))
+        cut = T0 + 6 * 1_000_000_000
+        s.cut_live("s1", cut)
+        s.wait_written()
+        back = s.session_output("s1")
+        want = [T0 + k * 1_000_000_000 for k in range(6)]
+        assert [p.t_ns for p in back.poses] == want
+        assert [x.t_end_ns for x in back.steps] == want and [e.t_ns for e in back.events] == want
+        assert s.last_output_t("p") == want[-1]  # the straddling chunk's span is its kept part
+        s.append_live("p", "s1", out(6, 9))
+        s.wait_written()
+        assert [p.t_ns for p in s.session_output("s1").poses] == [T0 + k * 1_000_000_000 for k in range(9)]
+
+
+def test_reads_in_a_snapshot_see_nothing_committed_after_its_first_read(tmp_path):
+    with Store(tmp_path / "h.db") as s:
+        _ingest(s, _batch(1))
+        with s.snapshot():
+            assert len(s.phone_batches("s1")) == 1
+            _ingest(s, _batch(2))  # committed by the writer meanwhile
+            with s.snapshot():  # nested: the same snapshot
+                assert len(s.phone_batches("s1")) == 1
+            assert len(s.phone_batches("s1")) == 1 and s.newest_phone_t("s1") == _batch(1).t_range()[0]
+        assert len(s.phone_batches("s1")) == 2
+
+
 def _tag_part(tag: str, mid: str | None, k: int, source: str = "m1") -> UwbBatch:
     t = np.array([T0 + k * 100_000_000], dtype=np.int64)
     return UwbBatch(tag, T0 + k, source=source, message_id=mid, fixes=UwbFixes(t, [float(k)], [1.0]))

@@ -145,7 +145,7 @@ class Runtime:
         self._last_retrack = -math.inf
         self.counters: dict[str, int] = {
             "late": 0, "fed_messages": 0, "poses": 0, "replayed_messages": 0, "tracker_errors": 0,
-            "worker_restarts": 0, "retracks": 0,
+            "worker_restarts": 0, "retracks": 0, "retracked_messages": 0,
         }  # fmt: skip
         self.ready = threading.Event()
         self.error: BaseException | None = None
@@ -507,9 +507,12 @@ class Runtime:
             p.retrack_due = True
 
     def _retrack(self, p: _Person) -> None:
-        """Late data is in: the session's stored live track is replaced by a fresh tracker's, fed
-        everything stored for the session in data-time order (as ``humantrack track`` would), and
-        that tracker goes on live. The session's events say so (``retrack``, the late kind)."""
+        """Late data is in: a fresh tracker is fed the session's stored data in data-time order (as
+        ``humantrack track`` would) and goes on live. It starts ``retrack_window_s`` before the late
+        data's oldest time, and the stored live track is replaced from that time on; a session that
+        began within the window (or a window of 0) is re-tracked whole, and its track becomes the
+        offline one. The session's events say so (``retrack``: the late kind, and the seconds of
+        warm-up when the session was not re-tracked whole)."""
         assert p.late is not None
         kind, t_late = p.late
         p.late, p.retrack_due = None, False
@@ -519,24 +522,37 @@ class Runtime:
             return
         self._send()
         self._wait_results()  # every output of the old tracker is in p.pending
-        if p.pending_session == sid:
-            p.pending = TrackerOutput()
-        else:
-            self._flush_person(p)
-        self.store.clear_live(sid)
-        p.queues.clear()  # held messages are stored: they are fed below
-        items: list[_Item] = []
-        for b in self.store.phone_batches(sid):
-            _, t1 = b.t_range()
-            if t1 is not None:
-                items.append(_Item(t1, next(self._seq), "phone", b, b.received_ns))
+        self._flush_person(p)  # ... and stored, before the part it replaces is cut
+        window = int(self.settings.retrack_window_s * NS)
+        start: int | None = None  # phone time the fresh tracker starts at (None: the whole session)
         shift = int(p.clock_sent_ns or 0)
-        if person.tag_id is not None:
+        items: list[_Item] = []
+        # One snapshot: ingest goes on meanwhile, and fixes stored after the phone messages were
+        # read would be fed ahead of phone data that then comes to the tracker in its past.
+        with self.store.snapshot():
             info = self.store.session(sid)
-            # the session's start in the master's clock (through the prior), less a margin
-            t0 = (info.started_ns or 0) + shift - int(self.settings.session_margin_s * NS)
-            for u in self.store.uwb_batches(person.tag_id, t0, None):
-                items.append(_Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns))
+            if window and info.started_ns is not None and t_late - window > info.started_ns:
+                start = t_late - window
+                batches = self.store.phone_batches(sid, start, REBUILD_SPAN_MAX_NS)
+            else:
+                batches = self.store.phone_batches(sid)
+            for b in batches:
+                _, t1 = b.t_range()
+                if t1 is not None:
+                    items.append(_Item(t1, next(self._seq), "phone", b, b.received_ns))
+            if person.tag_id is not None:
+                # the stretch's start in the master's clock (through the prior), less a margin
+                first = (info.started_ns or 0) if start is None else start
+                t0 = first + shift - int(self.settings.session_margin_s * NS)
+                span = None if start is None else REBUILD_SPAN_MAX_NS
+                for u in self.store.uwb_batches(person.tag_id, t0, None, span):
+                    items.append(_Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns))
+        if start is None:
+            self.store.clear_live(sid)
+        else:
+            self.store.cut_live(sid, t_late)
+            p.write_after_ns = t_late - 1  # the fresh tracker's output from the late time on
+        p.queues.clear()  # held messages were stored before the snapshot: they are fed below
         items.sort(key=lambda it: (it.key_ns - (shift if it.kind == "uwb" else 0), it.seq))
         self._cmd(p, "forget", None)
         self._cmd(p, "new", self.site)
@@ -561,10 +577,15 @@ class Runtime:
             self._send()
         finally:
             self._retracking = False
+            p.write_after_ns = None
         p.pending_session = sid
-        p.pending.events.append(TrackerEvent(t_late, "retrack", f"late {kind} data"))
+        what = f"late {kind} data"
+        if start is not None:
+            what += f", re-tracked from {(t_late - start) / NS:.0f} s before it"
+        p.pending.events.append(TrackerEvent(t_late, "retrack", what))
         self.counters["retracks"] += 1
-        log.info("person %s: late %s data; session %s re-tracked from the store", p.id, kind, sid)
+        self.counters["retracked_messages"] += len(items)
+        log.info("person %s: %s; session %s re-tracked from the store", p.id, what, sid)
 
     def _send_clock(self, p: _Person, uwb_source: str) -> None:
         """Tell the tracker the UWB master's clock minus the phone's: each is known against the
@@ -665,41 +686,42 @@ class Runtime:
             items: list[tuple[str, _Item]] = []
             start: int | None = None
             cut: tuple[str, int] | None = None  # (session, phone time) where a partial replay starts
-            if person.device_id is not None:
-                sessions = [s for s in self.store.sessions(person.id) if s.last_received_ns >= horizon]
-                if sessions:
-                    sid = sessions[0].id
-                    start = sessions[0].started_ns
-                    newest = self.store.newest_phone_t(sid) if window else None
-                    if newest is not None and start is not None and newest - window > start:
-                        start = newest - window
-                        cut = (sid, start)
-                        batches = self.store.phone_batches(sid, start, REBUILD_SPAN_MAX_NS)
-                    else:
-                        batches = self.store.phone_batches(sid)
-                    for b in batches:
-                        _, t1 = b.t_range()
-                        if t1 is not None:
-                            items.append(
-                                (
-                                    self._source("phone", b),
-                                    _Item(t1, next(self._seq), "phone", b, b.received_ns),
+            with self.store.snapshot():  # the phone's and the tag's data as of one moment (see _retrack)
+                if person.device_id is not None:
+                    sessions = [s for s in self.store.sessions(person.id) if s.last_received_ns >= horizon]
+                    if sessions:
+                        sid = sessions[0].id
+                        start = sessions[0].started_ns
+                        newest = self.store.newest_phone_t(sid) if window else None
+                        if newest is not None and start is not None and newest - window > start:
+                            start = newest - window
+                            cut = (sid, start)
+                            batches = self.store.phone_batches(sid, start, REBUILD_SPAN_MAX_NS)
+                        else:
+                            batches = self.store.phone_batches(sid)
+                        for b in batches:
+                            _, t1 = b.t_range()
+                            if t1 is not None:
+                                items.append(
+                                    (
+                                        self._source("phone", b),
+                                        _Item(t1, next(self._seq), "phone", b, b.received_ns),
+                                    )
                                 )
+                if person.tag_id is not None:
+                    t0 = horizon if start is None else start - margin
+                    newest_uwb = self.store.newest_uwb_t(person.tag_id) if window else None
+                    span: int | None = None
+                    if newest_uwb is not None:  # the last part of the tag's data, on its own clock
+                        t0 = max(t0, newest_uwb - window - margin)
+                        span = REBUILD_SPAN_MAX_NS
+                    for u in self.store.uwb_batches(person.tag_id, t0, None, span):
+                        items.append(
+                            (
+                                self._source("uwb", u),
+                                _Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns),
                             )
-            if person.tag_id is not None:
-                t0 = horizon if start is None else start - margin
-                newest_uwb = self.store.newest_uwb_t(person.tag_id) if window else None
-                span: int | None = None
-                if newest_uwb is not None:  # the last part of the tag's data, on its own clock
-                    t0 = max(t0, newest_uwb - window - margin)
-                    span = REBUILD_SPAN_MAX_NS
-                for u in self.store.uwb_batches(person.tag_id, t0, None, span):
-                    items.append(
-                        (
-                            self._source("uwb", u),
-                            _Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns),
                         )
-                    )
             if not items:
                 continue
             for source, item in sorted(items, key=lambda si: si[1].received_ns):

@@ -144,6 +144,11 @@ class Store(StoreQueries, SafetyMethods):
         """Queue the deletion of a session's ``live`` output (the runtime re-tracks it; does not wait)."""
         return self._w().submit(lambda conn: tx.delete_output(conn, session_id, LIVE))
 
+    def cut_live(self, session_id: str, t_ns: int) -> concurrent.futures.Future[None]:
+        """Queue the deletion of a session's ``live`` output from ``t_ns`` on (the runtime re-tracks
+        the rest of it; does not wait)."""
+        return self._w().submit(lambda conn: tx.cut_output(conn, session_id, LIVE, t_ns))
+
     def wait_written(self) -> None:
         """Block until every write queued before this call is committed."""
         self._w().submit(lambda conn: None).result()

@@ -6,8 +6,10 @@ int64 ns, positions metres.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -24,6 +26,23 @@ class StoreQueries:
 
     def _reader(self) -> sqlite3.Connection:
         raise NotImplementedError
+
+    @contextlib.contextmanager
+    def snapshot(self) -> Iterator[None]:
+        """Reads on this thread inside the block see one state of the store (a read transaction):
+        what was committed when its first read ran, and nothing committed after. For reads that
+        must agree with each other while ingest goes on: a session's phone messages and its tag's
+        fixes read for a re-track must end together, or fixes stored meanwhile are fed ahead of
+        phone data that the tracker then gets in its past."""
+        conn = self._reader()
+        if conn.in_transaction:  # nested: the outer block's snapshot
+            yield
+            return
+        conn.execute("BEGIN")
+        try:
+            yield
+        finally:
+            conn.execute("COMMIT")
 
     def schema_version(self) -> int:
         """The number of migrations applied."""

@@ -12,7 +12,14 @@ import time
 
 from server.batches import PhoneBatch, UwbBatch
 from server.errors import Conflict, NotRegistered
-from server.store.outputs import pack_events, pack_poses, pack_steps
+from server.store.outputs import (
+    pack_events,
+    pack_poses,
+    pack_steps,
+    unpack_events,
+    unpack_poses,
+    unpack_steps,
+)
 from server.store.records import EVENTS, LIVE, LOGGER_GAP, POSES, STEPS, IngestResult, Person
 from tracker.types import TrackerEvent, TrackerOutput
 
@@ -205,6 +212,36 @@ def replace_variant(
 def delete_output(conn: sqlite3.Connection, session_id: str, variant: str) -> None:
     """Delete a session's output stored under ``variant``."""
     conn.execute("DELETE FROM outputs WHERE session_id = ? AND variant = ?", (session_id, variant))
+
+
+def cut_output(conn: sqlite3.Connection, session_id: str, variant: str, t_ns: int) -> None:
+    """Delete a session's output under ``variant`` from ``t_ns`` on (poses and events at or after
+    it, steps ending at or after it); a chunk that straddles ``t_ns`` keeps its older part."""
+    conn.execute(
+        "DELETE FROM outputs WHERE session_id = ? AND variant = ? AND t_min_ns >= ?",
+        (session_id, variant, t_ns),
+    )
+    rows = conn.execute(
+        "SELECT id, kind, data FROM outputs WHERE session_id = ? AND variant = ? AND t_max_ns >= ?",
+        (session_id, variant, t_ns),
+    ).fetchall()
+    for row_id, kind, data in rows:
+        if kind == POSES:
+            poses = [p for p in unpack_poses(data) if p.t_ns < t_ns]
+            kept, ts = pack_poses(poses), [p.t_ns for p in poses]
+        elif kind == STEPS:
+            steps = [s for s in unpack_steps(data) if s.t_end_ns < t_ns]
+            kept, ts = pack_steps(steps), [s.t_end_ns for s in steps]
+        else:
+            events = [e for e in unpack_events(data) if e.t_ns < t_ns]
+            kept, ts = pack_events(events), [e.t_ns for e in events]
+        if ts:
+            conn.execute(
+                "UPDATE outputs SET t_min_ns = ?, t_max_ns = ?, n = ?, data = ? WHERE id = ?",
+                (min(ts), max(ts), len(ts), kept, row_id),
+            )
+        else:
+            conn.execute("DELETE FROM outputs WHERE id = ?", (row_id,))
 
 
 def put_reference(conn: sqlite3.Connection, session_id: str, name: str, text: str) -> None:
