@@ -104,3 +104,34 @@ def test_a_window_of_zero_replays_the_whole_session_as_before(tmp_path: Path):
     n2, replayed2, out2, _ = _rebuild(tmp_path, 3600.0, rec)
     assert (n2, replayed2) == (n, n)
     assert not [e for e in out2.events if e.event == "rebuild"]
+
+
+def test_a_tag_alone_on_a_master_clock_counting_from_its_boot_is_rebuilt_from_its_newest_fixes(
+    tmp_path: Path,
+):
+    """A person with a UWB tag and no phone, from a master whose clock counts from its boot (1 000 s
+    in): the tag's data received within the horizon is replayed from its own newest time, not
+    compared with the server clock's horizon (which is 56 years later)."""
+    rec = sim.simulate(sim.SCENARIOS["paper_line"](0), 0)
+    boot = int(rec.fixes.t_ns[0]) - 1000 * NS  # master time = data time - boot
+    now = time.time_ns()
+    store = Store(tmp_path / "ht.sqlite").open()
+    try:
+        store.put_person(Person("w", tag_id="tag"))
+        t_end = int(rec.fixes.t_ns[-1])
+        for k in range(0, len(rec.fixes.t_ns), 10):  # 1 s batches
+            f = rec.fixes
+            sl = slice(k, k + 10)
+            fixes = UwbFixes(f.t_ns[sl] - boot, f.x[sl], f.y[sl], f.z[sl], f.quality[sl])
+            received = now - (t_end - int(f.t_ns[sl][-1]))
+            asyncio.run(store.ingest_uwb([UwbBatch("tag", received, "master", f"u{k}", fixes)], False))
+        store.wait_written()
+        rt = Runtime(store, Settings(tracker_workers=0, rebuild_window_s=30.0))
+        rt.start(rebuild=True)
+        assert rt.ready.wait(60)
+        rt.stop()
+        # about 30 s of the 78 s of fixes (and the 5 s margin), in 1 s batches
+        assert 30 <= rt.counters["replayed_messages"] <= 37
+        assert rt.counters["poses"] > 0
+    finally:
+        store.close()

@@ -708,14 +708,18 @@ class Runtime:
                                         _Item(t1, next(self._seq), "phone", b, b.received_ns),
                                     )
                                 )
-                if person.tag_id is not None:
-                    t0 = horizon if start is None else start - margin
-                    newest_uwb = self.store.newest_uwb_t(person.tag_id) if window else None
-                    span: int | None = None
-                    if newest_uwb is not None:  # the last part of the tag's data, on its own clock
-                        t0 = max(t0, newest_uwb - window - margin)
-                        span = REBUILD_SPAN_MAX_NS
-                    for u in self.store.uwb_batches(person.tag_id, t0, None, span):
+                newest_uwb = self.store.newest_uwb(person.tag_id) if person.tag_id and window else None
+                uwb_t0: int | None = None
+                span: int | None = None
+                if newest_uwb is not None:
+                    # the last part of the tag's data, on its own clock (a master may count from
+                    # its boot), if it was received within the horizon (server clock)
+                    if newest_uwb[1] >= horizon:
+                        uwb_t0, span = newest_uwb[0] - window - margin, REBUILD_SPAN_MAX_NS
+                elif person.tag_id is not None:  # the whole session: its span, or the horizon
+                    uwb_t0 = horizon if start is None else start - margin
+                if person.tag_id is not None and uwb_t0 is not None:
+                    for u in self.store.uwb_batches(person.tag_id, uwb_t0, None, span):
                         items.append(
                             (
                                 self._source("uwb", u),

@@ -136,14 +136,18 @@ class StoreQueries:
         )
         return None if t is None else int(t)
 
-    def newest_uwb_t(self, tag_id: str) -> int | None:
-        """The same for a tag's UWB batches (master clock, ns)."""
-        (t,) = (
+    def newest_uwb(self, tag_id: str) -> tuple[int, int] | None:
+        """A tag's newest UWB batch: its first fix time (master clock, ns) and when it was received
+        (server clock), from the index (None if the tag has none)."""
+        r = (
             self._reader()
-            .execute("SELECT MAX(t_min_ns) FROM uwb_batches WHERE tag_id = ?", (tag_id,))
+            .execute(
+                "SELECT t_min_ns, received_ns FROM uwb_batches WHERE tag_id = ? ORDER BY t_min_ns DESC LIMIT 1",
+                (tag_id,),
+            )
             .fetchone()
         )
-        return None if t is None else int(t)
+        return None if r is None else (int(r[0]), int(r[1]))
 
     def uwb_batches(
         self, tag_id: str, t0_ns: int | None = None, t1_ns: int | None = None, span_max_ns: int | None = None
