@@ -175,18 +175,18 @@ def _late_in_mid_walk(phone: list[PhoneBatch], uwb: list[UwbBatch]):
     return order, late
 
 
-@pytest.mark.parametrize("window_s", [0.0, 10.0])
-def test_a_retrack_after_late_data_in_mid_walk_starts_a_window_before_it(tmp_path, window_s):
+@pytest.mark.parametrize(("window_s", "workers"), [(0.0, 0), (10.0, 0), (10.0, 1)])
+def test_a_retrack_after_late_data_in_mid_walk_starts_a_window_before_it(tmp_path, window_s, workers):
     """The phone's third quarter arrives after the fixes for it (a Wi-Fi outage in mid-walk). With
     ``retrack_window_s`` the re-track starts that long before the late data and replaces the stored
     track from the late time on: what was stored before stays as it was (the offline track), and a
     tracker warmed up on 10 s of data goes on as well as the one that saw all of it. 0: the whole
-    session, and the stored track is the offline one."""
+    session, and the stored track is the offline one. The same with the trackers in a worker process."""
     rec, phone, uwb = _walk()
     ref = _offline(rec, phone)
     order, late = _late_in_mid_walk(phone, uwb)
     t_a = late[0].t_range()[0]
-    settings = Settings(tracker_workers=0, retrack_window_s=window_s)
+    settings = Settings(tracker_workers=workers, retrack_window_s=window_s)
     got, out, counters, html = _served(tmp_path, order, settings, report=True)
     (event,) = [e for e in out.events if e.event == "retrack"]
     t_late = event.t_ns
