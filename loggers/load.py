@@ -8,6 +8,12 @@ server's process tree: ``--server-pid`` or whoever listens on the port), the gen
 (cores, so that it can be seen not to be the bottleneck), and samples lost or duplicated
 (acknowledged against stored, from ``/api/v1/sessions``).
 
+``--outage S``: a share ``--outage-share`` of the phones (0.2 by default) loses Wi-Fi for S
+seconds once, at a seeded time in the middle half of the run, as in a warehouse's dead zone: the
+app keeps its messages and sends them in order when the outage ends, while the UWB master goes on.
+Their data comes late, and the server re-tracks those persons once it has caught up (the counts
+of re-tracks and of the messages they fed are printed, from ``/metrics``).
+
 The phone signal is a cheap synthetic walk (:class:`SyntheticPhone`: a person walking a circle
 at about 1.2 m/s, about 1.8 steps/s; phone flat on the belt, device x forward); its UWB fixes are
 the true position plus noise. Bodies are pre-encoded: before the run each phone's walk is made to
@@ -291,6 +297,7 @@ class WorkerResult:
     errors: list[str] = field(default_factory=list)
     cpu_s: float = 0.0
     setup_s: float = 0.0
+    outages: int = 0
 
 
 class RawHttp:
@@ -415,6 +422,8 @@ class WorkerConfig:
     seed: int
     push_period_s: float = 1.0
     ingest: str = ""  # base URL the ingest posts go to ("": ``server``)
+    outage_s: float = 0.0  # a Wi-Fi outage of this long for a share of the phones (0: none)
+    outage_share: float = 0.2
 
 
 async def _run_phones(
@@ -426,24 +435,37 @@ async def _run_phones(
     end = start_mono + cfg.duration_s
     period = cfg.push_period_s
 
-    async def phone_task(e: EncodedPhone, delay: float) -> None:
+    async def phone_task(e: EncodedPhone, delay: float, outage: tuple[float, float] | None) -> None:
         client = RawHttp(cfg.ingest or cfg.server, REQUEST_TIMEOUT_S)
+        spool: list[int] = []  # messages kept while the phone has no Wi-Fi
+
+        async def send(k: int) -> None:
+            res.samples_sent += e.n_samples(k)
+            ack = await _post(
+                client, "/api/v1/ingest/sensorlogger" + q, e.body(k, t0_ns), res, res.latencies_ms,
+                end + RETRY_GRACE_S,
+            )  # fmt: skip
+            if ack is not None:
+                res.samples_acked += ack.get("samples", 0)
+                if ack.get("duplicate"):
+                    res.duplicates += 1
+
         k = 0
         while True:
             due = start_mono + (k + 1) * period + delay  # after the message's last sample
             if due >= end:
                 break
             await asyncio.sleep(max(0.0, due - time.monotonic()))
-            body = e.body(k, t0_ns)
-            res.samples_sent += e.n_samples(k)
-            ack = await _post(
-                client, "/api/v1/ingest/sensorlogger" + q, body, res, res.latencies_ms, end + RETRY_GRACE_S
-            )
-            if ack is not None:
-                res.samples_acked += ack.get("samples", 0)
-                if ack.get("duplicate"):
-                    res.duplicates += 1
+            if outage is not None and outage[0] <= due - start_mono < outage[1]:
+                spool.append(k)
+            else:
+                for j in spool:  # the outage is over: the kept messages first, in order
+                    await send(j)
+                spool.clear()
+                await send(k)
             k += 1
+        for j in spool:
+            await send(j)
         client.close()
 
     async def master_task() -> None:
@@ -485,7 +507,16 @@ async def _run_phones(
         while not pool.empty():
             pool.get_nowait().close()
 
-    tasks = [phone_task(e, float(rng.uniform(0, period))) for e in phones] + [master_task()]
+    outages: list[tuple[float, float] | None] = [None] * len(phones)
+    if cfg.outage_s > 0:
+        lo, hi = 0.25 * cfg.duration_s, max(0.25 * cfg.duration_s, 0.75 * cfg.duration_s - cfg.outage_s)
+        for i in range(len(phones)):
+            t_out = float(rng.uniform(lo, hi))
+            if rng.random() < cfg.outage_share:
+                outages[i] = (t_out, t_out + cfg.outage_s)
+    res.outages = sum(o is not None for o in outages)
+    tasks = [phone_task(e, float(rng.uniform(0, period)), o) for e, o in zip(phones, outages, strict=True)]
+    tasks.append(master_task())
     await asyncio.gather(*tasks)
     return res
 
@@ -526,6 +557,8 @@ def run_load(
     push_period_s: float = DEFAULT_PUSH_PERIOD_S,
     server_pid: int | None = None,
     ingest: str | None = None,
+    outage_s: float = 0.0,
+    outage_share: float = 0.2,
 ) -> dict[str, Any]:
     """Run the load and return the figures (see the module docstring).
 
@@ -551,7 +584,9 @@ def run_load(
     procs = []
     first = 0
     for i, n in enumerate(per):
-        cfg = WorkerConfig(server, token, first, n, duration_s, i, push_period_s, ingest or "")
+        cfg = WorkerConfig(
+            server, token, first, n, duration_s, i, push_period_s, ingest or "", outage_s, outage_share
+        )
         p = ctx.Process(target=_worker_entry, args=(cfg, ready, starts[i], out))
         p.start()
         procs.append(p)
@@ -576,7 +611,7 @@ def run_load(
     total = WorkerResult()
     for r in results:
         for k in ("sent", "acked", "duplicates", "rejected", "failed", "retries", "samples_sent", "samples_acked",
-                  "fixes_sent", "fixes_acked", "cpu_s", "setup_s"):  # fmt: skip
+                  "fixes_sent", "fixes_acked", "cpu_s", "setup_s", "outages"):  # fmt: skip
             setattr(total, k, getattr(total, k) + getattr(r, k))
         total.latencies_ms += r.latencies_ms
         total.uwb_latencies_ms += r.uwb_latencies_ms
@@ -598,6 +633,15 @@ def run_load(
 
     def ms(v: float | None) -> float | None:
         return None if v is None else _round(v * 1e3)
+
+    def runtime_count(event: str) -> int | None:
+        """A runtime counter's increase over the run (``humantrack_runtime_events``)."""
+        name = f'humantrack_runtime_events{{event="{event}"}}'
+        after = metric(name)
+        before = next(
+            (float(ln.split()[1]) for ln in metrics_before.splitlines() if ln.startswith(name + " ")), 0.0
+        )
+        return None if after is None else int(after - before)
 
     lag = "humantrack_sample_to_pose_seconds"
     ingest = "humantrack_ingest_latency_seconds"
@@ -621,6 +665,9 @@ def run_load(
         "samples_lost_or_duplicated": None if stored is None else stored - total.samples_acked,
         "fixes_sent": total.fixes_sent,
         "fixes_acknowledged": total.fixes_acked,
+        "phones_with_outage": total.outages,
+        "retracks": runtime_count("retracks"),
+        "retracked_messages": runtime_count("retracked_messages"),
         "ingest_p50_ms": _round(_quantile(total.latencies_ms, 0.5)),
         "ingest_p99_ms": _round(_quantile(total.latencies_ms, 0.99)),
         "ingest_max_ms": _round(max(total.latencies_ms, default=None)),
@@ -667,6 +714,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"Sensor Logger push interval, seconds (default {DEFAULT_PUSH_PERIOD_S:g}, the app's typical setting)",
     )
+    parser.add_argument(
+        "--outage",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="a share of the phones (--outage-share) loses Wi-Fi for S seconds once, in the middle half of "
+        "the run, and then sends what it kept (default 0: none)",
+    )
+    parser.add_argument(
+        "--outage-share",
+        type=float,
+        default=0.2,
+        metavar="F",
+        help="share of the phones with an outage (0.2)",
+    )
     parser.add_argument("--token", default=os.environ.get("HUMANTRACK_TOKEN"), help="write token")
     parser.add_argument(
         "--procs", "--processes", dest="processes", type=int, default=2, help="load processes"
@@ -679,6 +741,9 @@ def run(args: argparse.Namespace) -> int:
     if args.push_period <= 0 or args.duration <= 0 or args.phones < 1:
         print("humantrack load: --phones, --duration and --push-period must be positive")
         return 2
+    if args.outage < 0 or not 0 <= args.outage_share <= 1:
+        print("humantrack load: --outage must be 0 or more and --outage-share within [0, 1]")
+        return 2
     fig = run_load(
         args.server.rstrip("/"),
         args.phones,
@@ -688,6 +753,8 @@ def run(args: argparse.Namespace) -> int:
         push_period_s=args.push_period,
         server_pid=args.server_pid,
         ingest=args.ingest.rstrip("/") if args.ingest else None,
+        outage_s=args.outage,
+        outage_share=args.outage_share,
     )
     if args.json:
         print(json.dumps(fig, indent=2))

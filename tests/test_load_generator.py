@@ -15,8 +15,10 @@ from loggers.load import (
     EncodedPhone,
     RawHttp,
     SyntheticPhone,
+    WorkerConfig,
     WorkerResult,
     _post,
+    _run_phones,
     encode_template,
     lap_seconds,
 )
@@ -149,3 +151,45 @@ def test_a_post_still_refused_when_the_run_is_over_counts_as_failed():
 
     res = asyncio.run(main())
     assert res.acked == 0 and res.failed == 1 and 2 <= res.retries <= 6
+
+
+def test_a_phone_in_a_wifi_outage_keeps_its_messages_and_sends_them_in_order_when_it_ends():
+    """--outage: nothing from the phone during the outage, then what it kept, in order, before its
+    next message; every message sent once; the master's fixes go on meanwhile."""
+    got: list[tuple[float, bytes, bytes]] = []  # (receive time, path, body)
+
+    async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        while True:
+            try:
+                head = await reader.readuntil(b"\r\n\r\n")
+            except asyncio.IncompleteReadError:
+                break
+            n = int(head.lower().split(b"content-length:")[1].split(b"\r\n")[0])
+            body = await reader.readexactly(n)
+            got.append((time.monotonic(), head.split(b" ")[1], body))
+            reply = b'{"stored": true, "samples": 1, "fixes": 1}'
+            writer.write(b"HTTP/1.1 200 OK\r\ncontent-length: %d\r\n\r\n%s" % (len(reply), reply))
+            await writer.drain()
+        writer.close()
+
+    async def main() -> tuple[WorkerResult, float]:
+        server = await asyncio.start_server(handle, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        cfg = WorkerConfig(f"http://127.0.0.1:{port}", None, 0, 1, 3.0, 0, 0.25, "", 1.0, 1.0)
+        start = time.monotonic()
+        res = await _run_phones(cfg, [EncodedPhone.build(0, 0.25, 0)], T0, start)
+        server.close()
+        return res, start
+
+    res, start = asyncio.run(main())
+    assert res.outages == 1 and res.failed == 0
+    phone = [(t - start, json.loads(b)["messageId"]) for t, path, b in got if b"sensorlogger" in path]
+    fixes = [t - start for t, path, _ in got if b"uwb" in path]
+    ids = [m for _, m in phone]
+    assert sorted(ids) == ids == list(range(1, 12))  # messages 1..11 of 3 s at 0.25 s, once, in order
+    gaps = np.diff([t for t, _ in phone])
+    k = int(np.argmax(gaps))
+    assert 0.9 < gaps[k] < 1.3  # the outage: a second with nothing from the phone ...
+    assert np.all(gaps[k + 1 : k + 4] < 0.05)  # ... then what it kept, at once
+    t_gap0, t_gap1 = phone[k][0], phone[k + 1][0]
+    assert sum(t_gap0 < t < t_gap1 for t in fixes) >= 8  # the master posts on at 10 Hz
