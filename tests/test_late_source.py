@@ -22,10 +22,10 @@ from server.batches import PhoneBatch, UwbBatch
 from server.config import Settings
 from server.reports.build import build_report
 from server.reports.from_store import load_report_input
-from server.runtime import Runtime
+from server.runtime import DrainTag, Runtime
 from server.store import Person, Store
 from tracker.person import PersonTracker, run_tracker
-from tracker.types import ImuChunk, UwbFixes
+from tracker.types import ImuChunk, Pose, TrackerEvent, TrackerOutput, UwbFixes
 
 WINDOW_S = 0.25
 DELAY_NS = 50_000_000  # network delay of a message delivered live
@@ -292,5 +292,34 @@ def test_the_runtime_takes_no_new_messages_while_the_trackers_are_far_behind(tmp
             time.sleep(0.02)
         assert rt.inbox_depth == 0  # taken once the workers caught up
         rt.stop()
+    finally:
+        store.close()
+
+
+def test_outputs_of_a_tracker_a_retrack_replaced_are_kept_only_before_the_late_time(tmp_path):
+    """A re-track does not wait for the old tracker's drains in flight (a worker's queue holds
+    other persons' work, and earlier re-tracks'): when they come back, an older generation's, only
+    what precedes the late time is kept, and none of it is published or shown."""
+    store = Store(tmp_path / "ht.sqlite").open()
+    try:
+        rt = Runtime(store, Settings(tracker_workers=0))
+        p = rt._person("w")
+        p.generation, p.stale_before_ns = 1, T0_NS + 5 * 10**9
+        poses = [
+            Pose(T0_NS + k * 10**9, float(k), 0.0, 0.0, "fused", "motion", 0.7, 0.4, np.eye(3), "step")
+            for k in range(10)
+        ]
+        events = [TrackerEvent(T0_NS + k * 10**9, "beta", 0.4) for k in range(10)]
+        old = DrainTag(T0_NS, "s1", None, False, 0)
+        assert rt._collect(p, old, TrackerOutput(poses, [], events), None) == []  # not published
+        assert [x.t_ns for x in p.pending.poses] == [T0_NS + k * 10**9 for k in range(5)]
+        assert len(p.pending.events) == 5 and "w" not in rt._views
+        p.stale_before_ns = None  # a re-track of the whole session: none of it is kept
+        p.pending = TrackerOutput()
+        assert rt._collect(p, old, TrackerOutput(poses, [], events), None) == []
+        assert not p.pending.poses and not p.pending.events
+        new = DrainTag(T0_NS, "s1", None, False, 1)  # the fresh tracker's: kept, published
+        assert len(rt._collect(p, new, TrackerOutput(poses, [], []), None)) == 10
+        assert len(p.pending.poses) == 10 and "w" in rt._views
     finally:
         store.close()

@@ -58,13 +58,15 @@ class DrainTag(NamedTuple):
     received_ns: server receive time of the newest message fed (for the sample-to-pose lag);
     session_id: the phone session the output belongs to; cut_ns: only outputs newer than this are
     kept (replay after a restart: the previous process already wrote the rest); replay: not live
-    (not published, no lag observed).
+    (not published, no lag observed); generation: the person's tracker generation (a re-track
+    starts a new one; an older generation's output is the replaced tracker's).
     """
 
     received_ns: int
     session_id: str | None
     cut_ns: int | None
     replay: bool
+    generation: int = 0
 
 
 #: One tracker command: (person id, op, argument). op: 'new' (argument: site), 'site' (the new site

@@ -96,6 +96,8 @@ class _Person:
     late_fed_wall: float = 0.0  # monotonic time the late source was last fed
     last_drain: float = 0.0  # monotonic time of the last drain
     drain_due_ns: int | None = None  # receive time of UWB data fed but not drained yet
+    generation: int = 0  # the tracker's: a re-track starts a new one
+    stale_before_ns: int | None = None  # an older generation's outputs are kept before this (None: none)
 
     @property
     def tracker(self) -> TrackerLike | LastSeenTracker:
@@ -279,7 +281,9 @@ class Runtime:
     def _drain(self, p: _Person, received_ns: int, replay: bool = False) -> None:
         p.last_drain, p.drain_due_ns = time.monotonic(), None
         self._cmd(
-            p, "drain", DrainTag(received_ns, p.session_id, p.write_after_ns, replay or self._replaying)
+            p,
+            "drain",
+            DrainTag(received_ns, p.session_id, p.write_after_ns, replay or self._replaying, p.generation),
         )
         self._outstanding += 1
 
@@ -520,9 +524,11 @@ class Runtime:
         person = next((x for x in self.store.persons() if x.id == p.id), None)
         if sid is None or person is None:
             return
+        # The old tracker's outputs still in flight come back as an older generation's: kept
+        # before the late time (the part the re-track does not replace), or not at all. Not
+        # waited for: the workers' queues hold other persons' work (and earlier re-tracks').
         self._send()
-        self._wait_results()  # every output of the old tracker is in p.pending
-        self._flush_person(p)  # ... and stored, before the part it replaces is cut
+        self._flush_person(p)  # what came back is stored before the part it replaces is cut
         window = int(self.settings.retrack_window_s * NS)
         start: int | None = None  # phone time the fresh tracker starts at (None: the whole session)
         shift = int(p.clock_sent_ns or 0)
@@ -547,11 +553,14 @@ class Runtime:
                 span = None if start is None else REBUILD_SPAN_MAX_NS
                 for u in self.store.uwb_batches(person.tag_id, t0, None, span):
                     items.append(_Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns))
+        p.generation += 1
         if start is None:
             self.store.clear_live(sid)
+            p.stale_before_ns = None
         else:
             self.store.cut_live(sid, t_late)
             p.write_after_ns = t_late - 1  # the fresh tracker's output from the late time on
+            p.stale_before_ns = t_late
         p.queues.clear()  # held messages were stored before the snapshot: they are fed below
         items.sort(key=lambda it: (it.key_ns - (shift if it.kind == "uwb" else 0), it.seq))
         self._cmd(p, "forget", None)
@@ -611,6 +620,22 @@ class Runtime:
         self, p: _Person, tag: DrainTag, out: TrackerOutput, snap: TrackerSnapshot | None
     ) -> list[tuple[str, Pose]]:
         now = time.time_ns()
+        if tag.generation != p.generation:  # the output of a tracker a re-track replaced
+            keep = p.stale_before_ns
+            if keep is None:
+                return []
+            out = TrackerOutput(
+                [x for x in out.poses if x.t_ns < keep],
+                [s for s in out.steps if s.t_end_ns < keep],
+                [e for e in out.events if e.t_ns < keep],
+            )
+            if p.pending_session != tag.session_id and (
+                p.pending.poses or p.pending.steps or p.pending.events
+            ):
+                self._flush_person(p)
+            p.pending_session = tag.session_id
+            p.pending.extend(out)
+            return []
         if tag.cut_ns is not None:
             cut = tag.cut_ns
             out = TrackerOutput(
