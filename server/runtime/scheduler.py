@@ -620,33 +620,19 @@ class Runtime:
         self, p: _Person, tag: DrainTag, out: TrackerOutput, snap: TrackerSnapshot | None
     ) -> list[tuple[str, Pose]]:
         now = time.time_ns()
-        if tag.generation != p.generation:  # the output of a tracker a re-track replaced
-            keep = p.stale_before_ns
-            if keep is None:
+        stale = tag.generation != p.generation  # the output of a tracker a re-track replaced
+        if stale:
+            if p.stale_before_ns is None:
                 return []
-            out = TrackerOutput(
-                [x for x in out.poses if x.t_ns < keep],
-                [s for s in out.steps if s.t_end_ns < keep],
-                [e for e in out.events if e.t_ns < keep],
-            )
-            if p.pending_session != tag.session_id and (
-                p.pending.poses or p.pending.steps or p.pending.events
-            ):
-                self._flush_person(p)
-            p.pending_session = tag.session_id
-            p.pending.extend(out)
-            return []
-        if tag.cut_ns is not None:
-            cut = tag.cut_ns
-            out = TrackerOutput(
-                [x for x in out.poses if x.t_ns > cut],
-                [s for s in out.steps if s.t_end_ns > cut],
-                [e for e in out.events if e.t_ns > cut],
-            )
+            out = _within(out, before_ns=p.stale_before_ns)
+        elif tag.cut_ns is not None:
+            out = _within(out, after_ns=tag.cut_ns)
         if p.pending_session != tag.session_id and (p.pending.poses or p.pending.steps or p.pending.events):
             self._flush_person(p)
         p.pending_session = tag.session_id
         p.pending.extend(out)
+        if stale:  # stored only: neither published nor shown
+            return []
         if out.poses:
             lag = (now - tag.received_ns) / NS
             p.lag_s = lag
@@ -733,13 +719,13 @@ class Runtime:
                                         _Item(t1, next(self._seq), "phone", b, b.received_ns),
                                     )
                                 )
-                newest_uwb = self.store.newest_uwb(person.tag_id) if person.tag_id and window else None
                 uwb_t0: int | None = None
                 span: int | None = None
-                if newest_uwb is not None:
+                if person.tag_id is not None and window:
                     # the last part of the tag's data, on its own clock (a master may count from
                     # its boot), if it was received within the horizon (server clock)
-                    if newest_uwb[1] >= horizon:
+                    newest_uwb = self.store.newest_uwb(person.tag_id)
+                    if newest_uwb is not None and newest_uwb[1] >= horizon:
                         uwb_t0, span = newest_uwb[0] - window - margin, REBUILD_SPAN_MAX_NS
                 elif person.tag_id is not None:  # the whole session: its span, or the horizon
                     uwb_t0 = horizon if start is None else start - margin
@@ -779,6 +765,18 @@ class Runtime:
             p.pending.events.append(TrackerEvent(t_event, "rebuild", round(span_s, 1)))
             log.info("person %s: tracker rebuilt from the last %.0f s of session %s", p.id, span_s, sid)
         self._flush(force=True)
+
+
+def _within(out: TrackerOutput, after_ns: int | None = None, before_ns: int | None = None) -> TrackerOutput:
+    """The poses, steps (by their end) and events of ``out`` strictly after ``after_ns`` and
+    strictly before ``before_ns`` (None: no bound)."""
+    lo = -(2**63) if after_ns is None else after_ns
+    hi = 2**63 if before_ns is None else before_ns
+    return TrackerOutput(
+        [x for x in out.poses if lo < x.t_ns < hi],
+        [s for s in out.steps if lo < s.t_end_ns < hi],
+        [e for e in out.events if lo < e.t_ns < hi],
+    )
 
 
 def _offer(q: asyncio.Queue[list[dict[str, Any]]], msgs: list[dict[str, Any]]) -> None:
