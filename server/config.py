@@ -155,6 +155,15 @@ class Settings(BaseModel):
         "~30 s of a tracker worker, while its other persons wait); two minutes place the walker and learn "
         "the fixes' noise and the heading again, as for a restart (rebuild_window_s)",
     )
+    retrack_piece_s: float = Field(
+        5.0,
+        gt=0,
+        description="a re-track feeds its stored data to the fresh tracker this much (s of data) at a time, and "
+        "the next piece only once the last one's output is back: the tracker worker runs the other persons' "
+        "live drains in between (120 s fed at once kept them waiting ~0.65 s; sample-to-pose p99 with 29 "
+        "Wi-Fi outages among 100 phones 789 ms, against 241 ms without outages). The track is the same for "
+        "any piece size (tracker.feeding.feed_windows)",
+    )
     track_flush_s: float = Field(0.5, description="how often live tracks are written to the store")
     tracker_workers: int = Field(
         1,

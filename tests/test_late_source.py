@@ -65,12 +65,14 @@ def _served(
     settings: Settings | None = None,
     report: bool = False,
     stored_while_reading: int = 0,
+    sends: list[dict[int, list[tuple[str, str, object]]]] | None = None,
 ):
     """Deliver ``order`` to a runtime (each message stored, then submitted, as ingest does); the
     session's stored fused track, output and counters, and its report's HTML if asked.
 
     stored_while_reading: once the runtime has read a session's phone messages from the store,
-    it waits until this many more messages have been delivered (ingest goes on meanwhile)."""
+    it waits until this many more messages have been delivered (ingest goes on meanwhile).
+    sends: if given, every list of commands the runtime sends its trackers is appended to it."""
     rec, _, _ = _walk()
     store = Store(tmp / "ht.sqlite").open()
     delivered = [0]
@@ -89,6 +91,14 @@ def _served(
         store.put_site(rec.site)
         store.put_person(Person("w", device_id="ph", tag_id="tag"))
         rt = Runtime(store, settings or Settings(tracker_workers=0))
+        if sends is not None:
+            send = rt.backend.send
+
+            def sending(cmds):
+                sends.append({k: list(v) for k, v in cmds.items()})
+                return send(cmds)
+
+            rt.backend.send = sending  # type: ignore[method-assign]
         rt.start(rebuild=False)
         rt.ready.wait(10)
         for b in order:
@@ -231,6 +241,37 @@ def test_messages_stored_while_a_retrack_reads_the_store_come_to_the_tracker_onc
     tail = ref[:, 0] > got[-1, 0]
     assert (ref[-1, 0] - got[-1, 0]) < 2e9
     assert _max_diff(got, ref[~tail]) < 1e-9
+
+
+def test_a_retrack_is_fed_a_piece_at_a_time_and_the_persons_live_data_waits_for_it(tmp_path):
+    """The re-track's stored data goes to the fresh tracker ``retrack_piece_s`` at a time, each piece
+    in a send of its own and the next only once the last one's output is back: a tracker worker runs
+    the other persons' live drains between pieces instead of after minutes of one person's data.
+    The person's own live data waits until the last piece; the stored track is still the offline one."""
+    rec, phone, uwb = _walk()
+    ref = _offline(rec, phone)
+    order, late = _late_in_mid_walk(phone, uwb)
+    sends: list[dict[int, list[tuple[str, str, object]]]] = []
+    settings = Settings(tracker_workers=0, retrack_window_s=0, retrack_piece_s=5.0)
+    got, out, counters, _ = _served(tmp_path, order, settings, sends=sends)
+    assert counters["retracks"] == 1
+    tail = ref[:, 0] > got[-1, 0]
+    assert _max_diff(got, ref[~tail]) < 1e-9
+
+    def drains(cmds, replay: bool) -> list[DrainTag]:
+        return [
+            a
+            for v in cmds.values()
+            for _, op, a in v
+            if op == "drain" and a.replay is replay and a.generation == 1
+        ]
+
+    pieces = [i for i, c in enumerate(sends) if drains(c, True)]
+    assert all(len(drains(sends[i], True)) == 1 for i in pieces)  # a piece per send
+    fed = late[-1].t_range()[1] - phone[0].t_range()[0]  # the data stored when the re-track began
+    assert fed / 5e9 - 2 <= len(pieces) <= fed / 5e9 + 3
+    live = [i for i, c in enumerate(sends) if drains(c, False)]
+    assert live and min(live) > max(pieces)  # the fresh tracker's live drains come after the last piece
 
 
 def test_when_the_tracker_is_drained_does_not_change_the_track_over_a_phone_gap():

@@ -40,7 +40,7 @@ from server.runtime.gauges import runtime_gauges
 from server.runtime.omlox import location
 from server.runtime.views import LastSeenTracker, PersonView
 from server.store import Store
-from tracker.feeding import OFFLINE_WINDOW_S, window_index
+from tracker.feeding import window_index
 from tracker.types import (
     ImuChunk,
     Pose,
@@ -74,6 +74,22 @@ class _Item:
 
 
 @dataclass
+class _RetrackJob:
+    """A re-track under way (:meth:`Runtime._retrack`): the stored items still to feed the fresh
+    tracker, fed a piece (``retrack_piece_s`` of data) at a time, the next one once the last one's
+    drain is back; the person's live data waits meanwhile."""
+
+    items: list[_Item]
+    kind: str  # the late source's kind
+    t_late: int  # the late data's oldest time (phone clock, ns)
+    start: int | None  # phone time the fresh tracker starts at (None: the whole session)
+    session_id: str
+    shift: int  # the gross clock prior (ns): UWB items' keys less it are phone times
+    pos: int = 0  # items[:pos] are fed
+    outstanding: int = 0  # its drains sent, not back yet
+
+
+@dataclass
 class _Person:
     id: str
     shard: int
@@ -98,6 +114,7 @@ class _Person:
     drain_due_ns: int | None = None  # receive time of UWB data fed but not drained yet
     generation: int = 0  # the tracker's: a re-track starts a new one
     stale_before_ns: int | None = None  # an older generation's outputs are kept before this (None: none)
+    retrack: _RetrackJob | None = None  # a re-track under way: live data waits until it is done
 
     @property
     def tracker(self) -> TrackerLike | LastSeenTracker:
@@ -385,6 +402,10 @@ class Runtime:
             if p is None:
                 self._watched.discard(pid)
                 continue
+            if p.retrack is not None:
+                self._retrack_step(p, force)
+                if p.retrack is not None:
+                    continue  # its live data waits for the re-track's last piece
             fed: _Item | None = None
             phone = False
             while (item := self._next(p, watermark_ns)) is not None:
@@ -427,6 +448,9 @@ class Runtime:
         for pid, tag, out, snap, err in results:
             if tag is not None:
                 self._outstanding = max(0, self._outstanding - 1)
+                p = self._persons.get(pid)
+                if p is not None and p.retrack is not None and tag.replay and tag.generation == p.generation:
+                    p.retrack.outstanding -= 1  # one of its pieces is back (or failed)
             if err is not None:
                 self.counters["tracker_errors"] += 1
                 self.error = RuntimeError(f"tracker for {pid}: {err}")
@@ -568,33 +592,53 @@ class Runtime:
         if shift:  # the gross clock prior from before the late data (the late data skews it)
             self._cmd(p, "clock", float(shift))
         p.last_t, p.session_id = {}, None
+        p.retrack = _RetrackJob(items, kind, t_late, start, sid, shift)
+        self._retrack_step(p)
+
+    def _retrack_step(self, p: _Person, force: bool = False) -> None:
+        """Feed a re-track's next piece, once its last one is back (``force``: all that is left, at
+        once: the runtime stops). Each piece is ``retrack_piece_s`` of data in data-time order, drained
+        at its end, as offline (tracker.feeding.feed_windows): the stored track becomes the offline
+        one, whatever order the data had come in, and the workers run the other persons' drains
+        between pieces. After the last piece the person's live data is fed again."""
+        job = p.retrack
+        assert job is not None
+        if job.outstanding > 0 and not force:
+            return
+        piece_ns = max(1, int(self.settings.retrack_piece_s * NS))
         self._retracking = True
+        p.write_after_ns = None if job.start is None else job.t_late - 1  # the fresh tracker's output
         try:
-            # Drained once per window of data, as offline (tracker.feeding.feed_windows): the
-            # stored track becomes the offline one, whatever order the data had come in.
-            window_ns = int(OFFLINE_WINDOW_S * NS)
-            key: int | None = None
-            last_received = 0
-            for item in items:
-                k = window_index(item.key_ns, item.kind == "uwb", window_ns, shift)
+            items, key = job.items, None
+            while job.pos < len(items):
+                item = items[job.pos]
+                k = window_index(item.key_ns, item.kind == "uwb", piece_ns, job.shift)
                 if key is not None and k != key:
-                    self._drain(p, last_received, replay=True)
+                    self._drain(p, items[job.pos - 1].received_ns, replay=True)
+                    job.outstanding += 1
+                    if not force:
+                        break
                 self._feed(p, item)
-                key, last_received = k, item.received_ns
-            if key is not None:
-                self._drain(p, last_received, replay=True)
+                job.pos += 1
+                key = k
+            if job.pos >= len(items) and key is not None:
+                self._drain(p, items[-1].received_ns, replay=True)
+                job.outstanding += 1
             self._send()
         finally:
             self._retracking = False
             p.write_after_ns = None
-        p.pending_session = sid
-        what = f"late {kind} data"
-        if start is not None:
-            what += f", re-tracked from {(t_late - start) / NS:.0f} s before it"
-        p.pending.events.append(TrackerEvent(t_late, "retrack", what))
+        if job.pos < len(items):
+            return
+        p.retrack = None
+        p.pending_session = job.session_id
+        what = f"late {job.kind} data"
+        if job.start is not None:
+            what += f", re-tracked from {(job.t_late - job.start) / NS:.0f} s before it"
+        p.pending.events.append(TrackerEvent(job.t_late, "retrack", what))
         self.counters["retracks"] += 1
         self.counters["retracked_messages"] += len(items)
-        log.info("person %s: %s; session %s re-tracked from the store", p.id, what, sid)
+        log.info("person %s: %s; session %s re-tracked from the store", p.id, what, job.session_id)
 
     def _send_clock(self, p: _Person, uwb_source: str) -> None:
         """Tell the tracker the UWB master's clock minus the phone's: each is known against the
