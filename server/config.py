@@ -160,9 +160,9 @@ class Settings(BaseModel):
         gt=0,
         description="a re-track feeds its stored data to the fresh tracker this much (s of data) at a time, and "
         "the next piece only once the last one's output is back: the tracker worker runs the other persons' "
-        "live drains in between (120 s fed at once kept them waiting ~0.65 s; sample-to-pose p99 with 29 "
-        "Wi-Fi outages among 100 phones 789 ms, against 241 ms without outages). The track is the same for "
-        "any piece size (tracker.feeding.feed_windows)",
+        "live drains in between (120 s fed at once kept them waiting ~0.65 s: with 29 Wi-Fi outages among "
+        "100 phones sample-to-pose p99 688 ms, 181 ms a piece at a time). The track is the same for any piece "
+        "size (tracker.feeding.feed_windows)",
     )
     track_flush_s: float = Field(0.5, description="how often live tracks are written to the store")
     tracker_workers: int = Field(
