@@ -15,6 +15,7 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -566,17 +567,13 @@ class Runtime:
                 batches = self.store.phone_batches(sid, start, REBUILD_SPAN_MAX_NS)
             else:
                 batches = self.store.phone_batches(sid)
-            for b in batches:
-                _, t1 = b.t_range()
-                if t1 is not None:
-                    items.append(_Item(t1, next(self._seq), "phone", b, b.received_ns))
+            items += self._stored("phone", batches)
             if person.tag_id is not None:
                 # the stretch's start in the master's clock (through the prior), less a margin
                 first = (info.started_ns or 0) if start is None else start
                 t0 = first + shift - int(self.settings.session_margin_s * NS)
                 span = None if start is None else REBUILD_SPAN_MAX_NS
-                for u in self.store.uwb_batches(person.tag_id, t0, None, span):
-                    items.append(_Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns))
+                items += self._stored("uwb", self.store.uwb_batches(person.tag_id, t0, None, span))
         p.generation += 1
         if start is None:
             self.store.clear_live(sid)
@@ -639,6 +636,16 @@ class Runtime:
         self.counters["retracks"] += 1
         self.counters["retracked_messages"] += len(items)
         log.info("person %s: %s; session %s re-tracked from the store", p.id, what, job.session_id)
+
+    def _stored(self, kind: str, batches: Iterable[PhoneBatch] | Iterable[UwbBatch]) -> list[_Item]:
+        """Stored messages of one kind ('phone' | 'uwb') as items to feed (by their newest sample;
+        one without any is left out)."""
+        out = []
+        for b in batches:
+            t1 = b.t_range()[1]
+            if t1 is not None:
+                out.append(_Item(t1, next(self._seq), kind, b, b.received_ns))
+        return out
 
     def _send_clock(self, p: _Person, uwb_source: str) -> None:
         """Tell the tracker the UWB master's clock minus the phone's: each is known against the
@@ -754,15 +761,9 @@ class Runtime:
                             batches = self.store.phone_batches(sid, start, REBUILD_SPAN_MAX_NS)
                         else:
                             batches = self.store.phone_batches(sid)
-                        for b in batches:
-                            _, t1 = b.t_range()
-                            if t1 is not None:
-                                items.append(
-                                    (
-                                        self._source("phone", b),
-                                        _Item(t1, next(self._seq), "phone", b, b.received_ns),
-                                    )
-                                )
+                        items += [
+                            (self._source("phone", it.data), it) for it in self._stored("phone", batches)
+                        ]
                 uwb_t0: int | None = None
                 span: int | None = None
                 if person.tag_id is not None and window:
@@ -774,13 +775,8 @@ class Runtime:
                 elif person.tag_id is not None:  # the whole session: its span, or the horizon
                     uwb_t0 = horizon if start is None else start - margin
                 if person.tag_id is not None and uwb_t0 is not None:
-                    for u in self.store.uwb_batches(person.tag_id, uwb_t0, None, span):
-                        items.append(
-                            (
-                                self._source("uwb", u),
-                                _Item(u.t_range()[1], next(self._seq), "uwb", u, u.received_ns),
-                            )
-                        )
+                    stored = self._stored("uwb", self.store.uwb_batches(person.tag_id, uwb_t0, None, span))
+                    items += [(self._source("uwb", it.data), it) for it in stored]
             if not items:
                 continue
             for source, item in sorted(items, key=lambda si: si[1].received_ns):
