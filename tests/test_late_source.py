@@ -66,13 +66,16 @@ def _served(
     report: bool = False,
     stored_while_reading: int = 0,
     sends: list[dict[int, list[tuple[str, str, object]]]] | None = None,
+    retracks_before_stop: int = 0,
 ):
     """Deliver ``order`` to a runtime (each message stored, then submitted, as ingest does); the
     session's stored fused track, output and counters, and its report's HTML if asked.
 
     stored_while_reading: once the runtime has read a session's phone messages from the store,
     it waits until this many more messages have been delivered (ingest goes on meanwhile).
-    sends: if given, every list of commands the runtime sends its trackers is appended to it."""
+    sends: if given, every list of commands the runtime sends its trackers is appended to it.
+    retracks_before_stop: wait (up to 10 s) for this many re-tracks to be done before stopping the
+    runtime (its stop finishes one under way at once)."""
     rec, _, _ = _walk()
     store = Store(tmp / "ht.sqlite").open()
     delivered = [0]
@@ -110,6 +113,10 @@ def _served(
                 rt.submit_uwb("w", b)
             delivered[0] += 1
             time.sleep(0.002)
+        deadline = time.monotonic() + 10
+        while rt.counters["retracks"] < retracks_before_stop and time.monotonic() < deadline:
+            time.sleep(0.01)
+        done_before_stop = rt.counters["retracks"]
         rt.stop()
         store.wait_written()
         out = store.session_output("s1")
@@ -117,7 +124,7 @@ def _served(
         return (
             np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"]),
             out,
-            rt.counters,
+            {**rt.counters, "retracks_before_stop": done_before_stop},
             html,
         )
     finally:
@@ -272,6 +279,18 @@ def test_a_retrack_is_fed_a_piece_at_a_time_and_the_persons_live_data_waits_for_
     assert fed / 5e9 - 2 <= len(pieces) <= fed / 5e9 + 3
     live = [i for i, c in enumerate(sends) if drains(c, False)]
     assert live and min(live) > max(pieces)  # the fresh tracker's live drains come after the last piece
+
+
+def test_a_retrack_finishes_when_no_more_data_comes(tmp_path):
+    """The late data is the last that comes: half the phone's spool, then nothing (the phone is gone).
+    The re-track, due once the spool has been silent for ``late_source_s``, still feeds all its
+    pieces, with no new message to wake the person up, before the runtime stops."""
+    rec, phone, uwb = _walk()
+    order, late = _late_in_mid_walk(phone, uwb)
+    cut = order.index(late[len(late) // 2]) + 1
+    settings = Settings(tracker_workers=0, retrack_window_s=0, late_source_s=0.5)
+    _, _, counters, _ = _served(tmp_path, order[:cut], settings, retracks_before_stop=1)
+    assert counters["retracks_before_stop"] == 1
 
 
 def test_when_the_tracker_is_drained_does_not_change_the_track_over_a_phone_gap():

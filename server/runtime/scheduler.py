@@ -392,7 +392,7 @@ class Runtime:
         once after phone data, at most every ``runtime_uwb_drain_s`` after UWB data alone (a
         person's fixes come ten times a second, and until the phone's next message the tracker
         can take few of them; ``force``: drain every one now). Only persons with held data, a
-        late source or a drain due are looked at."""
+        late source, a re-track under way or a drain due are looked at."""
         now = time.monotonic()
         period = self.settings.runtime_uwb_drain_s
         busy = self._behind()
@@ -421,7 +421,8 @@ class Runtime:
                 p.retrack_due = True  # the late source's spool is over (it may end before the other)
             if p.retrack_due and self._may_retrack(now):
                 self._retrack(p)
-            if p.drain_due_ns is None and p.late is None and not p.retrack_due and not any(p.queues.values()):
+            idle = p.drain_due_ns is None and p.late is None and not p.retrack_due and p.retrack is None
+            if idle and not any(p.queues.values()):
                 self._watched.discard(pid)
 
     def _backlog_max(self) -> int:
