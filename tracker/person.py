@@ -35,6 +35,7 @@ from tracker.clock_offset import ClockOffset
 from tracker.feeding import FeedItem, feed_offline
 from tracker.fix_correction import LOCKOUT, REINIT, REWEIGHT, UPDATED, FixCorrector
 from tracker.fix_offset import FixOffset
+from tracker.heading_path import PathHeading
 from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
@@ -108,6 +109,7 @@ class PersonTracker:
         self._uwb_hist = UwbHistory(self.s)
         self._beta = beta.BetaWindows()
         self._course = heading_update.UwbCourse(self.s)  # Eq. 11's schedule
+        self._path_heading = PathHeading(self.s)  # the initial heading from the walk's shape
         self._mag_shift = heading_update.MagShift(self.s)
         self._record = step_update.StepRecord()  # the steps applied: speed, stride, last length
         self._fused_drawn_t: int | None = None  # phone time of the last fused pose drawn
@@ -383,6 +385,11 @@ class PersonTracker:
             self._interval = (ft, t, covered, dtheta, moving, stepless)
         fused = f is self.fused
         ds = step_update.take_step_share(self._steps, t, fused, self._length) if displacement else 0.0
+        if fused and not f.heading_known and self.s.heading_path_init:
+            if covered:
+                self._path_heading.add_path(ds, self._theta(t) - 0.5 * dtheta)
+            else:
+                self._path_heading.reset()  # the path has a hole
         sigma_ds = step_update.step_sigma(ds, self.fix.q_scale, s)
         handheld = self._mount.mode in mounting.HANDHELD_MODES
         f.turn, turn2 = step_update.turn_share(f.turn, dtheta, dt, s)
@@ -551,6 +558,7 @@ class PersonTracker:
             f.ready = False
             f.heading_known = False
             self._pdr_anchored = False
+            self._path_heading.reset()
         if not f.ready:
             f.x = np.array([x, y, 0.0])
             f.P = np.diag([sigma**2, sigma**2, np.pi**2])
@@ -580,6 +588,8 @@ class PersonTracker:
         if accepted:
             self._uwb_hist.add(t, x, y, sigma)
             self._uwb_hist.trim(t)
+            if not f.heading_known and self.s.heading_path_init:
+                self._heading_from_path(t, x, y)
             self._uwb_heading(t)
             self._draw_between_steps("uwb")
 
@@ -682,6 +692,29 @@ class PersonTracker:
         """Walking speed (m/s): the step lengths of the last ``speed_window_s``."""
         return self._record.speed(self.fused.t, self.s)
 
+    def _heading_from_path(self, t: int, x: float, y: float) -> None:
+        """The initial heading from the walk's shape (:mod:`tracker.heading_path`), at an accepted
+        fix while the heading is unknown (event ``heading_init``, the same as from the course)."""
+        if not self._imu_covers(t, t):
+            self._path_heading.reset()
+            return
+        fit = self._path_heading.add_fix(t, x, y, self.fix.sigma)
+        if fit is None:
+            return
+        psi, sig, _ = fit
+        self._init_heading(t, float(ekf.wrap(self._theta(t) + psi)), sig)
+
+    def _init_heading(self, t: int, z: float, sig: float) -> None:
+        """Section IV: the fused heading is set (z rad, σ rad), and the PDR track starts from it."""
+        f = self.fused
+        f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, self.s)
+        f.heading_known = True
+        self._path_heading.reset()
+        self._out.events.append(TrackerEvent(t, "heading_init", round(z, 4)))
+        if not self._pdr_anchored:
+            self.pdr.copy_from(f)  # f is ready: its position came first
+            self._pdr_anchored = True
+
     def _uwb_heading(self, t: int) -> None:
         """Eq. 11: the UWB course over a straight stretch as a heading measurement (and the heading
         initialisation, Section IV)."""
@@ -699,12 +732,7 @@ class PersonTracker:
             if ev is not None:
                 self._out.events.append(ev)
         if not f.heading_known:
-            f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, s)
-            f.heading_known = True
-            self._out.events.append(TrackerEvent(t, "heading_init", round(z, 4)))
-            if not self._pdr_anchored:
-                self.pdr.copy_from(f)  # f is ready: its position came first
-                self._pdr_anchored = True
+            self._init_heading(t, z, sig)
             return
         u = heading_update.course_update(f.x, f.P, z, sig, s)
         if u.accepted:

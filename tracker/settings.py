@@ -315,6 +315,25 @@ class TrackerSettings:
     motion_position_noise_handheld: float = 0.1
     #: Initial heading uncertainty once set from the UWB course (rad), floor.
     heading_init_sigma_min: float = 0.05
+    #: The initial heading from the walk's shape (tracker/heading_path.py): the PDR's path in the
+    #: gyro's frame fitted to the accepted fixes by a rotation (and a scale for the unlearned β),
+    #: whichever of it and the UWB course comes first. Off: the course only.
+    heading_path_init: bool = True
+    #: ... over the fixes of at most this long (s): a phone gyro's heading drifts by hundredths
+    #: of a radian in that time, and a hand's yaw wanders little more ...
+    heading_path_window_s: float = 20.0
+    #: ... once at least this many fixes (a rotation, a scale and a translation are fitted: 4 leave
+    #: 4 degrees of freedom for the residual) ...
+    heading_path_min_fixes: int = 4
+    #: ... span a path of at least this RMS extent about its centre (m): a walker who has gone a
+    #: couple of steps, not one standing still in the fixes' noise ...
+    heading_path_min_extent_m: float = 1.5
+    #: ... and the fit's σ_ψ (from its own residual) is at most this (rad): about the UWB
+    #: course's over a 3 m chord through 1 m fixes; the EKF refines it ...
+    heading_path_max_sigma: float = 0.3
+    #: ... with the path's scale k (β not learned yet) within these bounds: outside them the path
+    #: and the fixes do not describe the same walk (a step detector off, fixes of another tag).
+    heading_path_scale: tuple[float, float] = (0.5, 2.0)
     #: Clock offset (UWB master minus phone) learning from the innovations along the walking
     #: direction: rate (0 = off) and bound (s). Off by default: with master fixes, body shadowing
     #: shifts fixes backwards along the walk just as a clock offset does, and the two cannot be told

@@ -1,0 +1,109 @@
+"""The initial heading from the walk's shape (tracker/heading_path.py): the Procrustes fit, its
+acceptance, and the tracker that has no straight stretch for the UWB course."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from loggers import sim
+from tracker import accuracy
+from tracker.heading_path import PathHeading, fit_rotation
+from tracker.person import PersonTracker
+from tracker.settings import TrackerSettings
+from tracker.types import ImuChunk, UwbFixes
+
+
+def _arc(n: int, psi: float, k: float, noise: float, seed: int = 0):
+    """A walk along a curve in the gyro's frame (q) and the fixes of it (z = c + k R(ψ) q + noise)."""
+    rng = np.random.default_rng(seed)
+    u = np.linspace(0.0, 1.0, n)
+    q = np.stack([8.0 * u, 3.0 * np.sin(3.0 * u)], axis=1)  # 8 m ahead, swerving
+    c, s = math.cos(psi), math.sin(psi)
+    z = np.array([5.0, -2.0]) + k * q @ np.array([[c, s], [-s, c]]) + rng.normal(0.0, noise, q.shape)
+    return [(float(a), float(b), float(x), float(y)) for (a, b), (x, y) in zip(z, q, strict=True)]
+
+
+@pytest.mark.parametrize("psi", [-2.5, -0.3, 0.0, 1.2, 3.0])
+def test_the_fit_recovers_the_rotation_and_the_scale(psi):
+    psi_hat, sig, k, extent = fit_rotation(_arc(12, psi, 0.8, 0.0), 0.05)
+    assert abs(math.remainder(psi_hat - psi, 2 * math.pi)) < 1e-9 and abs(k - 0.8) < 1e-9
+    assert extent > 2.0 and sig < 0.05  # noise-free: the floor only
+
+
+def test_the_fits_sigma_covers_its_error_on_noisy_fixes():
+    """Over many noisy walks, σ_ψ of the fit is the spread of its error (a consistent prior for
+    the EKF's heading)."""
+    errs, sigs = [], []
+    for seed in range(300):
+        psi_hat, sig, _, _ = fit_rotation(_arc(8, 0.7, 1.0, 1.0, seed), 0.05)
+        errs.append(math.remainder(psi_hat - 0.7, 2 * math.pi))
+        sigs.append(sig)
+    z = np.array(errs) / np.array(sigs)
+    assert 0.7 < float(np.std(z)) < 1.4
+
+
+def test_a_walker_standing_still_or_a_path_of_another_scale_gives_no_heading():
+    s = TrackerSettings()
+    still = PathHeading(s)
+    rng = np.random.default_rng(1)
+    for i in range(20):  # the fixes' noise around one place, no step
+        assert still.add_fix(i * 10**9, *rng.normal(0.0, 1.0, 2), 1.0) is None
+    far = PathHeading(s)
+    out = None
+    for i, (zx, zy, qx, qy) in enumerate(_arc(10, 0.4, 3.0, 0.05)):  # fixes 3x the path: not one walk
+        far.q = (qx, qy)
+        out = far.add_fix(i * 10**9, zx, zy, 0.1)
+    assert out is None
+    good = PathHeading(s)
+    for i, (zx, zy, qx, qy) in enumerate(_arc(10, 0.4, 1.0, 0.05)):
+        good.q = (qx, qy)
+        out = good.add_fix(i * 10**9, zx, zy, 0.1)
+    assert out is not None and abs(out[0] - 0.4) < 0.05
+
+
+def _track(rec, settings: TrackerSettings):
+    tr = PersonTracker(settings, rec.site)
+    poses, events = [], []
+    for item in rec.stream(0.25, fixes=True, ranges=False):
+        tr.feed(item)
+        out = tr.drain()
+        poses += out.poses
+        events += out.events
+    tr.finish()
+    out = tr.drain()
+    return poses + out.poses, events + out.events
+
+
+def test_without_a_course_the_walks_shape_gives_the_heading():
+    """The UWB course switched off (no chord is long enough): the heading is still initialised,
+    from the walk's shape, and the fused track beats the fixes; with neither, it never is."""
+    rec = sim.simulate(sim.SCENARIOS["paper_loop"](0), 0)
+    no_course = TrackerSettings(uwb_heading_min_chord_m=1e9)
+    poses, events = _track(rec, no_course)
+    inits = [e for e in events if e.event == "heading_init"]
+    assert len(inits) == 1
+    truth = np.stack([rec.truth.x, rec.truth.y], 1)
+
+    def mean_error(source: str) -> float:
+        p = [x for x in poses if x.source == source and x.t_ns > inits[0].t_ns]
+        e = accuracy.error_vs_time(
+            np.array([x.t_ns for x in p]), np.array([[x.x, x.y] for x in p]), rec.truth.t_ns, truth
+        )
+        return float(np.nanmean(e))
+
+    assert mean_error("fused") < 0.8 * mean_error("uwb")
+    _, events_off = _track(rec, no_course.replace(heading_path_init=False))
+    assert not [e for e in events_off if e.event == "heading_init"]
+
+
+def test_the_fixes_it_uses_feed_only_while_the_heading_is_unknown():
+    rec = sim.simulate(sim.SCENARIOS["paper_line"](0), 0)
+    tr = PersonTracker(TrackerSettings(), rec.site)
+    for item in rec.stream(0.25, fixes=True, ranges=False):
+        tr.feed(item)
+        tr.drain()
+        if isinstance(item, (ImuChunk, UwbFixes)) and tr.fused.heading_known:
+            assert not tr._path_heading.pairs  # cleared once the heading is known

@@ -1,0 +1,106 @@
+"""The initial heading from the shape of the walk: the PDR's path against the fixes (Section IV's
+initialisation, where the paper has a straight stretch).
+
+Until the heading is known, the steps still say how far the walker went and the gyro how the
+direction turned, up to one unknown rotation ψ: the path q(t) = Σ Δs (cos Θ_m, sin Θ_m) in the
+gyro's frame (Θ the gyro integral, Θ_m its value at mid-interval). The fixes z(t) are the same path
+in the ground frame, z ≈ c + k R(ψ) q (k: the step length's scale, β not learned yet), so the
+rotation is the 2-D Procrustes fit of the centred point sets:
+
+    ψ = atan2(Σ q_c × z_c, Σ q_c · z_c),   k = |(Σ q_c·z_c, Σ q_c×z_c)| / Σ |q_c|²,
+
+and the heading at the last fix is θ = Θ(t) + ψ. Its standard deviation is σ_r / (k √Σ|q_c|²),
+σ_r the fit's residual per axis (the fixes' noise and what the PDR got wrong, from the data
+itself). Any walk with enough extent measures it, a turning one too, from every fix; the UWB course
+(:func:`tracker.heading_update.uwb_course`) needs ``uwb_heading_window_s`` of straight walking
+between averaged fixes, which sparse fixes (0.5–1 Hz) and a hand-held phone's yaw wobble seldom
+give: on the IPIN dev walk T05 rep 01 with 0.5 Hz fixes the course took 18 s of walking.
+
+A small state record (:class:`PathHeading`); :class:`tracker.person.PersonTracker` adds the path
+at each prediction and the accepted fixes, and applies the result once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from tracker.settings import TrackerSettings
+
+
+def fit_rotation(
+    pairs: list[tuple[float, float, float, float]], sigma_min: float
+) -> tuple[float, float, float, float] | None:
+    """The Procrustes fit of fixes against the PDR path (module docstring).
+
+    pairs: (z_x, z_y, q_x, q_y) per fix (m: the fix in the ground frame, the path in the gyro's);
+    sigma_min: floor of the residual σ (m). Returns (ψ rad, σ_ψ rad, k, path extent m: the RMS of
+    |q_c|), or None with fewer than three pairs or no extent."""
+    n = len(pairs)
+    if n < 3:
+        return None
+    zx = sum(p[0] for p in pairs) / n
+    zy = sum(p[1] for p in pairs) / n
+    qx = sum(p[2] for p in pairs) / n
+    qy = sum(p[3] for p in pairs) / n
+    a = b = qq = 0.0
+    for px, py, rx, ry in pairs:
+        dzx, dzy, dqx, dqy = px - zx, py - zy, rx - qx, ry - qy
+        a += dqx * dzx + dqy * dzy
+        b += dqx * dzy - dqy * dzx
+        qq += dqx * dqx + dqy * dqy
+    if qq <= 0.0:
+        return None
+    psi = math.atan2(b, a)
+    k = math.hypot(a, b) / qq
+    c, s = math.cos(psi), math.sin(psi)
+    res2 = 0.0
+    for px, py, rx, ry in pairs:
+        dqx, dqy = rx - qx, ry - qy
+        ex = px - zx - k * (c * dqx - s * dqy)
+        ey = py - zy - k * (s * dqx + c * dqy)
+        res2 += ex * ex + ey * ey
+    dof = max(2 * n - 4, 1)  # a rotation, a scale and a translation fitted
+    sig_r = max(math.sqrt(res2 / dof), sigma_min)
+    return psi, sig_r / (max(k, 1e-9) * math.sqrt(qq)), k, math.sqrt(qq / n)
+
+
+class PathHeading:
+    """The path and the fixes since the heading became unknown (the last ``heading_path_window_s``
+    of them), and the fit once it measures the heading well enough."""
+
+    def __init__(self, s: TrackerSettings) -> None:
+        self.s = s
+        self.q = (0.0, 0.0)  # the PDR path in the gyro's frame (m)
+        self.pairs: deque[tuple[int, float, float, float, float]] = deque()  # (t ns, z_x, z_y, q_x, q_y)
+
+    def reset(self) -> None:
+        """Forget the pairs (the IMU did not cover an interval: the path has a hole)."""
+        self.pairs.clear()
+
+    def add_path(self, ds: float, theta_mid: float) -> None:
+        """A step share ``ds`` (m) along the gyro's direction ``theta_mid`` (rad, Θ at mid-interval)."""
+        if ds:
+            self.q = (self.q[0] + ds * math.cos(theta_mid), self.q[1] + ds * math.sin(theta_mid))
+
+    def add_fix(self, t: int, x: float, y: float, sigma: float) -> tuple[float, float, float] | None:
+        """An accepted fix at phone time t (ns), GF position (m), the fixes' σ per axis as the
+        tracker knows it now (m: the floor of the fit's residual, which a few fixes can
+        underestimate; learned, or the prior). Returns (ψ rad, σ_ψ rad, k) once
+        ``heading_path_min_fixes`` over a path extent of ``heading_path_min_extent_m`` give σ_ψ of
+        at most ``heading_path_max_sigma`` with k within ``heading_path_scale`` of 1, else None."""
+        s = self.s
+        self.pairs.append((t, x, y, self.q[0], self.q[1]))
+        oldest = t - int(s.heading_path_window_s * 1e9)
+        while self.pairs and self.pairs[0][0] < oldest:
+            self.pairs.popleft()
+        if len(self.pairs) < s.heading_path_min_fixes:
+            return None
+        fit = fit_rotation([p[1:] for p in self.pairs], max(sigma, s.uwb_sigma_min))
+        if fit is None:
+            return None
+        psi, sig, k, extent = fit
+        lo, hi = s.heading_path_scale
+        if extent < s.heading_path_min_extent_m or sig > s.heading_path_max_sigma or not lo <= k <= hi:
+            return None
+        return psi, sig, k
