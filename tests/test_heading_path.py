@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from test_person import _run
 
 from loggers import sim
 from tracker import accuracy
@@ -64,25 +65,12 @@ def test_a_walker_standing_still_or_a_path_of_another_scale_gives_no_heading():
     assert out is not None and abs(out[0] - 0.4) < 0.05
 
 
-def _track(rec, settings: TrackerSettings):
-    tr = PersonTracker(settings, rec.site)
-    poses, events = [], []
-    for item in rec.stream(0.25, fixes=True, ranges=False):
-        tr.feed(item)
-        out = tr.drain()
-        poses += out.poses
-        events += out.events
-    tr.finish()
-    out = tr.drain()
-    return poses + out.poses, events + out.events
-
-
 def test_without_a_course_the_walks_shape_gives_the_heading():
     """The UWB course switched off (no chord is long enough): the heading is still initialised,
     from the walk's shape, and the fused track beats the fixes; with neither, it never is."""
     rec = sim.simulate(sim.SCENARIOS["paper_loop"](0), 0)
     no_course = TrackerSettings(uwb_heading_min_chord_m=1e9)
-    poses, events = _track(rec, no_course)
+    _, poses, _, events = _run(rec, settings=no_course)
     inits = [e for e in events if e.event == "heading_init"]
     assert len(inits) == 1
     truth = np.stack([rec.truth.x, rec.truth.y], 1)
@@ -95,7 +83,7 @@ def test_without_a_course_the_walks_shape_gives_the_heading():
         return float(np.nanmean(e))
 
     assert mean_error("fused") < 0.8 * mean_error("uwb")
-    _, events_off = _track(rec, no_course.replace(heading_path_init=False))
+    _, _, _, events_off = _run(rec, settings=no_course.replace(heading_path_init=False))
     assert not [e for e in events_off if e.event == "heading_init"]
 
 
