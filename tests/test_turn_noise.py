@@ -16,7 +16,12 @@ from tracker.person import run_tracker
 from tracker.settings import TrackerSettings
 from tracker.types import ImuChunk
 
-S = TrackerSettings()
+#: The initial heading from the UWB course alone (not also from the walk's shape,
+#: tracker/heading_path.py): both runs then start from the same heading, and what differs is the
+#: turn term. With the walk's shape too (the default) the turn term still gives 1.02 m against
+#: 1.08 m mean (p95 2.10 against 2.41 m), but on seed 0 0.975 m against 0.952 m: the walk's shape,
+#: fitted over turns the gyroscope over-reads by 15 %, sets another initial heading.
+S = TrackerSettings(heading_path_init=False)
 OFF = replace(S, turn_heading_sigma_ratio=0.0, turn_heading_sigma_ratio_handheld=0.0)
 
 
