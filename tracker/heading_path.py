@@ -83,10 +83,10 @@ class PathHeading:
         if ds:
             self.q = (self.q[0] + ds * math.cos(theta_mid), self.q[1] + ds * math.sin(theta_mid))
 
-    def add_fix(self, t: int, x: float, y: float, sigma: float) -> tuple[float, float, float] | None:
+    def add_fix(self, t: int, x: float, y: float, sigma: float) -> tuple[float, float] | None:
         """An accepted fix at phone time t (ns), GF position (m), the fixes' σ per axis as the
         tracker knows it now (m: the floor of the fit's residual, which a few fixes can
-        underestimate; learned, or the prior). Returns (ψ rad, σ_ψ rad, k) once
+        underestimate; learned, or the prior). Returns (ψ rad, σ_ψ rad) once
         ``heading_path_min_fixes`` over a path extent of ``heading_path_min_extent_m`` give σ_ψ of
         at most ``heading_path_max_sigma`` with k within ``heading_path_scale`` of 1, else None."""
         s = self.s
@@ -103,4 +103,4 @@ class PathHeading:
         lo, hi = s.heading_path_scale
         if extent < s.heading_path_min_extent_m or sig > s.heading_path_max_sigma or not lo <= k <= hi:
             return None
-        return psi, sig, k
+        return psi, sig

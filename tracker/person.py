@@ -701,7 +701,7 @@ class PersonTracker:
         fit = self._path_heading.add_fix(t, x, y, self.fix.sigma)
         if fit is None:
             return
-        psi, sig, _ = fit
+        psi, sig = fit
         self._init_heading(t, float(ekf.wrap(self._theta(t) + psi)), sig)
 
     def _init_heading(self, t: int, z: float, sig: float) -> None:

@@ -448,16 +448,15 @@ class Runtime:
         """File drained outputs (pending store writes, views, lag) and publish the live poses."""
         published: list[tuple[str, Pose]] = []
         for pid, tag, out, snap, err in results:
+            p = self._persons.get(pid)
             if tag is not None:
                 self._outstanding = max(0, self._outstanding - 1)
-                p = self._persons.get(pid)
                 if p is not None and p.retrack is not None and tag.replay and tag.generation == p.generation:
                     p.retrack.outstanding -= 1  # one of its pieces is back (or failed)
             if err is not None:
                 self.counters["tracker_errors"] += 1
                 self.error = RuntimeError(f"tracker for {pid}: {err}")
                 continue
-            p = self._persons.get(pid)
             if p is None or tag is None or out is None:
                 continue  # forgotten while in flight
             published.extend(self._collect(p, tag, out, snap))
@@ -581,7 +580,6 @@ class Runtime:
             p.stale_before_ns = None
         else:
             self.store.cut_live(sid, t_late)
-            p.write_after_ns = t_late - 1  # the fresh tracker's output from the late time on
             p.stale_before_ns = t_late
         p.queues.clear()  # held messages were stored before the snapshot: they are fed below
         items.sort(key=lambda it: (it.key_ns - (shift if it.kind == "uwb" else 0), it.seq))
