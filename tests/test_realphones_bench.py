@@ -101,3 +101,21 @@ def test_a_clock_shift_stamps_the_fixes_late(monkeypatch):
     c = rb.run_walk(text, "w", 10.0, 0.3, shift_s=3.0)
     assert a == b and c is not None
     assert np.all(np.abs(seen[2] - seen[0] - 3 * rb.NS_PER_S) <= 1)
+
+
+def test_imu_holes_cut_every_sensor_at_the_same_times_and_keep_the_rest():
+    from tracker.types import ImuChunk
+
+    t0 = 1_000 * rb.NS_PER_S
+    t = t0 + np.arange(0, 100 * rb.NS_PER_S, rb.NS_PER_S // 50)  # 100 s at 50 Hz
+    acc = ImuChunk("totalacceleration", t, np.ones((len(t), 3)))
+    gyro = ImuChunk("gyroscope", t[::2], np.zeros((len(t[::2]), 3)))
+    a, g = rb.imu_holes([acc, gyro], t0, 40.0, 2.0)
+    s = (a.t_ns - t0) / rb.NS_PER_S
+    # holes at 20-22 s and 60-62 s: 2 s of 50 Hz each, the rest untouched
+    assert len(a) == len(acc) - 2 * 100
+    assert not np.any(((s >= 20) & (s < 22)) | ((s >= 60) & (s < 62)))
+    assert np.any((s >= 19.9) & (s < 20)) and np.any((s >= 22) & (s < 22.1))
+    assert np.array_equal(a.xyz, np.ones((len(a), 3)))
+    sg = (g.t_ns - t0) / rb.NS_PER_S
+    assert not np.any((sg >= 20) & (sg < 22)) and len(g) == len(gyro) - 2 * 50

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tracker.types import TrackerOutput, UwbFixes
+from tracker.types import ImuChunk, TrackerOutput, UwbFixes
 
 #: Environment variable naming the git directory (or folder) of the IPIN 2023 Track 3 logfiles.
 ENV_VAR = "HUMANTRACK_REALPHONES"
@@ -142,6 +142,19 @@ def synthesise_fixes(
     return tf, np.round(np.column_stack([fx, fy]), 3)
 
 
+def imu_holes(chunks: Sequence[ImuChunk], t0_ns: int, every_s: float, hole_s: float) -> list[ImuChunk]:
+    """The phone's samples with a hole of ``hole_s`` every ``every_s`` (s), the first
+    ``every_s``/2 after t0_ns, in every sensor at once: a logging app's hiccups (an app paused,
+    a batch lost) while the UWB fixes go on. A robustness variant of the protocol, not part of
+    it."""
+    out = []
+    for c in chunks:
+        phase = (c.t_ns - t0_ns - int(every_s * NS_PER_S / 2)) % int(every_s * NS_PER_S)
+        keep = phase >= int(hole_s * NS_PER_S)
+        out.append(ImuChunk(c.sensor, c.t_ns[keep], c.xyz[keep]))
+    return out
+
+
 def nis_figures(out: TrackerOutput) -> tuple[float, float, int]:
     """(mean NIS, share inside the 95 % χ²(2) band, fixes gated) of the fused filter's fix updates."""
     d2 = np.array([n.d2 for n in out.nis if n.dof == 2], dtype=float)
@@ -161,10 +174,12 @@ def run_walk(
     settings: Any = None,
     seed: int = SEED,
     shift_s: float = 0.0,
+    holes: tuple[float, float] | None = None,
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
     waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
-    master whose clock is off; the fixes alone are scored at their true times."""
+    master whose clock is off; the fixes alone are scored at their true times. holes: (every s,
+    hole s) cut out of the phone's samples (:func:`imu_holes`; None: none)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -184,7 +199,10 @@ def run_walk(
     tf_ns = tf_true + int(round(shift_s * NS_PER_S))  # as they are stamped
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
-    out = run_tracker(rec.chunks.values(), fixes=fixes, settings=settings)
+    chunks = list(rec.chunks.values())
+    if holes is not None:
+        chunks = imu_holes(chunks, t0, *holes)
+    out = run_tracker(chunks, fixes=fixes, settings=settings)
     rows = track_rows(out, "fused")
     if not rows:
         return None
@@ -220,6 +238,7 @@ def realphones_figures(
     tracker_settings: Any = None,
     seed: int = SEED,
     shift_s: float = 0.0,
+    holes: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
@@ -228,12 +247,18 @@ def realphones_figures(
         return {"missing": f"no logfiles given (--realphones GITDIR or ${ENV_VAR})"}
     say = progress or (lambda _msg: None)
     texts = {w: read_logfile(source, w) for w in walks}
-    out: dict[str, Any] = {"source": source, "seed": seed, "clock_shift_s": shift_s, "settings": []}
+    out: dict[str, Any] = {
+        "source": source,
+        "seed": seed,
+        "clock_shift_s": shift_s,
+        "imu_holes": list(holes) if holes else None,
+        "settings": [],
+    }
     for name, rate, sigma, outl in settings_list:
         rows = []
         for w in walks:
             say(f"real phones: {w} at {name}")
-            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed, shift_s)
+            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed, shift_s, holes)
             if r is not None:
                 rows.append(r)
         fixes = float(np.mean([r.fixes_m for r in rows])) if rows else float("nan")
@@ -338,7 +363,7 @@ def run_and_print(arg: str | None, console: Any) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N] [--seed N]
-    [--clock-shift S]``: the tables alone."""
+    [--clock-shift S] [--imu-holes EVERY,HOLE]``: the tables alone."""
     import argparse
 
     from rich.console import Console
@@ -356,10 +381,25 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="stamp the fixes this many seconds late, as a master whose clock is off (default 0)",
     )
+    ap.add_argument(
+        "--imu-holes",
+        metavar="EVERY,HOLE",
+        help="cut HOLE seconds out of the phone's samples every EVERY seconds, as a logging app's "
+        "hiccups (a robustness variant; default none)",
+    )
     a = ap.parse_args(argv)
+    holes = None
+    if a.imu_holes:
+        try:
+            every, hole = (float(v) for v in a.imu_holes.split(","))
+        except ValueError:
+            ap.error(f"--imu-holes: expected EVERY,HOLE in seconds, got {a.imu_holes!r}")
+        if not 0 < hole < every:
+            ap.error(f"--imu-holes: expected 0 < HOLE < EVERY, got {a.imu_holes!r}")
+        holes = (every, hole)
     sel = [SETTINGS[i] for i in a.setting] if a.setting else list(SETTINGS)
     fig = realphones_figures(
-        source_from(a.source), a.walks or DEV_WALKS, sel, seed=a.seed, shift_s=a.clock_shift
+        source_from(a.source), a.walks or DEV_WALKS, sel, seed=a.seed, shift_s=a.clock_shift, holes=holes
     )
     console = Console(width=200)
     if "missing" in fig:
