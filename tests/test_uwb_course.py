@@ -16,10 +16,18 @@ SPEED = 1.4  # m/s
 COURSE = math.radians(30.0)
 
 
-def _front(turn_rate: float = 0.0, moving: bool = True, covered: bool = True) -> SimpleNamespace:
-    """A front end walking straight (Θ turning at turn_rate rad/s), duck-typed."""
+def _front(
+    turn_rate: float = 0.0, moving: bool = True, covered: bool = True, steps: int = 5
+) -> SimpleNamespace:
+    """A front end walking straight (Θ turning at turn_rate rad/s; ``steps`` steps in any window),
+    duck-typed."""
     theta = SimpleNamespace(at_time=lambda t: turn_rate * t / 1e9)
-    return SimpleNamespace(moving_at=lambda t: moving, imu_covers=lambda t0, t1: covered, theta=theta)
+    return SimpleNamespace(
+        moving_at=lambda t: moving,
+        imu_covers=lambda t0, t1: covered,
+        steps_between=lambda t0, t1: steps,
+        theta=theta,
+    )
 
 
 def _hist(n: int = 5, rate: float = 10.0) -> SimpleNamespace:
@@ -41,12 +49,17 @@ def test_a_straight_walk_measures_its_course_once_per_window_and_spacing() -> No
     assert c.measure(t + int(wait * 1e9), _front(), _hist()) is not None
 
 
-def test_no_course_in_a_turn_standing_still_over_an_imu_gap_or_from_single_fixes_at_a_high_rate() -> None:
+def test_no_course_in_a_turn_standing_still_over_an_imu_gap_without_steps_or_from_single_fixes_at_a_high_rate() -> (
+    None
+):
     t = int(20e9)
     turning = 2.0 * S.uwb_heading_max_turn / S.uwb_heading_window_s
     assert UwbCourse(S).measure(t, _front(turn_rate=turning), _hist()) is None
     assert UwbCourse(S).measure(t, _front(moving=False), _hist()) is None
     assert UwbCourse(S).measure(t, _front(covered=False), _hist()) is None
+    # moving at the window's end after standing (a blip of motion): the chord is the fixes' noise
+    assert UwbCourse(S).measure(t, _front(steps=S.uwb_heading_min_steps - 1), _hist()) is None
+    assert UwbCourse(S).measure(t, _front(steps=S.uwb_heading_min_steps), _hist()) is not None
     assert UwbCourse(S).measure(t, _front(), _hist(n=1, rate=10.0)) is None
     assert UwbCourse(S).measure(t, _front(), _hist(n=1, rate=1.0)) is not None  # 1 Hz: one fix will do
     # A measurement refused does not count for the spacing.

@@ -57,9 +57,9 @@ def uwb_course(
 
 class UwbCourse:
     """When Eq. 11 measures: at most once per ``uwb_heading_window_s``·``uwb_heading_spacing``,
-    over the last ``uwb_heading_window_s`` of a walk the IMU covers and that turns by at most
-    ``uwb_heading_max_turn``, between UWB positions of enough fixes (two at
-    ``uwb_heading_two_fix_rate_hz`` and above, else one)."""
+    over the last ``uwb_heading_window_s`` of a walk the IMU covers, with at least
+    ``uwb_heading_min_steps`` steps, that turns by at most ``uwb_heading_max_turn``, between UWB
+    positions of enough fixes (two at ``uwb_heading_two_fix_rate_hz`` and above, else one)."""
 
     def __init__(self, s: TrackerSettings) -> None:
         self.s = s
@@ -75,7 +75,7 @@ class UwbCourse:
         if self.last_t is not None and t - self.last_t < s.uwb_heading_window_s * s.uwb_heading_spacing * 1e9:
             return None
         ta = t - int(s.uwb_heading_window_s * 1e9)
-        if not fe.imu_covers(ta, t):
+        if not fe.imu_covers(ta, t) or fe.steps_between(ta, t) < s.uwb_heading_min_steps:
             return None
         th_a, th_b = fe.theta.at_time(ta), fe.theta.at_time(t)
         if abs(th_b - th_a) > s.uwb_heading_max_turn:
@@ -105,6 +105,16 @@ def heading_init(
     P[:, 2] = 0.0
     P[2, 2] = max(sig, s.heading_init_sigma_min) ** 2
     return x, P
+
+
+def heading_forget(P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The heading unknown again (as before Section IV's initial pose): θ uncorrelated with the
+    position, variance π². P: (3, 3). Returns P."""
+    P = P.copy()
+    P[2, :] = 0.0
+    P[:, 2] = 0.0
+    P[2, 2] = np.pi**2
+    return P
 
 
 def course_update(

@@ -505,6 +505,11 @@ class PdrFrontEnd:
             if cut > 1:
                 del e[: cut - 1]
 
+    def steps_between(self, t0: int, t1: int) -> int:
+        """How many steps ended in (t0, t1] (ns), as :meth:`last_step_end_before` knows them."""
+        e = self._step_ends
+        return bisect.bisect_right(e, t1) - bisect.bisect_right(e, t0)
+
     def last_step_end_before(self, t_ns: int) -> int | None:
         """End time of the last step that ended at or before t_ns."""
         i = bisect.bisect_right(self._step_ends, t_ns)

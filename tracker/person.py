@@ -108,6 +108,8 @@ class PersonTracker:
         self._range = range_update.RangeNoise(self.s.range_sigma_init)
         self._uwb_hist = UwbHistory(self.s)
         self._beta = beta.BetaWindows()
+        self._heading_lost = False  # lost after an IMU hole, not re-acquired yet (_lose_heading)
+        self._in_hole = False  # the fused filter was predicted across an interval without gyroscope
         self._course = heading_update.UwbCourse(self.s)  # Eq. 11's schedule
         self._path_heading = PathHeading(self.s)  # the initial heading from the walk's shape
         self._mag_shift = heading_update.MagShift(self.s)
@@ -402,7 +404,15 @@ class PersonTracker:
         q = step_update.position_noise(
             dt, covered, moving, stepless, f.heading_known, handheld, self.fix.q_scale, s
         )
-        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q)
+        directed = fused and self._heading_lost
+        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q, directed)
+        if fused and f.heading_known and not self._relative:
+            if not covered:
+                self._in_hole = True
+            elif self._in_hole:  # the gyroscope is back: what did the hole leave of the heading?
+                self._in_hole = False
+                if f.P[2, 2] > s.heading_lost_sigma**2:
+                    self._lose_heading(t)
         if fused:  # lag: the PDR path, for the fix-lag estimator (tracker/lag.py)
             thm = float(f.x[2]) - 0.5 * dtheta
             dx, dy = ds * math.cos(thm), ds * math.sin(thm)
@@ -557,6 +567,7 @@ class PersonTracker:
             self._relative = False
             f.ready = False
             f.heading_known = False
+            self._heading_lost = False
             self._pdr_anchored = False
             self._path_heading.reset()
         if not f.ready:
@@ -704,9 +715,25 @@ class PersonTracker:
         psi, sig = fit
         self._init_heading(t, float(ekf.wrap(self._theta(t) + psi)), sig)
 
+    def _lose_heading(self, t: int) -> None:
+        """An IMU hole left the fused heading's σ above ``heading_lost_sigma`` (judged when the
+        gyroscope is back: a phone without one keeps what the fixes taught): it is unknown again
+        (:func:`tracker.heading_update.heading_forget`) and re-acquired from the walk as at the
+        start; meanwhile the position moves along the last heading (event ``heading_lost``: the σ
+        it had, rad)."""
+        f = self.fused
+        sigma = math.sqrt(float(f.P[2, 2]))
+        f.P = heading_update.heading_forget(f.P)
+        f.heading_known = False
+        self._heading_lost = True
+        self._path_heading.reset()
+        self.offset.break_run()
+        self._out.events.append(TrackerEvent(t, "heading_lost", round(sigma, 3)))
+
     def _init_heading(self, t: int, z: float, sig: float) -> None:
         """Section IV: the fused heading is set (z rad, σ rad), and the PDR track starts from it."""
         f = self.fused
+        self._heading_lost = False
         f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, self.s)
         f.heading_known = True
         self._path_heading.reset()

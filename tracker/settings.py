@@ -288,6 +288,11 @@ class TrackerSettings:
     uwb_heading_min_chord_m: float = 2.0
     uwb_heading_max_turn: float = 0.15
     uwb_heading_window_s: float = 3.0
+    #: ... in which at least this many steps ended: Eq. 11 takes the chord for the walk's course,
+    #: but between the fixes of a walker who stood (a blip of motion at the window's end) it is
+    #: the fixes' noise (two 1 m fixes lie 2 m apart about one time in three). A walk covers the
+    #: 2 m chord in 3 s in three steps or more.
+    uwb_heading_min_steps: int = 3
     #: Fixes averaged at each end of a chord: half-width (s).
     chord_end_halfwidth_s: float = 0.3
     #: The fused pose is drawn at each step (the paper's rate), after a UWB correction when none
@@ -495,6 +500,17 @@ class TrackerSettings:
     #: Heading random walk without gyroscope data (rad per s of gap): half a radian per second
     #: covers a person turning while the phone is silent.
     no_imu_heading_rate_sigma: float = 0.5
+    #: The fused heading is taken for lost (event ``heading_lost``) when an interval without
+    #: gyroscope data (an IMU hole: a logging app paused, a batch lost) leaves its standard
+    #: deviation above this (rad, ~34°; a 2 s hole at no_imu_heading_rate_sigma leaves ~0.8). The
+    #: EKF's linearisation in θ does not hold there: a step's displacement error Δs·δ has a second
+    #: order Δs·δ²/2 of a third of it, and the first steps after the hole, in 1 m fixes, turned the
+    #: heading anywhere with a variance that shrank as if measured (IPIN dev walks, 1 Hz fixes,
+    #: 2 s cut out every 40 s: worst walk 1.56× its fixes, the guard acting tens of seconds
+    #: later). It is re-acquired as at the walk's start (the walk's shape, the UWB course), the
+    #: position meanwhile moving along the last heading (step_update.predict's ``directed``).
+    #: Above what an initialisation leaves (heading_path_max_sigma, a course's σ).
+    heading_lost_sigma: float = 0.6
     #: Walking speed = the step lengths of this last window (s) divided by it ...
     speed_window_s: float = 3.0
     #: ... from the steps of this last history (s; longer than the window).

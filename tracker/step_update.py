@@ -134,9 +134,14 @@ def predict(
     sigma_ds: float,
     sigma_th: float,
     q_pos: float = 0.0,
+    directed: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eq. 8 (:func:`tracker.ekf.predict`) when the heading is known; else θ += Δθ and the position
-    diffuses by Δs² (a step says how far, not where).
+    diffuses by Δs² (a step says how far, not where). ``directed``: the heading was lost (an IMU
+    hole, ``heading_lost_sigma``) and θ is still the last one, turned by the gyro since: the
+    position also moves by Δs along it. Most holes are walked straight or stood through (the dev
+    walks' fused heading turns 0.1 rad or less over 2 s half of the time), and the diffusion
+    lets the fixes pull where the walker turned.
 
     x: (3,) [m, m, rad]; P: (3, 3); ds: displacement Δs (m); dtheta: Θ change (rad);
     sigma_ds, sigma_th: their standard deviations (m, rad); q_pos: the position random walk
@@ -145,6 +150,10 @@ def predict(
     if heading_known:
         return ekf.predict(x, P, ds, dtheta, sigma_ds, sigma_th, q_pos)
     x = x.copy()
+    if directed and ds:
+        thm = float(x[2]) + 0.5 * dtheta
+        x[0] += ds * math.cos(thm)
+        x[1] += ds * math.sin(thm)
     x[2] = ekf.wrap(float(x[2] + dtheta))
     Pn = ekf.diffuse(P, ds**2, sigma_th**2)
     if q_pos:

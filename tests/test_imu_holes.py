@@ -1,0 +1,91 @@
+"""IMU holes (a logging app paused, a batch lost) while the fixes go on: the heading is taken for
+lost past ``heading_lost_sigma`` and re-acquired from the walk; meanwhile the position moves along
+the last heading (the UWB course that needs steps in its window: tests/test_uwb_course.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from loggers import sim
+from tracker import accuracy, step_update
+from tracker.person import PersonTracker
+from tracker.settings import TrackerSettings
+from tracker.types import ImuChunk
+
+NS = 1_000_000_000
+
+
+def _track_with_hole(rec, hole_s: tuple[float, float], settings: TrackerSettings | None = None):
+    """Track ``rec`` live with every phone sensor cut over [hole_s) (s from the walk's start)."""
+    t0 = int(rec.truth.t_ns[0])
+    lo, hi = t0 + int(hole_s[0] * NS), t0 + int(hole_s[1] * NS)
+    tr = PersonTracker(settings, rec.site)
+    poses, events = [], []
+    for item in rec.stream(0.25, fixes=True, ranges=False):
+        if isinstance(item, ImuChunk):
+            keep = (item.t_ns < lo) | (item.t_ns >= hi)
+            if not keep.any():
+                continue
+            item = ImuChunk(item.sensor, item.t_ns[keep], item.xyz[keep])
+        tr.feed(item)
+        out = tr.drain()
+        poses += out.poses
+        events += out.events
+    tr.finish()
+    out = tr.drain()
+    return poses + out.poses, events + out.events
+
+
+def _fused_error(rec, poses, after_ns: int, before_ns: int) -> float:
+    p = [x for x in poses if x.source == "fused" and after_ns <= x.t_ns < before_ns]
+    t = np.array([x.t_ns for x in p])
+    xy = np.array([[x.x, x.y] for x in p])
+    e = accuracy.error_vs_time(t, xy, rec.truth.t_ns, np.stack([rec.truth.x, rec.truth.y], 1))
+    return float(np.nanmean(e))
+
+
+def _walk_1hz():
+    """The paper's loop, belt-worn, with 1 Hz fixes (the heading's σ grows by
+    ``no_imu_heading_rate_sigma`` per second of each prediction across the hole, predictions
+    that 1 Hz fixes make a second long)."""
+    return sim.simulate(sim.SCENARIOS["paper_loop"](0).with_uwb(rate_hz=1.0), 0)
+
+
+def test_a_hole_in_the_walk_loses_the_heading_and_the_walk_gives_it_back():
+    rec = _walk_1hz()
+    poses, events = _track_with_hole(rec, (60.0, 63.0))
+    t0 = int(rec.truth.t_ns[0])
+    # (the simulator's phone has holes of its own: the one cut here, and it is judged at its end)
+    lost = [e for e in events if e.event == "heading_lost" and 60 * NS <= e.t_ns - t0 <= 66 * NS]
+    assert len(lost) == 1
+    assert float(lost[0].value) > TrackerSettings().heading_lost_sigma
+    again = [e for e in events if e.event == "heading_init" and e.t_ns > lost[0].t_ns]
+    assert again and again[0].t_ns - lost[0].t_ns < 15 * NS  # a few metres of walking
+    # After the heading is back, the track is as good as before the hole.
+    before = _fused_error(rec, poses, t0 + 45 * NS, t0 + 60 * NS)
+    after = _fused_error(rec, poses, again[0].t_ns + 5 * NS, again[0].t_ns + 45 * NS)
+    assert after < 1.5 * before + 0.05
+
+
+def test_a_short_hole_keeps_the_heading():
+    """A hole that leaves σ_θ under the bound (0.3 s at 0.5 rad/s) is bridged by the EKF: nothing
+    is lost."""
+    rec = _walk_1hz()
+    _, events = _track_with_hole(rec, (60.0, 60.3))
+    t0 = int(rec.truth.t_ns[0])
+    assert not [e for e in events if e.event == "heading_lost" and 60 * NS <= e.t_ns - t0 <= 66 * NS]
+
+
+def test_while_lost_the_position_moves_along_the_last_heading_and_diffuses():
+    x = np.array([1.0, 2.0, 0.5])
+    P = np.diag([0.1, 0.1, np.pi**2])
+    ds, dth = 0.7, 0.2
+    xn, Pn = step_update.predict(x, P, False, ds, dth, 0.05, 0.01, 0.0, directed=True)
+    thm = 0.5 + 0.5 * dth
+    assert np.allclose(xn[:2], [1.0 + ds * math.cos(thm), 2.0 + ds * math.sin(thm)])
+    assert math.isclose(xn[2], 0.5 + dth)
+    still, Ps = step_update.predict(x, P, False, ds, dth, 0.05, 0.01, 0.0)
+    assert np.allclose(still[:2], x[:2])  # a heading never known: how far, not where
+    assert np.allclose(Pn, Ps) and Pn[0, 0] >= P[0, 0] + ds**2 - 1e-12
