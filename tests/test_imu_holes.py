@@ -89,3 +89,18 @@ def test_while_lost_the_position_moves_along_the_last_heading_and_diffuses():
     still, Ps = step_update.predict(x, P, False, ds, dth, 0.05, 0.01, 0.0)
     assert np.allclose(still[:2], x[:2])  # a heading never known: how far, not where
     assert np.allclose(Pn, Ps) and Pn[0, 0] >= P[0, 0] + ds**2 - 1e-12
+
+
+def test_a_lost_heading_is_the_same_live_in_any_messages_and_offline():
+    """The simulated hand-held walk whose phone has a hole of its own that loses the heading: the
+    same poses, to the bit, live in 0.25 s and 1 s messages and in the offline windows."""
+    from loggers.sim.scenarios import handheld_sparse
+    from tracker.feeding import feed_all, feed_windows, offline_order, windows
+
+    rec = sim.simulate(handheld_sparse(0), 0)
+    outs = [feed_all(PersonTracker(None, rec.site), rec.stream(c, fixes=True)) for c in (0.25, 1.0)]
+    imu = [it for it in rec.stream(1.0, fixes=False) if isinstance(it, ImuChunk)]
+    outs.append(feed_windows(PersonTracker(None, rec.site), windows(offline_order(imu, rec.fixes))))
+    assert all(sum(e.event == "heading_lost" for e in o.events) == 1 for o in outs)
+    tracks = [np.array([(p.t_ns, p.x, p.y, p.heading) for p in o.poses if p.source == "fused"]) for o in outs]
+    assert all(np.array_equal(t, tracks[0], equal_nan=True) for t in tracks[1:])
