@@ -10,6 +10,7 @@ import numpy as np
 
 from loggers import sim
 from tracker import accuracy, step_update
+from tracker.feeding import feed_all, feed_windows, offline_order, windows
 from tracker.person import PersonTracker
 from tracker.settings import TrackerSettings
 from tracker.types import ImuChunk
@@ -21,21 +22,18 @@ def _track_with_hole(rec, hole_s: tuple[float, float], settings: TrackerSettings
     """Track ``rec`` live with every phone sensor cut over [hole_s) (s from the walk's start)."""
     t0 = int(rec.truth.t_ns[0])
     lo, hi = t0 + int(hole_s[0] * NS), t0 + int(hole_s[1] * NS)
-    tr = PersonTracker(settings, rec.site)
-    poses, events = [], []
-    for item in rec.stream(0.25, fixes=True, ranges=False):
-        if isinstance(item, ImuChunk):
-            keep = (item.t_ns < lo) | (item.t_ns >= hi)
-            if not keep.any():
-                continue
-            item = ImuChunk(item.sensor, item.t_ns[keep], item.xyz[keep])
-        tr.feed(item)
-        out = tr.drain()
-        poses += out.poses
-        events += out.events
-    tr.finish()
-    out = tr.drain()
-    return poses + out.poses, events + out.events
+
+    def cut():
+        for item in rec.stream(0.25, fixes=True, ranges=False):
+            if isinstance(item, ImuChunk):
+                keep = (item.t_ns < lo) | (item.t_ns >= hi)
+                if not keep.any():
+                    continue
+                item = ImuChunk(item.sensor, item.t_ns[keep], item.xyz[keep])
+            yield item
+
+    out = feed_all(PersonTracker(settings, rec.site), cut())
+    return out.poses, out.events
 
 
 def _fused_error(rec, poses, after_ns: int, before_ns: int) -> float:
@@ -95,7 +93,6 @@ def test_a_lost_heading_is_the_same_live_in_any_messages_and_offline():
     """The simulated hand-held walk whose phone has a hole of its own that loses the heading: the
     same poses, to the bit, live in 0.25 s and 1 s messages and in the offline windows."""
     from loggers.sim.scenarios import handheld_sparse
-    from tracker.feeding import feed_all, feed_windows, offline_order, windows
 
     rec = sim.simulate(handheld_sparse(0), 0)
     outs = [feed_all(PersonTracker(None, rec.site), rec.stream(c, fixes=True)) for c in (0.25, 1.0)]
