@@ -91,6 +91,15 @@ class UwbCourse:
         return course[0], course[1], ta
 
 
+def _heading_alone(P: NDArray[np.float64], var: float) -> NDArray[np.float64]:
+    """P (3, 3) with θ uncorrelated with the position and of variance ``var`` (rad²); a copy."""
+    P = P.copy()
+    P[2, :] = 0.0
+    P[:, 2] = 0.0
+    P[2, 2] = var
+    return P
+
+
 def heading_init(
     x: NDArray[np.float64], P: NDArray[np.float64], z: float, sig: float, s: TrackerSettings
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -100,21 +109,13 @@ def heading_init(
     """
     x = x.copy()
     x[2] = z
-    P = P.copy()
-    P[2, :] = 0.0
-    P[:, 2] = 0.0
-    P[2, 2] = max(sig, s.heading_init_sigma_min) ** 2
-    return x, P
+    return x, _heading_alone(P, max(sig, s.heading_init_sigma_min) ** 2)
 
 
 def heading_forget(P: NDArray[np.float64]) -> NDArray[np.float64]:
     """The heading unknown again (as before Section IV's initial pose): θ uncorrelated with the
     position, variance π². P: (3, 3). Returns P."""
-    P = P.copy()
-    P[2, :] = 0.0
-    P[:, 2] = 0.0
-    P[2, 2] = np.pi**2
-    return P
+    return _heading_alone(P, np.pi**2)
 
 
 def course_update(
