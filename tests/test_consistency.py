@@ -132,6 +132,23 @@ def test_fix_noise_is_learned_from_what_the_pdr_cannot_explain():
     assert abs(tr2.fix.sigma - tr.fix.sigma) < 0.1
 
 
+def test_fixes_noisier_than_two_metres_are_not_taken_for_better():
+    """1 Hz fixes of 3 m noise (a UWB master in heavy NLOS, a BLE source): the learned σ is the
+    noise's (it stopped at 2 m before the ceiling was raised), and the fused track still beats
+    the fixes."""
+    rec = _rec()
+    fixes = _truth_fixes(rec, sigma=3.0)
+    tr, out = _track(rec, fixes, TrackerSettings())
+    assert 2.4 < tr.fix.sigma < 3.75
+    fused = [p for p in out.poses if p.source == "fused" and p.t_ns > rec.truth.t_ns[0] + 60 * NS]
+    t = np.array([p.t_ns for p in fused])
+    err = np.hypot(
+        [p.x for p in fused] - np.interp(t, rec.truth.t_ns, rec.truth.x),
+        [p.y for p in fused] - np.interp(t, rec.truth.t_ns, rec.truth.y),
+    )
+    assert float(np.mean(err)) < 0.7 * 3.0 * math.sqrt(math.pi / 2)  # the fixes' mean error
+
+
 def _learned_sigma(corr_s: float, pair_s: float, sigma: float = 0.3, seed: int = 4) -> float:
     """fix_update.learn_fix_noise over 60 s of 10 Hz fixes of a still walker (the PDR explains
     nothing), noise ``sigma`` per axis correlated over ``corr_s`` (first-order Gauss-Markov)."""

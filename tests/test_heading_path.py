@@ -46,6 +46,25 @@ def test_the_fits_sigma_covers_its_error_on_noisy_fixes():
     assert 0.7 < float(np.std(z)) < 1.4
 
 
+def test_three_sparse_fixes_give_the_heading_and_a_sigma_that_covers_its_error():
+    """Fixes 5 s apart (a BLE-like source, or a master that loses the tag): the third fix
+    already measures the heading, and the fit's σ (its residual floored at the fixes' own σ, with
+    only two degrees of freedom left) is not overconfident."""
+    s = TrackerSettings()
+    ph = PathHeading(s)
+    out = []
+    for i, (zx, zy, qx, qy) in enumerate(_arc(3, 1.2, 1.0, 0.5)):
+        ph.q = (qx, qy)
+        out.append(ph.add_fix(i * 5 * 10**9, zx, zy, 0.5))
+    assert out[:2] == [None, None]
+    assert out[2] is not None and abs(math.remainder(out[2][0] - 1.2, 2 * math.pi)) < 3 * out[2][1]
+    z = []
+    for seed in range(300):
+        psi_hat, sig, _, _ = fit_rotation(_arc(3, 1.2, 1.0, 0.5, seed), 0.5)
+        z.append(math.remainder(psi_hat - 1.2, 2 * math.pi) / sig)
+    assert float(np.std(z)) < 1.2
+
+
 def test_a_walker_standing_still_or_a_path_of_another_scale_gives_no_heading():
     s = TrackerSettings()
     still = PathHeading(s)

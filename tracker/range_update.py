@@ -81,7 +81,7 @@ def range_update(
             np.clip(
                 math.sqrt((1 - lr) * range_sigma**2 + lr * max(r2, s.uwb_sigma_min**2)),
                 s.uwb_sigma_min,
-                s.uwb_sigma_max,
+                s.range_sigma_max,
             )
         )
     return RangeUpdate(u, range_sigma, shadow_bias)

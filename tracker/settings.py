@@ -176,8 +176,14 @@ class TrackerSettings:
     #: the first heading from noise and takes a minute to recover). Learned within
     #: uwb_sigma_min_pairs fixes (under a second at 10 Hz).
     uwb_sigma_init: float = 1.0
+    #: Bounds of the learned fix noise (m, per axis). The floor: no source is better than a few
+    #: centimetres. The ceiling only stops a runaway estimate: the 'pdr_diff' learner measures what
+    #: the PDR cannot explain, so a ceiling below the fixes' real noise over-trusts them (the IPIN
+    #: dev walks with 1 Hz fixes of σ 3 m: fused/fixes 0.70, worst walk 1.30, with a 2 m ceiling;
+    #: 0.59 and 0.91 with 5 m; σ 5 m fixes: 1.06 and 0.70). A UWB master in heavy NLOS, or a BLE or
+    #: Wi-Fi RTT source fed in as fixes, is that noisy.
     uwb_sigma_min: float = 0.05
-    uwb_sigma_max: float = 2.0
+    uwb_sigma_max: float = 5.0
     #: Weight of each innovation in the learned UWB noise ('innovation' source) and in the range
     #: noise.
     uwb_sigma_learn_rate: float = 0.02
@@ -240,8 +246,11 @@ class TrackerSettings:
     uwb_second_diff_spacing: float = 0.3
     #: ... and at most this long (s): over longer ones the walker's own acceleration counts.
     uwb_second_diff_max_gap_s: float = 0.25
-    #: Initial raw-range noise (m); learned online.
+    #: Initial raw-range noise (m); learned online (covariance matching, tracker/range_update.py) ...
     range_sigma_init: float = 0.2
+    #: ... up to this (m): innovations also carry the PDR's error, which a larger bound would let
+    #: the range noise absorb.
+    range_sigma_max: float = 2.0
     #: Range variance factor for anchors in front of the walker (body shadowing).
     shadow_variance_factor: float = 4.0
     #: Learned body-shadow range bias is clamped to [0, this] (m).
@@ -327,9 +336,12 @@ class TrackerSettings:
     #: ... over the fixes of at most this long (s): a phone gyro's heading drifts by hundredths
     #: of a radian in that time, and a hand's yaw wanders little more ...
     heading_path_window_s: float = 20.0
-    #: ... once at least this many fixes (a rotation, a scale and a translation are fitted: 4 leave
-    #: 4 degrees of freedom for the residual) ...
-    heading_path_min_fixes: int = 4
+    #: ... once at least this many fixes (a rotation, a scale and a translation are fitted: 3 leave
+    #: 2 degrees of freedom for the residual, whose σ is floored at the fixes' own, so few fixes
+    #: can only make σ_ψ larger; the extent below is what rules out a fit on fixes close together.
+    #: With sparse fixes the 4th comes late: IPIN dev walks with fixes every 5 s, fused/fixes 1.13
+    #: with 4, 1.01 with 3; at 0.5 Hz and faster the same within 0.003) ...
+    heading_path_min_fixes: int = 3
     #: ... span a path of at least this RMS extent about its centre (m): a walker who has gone a
     #: couple of steps, not one standing still in the fixes' noise ...
     heading_path_min_extent_m: float = 1.5
