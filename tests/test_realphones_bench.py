@@ -119,3 +119,15 @@ def test_imu_holes_cut_every_sensor_at_the_same_times_and_keep_the_rest():
     assert np.array_equal(a.xyz, np.ones((len(a), 3)))
     sg = (g.t_ns - t0) / rb.NS_PER_S
     assert not np.any((sg >= 20) & (sg < 22)) and len(g) == len(gyro) - 2 * 50
+
+
+def test_a_setting_of_ones_own_names_its_fixes_and_refuses_nonsense():
+    import pytest
+
+    assert rb.own_setting("0.2,1") == ("0.2 Hz, σ 1 m", 0.2, 1.0, 0.0)
+    assert rb.own_setting("10,0.3,0.05") == ("10 Hz, σ 0.3 m, 5 % outliers", 10.0, 0.3, 0.05)
+    for bad in ("1", "a,b", "0,1", "1,0", "1,1,1", "1,1,0.1,2", "nan,1"):
+        with pytest.raises(ValueError, match="--fixes"):
+            rb.own_setting(bad)
+    with pytest.raises(SystemExit):
+        rb.main(["/nowhere", "--fixes", "1"])

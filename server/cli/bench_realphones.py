@@ -361,9 +361,28 @@ def run_and_print(arg: str | None, console: Any) -> dict[str, Any]:
     return fig
 
 
+def own_setting(text: str) -> tuple[str, float, float, float]:
+    """``--fixes RATE,SIGMA[,OUTLIERS]`` as a setting (name, Hz, m, share). ValueError, saying
+    what was expected, when it is not one (0 < RATE ≤ 100, 0 < SIGMA ≤ 50, 0 ≤ OUTLIERS < 1)."""
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) not in (2, 3):
+        raise ValueError(f"--fixes: expected RATE,SIGMA[,OUTLIERS], got {text!r}")
+    rate, sigma, outl = vals[0], vals[1], vals[2] if len(vals) == 3 else 0.0
+    if not (0 < rate <= 100 and 0 < sigma <= 50 and 0 <= outl < 1):
+        raise ValueError(
+            f"--fixes: expected 0 < RATE <= 100 Hz, 0 < SIGMA <= 50 m, 0 <= OUTLIERS < 1, got {text!r}"
+        )
+    name = f"{rate:g} Hz, σ {sigma:g} m" + (f", {100 * outl:g} % outliers" if outl else "")
+    return name, rate, sigma, outl
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N] [--seed N]
-    [--clock-shift S] [--imu-holes EVERY,HOLE]``: the tables alone."""
+    """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N | --fixes
+    RATE,SIGMA[,OUTLIERS]] [--seed N] [--clock-shift S] [--imu-holes EVERY,HOLE]``: the tables
+    alone."""
     import argparse
 
     from rich.console import Console
@@ -372,6 +391,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("source", nargs="?", help=f"git directory or folder (default ${ENV_VAR})")
     ap.add_argument("walks", nargs="*", help="walk names (default the 20 development walks)")
     ap.add_argument("--setting", type=int, action="append", help="setting index 0-2 (default all)")
+    ap.add_argument(
+        "--fixes",
+        metavar="RATE,SIGMA[,OUTLIERS]",
+        action="append",
+        help="a setting of your own instead: fixes at RATE Hz with SIGMA m of noise and a share "
+        "OUTLIERS of NLOS outliers (a robustness variant; repeatable)",
+    )
     ap.add_argument(
         "--seed", type=int, default=SEED, help=f"seed of the fix noise (default {SEED}, the scorer's)"
     )
@@ -398,6 +424,11 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--imu-holes: expected 0 < HOLE < EVERY, got {a.imu_holes!r}")
         holes = (every, hole)
     sel = [SETTINGS[i] for i in a.setting] if a.setting else list(SETTINGS)
+    if a.fixes:
+        try:
+            sel = [own_setting(text) for text in a.fixes]
+        except ValueError as e:
+            ap.error(str(e))
     fig = realphones_figures(
         source_from(a.source), a.walks or DEV_WALKS, sel, seed=a.seed, shift_s=a.clock_shift, holes=holes
     )
