@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from tracker.ekf import wrap
 from tracker.settings import TrackerSettings
 
 
@@ -104,3 +105,77 @@ class PathHeading:
         if extent < s.heading_path_min_extent_m or sig > s.heading_path_max_sigma or not lo <= k <= hi:
             return None
         return psi, sig
+
+
+class HeadingCheck:
+    """While the heading is known: the same fit (:func:`fit_rotation`) over the fixes of the
+    last ``heading_check_path_m`` walked (at most ``heading_check_window_s`` old) against the path
+    in the gyro's frame, every ``heading_check_hop_s``, compared with the filter's heading
+    (``heading_check*`` settings). A length of walk, not a time: standing adds no extent, and the
+    windows clear of a turn of the phone come as soon as the walker has gone that far.
+
+    The fixes and the guard mend a heading a few tens of degrees off; one that is off by more
+    than the EKF's linearisation can mend (a phone turned end for end in the hand turns the gyro
+    by π while the walker goes on; the principal axis of the gait, :mod:`tracker.mounting`, is
+    blind to π) walks the PDR away from every fix, and the guard can only pull the position back.
+    The walk's shape says where the walker goes whatever the filter believes: a window across the
+    turn of the phone does not fit (its residual, hence its σ, is large) and decides nothing; the
+    windows after it do."""
+
+    def __init__(self, s: TrackerSettings) -> None:
+        self.s = s
+        self.q = (0.0, 0.0)  # the PDR path in the gyro's frame (m)
+        self.walked = 0.0  # its length (m)
+        # (t ns, length walked m, z_x, z_y, q_x, q_y)
+        self.pairs: deque[tuple[int, float, float, float, float, float]] = deque()
+        self._last_t: int | None = None
+        self.strikes = 0
+
+    def reset(self) -> None:
+        """Forget the pairs (the path has a hole, or the heading was set anew)."""
+        self.pairs.clear()
+        self._last_t = None
+        self.strikes = 0
+
+    def add_path(self, ds: float, theta_mid: float) -> None:
+        """A step share ``ds`` (m) along the gyro's direction ``theta_mid`` (rad, Θ at mid-interval)."""
+        if ds:
+            self.q = (self.q[0] + ds * math.cos(theta_mid), self.q[1] + ds * math.sin(theta_mid))
+            self.walked += abs(ds)
+
+    def add_fix(
+        self, t: int, x: float, y: float, sigma: float, theta_gyro: float, heading: float, var: float
+    ) -> tuple[float, float] | None:
+        """A fix at phone time t (ns), GF position (m), the fixes' σ (m), Θ at t (rad), the filter's
+        heading (rad) and its variance (rad²). Returns (the heading the walk's shape gives, rad,
+        its σ, rad) when the filter's has been wrong in ``heading_check_confirm`` checks in a
+        row, else None."""
+        s = self.s
+        if not self.pairs or t - self.pairs[-1][0] >= s.heading_check_pair_s * 1e9:
+            self.pairs.append((t, self.walked, x, y, self.q[0], self.q[1]))
+        oldest, shortest = t - int(s.heading_check_window_s * 1e9), self.walked - s.heading_check_path_m
+        while self.pairs and (self.pairs[0][0] < oldest or self.pairs[0][1] < shortest):
+            self.pairs.popleft()
+        if self._last_t is not None and t - self._last_t < s.heading_check_hop_s * 1e9:
+            return None
+        self._last_t = t
+        if len(self.pairs) < s.heading_path_min_fixes:
+            return None
+        fit = fit_rotation([p[2:] for p in self.pairs], max(sigma, s.uwb_sigma_min))
+        if fit is None:
+            return None
+        psi, sig, k, extent = fit
+        lo, hi = s.heading_path_scale
+        if extent < s.heading_path_min_extent_m or sig > s.heading_path_max_sigma or not lo <= k <= hi:
+            self.strikes = 0  # the window says nothing: no run of checks across it
+            return None
+        z = float(wrap(theta_gyro + psi))
+        d = float(wrap(z - heading))
+        if abs(d) < s.heading_check_rad or d * d < s.gate_chi2_1d * (sig * sig + var):
+            self.strikes = 0
+            return None
+        self.strikes += 1
+        if self.strikes < s.heading_check_confirm:
+            return None
+        self.reset()
+        return z, sig

@@ -35,7 +35,7 @@ from tracker.clock_offset import ClockOffset
 from tracker.feeding import FeedItem, feed_offline
 from tracker.fix_correction import LOCKOUT, REINIT, REWEIGHT, UPDATED, FixCorrector
 from tracker.fix_offset import FixOffset
-from tracker.heading_path import PathHeading
+from tracker.heading_path import HeadingCheck, PathHeading
 from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
@@ -112,6 +112,7 @@ class PersonTracker:
         self._in_hole = False  # the fused filter was predicted across an interval without gyroscope
         self._course = heading_update.UwbCourse(self.s)  # Eq. 11's schedule
         self._path_heading = PathHeading(self.s)  # the initial heading from the walk's shape
+        self._heading_check = HeadingCheck(self.s)  # ... and the known heading checked against it
         self._mag_shift = heading_update.MagShift(self.s)
         self._record = step_update.StepRecord()  # the steps applied: speed, stride, last length
         self._fused_drawn_t: int | None = None  # phone time of the last fused pose drawn
@@ -392,6 +393,11 @@ class PersonTracker:
                 self._path_heading.add_path(ds, self._theta(t) - 0.5 * dtheta)
             else:
                 self._path_heading.reset()  # the path has a hole
+        if fused and f.heading_known and s.heading_check:
+            if covered:
+                self._heading_check.add_path(ds, self._theta(t) - 0.5 * dtheta)
+            else:
+                self._heading_check.reset()
         sigma_ds = step_update.step_sigma(ds, self.fix.q_scale, s)
         handheld = self._mount.mode in mounting.HANDHELD_MODES
         f.turn, turn2 = step_update.turn_share(f.turn, dtheta, dt, s)
@@ -585,6 +591,12 @@ class PersonTracker:
             self._uwb_hist.add(t, x, y, sigma)
             self._uwb_hist.trim(t)
             return
+        if f.heading_known and self.s.heading_check and self._imu_covers(t, t):
+            wrong = self._heading_check.add_fix(
+                t, x, y, self.fix.sigma, self._theta(t), float(f.x[2]), float(f.P[2, 2])
+            )
+            if wrong is not None:
+                self._reset_heading(t, *wrong)
         self.fix.learn_noise(t, x, y, f.heading_known)  # from what the PDR cannot explain
         if f.heading_known:
             walking = self._walking(t)
@@ -726,13 +738,25 @@ class PersonTracker:
         f.P = heading_update.heading_forget(f.P)
         f.heading_known = False
         self._heading_lost = True
+        self._heading_check.reset()
         self.offset.break_run()
         self._out.events.append(TrackerEvent(t, "heading_lost", round(sigma, 3)))
+
+    def _reset_heading(self, t: int, z: float, sig: float) -> None:
+        """The walk's shape puts the known heading far from the filter's
+        (:class:`tracker.heading_path.HeadingCheck`): it is set from the walk's shape (z rad, σ
+        rad), as at the start (event ``heading_reset``: the change, degrees)."""
+        f = self.fused
+        change = math.degrees(float(ekf.wrap(z - float(f.x[2]))))
+        f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, self.s)
+        self.offset.break_run()
+        self._out.events.append(TrackerEvent(t, "heading_reset", round(change, 1)))
 
     def _init_heading(self, t: int, z: float, sig: float) -> None:
         """Section IV: the fused heading is set (z rad, σ rad), and the PDR track starts from it."""
         f = self.fused
         self._heading_lost = False
+        self._heading_check.reset()
         f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, self.s)
         f.heading_known = True
         self._path_heading.reset()

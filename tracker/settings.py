@@ -266,10 +266,16 @@ class TrackerSettings:
     #: allows (|ν|²/σ² above this χ²(2) bound, p = 0.99) extends a run ...
     guard_chi2: float = 9.21
     #: ... and a consistent run of at least this many fixes (0: guard off) ...
-    guard_min_fixes: int = 3
-    #: ... over at least this long (s: a few fixes at 1 Hz, a few steps at 10 Hz, longer than an
-    #: NLOS burst of body shadowing) re-weights the filter, and re-initialises it if it goes on.
-    guard_s: float = 3.0
+    guard_min_fixes: int = 4
+    #: ... over at least this long (s: four fixes at 1 Hz, a few steps at 10 Hz) re-weights the
+    #: filter, and re-initialises it if it goes on. 3 fixes over 3 s before the seventeenth
+    #: session: a PDR gone wrong (a phone turned end for end) was then metres off 10 Hz fixes for
+    #: 3 s. 4 over 1.5 s is the same at 1 Hz (fixes of σ 5 m, whose noise the first fixes do not
+    #: know yet, set off 3 over 1.5 s: worst walk 1.04 → 1.30) and half the time at 10 Hz; it
+    #: changed nothing on the IPIN dev walks at the issue's settings nor on the simulated walks
+    #: but one (swinging paper_loop 0.449 → 0.445 of UWB-only); the phone turned by π at 80 s,
+    #: 10 Hz 0.64 → 0.56; fixes every 5 s 1.01 → 0.985.
+    guard_s: float = 1.5
     #: Heading uncertainty after a guard re-weighting (rad, ~30°): a consistent offset is most
     #: often a drifted heading.
     guard_heading_sigma: float = 0.5
@@ -351,6 +357,29 @@ class TrackerSettings:
     #: ... with the path's scale k (β not learned yet) within these bounds: outside them the path
     #: and the fixes do not describe the same walk (a step detector off, fixes of another tag).
     heading_path_scale: tuple[float, float] = (0.5, 2.0)
+    #: The heading checked against the walk's shape while it is known (tracker/heading_path.py,
+    #: HeadingCheck): the same fit over the fixes of the last heading_check_path_m (and the same
+    #: extent, σ and scale bounds) every heading_check_hop_s. When it puts the heading more than
+    #: heading_check_rad away from the filter's, beyond gate_chi2_1d of both σ, in
+    #: heading_check_confirm checks in a row, the filter's heading is wrong beyond what its
+    #: linearisation can mend (a phone turned end for end in the hand: its gyro turns by π, the
+    #: walker does not, and the principal axis of the gait is blind to π) and is set from the fit
+    #: (event heading_reset, degrees). Off: the fixes and the guard alone.
+    heading_check: bool = True
+    #: ... over the fixes of the last this many metres walked (an RMS extent of 2.3 m along a
+    #: straight line, above heading_path_min_extent_m) ...
+    heading_check_path_m: float = 8.0
+    #: ... and at most this long (s): fixes of a walker standing add no extent and dilute the
+    #: fit's, whose measure is the RMS about the centre ...
+    heading_check_window_s: float = 12.0
+    #: ... every this long (s), on fixes at least heading_check_pair_s apart (the walk's shape
+    #: needs no more; a fit costs per fix) ...
+    heading_check_hop_s: float = 1.0
+    heading_check_pair_s: float = 0.25
+    #: ... a difference of at least this (rad, 57°): the EKF's linearisation and the fixes mend
+    #: smaller ones ...
+    heading_check_rad: float = 1.0
+    heading_check_confirm: int = 2
     #: Clock offset (UWB master minus phone) learning from the innovations along the walking
     #: direction: rate (0 = off) and bound (s). Off by default: with master fixes, body shadowing
     #: shifts fixes backwards along the walk just as a clock offset does, and the two cannot be told

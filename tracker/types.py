@@ -349,7 +349,8 @@ class TrackerEvent:
     event: 'activity' (value 'still'|'motion'), 'step' (length m), 'beta' (new β), 'samples_per_step' (l),
     'gyro_bias' (rad/s), 'magcal' ('stable'|'lost'), 'mag_shift' (rad), 'uwb_gated' (Mahalanobis d²),
     'reinit' (reason), 'heading_init' (rad), 'heading_lost' (rad: the fused heading's σ after an IMU
-    hole, when it was taken for lost, to be re-acquired), 'gap' (seconds), 'clock_offset' (s: a clock prior given to the tracker, UWB master minus phone), 'clock_found' (s: the
+    hole, when it was taken for lost, to be re-acquired), 'heading_reset' (degrees: the known heading set
+    anew from the walk's shape, tracker/heading_path.py HeadingCheck), 'gap' (seconds), 'clock_offset' (s: a clock prior given to the tracker, UWB master minus phone), 'clock_found' (s: the
     clock offset found in the walk on top of the prior, tracker/clock.py), 'fix_lag' (s: the
     fixes' learned lag), 'fix_offset' ('along,cross' m: where the fixes sit on the walking body), 'fix_noise' (m: the UWB fix noise σ per axis learned, tracker/fix_update.py), 'fix_corr' (s: the fix errors' correlation time learned, 0 white), 'retrack' (the runtime re-tracked the session after late data), 'guard'
     ('reweight'|'reinit': the fused track stayed outside good fixes' noise), 'mount' (carrying mode
