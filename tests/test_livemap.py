@@ -351,6 +351,7 @@ class _Client:
     def __init__(self, cid: int) -> None:
         self.client_id = cid
         self.camera = _Camera()
+        self.camera.on_update = lambda cb: setattr(self, "on_camera", cb)  # type: ignore[attr-defined]
 
     def atomic(self) -> Any:
         import contextlib
@@ -374,6 +375,28 @@ def test_centre_and_follow_move_the_clients_camera_over_the_person(live: LiveMap
     assert 7 not in live.panel.follow
     assert c.camera.fov == pytest.approx(live.settings.top_view_fov_rad)
     assert c.camera.position[2] > 30.0
+
+
+def test_a_canvas_laid_out_late_is_framed_again_unless_the_user_moved_the_view(live: LiveMap) -> None:
+    """A slow machine reports the canvas's real size after the reframe window: the top view follows
+    it while the camera is where the framing put it, and leaves a view the user moved alone."""
+    import dataclasses
+
+    live.panel.settings = dataclasses.replace(
+        live.panel.settings, reframe_window_s=0.0
+    )  # every message "late"
+    c = _Client(3)
+    c.camera.image_width, c.camera.image_height = 300, 150  # a provisional size
+    live.panel._on_connect(c)
+    small = np.array(c.camera.position, dtype=float)
+    c.camera.image_width, c.camera.image_height = 1280, 800  # the page laid out at last
+    c.on_camera(c.camera)
+    assert not np.allclose(c.camera.position, small)  # framed again for the real size
+    framed = np.array(c.camera.position, dtype=float)
+    c.camera.position = framed + np.array([3.0, 0.0, -10.0])  # the user zooms in
+    c.camera.image_width = 1000
+    c.on_camera(c.camera)
+    assert np.allclose(c.camera.position, framed + np.array([3.0, 0.0, -10.0]))
 
 
 def test_serve_starts_the_live_map_on_its_own_port_and_stops_it(tmp_path: Path) -> None:

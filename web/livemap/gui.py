@@ -16,6 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import viser
+from numpy.typing import NDArray
 
 from web.livemap.geometry import top_view_camera
 from web.livemap.scene import MapScene
@@ -61,6 +62,7 @@ class MapPanel:
         self.frame_views: list[MapPerson] = []
         self.follow: dict[int, str | None] = {}
         self.framed_size: dict[int, tuple[int, int]] = {}
+        self.framed_position: dict[int, NDArray[np.float64]] = {}  # where frame_client put each camera
         self.session_items: dict[str, str] = {}
         self.initial_position = np.zeros(3)
         self.events_md: Any = None
@@ -149,6 +151,7 @@ class MapPanel:
         inset = s.panel_width_px / cam.image_width if cam.image_width > 2 * s.panel_width_px else 0.0
         fov = s.top_view_fov_rad
         pos, look, up = top_view_camera(self.scene.extent, fov, self._aspect(client), s.view_margin_m, inset)
+        self.framed_position[client.client_id] = np.asarray(pos, dtype=float)
         with client.atomic():
             client.camera.fov = fov
             client.camera.up_direction = up
@@ -157,17 +160,23 @@ class MapPanel:
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         """Frame the site for a new browser; while its canvas is still being laid out (the first camera
-        messages may carry a provisional size), frame again whenever the reported size changes."""
+        messages may carry a provisional size), frame again whenever the reported size changes: for
+        ``reframe_window_s`` after the connect, and after it as long as the camera is still where the
+        framing put it (a slow machine lays the page out late; a view the user moved is left alone)."""
         connected = time.monotonic()
         self.frame_client(client)
 
         def on_camera(cam: Any) -> None:
-            if time.monotonic() - connected > self.settings.reframe_window_s:
-                return
-            resized = self.framed_size.get(client.client_id) != (cam.image_width, cam.image_height)
+            framed = self.framed_position.get(client.client_id)
+            untouched = framed is not None and np.allclose(cam.position, framed, atol=1e-3)
             # the browser may apply the server's initial camera after our framing (it has no inset
             # for the GUI panel): take the view back while the page is still coming up
             at_initial = np.allclose(cam.position, self.initial_position, atol=1e-3)
+            if time.monotonic() - connected > self.settings.reframe_window_s and not (
+                untouched or at_initial
+            ):
+                return
+            resized = self.framed_size.get(client.client_id) != (cam.image_width, cam.image_height)
             if resized or at_initial:
                 self.frame_client(client)
 
@@ -176,6 +185,7 @@ class MapPanel:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         self.follow.pop(client.client_id, None)
         self.framed_size.pop(client.client_id, None)
+        self.framed_position.pop(client.client_id, None)
 
     def centre(self, client: viser.ClientHandle | None, person_id: str | None, follow: bool) -> None:
         """Move ``client``'s view over a person (same height and offset); ``follow`` keeps it there."""
