@@ -66,23 +66,39 @@ def fit_rotation(
     return psi, sig_r / (max(k, 1e-9) * math.sqrt(qq)), k, math.sqrt(qq / n)
 
 
-class PathHeading:
-    """The path and the fixes since the heading became unknown (the last ``heading_path_window_s``
-    of them), and the fit once it measures the heading well enough."""
+def measures(fit: tuple[float, float, float, float], s: TrackerSettings) -> bool:
+    """Whether a :func:`fit_rotation` result measures the heading well enough: a path extent of at
+    least ``heading_path_min_extent_m``, σ_ψ of at most ``heading_path_max_sigma`` and k within
+    ``heading_path_scale``."""
+    _, sig, k, extent = fit
+    lo, hi = s.heading_path_scale
+    return extent >= s.heading_path_min_extent_m and sig <= s.heading_path_max_sigma and lo <= k <= hi
 
-    def __init__(self, s: TrackerSettings) -> None:
-        self.s = s
-        self.q = (0.0, 0.0)  # the PDR path in the gyro's frame (m)
-        self.pairs: deque[tuple[int, float, float, float, float]] = deque()  # (t ns, z_x, z_y, q_x, q_y)
 
-    def reset(self) -> None:
-        """Forget the pairs (the IMU did not cover an interval: the path has a hole)."""
-        self.pairs.clear()
+class _GyroPath:
+    """The PDR's path in the gyro's frame, q = Σ Δs (cos Θ_m, sin Θ_m) (m)."""
+
+    def __init__(self) -> None:
+        self.q = (0.0, 0.0)
 
     def add_path(self, ds: float, theta_mid: float) -> None:
         """A step share ``ds`` (m) along the gyro's direction ``theta_mid`` (rad, Θ at mid-interval)."""
         if ds:
             self.q = (self.q[0] + ds * math.cos(theta_mid), self.q[1] + ds * math.sin(theta_mid))
+
+
+class PathHeading(_GyroPath):
+    """The path and the fixes since the heading became unknown (the last ``heading_path_window_s``
+    of them), and the fit once it measures the heading well enough."""
+
+    def __init__(self, s: TrackerSettings) -> None:
+        super().__init__()
+        self.s = s
+        self.pairs: deque[tuple[int, float, float, float, float]] = deque()  # (t ns, z_x, z_y, q_x, q_y)
+
+    def reset(self) -> None:
+        """Forget the pairs (the IMU did not cover an interval: the path has a hole)."""
+        self.pairs.clear()
 
     def add_fix(self, t: int, x: float, y: float, sigma: float) -> tuple[float, float] | None:
         """An accepted fix at phone time t (ns), GF position (m), the fixes' σ per axis as the
@@ -98,16 +114,12 @@ class PathHeading:
         if len(self.pairs) < s.heading_path_min_fixes:
             return None
         fit = fit_rotation([p[1:] for p in self.pairs], max(sigma, s.uwb_sigma_min))
-        if fit is None:
+        if fit is None or not measures(fit, s):
             return None
-        psi, sig, k, extent = fit
-        lo, hi = s.heading_path_scale
-        if extent < s.heading_path_min_extent_m or sig > s.heading_path_max_sigma or not lo <= k <= hi:
-            return None
-        return psi, sig
+        return fit[0], fit[1]
 
 
-class HeadingCheck:
+class HeadingCheck(_GyroPath):
     """While the heading is known: the same fit (:func:`fit_rotation`) over the fixes of the
     last ``heading_check_path_m`` walked (at most ``heading_check_window_s`` old) against the path
     in the gyro's frame, every ``heading_check_hop_s``, compared with the filter's heading
@@ -123,9 +135,9 @@ class HeadingCheck:
     windows after it do."""
 
     def __init__(self, s: TrackerSettings) -> None:
+        super().__init__()
         self.s = s
-        self.q = (0.0, 0.0)  # the PDR path in the gyro's frame (m)
-        self.walked = 0.0  # its length (m)
+        self.walked = 0.0  # the path's length (m)
         # (t ns, length walked m, z_x, z_y, q_x, q_y)
         self.pairs: deque[tuple[int, float, float, float, float, float]] = deque()
         self._last_t: int | None = None
@@ -139,9 +151,8 @@ class HeadingCheck:
 
     def add_path(self, ds: float, theta_mid: float) -> None:
         """A step share ``ds`` (m) along the gyro's direction ``theta_mid`` (rad, Θ at mid-interval)."""
-        if ds:
-            self.q = (self.q[0] + ds * math.cos(theta_mid), self.q[1] + ds * math.sin(theta_mid))
-            self.walked += abs(ds)
+        super().add_path(ds, theta_mid)
+        self.walked += abs(ds)
 
     def add_fix(
         self, t: int, x: float, y: float, sigma: float, theta_gyro: float, heading: float, var: float
@@ -164,11 +175,10 @@ class HeadingCheck:
         fit = fit_rotation([p[2:] for p in self.pairs], max(sigma, s.uwb_sigma_min))
         if fit is None:
             return None
-        psi, sig, k, extent = fit
-        lo, hi = s.heading_path_scale
-        if extent < s.heading_path_min_extent_m or sig > s.heading_path_max_sigma or not lo <= k <= hi:
+        if not measures(fit, s):
             self.strikes = 0  # the window says nothing: no run of checks across it
             return None
+        psi, sig = fit[0], fit[1]
         z = float(wrap(theta_gyro + psi))
         d = float(wrap(z - heading))
         if abs(d) < s.heading_check_rad or d * d < s.gate_chi2_1d * (sig * sig + var):

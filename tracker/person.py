@@ -738,7 +738,6 @@ class PersonTracker:
         f.P = heading_update.heading_forget(f.P)
         f.heading_known = False
         self._heading_lost = True
-        self._heading_check.reset()
         self.offset.break_run()
         self._out.events.append(TrackerEvent(t, "heading_lost", round(sigma, 3)))
 
