@@ -10,9 +10,12 @@ import numpy as np
 
 from loggers import sim
 from server.cli.bench_scenarios import poses_of
+from tracker import step_update
 from tracker.feeding import imu_pieces
 from tracker.person import PersonTracker, run_tracker
+from tracker.settings import TrackerSettings
 from tracker.types import ImuChunk
+from tracker.uwb_history import UwbHistory
 
 
 @lru_cache(maxsize=1)
@@ -35,7 +38,7 @@ def test_without_a_gyroscope_the_track_stays_with_the_fixes():
     rec = _walk()
     chunks = [c for c in rec.imu.values() if c.sensor != "gyroscope"]
     # The heading was taken as known and never turning: 2.1 times the fixes' error on this walk.
-    assert _fused_over_fixes(run_tracker(chunks, fixes=rec.fixes), rec) < 1.25
+    assert _fused_over_fixes(run_tracker(chunks, fixes=rec.fixes), rec) < 1.1  # 1.06
     assert _fused_over_fixes(run_tracker(rec.imu.values(), fixes=rec.fixes), rec) < 0.6  # with it
 
 
@@ -88,3 +91,49 @@ def test_the_imu_does_not_cover_an_interval_with_a_gyroscope_gap_though_the_acce
     assert fe.theta.covers(
         gap0 - second, gap0 + second, int(s.max_interp_gap_s * 1e9), int(s.imu_gap_s * 1e9)
     )
+
+
+def test_without_a_gyroscope_steps_move_along_the_fixes_course():
+    """No Θ, heading unknown: a step moves the fused position along the direction the recent fixes
+    show instead of only diffusing it, which trails the walker (paper_line, a straight walk)."""
+    rec = sim.simulate(sim.SCENARIOS["paper_line"](0), 0)
+    chunks = [c for c in rec.imu.values() if c.sensor != "gyroscope"]
+    off = TrackerSettings().replace(no_gyro_course_min_fixes=10**6)
+    steered = _fused_over_fixes(run_tracker(chunks, fixes=rec.fixes), rec)
+    diffused = _fused_over_fixes(run_tracker(chunks, fixes=rec.fixes, settings=off), rec)
+    assert steered < 0.9 < 1.0 < diffused  # 0.83 against 1.06
+    # with the gyroscope it is not used: the tracks are the same to the bit
+    a = run_tracker(rec.imu.values(), fixes=rec.fixes)
+    b = run_tracker(rec.imu.values(), fixes=rec.fixes, settings=off)
+    assert [(p.x, p.y) for p in a.poses] == [(p.x, p.y) for p in b.poses]
+
+
+def test_the_fixes_course_is_the_direction_of_their_velocity():
+    s = TrackerSettings()
+    h = UwbHistory(s)
+    rng = np.random.default_rng(3)
+    heading = 0.7
+    for k in range(40):  # 10 Hz, 1.2 m/s along 0.7 rad, 0.05 m of noise
+        t = k * 100_000_000
+        d = 0.12 * k
+        h.add(t, d * np.cos(heading) + rng.normal(0, 0.05), d * np.sin(heading) + rng.normal(0, 0.05), 0.05)
+    t_end = 39 * 100_000_000
+    z, sig = h.course(t_end, 4.0, 3, 15)
+    assert abs(z - heading) < 3 * sig and sig < 0.1
+    z5, sig5 = h.course(t_end, 4.0, 3, 5)
+    assert sig5 > sig  # fewer fixes, a less certain direction
+    assert h.course(t_end, 0.15, 3, 15) is None  # two fixes in the window
+    still = UwbHistory(s)
+    for k in range(5):
+        still.add(k * 100_000_000, 1.0, 2.0, 0.3)
+    assert still.course(4 * 100_000_000, 4.0, 3, 15) is None  # no motion, no direction
+
+
+def test_a_step_along_the_course_spreads_across_it_by_the_course_error():
+    x = np.array([1.0, 2.0, 0.3])
+    P = np.diag([0.01, 0.01, np.pi**2])
+    xn, Pn = step_update.predict_along(x, P, 0.7, np.pi / 2, 0.2, 0.05, 0.0)
+    assert np.allclose(xn[:2], [1.0, 2.7]) and xn[2] == x[2]
+    assert np.isclose(Pn[0, 0] - 0.01, (0.7 * 0.2) ** 2)  # across (east) the course
+    assert np.isclose(Pn[1, 1] - 0.01, 0.05**2)  # along it
+    assert np.isclose(Pn[0, 1], 0.0) and Pn[2, 2] == P[2, 2]

@@ -103,6 +103,28 @@ def test_a_clock_shift_stamps_the_fixes_late(monkeypatch):
     assert np.all(np.abs(seen[2] - seen[0] - 3 * rb.NS_PER_S) <= 1)
 
 
+def test_a_sensor_left_out_never_reaches_the_tracker(monkeypatch):
+    """``--without gyroscope``: the walk as a phone without one would log it."""
+    from pathlib import Path
+
+    import tracker.person
+
+    seen = []
+    real = tracker.person.run_tracker
+
+    def spy(chunks, fixes=None, **kw):
+        chunks = list(chunks)
+        seen.append({c.sensor for c in chunks})
+        return real(chunks, fixes=fixes, **kw)
+
+    monkeypatch.setattr(tracker.person, "run_tracker", spy)
+    text = (Path(__file__).parent / "fixtures" / "getsensordata.txt").read_bytes()
+    a = rb.run_walk(text, "w", 10.0, 0.3)
+    b = rb.run_walk(text, "w", 10.0, 0.3, without=("gyroscope",))
+    assert a is not None and b is not None
+    assert "gyroscope" in seen[0] and seen[1] == seen[0] - {"gyroscope"}
+
+
 def test_imu_holes_cut_every_sensor_at_the_same_times_and_keep_the_rest():
     from tracker.types import ImuChunk
 

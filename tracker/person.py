@@ -411,7 +411,21 @@ class PersonTracker:
             dt, covered, moving, stepless, f.heading_known, handheld, self.fix.q_scale, s
         )
         directed = fused and self._heading_lost
-        f.x, f.P = step_update.predict(f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q, directed)
+        course = None
+        if fused and ds and not covered and not f.heading_known and not directed:
+            course = self._uwb_hist.course(
+                t, s.no_gyro_course_window_s, s.no_gyro_course_min_fixes, s.no_gyro_course_max_fixes
+            )
+            if course is not None and course[1] > s.no_gyro_course_max_sigma:
+                course = None
+        if course is not None:
+            mpn = s.motion_position_noise_handheld if handheld else s.motion_position_noise
+            sig_c = max(course[1], s.no_gyro_course_min_sigma)
+            f.x, f.P = step_update.predict_along(f.x, f.P, ds, course[0], sig_c, sigma_ds, mpn**2 * dt)
+        else:
+            f.x, f.P = step_update.predict(
+                f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q, directed
+            )
         if fused and f.heading_known and not self._relative:
             if not covered:
                 self._in_hole = True

@@ -552,6 +552,24 @@ class TrackerSettings:
     #: position meanwhile moving along the last heading (step_update.predict's ``directed``).
     #: Above what an initialisation leaves (heading_path_max_sigma, a course's σ).
     heading_lost_sigma: float = 0.6
+    #: A step taken with no gyroscope data (a phone without one, or a gap in its stream) while the
+    #: heading is unknown moves the fused position along the walking direction that the accepted
+    #: fixes show (UwbHistory.course: the least-squares velocity of the last
+    #: ``no_gyro_course_max_fixes`` within ``no_gyro_course_window_s``, at least
+    #: ``no_gyro_course_min_fixes``, to within ``no_gyro_course_max_sigma`` rad), with the step's
+    #: noise across and along that course and the moving random walk (step_update.predict_along),
+    #: instead of diffusing it by Δs² and ``no_imu_position_noise``: a random walk that follows
+    #: the fixes trails a walker by most of a step. The window: a few seconds hold enough 1 Hz
+    #: fixes to show a direction; at 10 Hz, 15 fixes (1.5 s) keep a turn from bending it for
+    #: long (20 or more made the simulated loops worse than not steering at all: 1.12-1.21 of the
+    #: fixes against 1.10-1.11).
+    no_gyro_course_window_s: float = 4.0
+    no_gyro_course_min_fixes: int = 3
+    no_gyro_course_max_fixes: int = 15
+    no_gyro_course_max_sigma: float = 0.5
+    #: ... and that course's σ is taken as at least this (rad): a walker's direction within those
+    #: seconds wanders by a few tens of degrees (sway, gentle turns), whatever the fixes' fit says.
+    no_gyro_course_min_sigma: float = 0.2
     #: Walking speed = the step lengths of this last window (s) divided by it ...
     speed_window_s: float = 3.0
     #: ... from the steps of this last history (s; longer than the window).

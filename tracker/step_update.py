@@ -162,6 +162,35 @@ def predict(
     return x, Pn
 
 
+def predict_along(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    ds: float,
+    course: float,
+    sigma_course: float,
+    sigma_ds: float,
+    q_pos: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eq. 8's displacement with the heading unknown and no gyroscope data, along the course the
+    fixes show instead of θ (``no_gyro_course_*``): the position moves by Δs along ``course``
+    (rad GF) with variance Δs²·σ_course² across it and σ_Δs² along it, plus the random walk q_pos
+    (m²) per axis; θ stays unknown (its row untouched).
+
+    x: (3,) [m, m, rad]; P: (3, 3); ds (m); sigma_course (rad); sigma_ds (m). Returns (x, P)."""
+    c, sn = math.cos(course), math.sin(course)
+    x = x.copy()
+    x[0] += ds * c
+    x[1] += ds * sn
+    a = sigma_ds * sigma_ds  # along the course
+    b = ds * ds * sigma_course * sigma_course  # across it
+    Pn = P.copy()
+    Pn[0, 0] += a * c * c + b * sn * sn + q_pos
+    Pn[1, 1] += a * sn * sn + b * c * c + q_pos
+    Pn[0, 1] += (a - b) * c * sn
+    Pn[1, 0] = Pn[0, 1]
+    return x, Pn
+
+
 def position_noise(
     dt: float,
     covered: bool,

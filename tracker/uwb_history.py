@@ -80,3 +80,28 @@ class UwbHistory:
         my = sum(p[1] for p in pts) / n
         ms2 = sum(p[2] * p[2] for p in pts) / n
         return np.array([mx, my]), math.sqrt(ms2 / n), n
+
+    def course(self, t: int, window_s: float, min_fixes: int, max_fixes: int) -> tuple[float, float] | None:
+        """The walking direction the accepted positions before t (ns) show: the least-squares
+        velocity of x(t) and y(t) over the last ``max_fixes`` of them within ``window_s``, as
+        (direction rad GF, its σ rad: the velocity's σ across it over the speed). None with fewer
+        than ``min_fixes`` or no spread in time."""
+        lo = t - int(window_s * 1e9)
+        pts = [p for p in self.points if lo <= p[0] <= t][-max_fixes:]
+        n = len(pts)
+        if n < min_fixes:
+            return None
+        # Plain floats: a handful of points, where numpy's per-call cost would dominate.
+        tm = sum(p[0] - lo for p in pts) / n / 1e9
+        xm = sum(p[1] for p in pts) / n
+        ym = sum(p[2] for p in pts) / n
+        stt = sum(((p[0] - lo) / 1e9 - tm) ** 2 for p in pts)
+        if stt <= 0.0:
+            return None
+        vx = sum(((p[0] - lo) / 1e9 - tm) * (p[1] - xm) for p in pts) / stt
+        vy = sum(((p[0] - lo) / 1e9 - tm) * (p[2] - ym) for p in pts) / stt
+        speed = math.hypot(vx, vy)
+        if speed <= 0.0:
+            return None
+        sigma_v = math.sqrt(sum(p[3] * p[3] for p in pts) / n / stt)  # per axis, of each slope
+        return math.atan2(vy, vx), sigma_v / speed

@@ -53,6 +53,8 @@ DEV_WALKS: tuple[str, ...] = tuple(
 )
 #: Mean Earth radius for the local east/north conversion (m), as the reference scorer uses.
 EARTH_RADIUS_M = 6_371_000.0
+#: Sensors ``--without`` can leave out, as a phone that has none.
+WITHOUT_SENSORS: tuple[str, ...] = ("gyroscope", "magnetometer")
 #: The three fix settings of the protocol: (name, rate Hz, sigma m, outlier share).
 SETTINGS: tuple[tuple[str, float, float, float], ...] = (
     ("1 Hz, σ 1 m", 1.0, 1.0, 0.0),
@@ -175,11 +177,13 @@ def run_walk(
     seed: int = SEED,
     shift_s: float = 0.0,
     holes: tuple[float, float] | None = None,
+    without: Sequence[str] = (),
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
     waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
     master whose clock is off; the fixes alone are scored at their true times. holes: (every s,
-    hole s) cut out of the phone's samples (:func:`imu_holes`; None: none)."""
+    hole s) cut out of the phone's samples (:func:`imu_holes`; None: none). without: sensors
+    left out, as a phone that has none (``gyroscope``, ``magnetometer``)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -199,7 +203,7 @@ def run_walk(
     tf_ns = tf_true + int(round(shift_s * NS_PER_S))  # as they are stamped
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
-    chunks = list(rec.chunks.values())
+    chunks = [c for c in rec.chunks.values() if c.sensor not in without]
     if holes is not None:
         chunks = imu_holes(chunks, t0, *holes)
     out = run_tracker(chunks, fixes=fixes, settings=settings)
@@ -239,6 +243,7 @@ def realphones_figures(
     seed: int = SEED,
     shift_s: float = 0.0,
     holes: tuple[float, float] | None = None,
+    without: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
@@ -252,13 +257,14 @@ def realphones_figures(
         "seed": seed,
         "clock_shift_s": shift_s,
         "imu_holes": list(holes) if holes else None,
+        "without": list(without),
         "settings": [],
     }
     for name, rate, sigma, outl in settings_list:
         rows = []
         for w in walks:
             say(f"real phones: {w} at {name}")
-            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed, shift_s, holes)
+            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed, shift_s, holes, without)
             if r is not None:
                 rows.append(r)
         fixes = float(np.mean([r.fixes_m for r in rows])) if rows else float("nan")
@@ -302,6 +308,7 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
     for s in fig["settings"]:
         shift = fig.get("clock_shift_s") or 0.0
         late = f", fixes stamped {shift:g} s late" if shift else ""
+        late += "".join(f", no {w}" for w in fig.get("without") or ())
         t = Table(
             title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{late}"
         )
@@ -381,8 +388,8 @@ def own_setting(text: str) -> tuple[str, float, float, float]:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N | --fixes
-    RATE,SIGMA[,OUTLIERS]] [--seed N] [--clock-shift S] [--imu-holes EVERY,HOLE]``: the tables
-    alone."""
+    RATE,SIGMA[,OUTLIERS]] [--seed N] [--clock-shift S] [--imu-holes EVERY,HOLE] [--without
+    SENSOR]``: the tables alone."""
     import argparse
 
     from rich.console import Console
@@ -413,6 +420,13 @@ def main(argv: list[str] | None = None) -> int:
         help="cut HOLE seconds out of the phone's samples every EVERY seconds, as a logging app's "
         "hiccups (a robustness variant; default none)",
     )
+    ap.add_argument(
+        "--without",
+        choices=WITHOUT_SENSORS,
+        action="append",
+        default=[],
+        help="leave a sensor out, as a phone that has none (a robustness variant; repeatable)",
+    )
     a = ap.parse_args(argv)
     holes = None
     if a.imu_holes:
@@ -430,7 +444,13 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             ap.error(str(e))
     fig = realphones_figures(
-        source_from(a.source), a.walks or DEV_WALKS, sel, seed=a.seed, shift_s=a.clock_shift, holes=holes
+        source_from(a.source),
+        a.walks or DEV_WALKS,
+        sel,
+        seed=a.seed,
+        shift_s=a.clock_shift,
+        holes=holes,
+        without=a.without,
     )
     console = Console(width=200)
     if "missing" in fig:
