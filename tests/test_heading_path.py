@@ -91,7 +91,13 @@ def test_without_a_course_the_walks_shape_gives_the_heading():
     no_course = TrackerSettings(uwb_heading_min_chord_m=1e9)
     _, poses, _, events = _run(rec, settings=no_course)
     inits = [e for e in events if e.event == "heading_init"]
-    assert len(inits) == 1
+    lost = [e for e in events if e.event == "heading_lost"]
+    # one initialisation, and one more after each heading lost to the phone's own holes
+    assert (
+        inits
+        and len(inits) == 1 + len(lost)
+        and all(a.t_ns < b.t_ns for a, b in zip(inits[:-1], lost, strict=True))
+    )
     truth = np.stack([rec.truth.x, rec.truth.y], 1)
 
     def mean_error(source: str) -> float:

@@ -45,9 +45,8 @@ def _fused_error(rec, poses, after_ns: int, before_ns: int) -> float:
 
 
 def _walk_1hz():
-    """The paper's loop, belt-worn, with 1 Hz fixes (the heading's σ grows by
-    ``no_imu_heading_rate_sigma`` per second of each prediction across the hole, predictions
-    that 1 Hz fixes make a second long)."""
+    """The paper's loop, belt-worn, with 1 Hz fixes (too sparse to give the heading back at once:
+    the walk's shape and the UWB course do)."""
     return sim.simulate(sim.SCENARIOS["paper_loop"](0).with_uwb(rate_hz=1.0), 0)
 
 
@@ -68,8 +67,8 @@ def test_a_hole_in_the_walk_loses_the_heading_and_the_walk_gives_it_back():
 
 
 def test_a_short_hole_keeps_the_heading():
-    """A hole that leaves σ_θ under the bound (0.3 s at 0.5 rad/s) is bridged by the EKF: nothing
-    is lost."""
+    """A hole that leaves σ_θ under the bound (0.3 s at ``no_imu_heading_noise``, 0.57 rad/√s) is
+    bridged by the EKF: nothing is lost."""
     rec = _walk_1hz()
     _, events = _track_with_hole(rec, (60.0, 60.3))
     t0 = int(rec.truth.t_ns[0])
@@ -98,6 +97,32 @@ def test_a_lost_heading_is_the_same_live_in_any_messages_and_offline():
     outs = [feed_all(PersonTracker(None, rec.site), rec.stream(c, fixes=True)) for c in (0.25, 1.0)]
     imu = [it for it in rec.stream(1.0, fixes=False) if isinstance(it, ImuChunk)]
     outs.append(feed_windows(PersonTracker(None, rec.site), windows(offline_order(imu, rec.fixes))))
-    assert all(sum(e.event == "heading_lost" for e in o.events) == 1 for o in outs)
+    lost = [sum(e.event == "heading_lost" for e in o.events) for o in outs]
+    assert lost[0] >= 1 and len(set(lost)) == 1
     tracks = [np.array([(p.t_ns, p.x, p.y, p.heading) for p in o.poses if p.source == "fused"]) for o in outs]
     assert all(np.array_equal(t, tracks[0], equal_nan=True) for t in tracks[1:])
+
+
+def test_what_a_hole_leaves_of_the_heading_does_not_depend_on_how_often_it_is_predicted():
+    """σ_θ² over a hole is the same in one prediction or in the many that 10 Hz fixes and steps
+    make (a rate per prediction left a 2 s hole 0.7 rad with 1 Hz fixes and 0.2 with 10 Hz)."""
+    S = TrackerSettings()
+    one = step_update.heading_sigma(2.0, False, 1.0, S) ** 2
+    many = sum(step_update.heading_sigma(0.05, False, 1.0, S) ** 2 for _ in range(40))
+    assert math.isclose(one, many) and math.isclose(math.sqrt(one), S.no_imu_heading_noise * math.sqrt(2.0))
+    assert math.sqrt(one) > S.heading_lost_sigma  # a 2 s hole loses the heading at any fix rate
+
+
+def test_with_dense_fixes_a_lost_heading_comes_back_from_their_course():
+    """10 Hz fixes: the heading lost in a 3 s hole is back at once from the last fixes' direction
+    (``lost_heading_from_fixes``), where the walk's shape and the UWB course take seconds."""
+    rec = sim.simulate(sim.SCENARIOS["paper_loop"](0), 0)
+    t0 = int(rec.truth.t_ns[0])
+    delays = {}
+    for on in (True, False):
+        _, events = _track_with_hole(rec, (60.0, 63.0), TrackerSettings().replace(lost_heading_from_fixes=on))
+        lost = [e for e in events if e.event == "heading_lost" and 60 * NS <= e.t_ns - t0 <= 66 * NS]
+        assert len(lost) == 1
+        back = [e for e in events if e.event == "heading_init" and e.t_ns > lost[0].t_ns]
+        delays[on] = (back[0].t_ns - lost[0].t_ns) / NS
+    assert delays[True] < 1.0 < 2.0 < delays[False], delays  # 0.6 s against 2.9 s

@@ -98,11 +98,12 @@ def test_without_a_gyroscope_steps_move_along_the_fixes_course():
     show instead of only diffusing it, which trails the walker (paper_line, a straight walk)."""
     rec = sim.simulate(sim.SCENARIOS["paper_line"](0), 0)
     chunks = [c for c in rec.imu.values() if c.sensor != "gyroscope"]
-    off = TrackerSettings().replace(no_gyro_course_min_fixes=10**6)
+    off = TrackerSettings().replace(no_gyro_course_max_sigma=-1.0)
     steered = _fused_over_fixes(run_tracker(chunks, fixes=rec.fixes), rec)
     diffused = _fused_over_fixes(run_tracker(chunks, fixes=rec.fixes, settings=off), rec)
     assert steered < 0.9 < 1.0 < diffused  # 0.83 against 1.06
-    # with the gyroscope it is not used: the tracks are the same to the bit
+    # with the gyroscope it is not used: the tracks are the same to the bit (seed 0's phone gap
+    # comes after the heading is known)
     a = run_tracker(rec.imu.values(), fixes=rec.fixes)
     b = run_tracker(rec.imu.values(), fixes=rec.fixes, settings=off)
     assert [(p.x, p.y) for p in a.poses] == [(p.x, p.y) for p in b.poses]
@@ -118,10 +119,11 @@ def test_the_fixes_course_is_the_direction_of_their_velocity():
         d = 0.12 * k
         h.add(t, d * np.cos(heading) + rng.normal(0, 0.05), d * np.sin(heading) + rng.normal(0, 0.05), 0.05)
     t_end = 39 * 100_000_000
-    z, sig = h.course(t_end, 4.0, 3, 15)
+    z, sig, tm = h.course(t_end, 4.0, 3, 15)
     assert abs(z - heading) < 3 * sig and sig < 0.1
-    z5, sig5 = h.course(t_end, 4.0, 3, 5)
+    z5, sig5, tm5 = h.course(t_end, 4.0, 3, 5)
     assert sig5 > sig  # fewer fixes, a less certain direction
+    assert tm == 32 * 100_000_000 and tm5 == 37 * 100_000_000  # the last 15 and 5 fixes' mean time
     assert h.course(t_end, 0.15, 3, 15) is None  # two fixes in the window
     still = UwbHistory(s)
     for k in range(5):
@@ -132,8 +134,8 @@ def test_the_fixes_course_is_the_direction_of_their_velocity():
 def test_a_step_along_the_course_spreads_across_it_by_the_course_error():
     x = np.array([1.0, 2.0, 0.3])
     P = np.diag([0.01, 0.01, np.pi**2])
-    xn, Pn = step_update.predict_along(x, P, 0.7, np.pi / 2, 0.2, 0.05, 0.0)
-    assert np.allclose(xn[:2], [1.0, 2.7]) and xn[2] == x[2]
+    xn, Pn = step_update.predict_along(x, P, 0.7, 0.1, np.pi / 2, 0.2, 0.05, 0.0)
+    assert np.allclose(xn[:2], [1.0, 2.7]) and np.isclose(xn[2], 0.4)
     assert np.isclose(Pn[0, 0] - 0.01, (0.7 * 0.2) ** 2)  # across (east) the course
     assert np.isclose(Pn[1, 1] - 0.01, 0.05**2)  # along it
     assert np.isclose(Pn[0, 1], 0.0) and Pn[2, 2] == P[2, 2]

@@ -36,7 +36,7 @@ def test_a_turn_adds_its_share_to_the_heading_variance():
     assert hand**2 == pytest.approx(still**2 + S.turn_heading_sigma_ratio_handheld**2 * turn2)
     assert hand > body > still
     # without gyroscope data the heading is unknown at its own rate, turn or not
-    assert step_update.heading_sigma(dt, False, q, S, turn2) == S.no_imu_heading_rate_sigma * dt
+    assert step_update.heading_sigma(dt, False, q, S, turn2) == S.no_imu_heading_noise * math.sqrt(dt)
     # off: the gyroscope's random walk alone, exactly
     assert step_update.heading_sigma(dt, True, q, OFF, turn2, True) == still
 

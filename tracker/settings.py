@@ -538,18 +538,22 @@ class TrackerSettings:
     #: Covariance of a relative PDR start (no UWB at all): the origin and heading 0 are exact by
     #: definition; a small variance per axis (m², m², rad²) keeps P positive definite.
     relative_start_var: float = 0.01
-    #: Heading random walk without gyroscope data (rad per s of gap): half a radian per second
-    #: covers a person turning while the phone is silent.
-    no_imu_heading_rate_sigma: float = 0.5
+    #: Heading random walk without gyroscope data (rad/√s): the 20 IPIN dev walks turn 0.8 rad
+    #: RMS in 2 s (0.8/√2). A density, so that what a gap leaves of the heading does not depend
+    #: on how many predictions fall in it: as a rate per second of each prediction (0.5 rad/s·dt)
+    #: a 2 s gap left σ 0.5·2/√N, 0.7 with 1 Hz fixes and 0.2 with 10 Hz fixes and steps, and a
+    #: heading gone wrong in the gap was kept as known.
+    no_imu_heading_noise: float = 0.57
     #: The fused heading is taken for lost (event ``heading_lost``) when an interval without
     #: gyroscope data (an IMU hole: a logging app paused, a batch lost) leaves its standard
-    #: deviation above this (rad, ~34°; a 2 s hole at no_imu_heading_rate_sigma leaves ~0.8). The
+    #: deviation above this (rad, ~34°; a 2 s hole at no_imu_heading_noise leaves ~0.8). The
     #: EKF's linearisation in θ does not hold there: a step's displacement error Δs·δ has a second
     #: order Δs·δ²/2 of a third of it, and the first steps after the hole, in 1 m fixes, turned the
     #: heading anywhere with a variance that shrank as if measured (IPIN dev walks, 1 Hz fixes,
     #: 2 s cut out every 40 s: worst walk 1.56× its fixes, the guard acting tens of seconds
-    #: later). It is re-acquired as at the walk's start (the walk's shape, the UWB course), the
-    #: position meanwhile moving along the last heading (step_update.predict's ``directed``).
+    #: later). It is re-acquired as at the walk's start (the walk's shape, the UWB course) or from
+    #: the fixes' course (lost_heading_from_fixes), the position meanwhile moving along that
+    #: course or else the last heading (step_update.predict's ``directed``).
     #: Above what an initialisation leaves (heading_path_max_sigma, a course's σ).
     heading_lost_sigma: float = 0.6
     #: A step taken with no gyroscope data (a phone without one, or a gap in its stream) while the
@@ -570,6 +574,16 @@ class TrackerSettings:
     #: ... and that course's σ is taken as at least this (rad): a walker's direction within those
     #: seconds wanders by a few tens of degrees (sway, gentle turns), whatever the fixes' fit says.
     no_gyro_course_min_sigma: float = 0.2
+    #: A heading lost to an IMU hole (heading_lost_sigma) is re-acquired from the direction the
+    #: last fixes show (the same course, turned by Θ since the fixes' mean time), and until then
+    #: a step moves along that direction instead of the last heading, when the fixes give it to
+    #: within ``lost_heading_fix_sigma`` (rad): 15 fixes at 10 Hz and 0.3 m do (~0.15 rad), 1 Hz
+    #: fixes of 1 m do not (~0.4 rad, worse than the last heading turned by the gyro). Before,
+    #: the walk's shape and the UWB course took 3-7 s of walking to give it back. IPIN dev walks,
+    #: holes of every sensor (bench_realphones --imu-holes), 10 Hz: 2 s every 40 s 0.449 -> 0.420,
+    #: 1 s every 20 s 0.479 -> 0.445 of the fixes (with no_imu_heading_noise as a density).
+    lost_heading_from_fixes: bool = True
+    lost_heading_fix_sigma: float = 0.3
     #: Walking speed = the step lengths of this last window (s) divided by it ...
     speed_window_s: float = 3.0
     #: ... from the steps of this last history (s; longer than the window).

@@ -116,9 +116,9 @@ def heading_sigma(
 ) -> float:
     """σ_Δθ (rad) over dt (s): ``gyro_heading_noise``·√(dt·scale) with gyroscope data, and the
     turn's share turn2 (rad², :func:`turn_share`) adds ``turn_heading_sigma_ratio``²·turn2
-    (``_handheld`` in a hand) to its square; else ``no_imu_heading_rate_sigma``·dt."""
+    (``_handheld`` in a hand) to its square; else ``no_imu_heading_noise``·√dt."""
     if not covered:
-        return s.no_imu_heading_rate_sigma * dt
+        return s.no_imu_heading_noise * math.sqrt(dt)
     k = s.turn_heading_sigma_ratio_handheld if handheld else s.turn_heading_sigma_ratio
     if k and turn2:
         return math.sqrt(s.gyro_heading_noise**2 * dt * q_scale + k * k * turn2)
@@ -166,21 +166,23 @@ def predict_along(
     x: NDArray[np.float64],
     P: NDArray[np.float64],
     ds: float,
+    dtheta: float,
     course: float,
     sigma_course: float,
     sigma_ds: float,
     q_pos: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Eq. 8's displacement with the heading unknown and no gyroscope data, along the course the
-    fixes show instead of θ (``no_gyro_course_*``): the position moves by Δs along ``course``
-    (rad GF) with variance Δs²·σ_course² across it and σ_Δs² along it, plus the random walk q_pos
-    (m²) per axis; θ stays unknown (its row untouched).
+    """Eq. 8's displacement with the heading unknown, along the course the fixes show instead of
+    θ (PersonTracker._fix_course): the position moves by Δs along ``course`` (rad GF) with
+    variance Δs²·σ_course² across it and σ_Δs² along it, plus the random walk q_pos (m²) per
+    axis; θ turns by Δθ (rad) and stays unknown (its variance untouched).
 
     x: (3,) [m, m, rad]; P: (3, 3); ds (m); sigma_course (rad); sigma_ds (m). Returns (x, P)."""
     c, sn = math.cos(course), math.sin(course)
     x = x.copy()
     x[0] += ds * c
     x[1] += ds * sn
+    x[2] = ekf.wrap(float(x[2] + dtheta))
     a = sigma_ds * sigma_ds  # along the course
     b = ds * ds * sigma_course * sigma_course  # across it
     Pn = P.copy()

@@ -81,11 +81,14 @@ class UwbHistory:
         ms2 = sum(p[2] * p[2] for p in pts) / n
         return np.array([mx, my]), math.sqrt(ms2 / n), n
 
-    def course(self, t: int, window_s: float, min_fixes: int, max_fixes: int) -> tuple[float, float] | None:
+    def course(
+        self, t: int, window_s: float, min_fixes: int, max_fixes: int
+    ) -> tuple[float, float, int] | None:
         """The walking direction the accepted positions before t (ns) show: the least-squares
         velocity of x(t) and y(t) over the last ``max_fixes`` of them within ``window_s``, as
-        (direction rad GF, its σ rad: the velocity's σ across it over the speed). None with fewer
-        than ``min_fixes`` or no spread in time."""
+        (direction rad GF, its σ rad: the velocity's σ across it over the speed, the fixes' mean
+        time ns: where that direction is measured). None with fewer than ``min_fixes`` or no
+        spread in time."""
         lo = t - int(window_s * 1e9)
         pts = [p for p in self.points if lo <= p[0] <= t][-max_fixes:]
         n = len(pts)
@@ -104,4 +107,4 @@ class UwbHistory:
         if speed <= 0.0:
             return None
         sigma_v = math.sqrt(sum(p[3] * p[3] for p in pts) / n / stt)  # per axis, of each slope
-        return math.atan2(vy, vx), sigma_v / speed
+        return math.atan2(vy, vx), sigma_v / speed, lo + int(tm * 1e9)
