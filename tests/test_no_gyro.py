@@ -139,3 +139,26 @@ def test_a_step_along_the_course_spreads_across_it_by_the_course_error():
     assert np.isclose(Pn[0, 0] - 0.01, (0.7 * 0.2) ** 2)  # across (east) the course
     assert np.isclose(Pn[1, 1] - 0.01, 0.05**2)  # along it
     assert np.isclose(Pn[0, 1], 0.0) and Pn[2, 2] == P[2, 2]
+
+
+def test_without_a_gyroscope_the_track_is_the_same_live_in_any_messages_and_offline():
+    """The steps steered by the fixes' course: the same poses, to the bit, live in 0.25 s and 1 s
+    messages and in the offline windows."""
+    from tracker.feeding import feed_all
+    from tracker.types import UwbFixes
+
+    rec = sim.simulate(sim.SCENARIOS["paper_line"](0), 0)
+
+    def live(chunk_s: float):
+        items = [
+            it
+            for it in rec.stream(chunk_s, fixes=True)
+            if isinstance(it, UwbFixes) or it.sensor != "gyroscope"
+        ]
+        return feed_all(PersonTracker(None, rec.site), items)
+
+    imu = [c for c in rec.imu.values() if c.sensor != "gyroscope"]
+    outs = [live(0.25), live(1.0), run_tracker(imu, fixes=rec.fixes, site=rec.site)]  # offline windows
+    tracks = [np.array([(p.t_ns, p.x, p.y) for p in o.poses if p.source == "fused"]) for o in outs]
+    assert len(tracks[0]) > 100
+    assert all(np.array_equal(t, tracks[0]) for t in tracks[1:])
