@@ -90,7 +90,11 @@ class UwbHistory:
         time ns: where that direction is measured). None with fewer than ``min_fixes`` or no
         spread in time."""
         lo = t - int(window_s * 1e9)
-        pts = [p for p in self.points if lo <= p[0] <= t][-max_fixes:]
+        if self._ordered:  # the points in [lo, t], by two binary searches
+            i, j = bisect.bisect_left(self._times, lo), bisect.bisect_right(self._times, t)
+            pts = list(itertools.islice(self.points, max(i, j - max_fixes), j))
+        else:
+            pts = [p for p in self.points if lo <= p[0] <= t][-max_fixes:]
         n = len(pts)
         if n < min_fixes:
             return None
