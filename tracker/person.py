@@ -414,7 +414,9 @@ class PersonTracker:
         course = self._fix_course(t, directed, covered) if fused and ds and not f.heading_known else None
         if course is not None:
             mpn = s.motion_position_noise_handheld if handheld else s.motion_position_noise
-            f.x, f.P = step_update.predict_along(f.x, f.P, ds, dtheta, *course, sigma_ds, mpn**2 * dt)
+            f.x, f.P = step_update.predict_along(
+                f.x, f.P, ds, dtheta, course[0], course[1], sigma_ds, mpn**2 * dt
+            )
         else:
             f.x, f.P = step_update.predict(
                 f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q, directed
@@ -433,12 +435,13 @@ class PersonTracker:
             self._path_cum = (self._path_cum[0] + dx, self._path_cum[1] + dy)
         f.t = t
 
-    def _fix_course(self, t: int, lost: bool, covered: bool) -> tuple[float, float] | None:
-        """The direction a step of the fused filter moves along while its heading is unknown, from
-        the last fixes (:meth:`UwbHistory.course`): (rad GF, σ rad), or None to keep
-        :func:`step_update.predict`'s (diffused, or along the last heading when it was lost).
-        Without gyroscope data (``no_gyro_course_*``), or with the heading lost to an IMU hole
-        (``lost_heading_from_fixes``) when the fixes give it to within ``lost_heading_fix_sigma``."""
+    def _fix_course(self, t: int, lost: bool, covered: bool) -> tuple[float, float, int] | None:
+        """The direction the last fixes show (:meth:`UwbHistory.course`) for a fused filter whose
+        heading is unknown: (rad GF, σ rad, at least ``no_gyro_course_min_sigma``, the fixes' mean
+        time ns), or None (keep :func:`step_update.predict`'s diffusion, or the last heading when
+        it was lost). Without gyroscope data (``no_gyro_course_*``), or with the heading lost to an
+        IMU hole (``lost_heading_from_fixes``) when the fixes give it to within
+        ``lost_heading_fix_sigma``."""
         s = self.s
         if lost:
             if not s.lost_heading_from_fixes:
@@ -453,7 +456,7 @@ class PersonTracker:
         )
         if c is None or c[1] > limit:
             return None
-        return c[0], max(c[1], s.no_gyro_course_min_sigma)
+        return c[0], max(c[1], s.no_gyro_course_min_sigma), c[2]
 
     # -- steps -------------------------------------------------------------------------------------
     def _on_step(self, ps: PendingStep) -> None:
@@ -640,7 +643,7 @@ class PersonTracker:
         if accepted:
             self._uwb_hist.add(t, x, y, sigma)
             self._uwb_hist.trim(t)
-            if not f.heading_known and self._heading_lost and self.s.lost_heading_from_fixes:
+            if not f.heading_known and self._heading_lost:
                 self._heading_from_fix_course(t)
             if not f.heading_known and self.s.heading_path_init:
                 self._heading_from_path(t, x, y)
@@ -760,18 +763,15 @@ class PersonTracker:
 
     def _heading_from_fix_course(self, t: int) -> None:
         """A heading lost to an IMU hole, back from the direction the last fixes show
-        (:meth:`UwbHistory.course`) turned by Θ since their mean time, when they give it to
-        within ``lost_heading_fix_sigma`` (dense fixes; event ``heading_init``)."""
-        s = self.s
-        c = self._uwb_hist.course(
-            t, s.no_gyro_course_window_s, s.no_gyro_course_min_fixes, s.no_gyro_course_max_fixes
-        )
-        if c is None or c[1] > s.lost_heading_fix_sigma or not self._imu_covers(c[2], t):
+        (:meth:`_fix_course`) turned by Θ since their mean time, while walking (dense fixes; event
+        ``heading_init``)."""
+        c = self._fix_course(t, lost=True, covered=True)
+        if c is None or not self._imu_covers(c[2], t):
             return
         if self._front is None or not self._front.moving_at(t):
             return
         z = float(ekf.wrap(c[0] + self._theta(t) - self._theta(c[2])))
-        self._init_heading(t, z, max(c[1], s.no_gyro_course_min_sigma))
+        self._init_heading(t, z, c[1])
 
     def _lose_heading(self, t: int) -> None:
         """An IMU hole left the fused heading's σ above ``heading_lost_sigma`` (judged when the

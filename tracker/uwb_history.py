@@ -57,6 +57,14 @@ class UwbHistory:
         span = (h[-1][0] - h[0][0]) / 1e9
         return max((len(h) - 1) / span, s.uwb_rate_min_hz) if span > 0 else s.uwb_rate_default_hz
 
+    def _between(self, lo: int, hi: int) -> list[tuple[int, float, float, float]]:
+        """The points with lo <= t <= hi (ns), oldest first: by two binary searches while the
+        points are in time order."""
+        if self._ordered:
+            i, j = bisect.bisect_left(self._times, lo), bisect.bisect_right(self._times, hi)
+            return list(itertools.islice(self.points, i, j))
+        return [p for p in self.points if lo <= p[0] <= hi]
+
     def position(self, t: int) -> tuple[NDArray[np.float64], float, int] | None:
         """The average accepted position around t (ns), within max(``chord_end_halfwidth_s``, one
         fix interval): ((2,) m GF, σ of the mean √(mean σ²/n) m, n). Low-rate UWB: the nearest fix
@@ -64,11 +72,7 @@ class UwbHistory:
         if not self.points:
             return None
         hw = int(max(self.s.chord_end_halfwidth_s, 1.0 / self.rate()) * 1e9)
-        if self._ordered:  # the points within hw of t, by two binary searches
-            lo, hi = bisect.bisect_left(self._times, t - hw), bisect.bisect_right(self._times, t + hw)
-            pts = [(x, y, s) for (_, x, y, s) in itertools.islice(self.points, lo, hi)]
-        else:
-            pts = [(x, y, s) for (tt, x, y, s) in self.points if abs(tt - t) <= hw]
+        pts = [(x, y, s) for (_, x, y, s) in self._between(t - hw, t + hw)]
         if not pts:
             best = min(self.points, key=lambda h: abs(h[0] - t))
             if abs(best[0] - t) > self.s.uwb_nearest_fix_s * 1e9:
@@ -90,23 +94,20 @@ class UwbHistory:
         time ns: where that direction is measured). None with fewer than ``min_fixes`` or no
         spread in time."""
         lo = t - int(window_s * 1e9)
-        if self._ordered:  # the points in [lo, t], by two binary searches
-            i, j = bisect.bisect_left(self._times, lo), bisect.bisect_right(self._times, t)
-            pts = list(itertools.islice(self.points, max(i, j - max_fixes), j))
-        else:
-            pts = [p for p in self.points if lo <= p[0] <= t][-max_fixes:]
+        pts = self._between(lo, t)[-max_fixes:]
         n = len(pts)
         if n < min_fixes:
             return None
         # Plain floats: a handful of points, where numpy's per-call cost would dominate.
+        ts = [(p[0] - lo) / 1e9 for p in pts]
         tm = sum(p[0] - lo for p in pts) / n / 1e9
         xm = sum(p[1] for p in pts) / n
         ym = sum(p[2] for p in pts) / n
-        stt = sum(((p[0] - lo) / 1e9 - tm) ** 2 for p in pts)
+        stt = sum((u - tm) ** 2 for u in ts)
         if stt <= 0.0:
             return None
-        vx = sum(((p[0] - lo) / 1e9 - tm) * (p[1] - xm) for p in pts) / stt
-        vy = sum(((p[0] - lo) / 1e9 - tm) * (p[2] - ym) for p in pts) / stt
+        vx = sum((u - tm) * (p[1] - xm) for u, p in zip(ts, pts, strict=True)) / stt
+        vy = sum((u - tm) * (p[2] - ym) for u, p in zip(ts, pts, strict=True)) / stt
         speed = math.hypot(vx, vy)
         if speed <= 0.0:
             return None
