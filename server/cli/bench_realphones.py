@@ -307,10 +307,10 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
     tables = []
     for s in fig["settings"]:
         shift = fig.get("clock_shift_s") or 0.0
-        late = f", fixes stamped {shift:g} s late" if shift else ""
-        late += "".join(f", no {w}" for w in fig.get("without") or ())
+        variant = f", fixes stamped {shift:g} s late" if shift else ""
+        variant += "".join(f", no {w}" for w in fig.get("without") or ())
         t = Table(
-            title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{late}"
+            title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{variant}"
         )
         for c in (
             "walk",

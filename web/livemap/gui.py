@@ -61,8 +61,8 @@ class MapPanel:
         self.controls = controls
         self.frame_views: list[MapPerson] = []
         self.follow: dict[int, str | None] = {}
-        self.framed_size: dict[int, tuple[int, int]] = {}
-        self.framed_position: dict[int, NDArray[np.float64]] = {}  # where frame_client put each camera
+        # per browser, what frame_client last did: the canvas size it framed for, the camera position
+        self.framed: dict[int, tuple[tuple[int, int], NDArray[np.float64]]] = {}
         self.session_items: dict[str, str] = {}
         self.initial_position = np.zeros(3)
         self.events_md: Any = None
@@ -147,11 +147,11 @@ class MapPanel:
         self.follow.pop(client.client_id, None)
         s = self.settings
         cam = client.camera
-        self.framed_size[client.client_id] = (cam.image_width, cam.image_height)
+        size = (cam.image_width, cam.image_height)
         inset = s.panel_width_px / cam.image_width if cam.image_width > 2 * s.panel_width_px else 0.0
         fov = s.top_view_fov_rad
         pos, look, up = top_view_camera(self.scene.extent, fov, self._aspect(client), s.view_margin_m, inset)
-        self.framed_position[client.client_id] = np.asarray(pos, dtype=float)
+        self.framed[client.client_id] = (size, np.asarray(pos, dtype=float))
         with client.atomic():
             client.camera.fov = fov
             client.camera.up_direction = up
@@ -167,8 +167,8 @@ class MapPanel:
         self.frame_client(client)
 
         def on_camera(cam: Any) -> None:
-            framed = self.framed_position.get(client.client_id)
-            untouched = framed is not None and np.allclose(cam.position, framed, atol=1e-3)
+            framed = self.framed.get(client.client_id)
+            untouched = framed is not None and np.allclose(cam.position, framed[1], atol=1e-3)
             # the browser may apply the server's initial camera after our framing (it has no inset
             # for the GUI panel): take the view back while the page is still coming up
             at_initial = np.allclose(cam.position, self.initial_position, atol=1e-3)
@@ -176,7 +176,7 @@ class MapPanel:
                 untouched or at_initial
             ):
                 return
-            resized = self.framed_size.get(client.client_id) != (cam.image_width, cam.image_height)
+            resized = framed is None or framed[0] != (cam.image_width, cam.image_height)
             if resized or at_initial:
                 self.frame_client(client)
 
@@ -184,8 +184,7 @@ class MapPanel:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         self.follow.pop(client.client_id, None)
-        self.framed_size.pop(client.client_id, None)
-        self.framed_position.pop(client.client_id, None)
+        self.framed.pop(client.client_id, None)
 
     def centre(self, client: viser.ClientHandle | None, person_id: str | None, follow: bool) -> None:
         """Move ``client``'s view over a person (same height and offset); ``follow`` keeps it there."""
