@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
 import time
 from functools import lru_cache
 
@@ -16,7 +17,7 @@ from server.cli.bench_scenarios import make_scenario, poses_of
 from server.config import Settings
 from server.runtime import Runtime
 from server.store import Person, Store
-from tracker.clock import ClockSearch, search_offset
+from tracker.clock import ClockSearch, OffsetWindow, search_offset
 from tracker.feeding import feed_all, feed_offline, imu_pieces, offline_order
 from tracker.person import PersonTracker
 from tracker.settings import TrackerSettings
@@ -125,16 +126,34 @@ def test_the_running_search_decides_only_when_windows_half_a_window_apart_agree(
     assert search.found is None and search.windows
 
 
+def test_a_small_offset_must_be_seen_in_windows_that_share_no_fix():
+    """A walker's own timing can fake an offset of a second or two in windows that overlap: a
+    run of them decides after clock_search_confirm_s for a large offset, after a whole window
+    for a small one."""
+    hop = S.clock_search_hop_s
+    for tau, span in ((5.0, S.clock_search_confirm_s), (1.2, S.clock_search_window_s)):
+        decided_after_s = math.ceil(span / hop) * hop  # the first window end that far from the first
+        search = ClockSearch(S)
+        w = OffsetWindow(tau, 0.1, 1.0, 1.0, 60)
+        assert w.decisive(S)
+        ends = np.arange(0.0, 61.0, hop)
+        for end in ends:
+            search._decisive(int(end * NS), w)
+            if search.found is not None:
+                break
+        assert search.found == pytest.approx(tau) and end == decided_after_s, (tau, end)
+
+
 # -- the tracker -------------------------------------------------------------------------------
 
 
 @lru_cache(maxsize=4)
 def _aisles(offset_s: float, seed: int = 1) -> sim.Recording:
-    """The warehouse aisles walk (136 s) with the master's clock ``offset_s`` ahead of what the
-    tracker is told."""
+    """The warehouse aisles walk twice (~290 s: an offset is confirmed a window after it is first
+    seen, ~130 s in) with the master's clock ``offset_s`` ahead of what the tracker is told."""
     sc = make_scenario("warehouse_aisles", seed, None)
     uwb = dataclasses.replace(sc.uwb, clock_offset_ns=sc.uwb.clock_offset_ns + int(offset_s * NS))
-    return sim.simulate(dataclasses.replace(sc, uwb=uwb), seed)
+    return sim.simulate(dataclasses.replace(sc, uwb=uwb, plan=sc.plan * 2, reference=()), seed)
 
 
 def _errors(rec: sim.Recording, out: TrackerOutput, after_ns: int) -> tuple[float, float]:
@@ -158,7 +177,9 @@ def test_the_tracker_finds_a_masters_clock_seconds_off_and_then_tracks_near_the_
     out = feed_offline(tr, rec.imu.values(), rec.fixes, clock_offset_ns=prior)
     found = [e for e in out.events if e.event == "clock_found"]
     assert len(found) == 1 and abs(float(found[0].value) - offset_s) < 0.4, found
-    assert found[0].t_ns - rec.t_start_ns < 120 * NS  # window 45 s, the path 20 s past it, confirmed 20 s on
+    # The first fixes ~10 s in, a window of 45 s, the path 20 s past it, confirmed 20 s on (a
+    # whole window for 1.5 s).
+    assert found[0].t_ns - rec.t_start_ns < 140 * NS
     fused, fixes = _errors(rec, out, found[0].t_ns + 10 * NS)
     # Found to a few tenths of a second (the PDR's own timing): near the fixes, not better.
     assert fused < 1.3 * fixes, (fused, fixes)
@@ -225,10 +246,10 @@ def test_delivered_live_in_real_time_a_master_clock_off_by_seconds_is_found(offs
     for settings in (None, S.replace(clock_search_s=0.0)):
         tr = PersonTracker(settings, rec.site, clock_offset_ns=prior)
         out = feed_all(tr, rec.stream(0.25))
-        errors.append(_errors(rec, out, rec.t_start_ns + 110 * NS))
         if settings is None:
             found = [e for e in out.events if e.event == "clock_found"]
             assert len(found) == 1 and abs(float(found[0].value) - offset_s) < 0.4, found
+        errors.append(_errors(rec, out, found[0].t_ns + 10 * NS))
     (searched, fixes), (unsearched, _) = errors
     assert searched < fixes < unsearched, errors
 

@@ -28,9 +28,10 @@ when the walk shows it beyond doubt:
 - J(τ̂) ≤ ``clock_search_max_ratio`` · J(0): the shifted path explains the fixes several times
   better than the current mapping. A straight walk at constant speed, or standing, fits every τ
   alike and says nothing; a walk whose offset is right has its minimum at 0;
-- decisive windows agree within ``clock_search_agree_s`` over ``clock_search_confirm_s`` (windows
-  that say nothing between them do not count; one with its minimum at the current offset starts
-  again).
+- decisive windows agree within ``clock_search_agree_s`` over ``clock_search_confirm_s``, or over
+  a whole window (the first and the last share no fix) for an offset below
+  ``clock_search_small_s``, which the walker's own timing can fake (windows that say nothing
+  between them do not count; one with its minimum at the current offset starts again).
 
 Pure given its inputs: the same path and fixes in the same order give the same offset, whatever
 the chunking or delivery speed. ``search_offset`` is the plain function of one window;
@@ -268,7 +269,9 @@ class ClockSearch:
         if self._run and abs(est.tau_s - self._run[0][1].tau_s) > s.clock_search_agree_s:
             self._run.clear()
         self._run.append((end, est))
-        if end - self._run[0][0] >= int(s.clock_search_confirm_s * 1e9):
+        small = abs(self._run[0][1].tau_s) < s.clock_search_small_s
+        span = s.clock_search_window_s if small else s.clock_search_confirm_s
+        if end - self._run[0][0] >= int(span * 1e9):
             self.found = float(np.mean([w.tau_s for _, w in self._run]))
 
     def _evaluate(self, end: int) -> None:

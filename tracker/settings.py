@@ -438,6 +438,17 @@ class TrackerSettings:
     #: again.
     clock_search_agree_s: float = 0.5
     clock_search_confirm_s: float = 20.0
+    #: An offset smaller than this (s) must be confirmed over a whole window instead
+    #: (``clock_search_window_s``: the run's first and last windows share no fix, the offset is
+    #: seen in two independent sets of fixes). A walker's own timing against the fixes' (a stop
+    #: reached slowing down, a start a step late, the steps' segmentation) shifts a window's best
+    #: fit by a second or two (runs of overlapping windows at 1.0-2.3 s, a lone window at 3.2 s,
+    #: on the IPIN dev walks at their own clock): with half a window, dev walk T02 rep 04 with 1 Hz
+    #: fixes of 0.3 m took three overlapping windows for a clock 1.2 s off and went from 0.73 to
+    #: 1.75 times its fixes (2 of 80 walks at 4 noise seeds; none after). The cost: such offsets
+    #: are found 25 s later, so on the 3-minute dev walks with 10 Hz fixes stamped 2 s late 4 of
+    #: 20 are found instead of 18, stamped 1.5 s early 8 instead of 16.
+    clock_search_small_s: float = 2.5
     #: Once an offset was found, learn what is left of it as the fixes' lag (tracker/lag.py).
     clock_found_learns_lag: bool = True
     #: The fixes' lag behind the walker (tracker/lag.py), learned from the data: on/off. Off by
