@@ -153,3 +153,63 @@ def test_a_setting_of_ones_own_names_its_fixes_and_refuses_nonsense():
             rb.own_setting(bad)
     with pytest.raises(SystemExit):
         rb.main(["/nowhere", "--fixes", "1"])
+
+
+def test_a_phone_turned_keeps_its_vectors_lengths_and_angles():
+    """``--rotate``: every sensor's vectors in a frame turned as one, the times as they were."""
+    from tracker.types import ImuChunk
+
+    t = np.arange(5, dtype=np.int64) * 10_000_000
+    rng = np.random.default_rng(0)
+    acc = ImuChunk("totalacceleration", t, rng.normal(size=(5, 3)))
+    gyro = ImuChunk("gyroscope", t, rng.normal(size=(5, 3)))
+    same = rb.rotate_phone([acc], (0.0, 0.0, 0.0))[0]
+    assert np.allclose(same.xyz, acc.xyz) and np.array_equal(same.t_ns, t)
+    a, g = rb.rotate_phone([acc, gyro], (37.0, -64.0, 123.0))
+    assert np.allclose(np.linalg.norm(a.xyz, axis=1), np.linalg.norm(acc.xyz, axis=1))
+    assert np.allclose(np.sum(a.xyz * g.xyz, axis=1), np.sum(acc.xyz * gyro.xyz, axis=1))
+    assert not np.allclose(a.xyz, acc.xyz)
+    landscape = rb.rotate_phone([ImuChunk("gyroscope", t[:1], np.array([[1.0, 0.0, 0.0]]))], (0, 0, 90))
+    assert np.allclose(landscape[0].xyz, [[0.0, 1.0, 0.0]])
+
+
+def test_nlos_bursts_move_runs_of_fixes_one_way_and_leave_the_rest():
+    """``--nlos-bursts``: about the share of the time, each burst's fixes moved by the same
+    vector of the given length; the same seed the same bursts."""
+    tf = np.arange(0.0, 200.0, 0.1)
+    fxy = np.zeros((len(tf), 2))
+    out = rb.nlos_bursts(tf, fxy, 0.1, 3.0, 3.0, seed=7)
+    moved = np.hypot(out[:, 0], out[:, 1]) > 0
+    assert 0.05 < moved.mean() < 0.12  # bursts may overlap
+    single = moved & (np.abs(np.hypot(out[:, 0], out[:, 1]) - 3.0) < 1e-2)
+    assert single.sum() > 0.5 * moved.sum()
+    # a burst is a run: the moved fixes change direction only where a burst starts or ends
+    runs = np.flatnonzero(np.diff(moved.astype(int)) == 1)
+    assert 4 <= len(runs) <= 7
+    assert np.array_equal(out, rb.nlos_bursts(tf, fxy, 0.1, 3.0, 3.0, seed=7))
+    assert not np.array_equal(out, rb.nlos_bursts(tf, fxy, 0.1, 3.0, 3.0, seed=8))
+    assert np.array_equal(fxy, np.zeros((len(tf), 2)))  # the input untouched
+
+
+def test_fix_gaps_leave_the_fixes_out_for_the_gap_every_period():
+    tf = np.arange(0.0, 100.0, 0.1)
+    keep = rb.fix_gaps(tf, 40.0, 10.0)
+    gone = tf[~keep]
+    assert np.isclose(gone.min(), 20.0) and gone.max() < 70.0 + 1e-9
+    assert np.all(((gone >= 20) & (gone < 30)) | ((gone >= 60) & (gone < 70)))
+    assert np.isclose((~keep).mean(), 0.2, atol=0.01)
+
+
+def test_the_robustness_options_refuse_nonsense():
+    import pytest
+
+    for args in (
+        ["--rotate", "1,2"],
+        ["--rotate", "a,b,c"],
+        ["--nlos-bursts", "1,3,3"],
+        ["--nlos-bursts", "0.1,0,3"],
+        ["--fix-gaps", "10,15"],
+        ["--fix-gaps", "nan,1"],
+    ):
+        with pytest.raises(SystemExit):
+            rb.main(["/nowhere", *args])

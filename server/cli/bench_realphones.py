@@ -157,6 +157,44 @@ def imu_holes(chunks: Sequence[ImuChunk], t0_ns: int, every_s: float, hole_s: fl
     return out
 
 
+def rotate_phone(chunks: Sequence[ImuChunk], angles_deg: Sequence[float]) -> list[ImuChunk]:
+    """The phone's samples as the same phone held another way round would log them: every
+    sensor's vectors in a frame turned by the x-y-z Euler angles ``angles_deg`` (degrees; 0, 0, 90:
+    landscape, 180, 0, 0: face down). The walker's motion is the recording's. A robustness variant
+    of the protocol, not part of it."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_euler("xyz", list(angles_deg), degrees=True).as_matrix()
+    return [ImuChunk(c.sensor, c.t_ns, c.xyz @ R.T) for c in chunks]
+
+
+def nlos_bursts(
+    tf: NDArray[np.float64], fxy: NDArray[np.float64], share: float, seconds: float, metres: float, seed: int
+) -> NDArray[np.float64]:
+    """The fixes with NLOS bursts: about ``share`` of the walk's time in bursts of ``seconds``,
+    each moving every fix in it by ``metres`` in one direction (a rack or a body between the tag
+    and the anchors for a while, not fix by fix). Drawn from their own stream of ``seed``, after
+    the fixes' noise. A robustness variant of the protocol, not part of it."""
+    rng = np.random.default_rng([seed, 1])
+    out = fxy.copy()
+    span = float(tf[-1] - tf[0]) if len(tf) else 0.0
+    n = int(round(share * span / seconds)) if span > seconds else 0
+    starts = rng.uniform(tf[0], tf[-1] - seconds, n) if n else np.empty(0)
+    angles = rng.uniform(0.0, 2.0 * np.pi, n)
+    for t0, a in zip(starts, angles, strict=True):
+        m = (tf >= t0) & (tf < t0 + seconds)
+        out[m] += metres * np.array([np.cos(a), np.sin(a)])
+    return np.round(out, 3)
+
+
+def fix_gaps(tf: NDArray[np.float64], every_s: float, gap_s: float) -> NDArray[np.bool_]:
+    """Which fixes a UWB outage of ``gap_s`` every ``every_s`` (s) leaves, the first ``every_s``/2
+    after the first fix (the phone goes on). A robustness variant of the protocol, not part of
+    it."""
+    phase = (tf - tf[0] - every_s / 2) % every_s if len(tf) else tf
+    return phase >= gap_s
+
+
 def nis_figures(out: TrackerOutput) -> tuple[float, float, int]:
     """(mean NIS, share inside the 95 % χ²(2) band, fixes gated) of the fused filter's fix updates."""
     d2 = np.array([n.d2 for n in out.nis if n.dof == 2], dtype=float)
@@ -178,12 +216,18 @@ def run_walk(
     shift_s: float = 0.0,
     holes: tuple[float, float] | None = None,
     without: Sequence[str] = (),
+    rotate_deg: Sequence[float] | None = None,
+    bursts: tuple[float, float, float] | None = None,
+    gaps: tuple[float, float] | None = None,
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
     waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
     master whose clock is off; the fixes alone are scored at their true times. holes: (every s,
     hole s) cut out of the phone's samples (:func:`imu_holes`; None: none). without: sensors
-    left out, as a phone that has none (``gyroscope``, ``magnetometer``)."""
+    left out, as a phone that has none (``gyroscope``, ``magnetometer``). rotate_deg: the phone
+    held another way round (:func:`rotate_phone`); bursts: (share, s, m) of NLOS bursts
+    (:func:`nlos_bursts`); gaps: (every s, gap s) of UWB outages (:func:`fix_gaps`; the fixes
+    alone are interpolated across them, as the scorer does)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -199,6 +243,11 @@ def run_walk(
     t_s = np.array([(r.t_ns - t0) / NS_PER_S for r in refs])
     xy = local_waypoints([r.lat for r in refs], [r.lon for r in refs])
     tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers, seed)
+    if bursts is not None:
+        fxy = nlos_bursts(tf, fxy, *bursts, seed)
+    if gaps is not None:
+        keep = fix_gaps(tf, *gaps)
+        tf, fxy = tf[keep], fxy[keep]
     tf_true = t0 + np.round(tf * NS_PER_S).astype(np.int64)  # where the fixes are scored
     tf_ns = tf_true + int(round(shift_s * NS_PER_S))  # as they are stamped
     n = len(tf_ns)
@@ -206,6 +255,8 @@ def run_walk(
     chunks = [c for c in rec.chunks.values() if c.sensor not in without]
     if holes is not None:
         chunks = imu_holes(chunks, t0, *holes)
+    if rotate_deg is not None:
+        chunks = rotate_phone(chunks, rotate_deg)
     out = run_tracker(chunks, fixes=fixes, settings=settings)
     rows = track_rows(out, "fused")
     if not rows:
@@ -244,6 +295,9 @@ def realphones_figures(
     shift_s: float = 0.0,
     holes: tuple[float, float] | None = None,
     without: Sequence[str] = (),
+    rotate_deg: Sequence[float] | None = None,
+    bursts: tuple[float, float, float] | None = None,
+    gaps: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
@@ -258,13 +312,30 @@ def realphones_figures(
         "clock_shift_s": shift_s,
         "imu_holes": list(holes) if holes else None,
         "without": list(without),
+        "rotate_deg": list(rotate_deg) if rotate_deg is not None else None,
+        "nlos_bursts": list(bursts) if bursts else None,
+        "fix_gaps": list(gaps) if gaps else None,
         "settings": [],
     }
     for name, rate, sigma, outl in settings_list:
         rows = []
         for w in walks:
             say(f"real phones: {w} at {name}")
-            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed, shift_s, holes, without)
+            r = run_walk(
+                texts[w],
+                w,
+                rate,
+                sigma,
+                outl,
+                tracker_settings,
+                seed,
+                shift_s,
+                holes,
+                without,
+                rotate_deg,
+                bursts,
+                gaps,
+            )
             if r is not None:
                 rows.append(r)
         fixes = float(np.mean([r.fixes_m for r in rows])) if rows else float("nan")
@@ -309,6 +380,13 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
         shift = fig.get("clock_shift_s") or 0.0
         variant = f", fixes stamped {shift:g} s late" if shift else ""
         variant += "".join(f", no {w}" for w in fig.get("without") or ())
+        if fig.get("rotate_deg") is not None:
+            variant += ", phone turned by " + "/".join(f"{a:g}" for a in fig["rotate_deg"]) + "°"
+        if fig.get("nlos_bursts"):
+            share, secs, metres = fig["nlos_bursts"]
+            variant += f", NLOS bursts ({100 * share:g} % of the time, {secs:g} s, {metres:g} m)"
+        if fig.get("fix_gaps"):
+            variant += ", UWB gone {1:g} s every {0:g} s".format(*fig["fix_gaps"])
         t = Table(
             title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{variant}"
         )
@@ -386,10 +464,22 @@ def own_setting(text: str) -> tuple[str, float, float, float]:
     return name, rate, sigma, outl
 
 
+def _floats(text: str, n: int, option: str, what: str) -> tuple[float, ...]:
+    """``n`` comma-separated finite numbers of a command-line option, or ValueError naming it."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{option}: expected {what}, got {text!r}")
+    return vals
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N | --fixes
     RATE,SIGMA[,OUTLIERS]] [--seed N] [--clock-shift S] [--imu-holes EVERY,HOLE] [--without
-    SENSOR]``: the tables alone."""
+    SENSOR] [--rotate X,Y,Z] [--nlos-bursts SHARE,SECONDS,METRES] [--fix-gaps EVERY,GAP]``: the
+    tables alone."""
     import argparse
 
     from rich.console import Console
@@ -427,7 +517,41 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         help="leave a sensor out, as a phone that has none (a robustness variant; repeatable)",
     )
+    ap.add_argument(
+        "--rotate",
+        metavar="X,Y,Z",
+        help="turn the phone's frame by these x-y-z Euler angles (degrees), as the same phone held "
+        "another way round (a robustness variant; default none)",
+    )
+    ap.add_argument(
+        "--nlos-bursts",
+        metavar="SHARE,SECONDS,METRES",
+        help="put a SHARE of the walk's time in NLOS bursts of SECONDS, each moving its fixes "
+        "METRES one way (a robustness variant; default none)",
+    )
+    ap.add_argument(
+        "--fix-gaps",
+        metavar="EVERY,GAP",
+        help="leave the fixes out for GAP seconds every EVERY seconds, as UWB outages (a "
+        "robustness variant; default none)",
+    )
     a = ap.parse_args(argv)
+    rotate = bursts = gaps = None
+    try:
+        if a.rotate:
+            rotate = _floats(a.rotate, 3, "--rotate", "X,Y,Z in degrees")
+        if a.nlos_bursts:
+            bursts = _floats(a.nlos_bursts, 3, "--nlos-bursts", "SHARE,SECONDS,METRES")
+            if not (0 < bursts[0] < 1 and bursts[1] > 0 and bursts[2] > 0):
+                raise ValueError(
+                    f"--nlos-bursts: expected 0 < SHARE < 1, SECONDS > 0, METRES > 0, got {a.nlos_bursts!r}"
+                )
+        if a.fix_gaps:
+            gaps = _floats(a.fix_gaps, 2, "--fix-gaps", "EVERY,GAP in seconds")
+            if not 0 < gaps[1] < gaps[0]:
+                raise ValueError(f"--fix-gaps: expected 0 < GAP < EVERY, got {a.fix_gaps!r}")
+    except ValueError as e:
+        ap.error(str(e))
     holes = None
     if a.imu_holes:
         try:
@@ -451,6 +575,9 @@ def main(argv: list[str] | None = None) -> int:
         shift_s=a.clock_shift,
         holes=holes,
         without=a.without,
+        rotate_deg=rotate,
+        bursts=bursts,  # type: ignore[arg-type]
+        gaps=gaps,  # type: ignore[arg-type]
     )
     console = Console(width=200)
     if "missing" in fig:
