@@ -92,6 +92,47 @@ def test_a_consistent_run_of_refused_fixes_reinitialises_the_filter_at_the_last(
     assert REINIT not in actions
 
 
+def _after_agreeing(s: TrackerSettings, offset, seconds: float):
+    """A confident filter fed 1 s of 10 Hz fixes on it, then fixes at ``offset(k)`` (m north, k the
+    fix's index since) for ``seconds``, then fixes on it again for 2 s: each fix's action, and the
+    time since the first fix off (s)."""
+    f, c = _confident(s), FixCorrector(s)
+    out = []
+    for k in range(1, 11):
+        c.correct(f, k * NS // 10, (0.0, 0.0), 0.3, moving=False)
+    n = int(round(seconds * 10))
+    for k in range(n + 20):
+        y = offset(k) if k < n else 0.0
+        got = c.correct(f, (11 + k) * NS // 10, (0.0, y), 0.3, moving=False)
+        out.append((k / 10, got.action, float(f.x[1])))
+    return out
+
+
+def test_fixes_that_jump_away_from_a_track_they_agreed_with_are_waited_out_as_an_nlos_burst() -> None:
+    """A burst of 3 s, 3 m off: refused throughout, the filter never goes into it (the guard and
+    the gate's lock-out acted after 1.5 and 2.5 s before), and the fixes after it agree again."""
+    s = TrackerSettings()
+    out = _after_agreeing(s, lambda k: 3.0, 3.0)
+    assert {a for _, a, _ in out[:30]} == {GATED}
+    assert max(abs(y) for _, _, y in out) < 0.05
+    assert {a for _, a, _ in out[30:]} == {UPDATED}
+    # The same burst lasting on: the guard follows it once it has lasted guard_jump_s.
+    out = _after_agreeing(s, lambda k: 3.0, 8.0)
+    first = next(t for t, a, _ in out if a not in (GATED, UPDATED))
+    assert s.guard_jump_s <= first < s.guard_jump_s + 0.3
+    off = _after_agreeing(s.replace(guard_jump_s=s.guard_s), lambda k: 3.0, 8.0)
+    assert next(t for t, a, _ in off if a not in (GATED, UPDATED)) < s.lockout_s + 0.3
+
+
+def test_fixes_that_drift_away_are_a_pdr_gone_wrong_and_the_guard_acts_as_before() -> None:
+    """The fixes walk away from the filter at 2.8 m/s (a heading 180° off at 1.4 m/s): no jump, so
+    the guard re-weights after guard_s, as for any run."""
+    s = TrackerSettings()
+    out = _after_agreeing(s, lambda k: 0.28 * (k + 1), 8.0)
+    first = next(t for t, a, _ in out if a not in (GATED, UPDATED))
+    assert first < s.guard_s + 1.0 < s.guard_jump_s
+
+
 def test_the_process_noise_scale_learns_only_while_walking_with_a_known_heading() -> None:
     s = TrackerSettings()
     far = (0.0, 0.4)  # NIS ≈ 0.16 / (0.05² + 0.3²) ≈ 1.7 > 2 ln 2: "above", the scale grows

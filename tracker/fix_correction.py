@@ -118,9 +118,13 @@ class FixCorrector:
             self.sigma = fix_update.covariance_matching_sigma(res, H @ f.P @ H.T, sigma, self.sigma, s)
         if not u.accepted:
             self._gated_run.append((t, res, z))
-            if not fix_update.lockout_due(self._gated_run, s):
+            # After a jump the lock-out waits as long as the guard (it would re-initialise in the
+            # burst otherwise).
+            wait = self._guard_run.needs_s(s)
+            if not fix_update.lockout_due(self._gated_run, s, wait):
                 return Correction(u.d2, False, res, GATED)
             last = self._gated_run[-1][2]
+            self._guard_run.followed(np.mean([r for _, r, _ in self._gated_run], axis=0))
             f.x, f.P = fix_update.lockout_reinit(last, f.x, f.P, f.heading_known, self.sigma, s)
             self._gated_run.clear()
             return Correction(u.d2, False, res, LOCKOUT)

@@ -182,12 +182,17 @@ def run_spread(t_ns: NDArray[np.float64], res: NDArray[np.float64]) -> float:
     return float(np.sqrt(np.sum((centred - np.outer(tc, slope)) ** 2) / (len(res) - 2)))
 
 
-def lockout_due(run: list[tuple[int, NDArray[np.float64], tuple[float, float]]], s: TrackerSettings) -> bool:
+def lockout_due(
+    run: list[tuple[int, NDArray[np.float64], tuple[float, float]]],
+    s: TrackerSettings,
+    at_least_s: float = 0.0,
+) -> bool:
     """Gating must not lock the filter out: True when the refused fixes in a row (phone t ns,
-    ν (2,) m, z (2,) m) are at least ``lockout_min_fixes`` over ``lockout_s`` and consistent (spread
-    within ``lockout_max_spread_m``). Inconsistent rejections (scattered NLOS) keep only the recent
-    half of the run. Mutates ``run``."""
-    if len(run) < s.lockout_min_fixes or run[-1][0] - run[0][0] < s.lockout_s * 1e9:
+    ν (2,) m, z (2,) m) are at least ``lockout_min_fixes`` over ``lockout_s`` (and ``at_least_s``:
+    the guard's wait after a jump) and consistent (spread within ``lockout_max_spread_m``).
+    Inconsistent rejections (scattered NLOS) keep only the recent half of the run. Mutates ``run``."""
+    need = max(s.lockout_s, at_least_s)
+    if len(run) < s.lockout_min_fixes or run[-1][0] - run[0][0] < need * 1e9:
         return False
     if (
         run_spread(np.array([t for t, _, _ in run], dtype=float), np.array([r for _, r, _ in run]))
@@ -225,6 +230,25 @@ class GuardRun:
 
     fixes: list[tuple[int, NDArray[np.float64]]] = field(default_factory=list)
     reweighted: bool = False
+    #: The last fix inside its noise (phone t ns, ν (2,) m), and whether the run began with a jump
+    #: from it (the fixes moved at once: NLOS, not the PDR drifting away).
+    last_inside: tuple[int, NDArray[np.float64]] | None = None
+    jumped: bool = False
+    #: The jump (ν, m) of a burst the filter was moved into at last: the fixes jumping back by
+    #: it are the burst's end, not another burst.
+    back: NDArray[np.float64] | None = None
+
+    def followed(self, mean: NDArray[np.float64]) -> None:
+        """The filter was moved to the run's fixes (mean ν (2,) m): the run ends, and a burst's
+        jump is remembered to know its end."""
+        self.back = mean.copy() if self.jumped and self.fixes else None
+        self.fixes.clear()
+        self.last_inside = None  # the filter moves: what its innovations were says nothing now
+
+    def needs_s(self, s: TrackerSettings) -> float:
+        """How long (s) the run must last before the guard acts (and the gate's lock-out, at
+        least): ``guard_jump_s`` after a jump, ``guard_s`` otherwise."""
+        return s.guard_jump_s if self.jumped and self.fixes else s.guard_s
 
 
 def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, s: TrackerSettings) -> str:
@@ -233,7 +257,12 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
     A fix whose innovation lies outside its own noise ellipse (|ν|²/σ² > ``guard_chi2``) extends
     the run; one inside ends it. A run of ``guard_min_fixes`` over ``guard_s`` whose innovations
     agree (spread within max(``lockout_max_spread_m``, ``guard_spread_sigmas``·σ)) means the PDR has
-    gone wrong. t: phone time (ns); res: (2,) ν (m); sigma: fix σ (m).
+    gone wrong. A run that began with a jump (its first ν differs from the last fix inside, within
+    ``guard_jump_gap_s``, by more than two fixes' noise allow, |Δν|²/2σ² > ``guard_chi2``, and by
+    ``guard_jump_min_m`` at least) must
+    last ``guard_jump_s``: a PDR drifts away from the fixes, fixes that move at once are an NLOS
+    burst (a rack, a body), which a re-weighting would follow. t: phone time (ns); res: (2,) ν
+    (m); sigma: fix σ (m).
     Returns 'none', 'reweight' (first time) or 'reinit' (the run went on). Mutates ``run``.
     """
     if s.guard_min_fixes <= 0:
@@ -241,10 +270,25 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
     if float(res @ res) / sigma**2 <= s.guard_chi2:
         run.fixes.clear()
         run.reweighted = False
+        run.last_inside = (t, res.copy())
         return "none"
+    if not run.fixes:
+        # The run's first fix: did the fixes jump away from a track they agreed with?
+        li = run.last_inside
+        run.jumped = bool(
+            li is not None
+            and t - li[0] <= s.guard_jump_gap_s * 1e9
+            and float((res - li[1]) @ (res - li[1]))
+            > max(2.0 * sigma**2 * s.guard_chi2, s.guard_jump_min_m**2)
+        )
+        b = run.back
+        if run.jumped and b is not None and float((res + b) @ (res + b)) / (2.0 * sigma**2) <= s.guard_chi2:
+            run.jumped = False  # back to where the fixes were before the burst the filter followed
+        if run.jumped or b is not None:
+            run.back = None
     run.fixes.append((t, res.copy()))
     f = run.fixes
-    if len(f) < s.guard_min_fixes or f[-1][0] - f[0][0] < s.guard_s * 1e9:
+    if len(f) < s.guard_min_fixes or f[-1][0] - f[0][0] < run.needs_s(s) * 1e9:
         return "none"
     r = np.array([v for _, v in f])
     if run_spread(np.array([t for t, _ in f], dtype=float), r) > max(
@@ -539,7 +583,7 @@ def guard(
     if action == "none":
         return action, x, P
     mean = guard_mean(run)
-    run.fixes.clear()
+    run.followed(mean)
     run.reweighted = action == "reweight"
     if action == "reweight":
         u = guard_reweight(x, P, mean, res, sigma, heading_known, s)

@@ -279,6 +279,31 @@ class TrackerSettings:
     #: Heading uncertainty after a guard re-weighting (rad, ~30°): a consistent offset is most
     #: often a drifted heading.
     guard_heading_sigma: float = 0.5
+    #: A run that began with a jump of the fixes away from a track they agreed with (the first
+    #: fix outside differs from the last inside, at most ``guard_jump_gap_s`` before it, by
+    #: |Δν|²/2σ² > guard_chi2) must last this long (s) before the guard, or the gate's lock-out,
+    #: acts: a PDR gone wrong drifts away from the fixes (a heading 180° off at 1.4 m/s moves ν
+    #: 0.28 m per 10 Hz fix), fixes that jump are an NLOS burst, a rack or a body between tag and
+    #: anchors for a few seconds, which the guard followed after 1.5 s and then had to leave.
+    #: A burst the filter was moved into (it lasted longer) ends with the fixes jumping back by
+    #: its own jump: that is taken as the end, at guard_s. IPIN dev walks with NLOS bursts
+    #: (bench_realphones --nlos-bursts 0.1,3,3: 10 % of the time in 3 s bursts of 3 m), 10 Hz
+    #: fixes of 0.3 m: fused/fixes 0.95 -> 0.55 (worst walk 2.56 -> 1.20), with 5 % outliers as
+    #: well 0.72 -> 0.32; 2 s bursts of 2 m 0.53 -> 0.48. What it costs: bursts of 1.5 m drag the
+    #: track half-way in before they are refused, and its way back is a jump too, 0.64 -> 0.67;
+    #: 8 s bursts of 2 m with outliers 0.44 -> 0.49 (worst 0.88 -> 1.44: the lock-out took the
+    #: track into the burst 2.5 s later). 1 Hz fixes of 1 m cannot tell a 3 m jump from their
+    #: noise (the same). The issue's settings, the simulated walks, the phones without a
+    #: gyroscope and with IMU holes: the same to the bit.
+    guard_jump_s: float = 4.0
+    #: ... the last fix inside at most this long (s) before the run's first: over a longer gap in
+    #: the fixes the PDR's drift counts, and the first fixes after it are no jump.
+    guard_jump_gap_s: float = 1.5
+    #: ... and by at least this much (m): a smaller jump is what a step applied at once, a turn
+    #: without a gyroscope or fixes noisier than their learned σ do (the simulated paper loop
+    #: without its gyroscope, its σ learned at 0.1 m: a "jump" of 0.5 m held the guard 2.5 s
+    #: longer, 1.06 -> 1.45 of its fixes).
+    guard_jump_min_m: float = 1.0
     #: Mounting (tracker.mounting): RMS rotation rate over a stride above which the phone swings
     #: (rad/s; a hand-held phone held to be read turns well under 1 rad/s, a swinging hand or a
     #: trouser pocket several).
