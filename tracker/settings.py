@@ -301,8 +301,8 @@ class TrackerSettings:
     guard_jump_gap_s: float = 1.5
     #: ... and by at least this much (m): a smaller jump is what a step applied at once, a turn
     #: without a gyroscope or fixes noisier than their learned σ do (the simulated paper loop
-    #: without its gyroscope, its σ learned at 0.1 m: a "jump" of 0.5 m held the guard 2.5 s
-    #: longer, 1.06 -> 1.45 of its fixes).
+    #: without its gyroscope: a jump under a metre held the guard 2.5 s longer at 45 s, 1.06 ->
+    #: 1.45 of its fixes; the IPIN burst figures above are the same with the floor).
     guard_jump_min_m: float = 1.0
     #: Mounting (tracker.mounting): RMS rotation rate over a stride above which the phone swings
     #: (rad/s; a hand-held phone held to be read turns well under 1 rad/s, a swinging hand or a
