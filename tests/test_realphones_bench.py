@@ -210,6 +210,8 @@ def test_the_robustness_options_refuse_nonsense():
         ["--nlos-bursts", "0.1,0,3"],
         ["--fix-gaps", "10,15"],
         ["--fix-gaps", "nan,1"],
+        ["--imu-holes", "2,40"],
+        ["--imu-holes", "a,b"],
     ):
         with pytest.raises(SystemExit):
             rb.main(["/nowhere", *args])

@@ -281,11 +281,9 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
             and float((res - li[1]) @ (res - li[1]))
             > max(2.0 * sigma**2 * s.guard_chi2, s.guard_jump_min_m**2)
         )
-        b = run.back
+        b, run.back = run.back, None  # a burst's jump answers the next run only
         if run.jumped and b is not None and float((res + b) @ (res + b)) / (2.0 * sigma**2) <= s.guard_chi2:
             run.jumped = False  # back to where the fixes were before the burst the filter followed
-        if run.jumped or b is not None:
-            run.back = None
     run.fixes.append((t, res.copy()))
     f = run.fixes
     if len(f) < s.guard_min_fixes or f[-1][0] - f[0][0] < run.needs_s(s) * 1e9:

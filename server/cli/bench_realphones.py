@@ -317,25 +317,19 @@ def realphones_figures(
         "fix_gaps": list(gaps) if gaps else None,
         "settings": [],
     }
+    variant = {
+        "shift_s": shift_s,
+        "holes": holes,
+        "without": without,
+        "rotate_deg": rotate_deg,
+        "bursts": bursts,
+        "gaps": gaps,
+    }
     for name, rate, sigma, outl in settings_list:
         rows = []
         for w in walks:
             say(f"real phones: {w} at {name}")
-            r = run_walk(
-                texts[w],
-                w,
-                rate,
-                sigma,
-                outl,
-                tracker_settings,
-                seed,
-                shift_s,
-                holes,
-                without,
-                rotate_deg,
-                bursts,
-                gaps,
-            )
+            r = run_walk(texts[w], w, rate, sigma, outl, tracker_settings, seed, **variant)
             if r is not None:
                 rows.append(r)
         fixes = float(np.mean([r.fixes_m for r in rows])) if rows else float("nan")
@@ -536,8 +530,12 @@ def main(argv: list[str] | None = None) -> int:
         "robustness variant; default none)",
     )
     a = ap.parse_args(argv)
-    rotate = bursts = gaps = None
+    holes = rotate = bursts = gaps = None
     try:
+        if a.imu_holes:
+            holes = _floats(a.imu_holes, 2, "--imu-holes", "EVERY,HOLE in seconds")
+            if not 0 < holes[1] < holes[0]:
+                raise ValueError(f"--imu-holes: expected 0 < HOLE < EVERY, got {a.imu_holes!r}")
         if a.rotate:
             rotate = _floats(a.rotate, 3, "--rotate", "X,Y,Z in degrees")
         if a.nlos_bursts:
@@ -552,15 +550,6 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"--fix-gaps: expected 0 < GAP < EVERY, got {a.fix_gaps!r}")
     except ValueError as e:
         ap.error(str(e))
-    holes = None
-    if a.imu_holes:
-        try:
-            every, hole = (float(v) for v in a.imu_holes.split(","))
-        except ValueError:
-            ap.error(f"--imu-holes: expected EVERY,HOLE in seconds, got {a.imu_holes!r}")
-        if not 0 < hole < every:
-            ap.error(f"--imu-holes: expected 0 < HOLE < EVERY, got {a.imu_holes!r}")
-        holes = (every, hole)
     sel = [SETTINGS[i] for i in a.setting] if a.setting else list(SETTINGS)
     if a.fixes:
         try:
@@ -576,8 +565,8 @@ def main(argv: list[str] | None = None) -> int:
         holes=holes,
         without=a.without,
         rotate_deg=rotate,
-        bursts=bursts,  # type: ignore[arg-type]
-        gaps=gaps,  # type: ignore[arg-type]
+        bursts=bursts,
+        gaps=gaps,
     )
     console = Console(width=200)
     if "missing" in fig:
