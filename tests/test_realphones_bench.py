@@ -200,6 +200,22 @@ def test_fix_gaps_leave_the_fixes_out_for_the_gap_every_period():
     assert np.isclose((~keep).mean(), 0.2, atol=0.01)
 
 
+def test_correlated_fix_noise_keeps_its_spread_and_lasts_as_long_as_asked():
+    """``--fix-corr``: the same draws made first-order Gauss-Markov, the same σ, the lag-one
+    correlation e^{−Δt/τ}; 0 leaves the protocol's white fixes bit for bit."""
+    t = np.array([0.0, 4000.0])
+    xy = np.zeros((2, 2))
+    _, white = rb.synthesise_fixes(t, xy, 10.0, 0.3)
+    _, again = rb.synthesise_fixes(t, xy, 10.0, 0.3, corr_s=0.0)
+    assert np.array_equal(white, again)
+    _, f = rb.synthesise_fixes(t, xy, 10.0, 0.3, corr_s=1.0)
+    assert np.allclose(f.std(axis=0), 0.3, rtol=0.05)
+    lag1 = np.corrcoef(f[1:, 0], f[:-1, 0])[0, 1]
+    assert abs(lag1 - math.exp(-0.1)) < 0.01
+    assert abs(np.corrcoef(white[1:, 0], white[:-1, 0])[0, 1]) < 0.02
+    assert f[0, 0] == white[0, 0]  # the first error at its stationary spread already
+
+
 def test_the_robustness_options_refuse_nonsense():
     import pytest
 
@@ -212,6 +228,7 @@ def test_the_robustness_options_refuse_nonsense():
         ["--fix-gaps", "nan,1"],
         ["--imu-holes", "2,40"],
         ["--imu-holes", "a,b"],
+        ["--fix-corr", "-1"],
     ):
         with pytest.raises(SystemExit):
             rb.main(["/nowhere", *args])

@@ -126,22 +126,42 @@ def synthesise_fixes(
     sigma_m: float,
     outliers: float = 0.0,
     seed: int = SEED,
+    corr_s: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Fixes along the waypoint polyline, linear in time, with noise and NLOS outliers.
 
     t_s: (N,) waypoint times (s, any origin); xy: (N, 2) m. Returns (fix times s, (M, 2) fixes m),
     the fixes rounded to the millimetre as a fixes CSV holds them. The random draws are the
-    reference scorer's, in its order (noise x, noise y, outlier flags, directions, distances)."""
+    reference scorer's, in its order (noise x, noise y, outlier flags, directions, distances).
+    corr_s: the noise correlated in time over this (s), first-order Gauss-Markov with the same σ
+    (:func:`correlate`; 0: white, the protocol's)."""
     rng = np.random.default_rng(seed)
     tf = np.arange(t_s[0], t_s[-1], 1.0 / rate_hz)
-    fx = np.interp(tf, t_s, xy[:, 0]) + rng.normal(0, sigma_m, len(tf))
-    fy = np.interp(tf, t_s, xy[:, 1]) + rng.normal(0, sigma_m, len(tf))
+    nx, ny = rng.normal(0, sigma_m, len(tf)), rng.normal(0, sigma_m, len(tf))
+    if corr_s > 0:
+        nx, ny = correlate(nx, corr_s * rate_hz), correlate(ny, corr_s * rate_hz)
+    fx = np.interp(tf, t_s, xy[:, 0]) + nx
+    fy = np.interp(tf, t_s, xy[:, 1]) + ny
     nlos = rng.random(len(tf)) < outliers
     ang = rng.uniform(0, 2 * np.pi, len(tf))
     dist = rng.uniform(OUTLIER_MIN_M, OUTLIER_MAX_M, len(tf))
     fx = np.where(nlos, fx + dist * np.cos(ang), fx)
     fy = np.where(nlos, fy + dist * np.sin(ang), fy)
     return tf, np.round(np.column_stack([fx, fy]), 3)
+
+
+def correlate(w: NDArray[np.float64], n_corr: float) -> NDArray[np.float64]:
+    """White noise w made first-order Gauss-Markov over n_corr samples, with the same variance:
+    e_k = ρ e_{k−1} + √(1 − ρ²) w_k, ρ = e^{−1/n_corr} (a master's smoothing, the multipath of a
+    place, the body's shadow: fix errors that last). A robustness variant, not the protocol."""
+    from scipy.signal import lfilter
+
+    if len(w) == 0:
+        return w
+    rho = math.exp(-1.0 / n_corr)
+    # e_0 = w_0: the first fix's error is already at its stationary spread
+    e = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w, zi=[(1.0 - math.sqrt(1.0 - rho * rho)) * w[0]])[0]
+    return np.asarray(e, dtype=float)
 
 
 def imu_holes(chunks: Sequence[ImuChunk], t0_ns: int, every_s: float, hole_s: float) -> list[ImuChunk]:
@@ -219,6 +239,7 @@ def run_walk(
     rotate_deg: Sequence[float] | None = None,
     bursts: tuple[float, float, float] | None = None,
     gaps: tuple[float, float] | None = None,
+    corr_s: float = 0.0,
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
     waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
@@ -227,7 +248,8 @@ def run_walk(
     left out, as a phone that has none (``gyroscope``, ``magnetometer``). rotate_deg: the phone
     held another way round (:func:`rotate_phone`); bursts: (share, s, m) of NLOS bursts
     (:func:`nlos_bursts`); gaps: (every s, gap s) of UWB outages (:func:`fix_gaps`; the fixes
-    alone are interpolated across them, as the scorer does)."""
+    alone are interpolated across them, as the scorer does); corr_s: the fix noise correlated
+    over this (s, :func:`correlate`)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -242,7 +264,7 @@ def run_walk(
     t0 = refs[0].t_ns
     t_s = np.array([(r.t_ns - t0) / NS_PER_S for r in refs])
     xy = local_waypoints([r.lat for r in refs], [r.lon for r in refs])
-    tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers, seed)
+    tf, fxy = synthesise_fixes(t_s, xy, rate_hz, sigma_m, outliers, seed, corr_s)
     if bursts is not None:
         fxy = nlos_bursts(tf, fxy, *bursts, seed)
     if gaps is not None:
@@ -298,6 +320,7 @@ def realphones_figures(
     rotate_deg: Sequence[float] | None = None,
     bursts: tuple[float, float, float] | None = None,
     gaps: tuple[float, float] | None = None,
+    corr_s: float = 0.0,
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
@@ -315,6 +338,7 @@ def realphones_figures(
         "rotate_deg": list(rotate_deg) if rotate_deg is not None else None,
         "nlos_bursts": list(bursts) if bursts else None,
         "fix_gaps": list(gaps) if gaps else None,
+        "fix_corr_s": corr_s,
         "settings": [],
     }
     variant = {
@@ -324,6 +348,7 @@ def realphones_figures(
         "rotate_deg": rotate_deg,
         "bursts": bursts,
         "gaps": gaps,
+        "corr_s": corr_s,
     }
     for name, rate, sigma, outl in settings_list:
         rows = []
@@ -381,6 +406,8 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
             variant += f", NLOS bursts ({100 * share:g} % of the time, {secs:g} s, {metres:g} m)"
         if fig.get("fix_gaps"):
             variant += ", UWB gone {1:g} s every {0:g} s".format(*fig["fix_gaps"])
+        if fig.get("fix_corr_s"):
+            variant += f", fix noise correlated over {fig['fix_corr_s']:g} s"
         t = Table(
             title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{variant}"
         )
@@ -529,7 +556,17 @@ def main(argv: list[str] | None = None) -> int:
         help="leave the fixes out for GAP seconds every EVERY seconds, as UWB outages (a "
         "robustness variant; default none)",
     )
+    ap.add_argument(
+        "--fix-corr",
+        metavar="SECONDS",
+        type=float,
+        default=0.0,
+        help="correlate the fix noise in time over SECONDS (first-order Gauss-Markov, the same σ), "
+        "as a master's smoothing or a place's multipath (a robustness variant; default 0, white)",
+    )
     a = ap.parse_args(argv)
+    if a.fix_corr < 0:
+        ap.error(f"--fix-corr: expected SECONDS ≥ 0, got {a.fix_corr:g}")
     holes = rotate = bursts = gaps = None
     try:
         if a.imu_holes:
@@ -567,6 +604,7 @@ def main(argv: list[str] | None = None) -> int:
         rotate_deg=rotate,
         bursts=bursts,
         gaps=gaps,
+        corr_s=a.fix_corr,
     )
     console = Console(width=200)
     if "missing" in fig:
