@@ -125,3 +125,22 @@ def test_white_fixes_give_the_same_track_to_the_bit_whether_the_correlation_is_l
     ]
     assert [repr(p) for p in outs[0].poses] == [repr(p) for p in outs[1].poses]
     assert len(outs[0].poses) > 1000
+
+
+def test_a_hand_held_walk_is_not_given_fixes_worse_than_the_two_lags_can_tell() -> None:
+    """``uwb_corr_sill_max`` 1.5: beyond τ ≈ 0.85 s, lags of 0.1 and 0.5 s cannot tell one τ from
+    a longer one, and a larger sill only loosens the fixes. A hand-held phone's PDR drifts within
+    seconds, and it needs their pull: the same hand-held walk with fixes correlated over 1 s is
+    tracked better than with the cap at 2 (the value before; IPIN dev walks correlated over 1 s:
+    worst walk 1.20 → 1.11× its fixes)."""
+    rec = sim.simulate(sim.SCENARIOS["handheld_loop"](1), 1)
+    fixes = _fixes(rec, 1.0, seed=4)
+    errs = {}
+    for cap in (TrackerSettings().uwb_corr_sill_max, 2.0):
+        tr = PersonTracker(replace(TrackerSettings(), uwb_corr_sill_max=cap), rec.site, rec.clock_offset_ns)
+        for item in (*rec.imu.values(), fixes):
+            tr.feed(item)
+        tr.finish()
+        errs[cap] = float(position_errors(rec, tr.drain())["time"]["fused"].mean())
+    assert TrackerSettings().uwb_corr_sill_max < 2.0
+    assert errs[TrackerSettings().uwb_corr_sill_max] < 0.97 * errs[2.0]

@@ -495,7 +495,9 @@ def learn_fix_noise(
     then the noise's level, σ of the pairs times :meth:`FixCorrelation.sill` (within
     ``uwb_sigma_min``–``uwb_sigma_max``), and the fixes are not taken for better than they are
     (scripts/second_sim.py, belt walks with 0.25 m noise correlated over 0.5, 1 and 2 s:
-    fused/fixes 0.57 → 0.53, 0.70 → 0.64, 0.79 → 0.74; white noise: the same to the bit)."""
+    fused/fixes 0.57 → 0.53, 0.70 → 0.64, 0.79 → 0.74; white noise: the same to the bit; with
+    the sill at most ``uwb_corr_sill_max`` 1.5 since, where the two lags stop telling τ apart,
+    0.53, 0.65, 0.76, and hand-held walks' worst cases better, README "Correlated fix noise")."""
     prev, disp, prev2 = state.prev, state.disp, state.prev2
     state.prev, state.prev2 = (t, x, y), prev
     state.disp = [0.0, 0.0]

@@ -231,8 +231,15 @@ class TrackerSettings:
     #: ... with a correlation time of at most this (s) ...
     uwb_corr_tau_max_s: float = 2.0
     #: ... and the noise's level (its sill, which pairs at the long lag see only in part) at most
-    #: this factor over what they see.
-    uwb_corr_sill_max: float = 2.0
+    #: this factor over what they see: 1.5 is τ = 0.85 s with pairs 0.5 s apart, beyond which two
+    #: lags of 0.1 and 0.5 s cannot tell one τ from a longer one (their ratio is 0.25 at 0.85 s,
+    #: 0.24 at 1 s, 0.22 at 2 s, 0.20 for ever: within the ratio's own noise over the window and
+    #: the PDR's over the long lag), so a larger factor is a guess at τ. 2.0 before the twentieth
+    #: session: IPIN dev walks at 10 Hz, σ 0.3 m, fix noise correlated over 1 s and 2 s
+    #: (`bench_realphones --fix-corr`): worst walk 1.20 and 1.19× its fixes, 1.11 and 1.14 at 1.5
+    #: (pooled 0.857 → 0.859, 0.930 → 0.944; over 0.5 s 0.737 → 0.727, worst 1.08 → 1.01); the
+    #: second simulator's belt and pocket walks correlated over 1–2 s lose 0.02–0.03 of UWB-only.
+    uwb_corr_sill_max: float = 1.5
     #: The learned fix noise is reported (event 'fix_noise', m) when it has moved by this share of
     #: the value last reported: the median of 60 pairs wanders by a tenth or so within a few
     #: seconds, a quarter is the source or the place changing (the bench's simulated 10 Hz walks,
