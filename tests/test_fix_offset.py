@@ -98,6 +98,23 @@ def test_lagging_fixes_are_learned_and_the_fused_track_improves():
     assert errs[True] < 0.85 * errs[False]
 
 
+def test_a_pairs_turn_is_the_gyroscopes_not_the_fused_headings_that_the_fixes_bend():
+    """``fix_offset_gyro_turn``: a hand-held walk whose fixes are 0.6 s late. The fused heading
+    turns late with the fixes at every corner, and an offset learned against its turn stays small;
+    against the gyroscope's turn it comes out nearer the lag's −v·τ, and the track is better."""
+    sc = sim.SCENARIOS["handheld_loop"](0).with_uwb(fix_lag_s=0.6)
+    rec = sim.simulate(sc, 0)
+    errs, along = {}, {}
+    for gyro_turn in (False, True):
+        tr = PersonTracker(TrackerSettings(fix_offset_gyro_turn=gyro_turn), rec.site)
+        out = rec.feed(tr, chunk_s=0.25, fixes=True, ranges=False)
+        errs[gyro_turn] = float(np.mean(position_errors(rec, out)["time"]["fused"]))
+        along[gyro_turn] = tr.offset.along_m
+    assert TrackerSettings().fix_offset_gyro_turn
+    assert along[True] < along[False] - 0.15
+    assert errs[True] < 0.85 * errs[False]
+
+
 def test_a_drifting_run_of_good_fixes_is_consistent_and_scattered_nlos_is_not():
     t = np.arange(10, dtype=float) * 1e8
     drift = np.stack([0.5 + 1.2 * t / 1e9, 0.1 * t / 1e9], axis=1)  # a heading error at walking speed

@@ -14,10 +14,15 @@ of fixes about ``fix_offset_pair_s`` apart (k: the pair's later fix, j: its earl
     e = (z_k − z_j) − (P_k − P_j) = (R(θ_k) − R(θ_j))·b + (s + ω·J)·(P_k − P_j) + n_k − n_j,
 
 P the fused filter's path (its step displacements with the fused heading, integrated), θ its
-heading, R(θ)·b = b_along·(cos θ, sin θ) + b_cross·(−sin θ, cos θ), J the 90° rotation, and s, ω
+heading (θ_k: θ_j plus the gyroscope's turn from j to k, ``fix_offset_gyro_turn``), R(θ)·b = b_along·(cos θ, sin θ) + b_cross·(−sin θ, cos θ), J the 90° rotation, and s, ω
 the PDR's scale and heading errors (a β a little off, a heading a little off). Differences remove
 where the path started and the PDR's slow random walk, which would otherwise pass for an offset;
-what is left is white: the two fixes' noise and a second of PDR. Each pair adds its normal
+what is left is white: the two fixes' noise and a second of PDR. Why the gyroscope's turn and not
+the fused heading's: the fused heading is corrected by the same fixes. At a turn, fixes that trail
+the walker pull the position back, and the position-heading covariance turns the heading with it:
+the fused heading's turn lags with the fixes, R(θ_k) − R(θ_j) shrinks, and the offset hides in the
+heading (the bench's hand-held walk with fixes 0.6 s late: b_along −0.27 to −0.61 m learned, −0.46
+to −0.69 from the gyroscope's turn; fused/UWB-only 0.83 → 0.69). Each pair adds its normal
 equations to a least squares in (b, s, ω) whose information fades with a half-life of
 ``fix_offset_half_life_s``; pairs farther than ``fix_offset_outlier_sigmas`` robust σ from the
 current fit are left out (NLOS). The noise σ_e is the running robust spread of the pairs'
@@ -93,16 +98,20 @@ class FixOffset:
         """The heading was lost: no pair spans this."""
         self._recent.clear()
 
-    def add_fix(self, t: int, x: float, y: float, theta: float, px: float, py: float) -> None:
+    def add_fix(
+        self, t: int, x: float, y: float, theta: float, px: float, py: float, gyro: float | None = None
+    ) -> None:
         """A fix taken while walking at phone time t ns, (x, y) m GF as received; θ the fused heading
-        (rad) and (px, py) the fused path's cumulative displacement (m) at t."""
+        (rad) and (px, py) the fused path's cumulative displacement (m) at t; gyro: the gyroscope's
+        heading Θ at t (rad, any origin; None: not known), for the pair's turn
+        (``fix_offset_gyro_turn``)."""
         s = self.s
         if not s.fix_offset_learn:
             return
         if self._last_t is not None and t < self._last_t:
             return
         self._last_t = t
-        self._recent.append((t, x, y, theta, px, py))
+        self._recent.append((t, x, y, theta, px, py, gyro))
         pair_ns = int(s.fix_offset_pair_s * 1e9)
         while len(self._recent) > 1 and self._recent[1][0] <= t - pair_ns:
             self._recent.popleft()
@@ -113,7 +122,9 @@ class FixOffset:
         # 1/fix_offset_pair_s, so each weighs its share of the span (one pair's worth per span).
         w = min(1.0, (t - self._last_pair_t) / pair_ns) if self._last_pair_t is not None else 1.0
         self._last_pair_t = t
-        self._add_pair(t, j, (t, x, y, theta, px, py), w)
+        if s.fix_offset_gyro_turn and gyro is not None and j[6] is not None:
+            theta = j[3] + (gyro - j[6])  # the turn between the two fixes, as the gyroscope saw it
+        self._add_pair(t, j, (t, x, y, theta, px, py, gyro), w)
 
     def _priors(self, sig: float) -> tuple[float, float]:
         """Priors in units of the pairs' information: β within ``fix_offset_prior_sigma_m`` of the

@@ -633,7 +633,7 @@ class PersonTracker:
         if f.heading_known:
             walking = self._walking(t)
             if walking:
-                self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum)
+                self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum, self._theta(t))
             if walking or self.s.fix_offset_standing:
                 dx, dy = self.offset.correction(float(f.x[2]))
                 z = (x + dx, y + dy)

@@ -529,6 +529,13 @@ class TrackerSettings:
     #: Fix pairs this far apart (s): a turn takes a second or two; the PDR's displacement over a
     #: second is good to centimetres.
     fix_offset_pair_s: float = 1.0
+    #: ... each pair's turn from the gyroscope (the fused heading at the earlier fix plus Θ's change
+    #: to the later one) instead of the fused heading's change, which the same fixes correct: fixes
+    #: that trail the walker at a turn turn the fused heading late too, and the offset hides in it
+    #: (False: the fused heading's turn, before the twentieth session). The bench's hand-held
+    #: walks: fused/UWB-only 0.702 → 0.632, with fixes 0.6 s late 0.830 → 0.693, belt-worn with
+    #: fixes 0.6 s late 0.747 → 0.637; IPIN dev walks 1 Hz 0.612 → 0.605, 10 Hz the same.
+    fix_offset_gyro_turn: bool = True
     #: Half-life of what the pairs taught (s): a wearer's offset changes when the phone is moved.
     fix_offset_half_life_s: float = 300.0
     #: Pairs farther than this many robust σ from the current fit are left out (NLOS).
