@@ -20,8 +20,11 @@ from tracker.types import ImuChunk
 #: tracker/heading_path.py): both runs then start from the same heading, and what differs is the
 #: turn term. With the walk's shape too (the default) the turn term still gives 1.02 m against
 #: 1.08 m mean (p95 2.10 against 2.41 m), but on seed 0 0.975 m against 0.952 m: the walk's shape,
-#: fitted over turns the gyroscope over-reads by 15 %, sets another initial heading.
-S = TrackerSettings(heading_path_init=False)
+#: fitted over turns the gyroscope over-reads by 15 %, sets another initial heading. And the fix
+#: offset's pairs take their turn from the fused heading: with the gyroscope's turn (the default,
+#: ``fix_offset_gyro_turn``, which this gyroscope over-reads too) the turn term gives 1.041 m
+#: against 1.087 m mean, but on seed 3 1.109 m against 1.099 m.
+S = TrackerSettings(heading_path_init=False, fix_offset_gyro_turn=False)
 OFF = replace(S, turn_heading_sigma_ratio=0.0, turn_heading_sigma_ratio_handheld=0.0)
 
 
