@@ -216,6 +216,17 @@ def test_correlated_fix_noise_keeps_its_spread_and_lasts_as_long_as_asked():
     assert f[0, 0] == white[0, 0]  # the first error at its stationary spread already
 
 
+def test_a_gyroscope_scale_error_scales_the_gyroscope_alone():
+    from tracker.types import ImuChunk
+
+    t = np.arange(3, dtype=np.int64)
+    gyro = ImuChunk("gyroscope", t, np.array([[0.1, -0.2, 0.3]] * 3))
+    acc = ImuChunk("accelerometer", t, np.array([[0.0, 0.0, 9.8]] * 3))
+    g, a = rb.scale_gyroscope([gyro, acc], 1.05)
+    assert np.allclose(g.xyz, gyro.xyz * 1.05) and np.array_equal(g.t_ns, t)
+    assert a is acc
+
+
 def test_the_robustness_options_refuse_nonsense():
     import pytest
 
@@ -229,6 +240,8 @@ def test_the_robustness_options_refuse_nonsense():
         ["--imu-holes", "2,40"],
         ["--imu-holes", "a,b"],
         ["--fix-corr", "-1"],
+        ["--gyro-scale", "0"],
+        ["--gyro-scale", "nan"],
     ):
         with pytest.raises(SystemExit):
             rb.main(["/nowhere", *args])

@@ -190,6 +190,13 @@ def rotate_phone(chunks: Sequence[ImuChunk], angles_deg: Sequence[float]) -> lis
     return [ImuChunk(c.sensor, c.t_ns, c.xyz @ R.T) for c in chunks]
 
 
+def scale_gyroscope(chunks: Sequence[ImuChunk], scale: float) -> list[ImuChunk]:
+    """The phone's samples with every gyroscope reading times ``scale``: a gyroscope whose scale
+    factor is off (a MEMS part's sensitivity is good to a few per cent), reading every rotation
+    that much too large or small. A robustness variant of the protocol, not part of it."""
+    return [ImuChunk(c.sensor, c.t_ns, c.xyz * scale) if c.sensor == "gyroscope" else c for c in chunks]
+
+
 def nlos_bursts(
     tf: NDArray[np.float64], fxy: NDArray[np.float64], share: float, seconds: float, metres: float, seed: int
 ) -> NDArray[np.float64]:
@@ -242,6 +249,7 @@ def run_walk(
     bursts: tuple[float, float, float] | None = None,
     gaps: tuple[float, float] | None = None,
     corr_s: float = 0.0,
+    gyro_scale: float = 1.0,
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
     waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
@@ -251,7 +259,8 @@ def run_walk(
     held another way round (:func:`rotate_phone`); bursts: (share, s, m) of NLOS bursts
     (:func:`nlos_bursts`); gaps: (every s, gap s) of UWB outages (:func:`fix_gaps`; the fixes
     alone are interpolated across them, as the scorer does); corr_s: the fix noise correlated
-    over this (s, :func:`correlate`)."""
+    over this (s, :func:`correlate`); gyro_scale: the gyroscope's readings times this
+    (:func:`scale_gyroscope`)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -281,6 +290,8 @@ def run_walk(
         chunks = imu_holes(chunks, t0, *holes)
     if rotate_deg is not None:
         chunks = rotate_phone(chunks, rotate_deg)
+    if gyro_scale != 1.0:
+        chunks = scale_gyroscope(chunks, gyro_scale)
     out = run_tracker(chunks, fixes=fixes, settings=settings)
     rows = track_rows(out, "fused")
     if not rows:
@@ -323,6 +334,7 @@ def realphones_figures(
     bursts: tuple[float, float, float] | None = None,
     gaps: tuple[float, float] | None = None,
     corr_s: float = 0.0,
+    gyro_scale: float = 1.0,
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
@@ -341,6 +353,7 @@ def realphones_figures(
         "nlos_bursts": list(bursts) if bursts else None,
         "fix_gaps": list(gaps) if gaps else None,
         "fix_corr_s": corr_s,
+        "gyro_scale": gyro_scale,
         "settings": [],
     }
     variant = {
@@ -351,6 +364,7 @@ def realphones_figures(
         "bursts": bursts,
         "gaps": gaps,
         "corr_s": corr_s,
+        "gyro_scale": gyro_scale,
     }
     for name, rate, sigma, outl in settings_list:
         rows = []
@@ -410,6 +424,8 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
             variant += ", UWB gone {1:g} s every {0:g} s".format(*fig["fix_gaps"])
         if fig.get("fix_corr_s"):
             variant += f", fix noise correlated over {fig['fix_corr_s']:g} s"
+        if fig.get("gyro_scale", 1.0) != 1.0:
+            variant += f", gyroscope reading {fig['gyro_scale']:g}× every rotation"
         t = Table(
             title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{variant}"
         )
@@ -566,9 +582,19 @@ def main(argv: list[str] | None = None) -> int:
         help="correlate the fix noise in time over SECONDS (first-order Gauss-Markov, the same σ), "
         "as a master's smoothing or a place's multipath (a robustness variant; default 0, white)",
     )
+    ap.add_argument(
+        "--gyro-scale",
+        metavar="K",
+        type=float,
+        default=1.0,
+        help="multiply every gyroscope reading by K, as a gyroscope whose scale factor is off "
+        "(a robustness variant; default 1)",
+    )
     a = ap.parse_args(argv)
     if a.fix_corr < 0:
         ap.error(f"--fix-corr: expected SECONDS ≥ 0, got {a.fix_corr:g}")
+    if not 0.5 <= a.gyro_scale <= 2.0:
+        ap.error(f"--gyro-scale: expected K between 0.5 and 2, got {a.gyro_scale:g}")
     holes = rotate = bursts = gaps = None
     try:
         if a.imu_holes:
@@ -607,6 +633,7 @@ def main(argv: list[str] | None = None) -> int:
         bursts=bursts,
         gaps=gaps,
         corr_s=a.fix_corr,
+        gyro_scale=a.gyro_scale,
     )
     console = Console(width=200)
     if "missing" in fig:
