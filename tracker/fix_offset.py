@@ -14,8 +14,9 @@ of fixes about ``fix_offset_pair_s`` apart (k: the pair's later fix, j: its earl
     e = (z_k − z_j) − (P_k − P_j) = (R(θ_k) − R(θ_j))·b + (s + ω·J)·(P_k − P_j) + n_k − n_j,
 
 P the fused filter's path (its step displacements with the fused heading, integrated), θ its
-heading (θ_k: θ_j plus the gyroscope's turn from j to k, ``fix_offset_gyro_turn``), R(θ)·b = b_along·(cos θ, sin θ) + b_cross·(−sin θ, cos θ), J the 90° rotation, and s, ω
-the PDR's scale and heading errors (a β a little off, a heading a little off). Differences remove
+heading (θ_k: θ_j plus the gyroscope's turn from j to k, ``fix_offset_gyro_turn``),
+R(θ)·b = b_along·(cos θ, sin θ) + b_cross·(−sin θ, cos θ), J the 90° rotation, and s, ω the PDR's
+scale and heading errors (a β a little off, a heading a little off). Differences remove
 where the path started and the PDR's slow random walk, which would otherwise pass for an offset;
 what is left is white: the two fixes' noise and a second of PDR. Why the gyroscope's turn and not
 the fused heading's: the fused heading is corrected by the same fixes. At a turn, fixes that trail
