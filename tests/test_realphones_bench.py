@@ -227,6 +227,15 @@ def test_a_gyroscope_scale_error_scales_the_gyroscope_alone():
     assert a is acc
 
 
+def test_fix_drops_lose_about_the_share_asked_and_the_same_ones_for_a_seed():
+    tf = np.arange(0.0, 1000.0, 0.1)
+    keep = rb.fix_drops(tf, 0.3, seed=5)
+    assert 0.67 < keep.mean() < 0.73
+    assert np.array_equal(keep, rb.fix_drops(tf, 0.3, seed=5))
+    assert not np.array_equal(keep, rb.fix_drops(tf, 0.3, seed=6))
+    assert rb.fix_drops(tf, 0.0, seed=5).all()
+
+
 def test_the_robustness_options_refuse_nonsense():
     import pytest
 
@@ -242,6 +251,8 @@ def test_the_robustness_options_refuse_nonsense():
         ["--fix-corr", "-1"],
         ["--gyro-scale", "0"],
         ["--gyro-scale", "nan"],
+        ["--fix-drop", "1"],
+        ["--fix-drop", "-0.1"],
     ):
         with pytest.raises(SystemExit):
             rb.main(["/nowhere", *args])

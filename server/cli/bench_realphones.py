@@ -216,6 +216,13 @@ def nlos_bursts(
     return np.round(out, 3)
 
 
+def fix_drops(tf: NDArray[np.float64], share: float, seed: int) -> NDArray[np.bool_]:
+    """Which fixes are left when each is lost with probability ``share`` (a tag not heard by
+    enough anchors, a packet lost), drawn from their own stream of ``seed``. A robustness variant
+    of the protocol, not part of it."""
+    return np.random.default_rng([seed, 2]).random(len(tf)) >= share
+
+
 def fix_gaps(tf: NDArray[np.float64], every_s: float, gap_s: float) -> NDArray[np.bool_]:
     """Which fixes a UWB outage of ``gap_s`` every ``every_s`` (s) leaves, the first ``every_s``/2
     after the first fix (the phone goes on). A robustness variant of the protocol, not part of
@@ -250,6 +257,7 @@ def run_walk(
     gaps: tuple[float, float] | None = None,
     corr_s: float = 0.0,
     gyro_scale: float = 1.0,
+    drop: float = 0.0,
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
     waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
@@ -260,7 +268,8 @@ def run_walk(
     (:func:`nlos_bursts`); gaps: (every s, gap s) of UWB outages (:func:`fix_gaps`; the fixes
     alone are interpolated across them, as the scorer does); corr_s: the fix noise correlated
     over this (s, :func:`correlate`); gyro_scale: the gyroscope's readings times this
-    (:func:`scale_gyroscope`)."""
+    (:func:`scale_gyroscope`); drop: the share of the fixes lost at random (:func:`fix_drops`;
+    the fixes alone are interpolated across them)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -280,6 +289,9 @@ def run_walk(
         fxy = nlos_bursts(tf, fxy, *bursts, seed)
     if gaps is not None:
         keep = fix_gaps(tf, *gaps)
+        tf, fxy = tf[keep], fxy[keep]
+    if drop:
+        keep = fix_drops(tf, drop, seed)
         tf, fxy = tf[keep], fxy[keep]
     tf_true = t0 + np.round(tf * NS_PER_S).astype(np.int64)  # where the fixes are scored
     tf_ns = tf_true + int(round(shift_s * NS_PER_S))  # as they are stamped
@@ -335,6 +347,7 @@ def realphones_figures(
     gaps: tuple[float, float] | None = None,
     corr_s: float = 0.0,
     gyro_scale: float = 1.0,
+    drop: float = 0.0,
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
@@ -354,6 +367,7 @@ def realphones_figures(
         "fix_gaps": list(gaps) if gaps else None,
         "fix_corr_s": corr_s,
         "gyro_scale": gyro_scale,
+        "fix_drop": drop,
         "settings": [],
     }
     variant = {
@@ -365,6 +379,7 @@ def realphones_figures(
         "gaps": gaps,
         "corr_s": corr_s,
         "gyro_scale": gyro_scale,
+        "drop": drop,
     }
     for name, rate, sigma, outl in settings_list:
         rows = []
@@ -424,6 +439,8 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
             variant += ", UWB gone {1:g} s every {0:g} s".format(*fig["fix_gaps"])
         if fig.get("fix_corr_s"):
             variant += f", fix noise correlated over {fig['fix_corr_s']:g} s"
+        if fig.get("fix_drop"):
+            variant += f", {100 * fig['fix_drop']:g} % of the fixes lost"
         if fig.get("gyro_scale", 1.0) != 1.0:
             variant += f", gyroscope reading {fig['gyro_scale']:g}× every rotation"
         t = Table(
@@ -590,7 +607,17 @@ def main(argv: list[str] | None = None) -> int:
         help="multiply every gyroscope reading by K, as a gyroscope whose scale factor is off "
         "(a robustness variant; default 1)",
     )
+    ap.add_argument(
+        "--fix-drop",
+        metavar="SHARE",
+        type=float,
+        default=0.0,
+        help="lose each fix with probability SHARE, as a tag not heard or a packet lost (a "
+        "robustness variant; default 0)",
+    )
     a = ap.parse_args(argv)
+    if not 0 <= a.fix_drop < 1:
+        ap.error(f"--fix-drop: expected 0 ≤ SHARE < 1, got {a.fix_drop:g}")
     if a.fix_corr < 0:
         ap.error(f"--fix-corr: expected SECONDS ≥ 0, got {a.fix_corr:g}")
     if not 0.5 <= a.gyro_scale <= 2.0:
@@ -634,6 +661,7 @@ def main(argv: list[str] | None = None) -> int:
         gaps=gaps,
         corr_s=a.fix_corr,
         gyro_scale=a.gyro_scale,
+        drop=a.fix_drop,
     )
     console = Console(width=200)
     if "missing" in fig:
