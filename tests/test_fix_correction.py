@@ -155,3 +155,31 @@ def test_forgetting_the_fixes_keeps_what_was_learned_of_their_noise_and_the_pdr(
     c.forget_fixes()
     assert c.sigma == sigma and c.q_scale == 3.0
     assert c.noise.prev is None and not c.noise.diff2
+
+
+def test_the_jump_back_of_a_burst_the_gate_let_through_ends_it_at_once() -> None:
+    """A burst no larger than the noise allows is let through by the gate and drags the track into
+    it; when it ends, the fixes jump back by its jump from a track they agree with. That is the
+    burst's end (``guard_burst_end_drag``), and the guard re-weights after guard_min_fixes fixes;
+    the same jump back with the track left where it was is a new burst, waited out."""
+    s = TrackerSettings()
+    jump = np.array([0.0, 2.0])
+
+    def fix(run: fix_update.GuardRun, k: int, nu) -> str:  # k: tenths of a second
+        return fix_update.guard_action(run, k * NS // 10, np.asarray(nu, dtype=float), 0.3, s)
+
+    for dragged in (True, False):
+        run = fix_update.GuardRun()
+        for k in range(10):
+            fix(run, k, [0.0, 0.0])  # fixes on the track
+        fix(run, 10, jump)  # the burst begins: a jump
+        assert run.jumped
+        run.moved(0.9 * jump if dragged else 0.1 * jump)  # how far accepted fixes moved the track
+        for k in range(11, 30):
+            fix(run, k, [0.0, 0.1])  # the track in the burst, or the gate refusing it
+        acts = [fix(run, k, -jump) for k in range(30, 80)]  # the burst ends
+        first = next((i for i, a in enumerate(acts) if a != "none"), None)
+        if dragged:
+            assert run.ending and first == s.guard_min_fixes - 1
+        else:
+            assert not run.ending and first is not None and first / 10 >= s.guard_jump_s - 0.1

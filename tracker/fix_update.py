@@ -237,6 +237,12 @@ class GuardRun:
     #: The jump (ν, m) of a burst the filter was moved into at last: the fixes jumping back by
     #: it are the burst's end, not another burst.
     back: NDArray[np.float64] | None = None
+    #: The jump that began the last run (phone t ns, Δν (2,) m), and how far the accepted fixes
+    #: have moved the filter since (m, GF): a burst the gate let through drags the track into it.
+    last_jump: tuple[int, NDArray[np.float64]] | None = None
+    drag: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    #: The run began with the fixes jumping back by that jump: the burst's end.
+    ending: bool = False
 
     def followed(self, mean: NDArray[np.float64]) -> None:
         """The filter was moved to the run's fixes (mean ν (2,) m): the run ends, and a burst's
@@ -244,11 +250,34 @@ class GuardRun:
         self.back = mean.copy() if self.jumped and self.fixes else None
         self.fixes.clear()
         self.last_inside = None  # the filter moves: what its innovations were says nothing now
+        self.last_jump = None  # ... and ``back`` knows the burst's end
+
+    def moved(self, d: NDArray[np.float64]) -> None:
+        """An accepted fix moved the filter by d (2,) m."""
+        if self.last_jump is not None:
+            self.drag = self.drag + d
 
     def needs_s(self, s: TrackerSettings) -> float:
         """How long (s) the run must last before the guard acts (and the gate's lock-out, at
-        least): ``guard_jump_s`` after a jump, ``guard_s`` otherwise."""
-        return s.guard_jump_s if self.jumped and self.fixes else s.guard_s
+        least): ``guard_jump_s`` after a jump, ``guard_burst_end_s`` at a burst's end,
+        ``guard_s`` otherwise."""
+        if not self.fixes:
+            return s.guard_s
+        if self.ending:
+            return s.guard_burst_end_s
+        return s.guard_jump_s if self.jumped else s.guard_s
+
+    def _ends_burst(self, t: int, d: NDArray[np.float64], sigma: float, s: TrackerSettings) -> bool:
+        """A jump d (Δν (2,) m) at phone time t ns undoes the last one, after the accepted fixes
+        had dragged the track into it (``guard_burst_end_drag``)."""
+        lj = self.last_jump
+        if lj is None or t - lj[0] > s.guard_burst_memory_s * 1e9:
+            return False
+        j = lj[1]
+        if float(self.drag @ j) < s.guard_burst_end_drag * float(j @ j):
+            return False
+        e = d + j
+        return float(e @ e) / (2.0 * sigma**2) <= s.guard_chi2
 
 
 def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, s: TrackerSettings) -> str:
@@ -261,7 +290,10 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
     ``guard_jump_gap_s``, by more than two fixes' noise allow, |Δν|²/2σ² > ``guard_chi2``, and by
     ``guard_jump_min_m`` at least) must
     last ``guard_jump_s``: a PDR drifts away from the fixes, fixes that move at once are an NLOS
-    burst (a rack, a body), which a re-weighting would follow. t: phone time (ns); res: (2,) ν
+    burst (a rack, a body), which a re-weighting would follow. Unless its jump undoes the last
+    run's, after the accepted fixes had dragged the track into that one (a burst the gate let
+    through, ``guard_burst_end_drag``): then it is the burst's end, and the guard acts after
+    ``guard_burst_end_s``. t: phone time (ns); res: (2,) ν
     (m); sigma: fix σ (m).
     Returns 'none', 'reweight' (first time) or 'reinit' (the run went on). Mutates ``run``.
     """
@@ -281,6 +313,14 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
             and float((res - li[1]) @ (res - li[1]))
             > max(2.0 * sigma**2 * s.guard_chi2, s.guard_jump_min_m**2)
         )
+        run.ending = False
+        if run.jumped and li is not None:
+            d = res - li[1]
+            if run._ends_burst(t, d, sigma, s):
+                # The fixes jump back by the jump of a burst the gate let through: its end.
+                run.jumped, run.ending, run.last_jump = False, True, None
+            else:
+                run.last_jump, run.drag = (t, d), np.zeros(2)
         b, run.back = run.back, None  # a burst's jump answers the next run only
         if run.jumped and b is not None and float((res + b) @ (res + b)) / (2.0 * sigma**2) <= s.guard_chi2:
             run.jumped = False  # back to where the fixes were before the burst the filter followed

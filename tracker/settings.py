@@ -311,6 +311,25 @@ class TrackerSettings:
     #: without its gyroscope: a jump under a metre held the guard 2.5 s longer at 45 s, 1.06 ->
     #: 1.45 of its fixes; the IPIN burst figures above are the same with the floor).
     guard_jump_min_m: float = 1.0
+    #: A burst the gate let through (no larger than the fixes' noise allows, which correlated
+    #: noise raises): its fixes drag the track into it, the run that began with its jump ends,
+    #: and when the burst ends the fixes jump back from a track they agree with, which the jump
+    #: rule above took for a new burst and waited out, the track off meanwhile. A run whose
+    #: first jump undoes the last one (within guard_chi2, at most ``guard_burst_memory_s``
+    #: after it), after the accepted fixes had moved the track at least this share of that jump
+    #: into it (0.5: nearer the burst than where it was), ends the burst ... IPIN dev walks, 10 Hz
+    #: fixes (pooled, worst walk): 10 % of the time in 3 s bursts of 3 m 0.549 (1.20) → 0.485
+    #: (0.96); 5 % in 2 s of 2 m 0.48 (1.05) → 0.455 (0.77); 1.5 m bursts 0.674 → 0.627; with
+    #: the noise correlated over 0.5 s and 5 % in 2 s of 2 m 0.790 (1.25) → 0.753 (1.05); 8 s
+    #: bursts 0.547 → 0.536; 1 Hz, the issue's settings, the simulated walks and the second
+    #: simulator the same to the printed digit.
+    guard_burst_end_drag: float = 0.5
+    #: ... the last jump remembered this long (s): past the longest burst the jump rule waits
+    #: out (``guard_jump_s``) and the 8 s bursts measured ...
+    guard_burst_memory_s: float = 10.0
+    #: ... and the guard acts on it after ``guard_min_fixes`` fixes and this long (s): the fixes
+    #: are back where they agreed with the track before the burst, nothing to wait for.
+    guard_burst_end_s: float = 0.0
     #: Mounting (tracker.mounting): RMS rotation rate over a stride above which the phone swings
     #: (rad/s; a hand-held phone held to be read turns well under 1 rad/s, a swinging hand or a
     #: trouser pocket several).
