@@ -174,7 +174,8 @@ def test_the_jump_back_of_a_burst_the_gate_let_through_ends_it_at_once() -> None
             fix(run, k, [0.0, 0.0])  # fixes on the track
         fix(run, 10, jump)  # the burst begins: a jump
         assert run.jumped
-        run.moved(0.9 * jump if dragged else 0.1 * jump)  # how far accepted fixes moved the track
+        share = 0.9 if dragged else 0.1  # how far accepted fixes moved the track into the burst
+        run.moved(np.zeros(3), np.append(share * jump, 0.0))
         for k in range(11, 30):
             fix(run, k, [0.0, 0.1])  # the track in the burst, or the gate refusing it
         acts = [fix(run, k, -jump) for k in range(30, 80)]  # the burst ends

@@ -129,7 +129,7 @@ class FixCorrector:
             self._gated_run.clear()
             return Correction(u.d2, False, res, LOCKOUT)
         self._gated_run.clear()
-        self._guard_run.moved(u.x[:2] - f.x[:2])  # how far accepted fixes drag the track
+        self._guard_run.moved(f.x, u.x)  # how far accepted fixes drag the track
         f.x, f.P = u.x, u.P
         return Correction(u.d2, True, res, UPDATED)
 

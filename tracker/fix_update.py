@@ -252,10 +252,11 @@ class GuardRun:
         self.last_inside = None  # the filter moves: what its innovations were says nothing now
         self.last_jump = None  # ... and ``back`` knows the burst's end
 
-    def moved(self, d: NDArray[np.float64]) -> None:
-        """An accepted fix moved the filter by d (2,) m."""
+    def moved(self, before: NDArray[np.float64], after: NDArray[np.float64]) -> None:
+        """An accepted fix moved the filter from state ``before`` to ``after`` (3,): counted
+        while a jump is remembered."""
         if self.last_jump is not None:
-            self.drag = self.drag + d
+            self.drag = self.drag + (after[:2] - before[:2])
 
     def needs_s(self, s: TrackerSettings) -> float:
         """How long (s) the run must last before the guard acts (and the gate's lock-out, at
@@ -276,8 +277,13 @@ class GuardRun:
         j = lj[1]
         if float(self.drag @ j) < s.guard_burst_end_drag * float(j @ j):
             return False
-        e = d + j
-        return float(e @ e) / (2.0 * sigma**2) <= s.guard_chi2
+        return _cancels(d, j, sigma, s)
+
+
+def _cancels(a: NDArray[np.float64], b: NDArray[np.float64], sigma: float, s: TrackerSettings) -> bool:
+    """a (2,) m undoes b (2,) m to within two fixes' noise: |a + b|²/2σ² ≤ ``guard_chi2``."""
+    e = a + b
+    return float(e @ e) / (2.0 * sigma**2) <= s.guard_chi2
 
 
 def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, s: TrackerSettings) -> str:
@@ -307,22 +313,21 @@ def guard_action(run: GuardRun, t: int, res: NDArray[np.float64], sigma: float, 
     if not run.fixes:
         # The run's first fix: did the fixes jump away from a track they agreed with?
         li = run.last_inside
-        run.jumped = bool(
-            li is not None
-            and t - li[0] <= s.guard_jump_gap_s * 1e9
-            and float((res - li[1]) @ (res - li[1]))
-            > max(2.0 * sigma**2 * s.guard_chi2, s.guard_jump_min_m**2)
-        )
-        run.ending = False
-        if run.jumped and li is not None:
+        jump = None  # Δν (2,) m from the last fix inside, when it is a jump
+        if li is not None and t - li[0] <= s.guard_jump_gap_s * 1e9:
             d = res - li[1]
-            if run._ends_burst(t, d, sigma, s):
+            if float(d @ d) > max(2.0 * sigma**2 * s.guard_chi2, s.guard_jump_min_m**2):
+                jump = d
+        run.jumped = jump is not None
+        run.ending = False
+        if jump is not None:
+            if run._ends_burst(t, jump, sigma, s):
                 # The fixes jump back by the jump of a burst the gate let through: its end.
                 run.jumped, run.ending, run.last_jump = False, True, None
             else:
-                run.last_jump, run.drag = (t, d), np.zeros(2)
+                run.last_jump, run.drag = (t, jump), np.zeros(2)
         b, run.back = run.back, None  # a burst's jump answers the next run only
-        if run.jumped and b is not None and float((res + b) @ (res + b)) / (2.0 * sigma**2) <= s.guard_chi2:
+        if run.jumped and b is not None and _cancels(res, b, sigma, s):
             run.jumped = False  # back to where the fixes were before the burst the filter followed
     run.fixes.append((t, res.copy()))
     f = run.fixes

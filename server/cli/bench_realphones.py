@@ -159,10 +159,9 @@ def correlate(w: NDArray[np.float64], n_corr: float) -> NDArray[np.float64]:
     if len(w) == 0:
         return w
     rho = math.exp(-1.0 / n_corr)
+    g = math.sqrt(1.0 - rho * rho)
     # e_0 = w_0: the first fix's error is already at its stationary spread
-    e = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w, zi=[(1.0 - math.sqrt(1.0 - rho * rho)) * w[0]])[
-        0
-    ]
+    e = lfilter([g], [1.0, -rho], w, zi=[(1.0 - g) * w[0]])[0]
     return np.asarray(e, dtype=float)
 
 
