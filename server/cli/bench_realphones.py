@@ -533,8 +533,8 @@ def _floats(text: str, n: int, option: str, what: str) -> tuple[float, ...]:
 def main(argv: list[str] | None = None) -> int:
     """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N | --fixes
     RATE,SIGMA[,OUTLIERS]] [--seed N] [--clock-shift S] [--imu-holes EVERY,HOLE] [--without
-    SENSOR] [--rotate X,Y,Z] [--nlos-bursts SHARE,SECONDS,METRES] [--fix-gaps EVERY,GAP]``: the
-    tables alone."""
+    SENSOR] [--rotate X,Y,Z] [--nlos-bursts SHARE,SECONDS,METRES] [--fix-gaps EVERY,GAP]
+    [--fix-corr SECONDS] [--gyro-scale K] [--fix-drop SHARE]``: the tables alone."""
     import argparse
 
     from rich.console import Console
