@@ -431,8 +431,8 @@ def test_adapter_lists_and_loads_stored_sessions_for_replay(tmp_path: Path) -> N
         assert c.post("/api/v1/ingest/uwb", json={"fixes": fixes(p, 10.0)}).status_code == 200
         app = c.app
         ad = RuntimeAdapter(app.state.runtime, app.state.store)
-        wait_for(lambda: ad.views(), timeout=20.0)
-        (live_view,) = ad.views()
+        # The view that appeared (a second call may fall between a drain's snapshots)
+        (live_view,) = wait_for(lambda: ad.views(), timeout=20.0)
         assert live_view.name == "Bob" and live_view.data_age_s < 60
         stored = lambda: app.state.store.session_output(p.session_id).poses  # noqa: E731
         wait_for(lambda: len(stored()) > 5 and any(q.source == "uwb" for q in stored()), timeout=20.0)
