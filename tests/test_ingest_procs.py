@@ -117,9 +117,11 @@ def test_ingest_processes_store_and_track_and_a_kill_9_of_any_server_process_los
                 lambda: (x := c.get(f"/api/v1/sessions/{p.session_id}").json())["n_messages"] == 60 and x
             )
             assert s["n_samples"] == sum(acked.values())
-            wait_for(
-                lambda: (c.get("/api/v1/persons/alice").json().get("pose") or {}).get("t_ns"), timeout=20
+            # Tracked: a phone with no UWB has a track of its own (frame "relative", no site pose).
+            alice = wait_for(
+                lambda: (a := c.get("/api/v1/persons/alice").json()).get("steps") and a, timeout=20
             )
+            assert alice["frame"] == "relative" and alice["pose"] is None
         old = ingest_pids(proc, iport)
         os.kill(proc.pid, signal.SIGKILL)  # the main process: the ingest processes must go with it
         proc.wait()

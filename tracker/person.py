@@ -44,6 +44,7 @@ from tracker.step_update import FilterState, PendingStep
 from tracker.steps import BetaLearner, weinberg_length
 from tracker.types import (
     MOTION,
+    RELATIVE,
     STILL,
     UNKNOWN,
     ImuChunk,
@@ -230,6 +231,7 @@ class PersonTracker:
             counters=self._all_counters(),
             pdr_xy=(float(self.pdr.x[0]), float(self.pdr.x[1])) if self.pdr.ready else None,
             last_uwb_xy=self._last_uwb_xy,
+            relative=self._relative,
         )
 
     @property
@@ -543,6 +545,8 @@ class PersonTracker:
                     self._theta(int(f.t)),
                     self.s,
                 )
+        if self._relative:
+            trigger = RELATIVE  # not a position on the site (see Pose)
         self._out.poses.append(f.pose(source, trigger, act, heading, L, self.beta))
         if f is self.fused:
             self._fused_drawn_t = int(f.t)

@@ -299,6 +299,10 @@ UNKNOWN = "unknown"
 _NAN_COV = np.full((3, 3), np.nan)
 
 
+#: The trigger of a pose of a track started with no UWB at all (see Pose): not on the site.
+RELATIVE = "relative"
+
+
 @dataclass(frozen=True, eq=False)
 class Pose:
     """One estimate of a person's pose (the body centre), GF.
@@ -308,7 +312,9 @@ class Pose:
     cov: (3, 3) covariance of [x, y, heading]; NaN-filled where unknown (uwb source).
     trigger: what produced it: 'step' (the paper's rate; the track CSV's rows), 'uwb' (a fix's
     correction while no step drew the fused pose for ``fused_pose_between_steps_s``), 'init',
-    'reinit' (the guard or a lock-out moved the filter to the fixes).
+    'reinit' (the guard or a lock-out moved the filter to the fixes), 'relative' (a step of a
+    track started with no UWB at all: from the origin with heading 0, a frame of its own and not
+    the site's, until the first fix places the person; not a position on the site).
     """
 
     t_ns: int
@@ -402,6 +408,8 @@ class TrackerSnapshot:
     t_ns: time of the latest estimate (phone clock); x, y, heading, cov: fused estimate (GF).
     speed: m/s over the last few steps.  data_t_ns: newest data time seen from any source.
     counters: samples in, dropped, UWB fixes in/gated, magnetometer readings rejected, ...
+    relative: the track started with no UWB and no fix has placed it yet: x, y, heading are in a
+    frame of its own (origin and heading 0 where the phone started), not the site's.
     """
 
     t_ns: int | None
@@ -419,3 +427,4 @@ class TrackerSnapshot:
     counters: dict[str, int]
     pdr_xy: tuple[float, float] | None = None
     last_uwb_xy: tuple[float, float] | None = None
+    relative: bool = False

@@ -124,8 +124,8 @@ class RuntimeAdapter:
         for pid, v in live.items():
             snap = v.snapshot
             pose = v.last_pose
-            if snap is None or snap.t_ns is None:
-                continue
+            if snap is None or snap.t_ns is None or snap.relative:
+                continue  # no position yet, or not on the site (a track started with no UWB)
             h = self._hist.setdefault(pid, _History())
             x, y = float(snap.x), float(snap.y)
             if not (math.isfinite(x) and math.isfinite(y)):

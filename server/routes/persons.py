@@ -14,6 +14,7 @@ from server.deps import RuntimeDep, StoreDep
 from server.errors import BadInput
 from server.runtime import PersonView
 from server.store import Person
+from tracker.types import RELATIVE
 
 router = APIRouter(prefix="/api/v1/persons", tags=["persons"])
 
@@ -42,21 +43,33 @@ def person_json(p: Person, view: PersonView | None) -> dict[str, Any]:
         "auto": p.auto,
     }
     if view is None:
-        out.update(pose=None, position=None, activity=None, speed_m_s=None, data_age_s=None, session_id=None)
+        out.update(
+            pose=None,
+            position=None,
+            frame=None,
+            activity=None,
+            speed_m_s=None,
+            data_age_s=None,
+            session_id=None,
+        )
         return out
     pose = view.last_pose
     snap = view.snapshot
     out["session_id"] = view.session_id
+    # A track started with no UWB is in a frame of its own until a fix places it: no position on
+    # the site yet (frame "relative"; its steps, activity and speed still show).
+    relative = snap is not None and snap.relative
+    out["frame"] = "relative" if relative else "site"
     out["pose"] = (
         None
-        if pose is None
+        if pose is None or relative or pose.trigger == RELATIVE
         else {"t_ns": pose.t_ns, "x": _num(pose.x), "y": _num(pose.y), "heading_rad": _num(pose.heading),
               "source": pose.source}
     )  # fmt: skip
     # The filter's latest state (moved by every UWB fix, not only at steps): what the map draws.
     out["position"] = (
         None
-        if snap is None or snap.t_ns is None
+        if snap is None or snap.t_ns is None or relative
         else {"t_ns": snap.t_ns, "x": _num(snap.x), "y": _num(snap.y), "heading_rad": _num(snap.heading)}
     )
     out["activity"] = snap.activity if snap is not None else None

@@ -43,6 +43,7 @@ from server.runtime.views import LastSeenTracker, PersonView
 from server.store import Store
 from tracker.feeding import window_index
 from tracker.types import (
+    RELATIVE,
     ImuChunk,
     Pose,
     Site,
@@ -725,6 +726,9 @@ class Runtime:
         if not subs:
             return
         now_ns = time.time_ns()
+        # A track started with no UWB is in a frame of its own: not a position on the site, for
+        # the map, the safety service or any other consumer of Locations (crs "local").
+        poses = [(pid, pose) for pid, pose in poses if pose.trigger != RELATIVE]
         for loop, q, sources in subs:
             msgs = [location(pid, pose, now_ns) for pid, pose in poses if pose.source in sources]
             if msgs:
