@@ -36,6 +36,10 @@ def test_poses_before_the_first_fix_are_marked_relative_and_the_fix_places_the_t
     assert early and {p.trigger for p in early} == {RELATIVE}
     assert late and RELATIVE not in {p.trigger for p in late}
     assert not tr.snapshot().relative
+    # A report draws the placed track only; a phone alone keeps its own frame's.
+    assert out.on_site("fused") == [p for p in out.by_source("fused") if p.trigger != RELATIVE]
+    alone = feed_all(PersonTracker(site=rec.site), items[:first_fix])
+    assert alone.on_site("fused") == alone.by_source("fused") != []
 
 
 def test_a_phone_heard_before_its_tag_has_no_site_position_until_a_fix(tmp_path):

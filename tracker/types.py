@@ -400,6 +400,13 @@ class TrackerOutput:
     def by_source(self, source: str) -> list[Pose]:
         return [p for p in self.poses if p.source == source]
 
+    def on_site(self, source: str) -> list[Pose]:
+        """The poses of ``source`` in the site's frame: without those of a track started with no UWB
+        (trigger ``relative``), unless there are no others (a phone alone: the PDR in its own frame)."""
+        ps = self.by_source(source)
+        placed = [p for p in ps if p.trigger != RELATIVE]
+        return placed if placed else ps
+
 
 @dataclass(frozen=True, eq=False)
 class TrackerSnapshot:

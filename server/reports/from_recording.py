@@ -82,7 +82,7 @@ def input_from_recording(
     vs = [
         VariantData(
             name=name,
-            tracks={s: p.output.by_source(s) for s in ("fused", "pdr", "uwb")},
+            tracks={s: p.output.on_site(s) for s in ("fused", "pdr", "uwb")},
             steps=p.output.steps,
             events=p.output.events,
             settings=overrides,

@@ -270,7 +270,7 @@ def load_report_input(
         variants.append(
             VariantData(
                 name=name,
-                tracks={s: out.by_source(s) for s in ("fused", "pdr", "uwb")},
+                tracks={s: out.on_site(s) for s in ("fused", "pdr", "uwb")},
                 steps=out.steps,
                 events=out.events,
                 settings=meta.get("settings") or {},
