@@ -383,3 +383,52 @@ def test_outputs_of_a_tracker_a_retrack_replaced_are_kept_only_before_the_late_t
         assert len(p.pending.poses) == 10 and "w" in rt._views
     finally:
         store.close()
+
+
+class _ViewLog(dict):
+    """The runtime's views, with every one it puts recorded."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.log: list = []
+
+    def __setitem__(self, key, value) -> None:
+        self.log.append(value)
+        super().__setitem__(key, value)
+
+
+def test_the_map_keeps_the_live_view_while_a_retrack_catches_up(tmp_path):
+    """A re-track tracks the session again from the store, piece by piece, behind the live data:
+    the view (the live map, /api/v1/persons) keeps the person's live state until it has caught up,
+    instead of showing the walk again from its start."""
+    rec, phone, uwb = _walk()
+    hp, hu = len(phone) // 2, len(uwb) // 2
+    t_mid = phone[hp - 1].received_ns
+    late = [UwbBatch(u.tag_id, t_mid + DELAY_NS, u.source, u.message_id, u.fixes) for u in uwb[:hu]]
+    order = phone[:hp] + late + _in_time_order(phone[hp:], uwb[hu:])
+    logs: list[_ViewLog] = []
+    marks: list[int] = []  # where in the log each re-track began
+    start, retrack = Runtime.start, Runtime._retrack
+
+    def starting(self, *args, **kwargs):
+        self._views = _ViewLog()
+        logs.append(self._views)
+        return start(self, *args, **kwargs)
+
+    def retracking(self, p):
+        marks.append(len(self._views.log))
+        return retrack(self, p)
+
+    Runtime.start, Runtime._retrack = starting, retracking  # type: ignore[method-assign]
+    try:
+        _, _, counters, _ = _served(tmp_path, order, Settings(tracker_workers=0, retrack_piece_s=2.0))
+    finally:
+        Runtime.start, Runtime._retrack = start, retrack  # type: ignore[method-assign]
+    assert counters["retracks"] == 1 and len(marks) == 1
+
+    def shown(views) -> list[int]:
+        return [v.snapshot.t_ns for v in views if v.snapshot is not None and v.snapshot.t_ns is not None]
+
+    before, during = shown(logs[0].log[: marks[0]]), shown(logs[0].log[marks[0] :])
+    assert before and during  # the re-track's last piece, and the live data after it
+    assert min(during) >= before[-1], "the view went back to the re-track's start"

@@ -684,6 +684,12 @@ class Runtime:
         p.pending.extend(out)
         if stale:  # stored only: neither published nor shown
             return []
+        if tag.replay and p.retrack is not None:
+            # A re-track's piece, tracked again from the store behind the live data: stored, not
+            # shown. The view keeps the live state until the last piece is back (p.retrack is None
+            # once it is sent), instead of the walk again from its start.
+            self.counters["poses"] += len(out.poses)
+            return []
         if out.poses:
             lag = (now - tag.received_ns) / NS
             p.lag_s = lag
