@@ -117,10 +117,13 @@ def test_a_walk_with_fixes_correlated_over_a_second_is_tracked_better_than_takin
 
 
 def test_white_fixes_give_the_same_track_to_the_bit_whether_the_correlation_is_learned_or_not() -> None:
+    # The fix noise's sill, in isolation: the fix offset's pairs weigh by what is learned too
+    # (``fix_offset_weigh_by_noise``, white pairs count fully once their correlation is known).
     rec = _walk()
     fixes = _fixes(rec, 0.0, seed=3)
+    base = replace(TrackerSettings(), fix_offset_weigh_by_noise=False)
     outs = [
-        run_tracker(rec.imu.values(), fixes=fixes, settings=replace(TrackerSettings(), uwb_corr_learn=learn))
+        run_tracker(rec.imu.values(), fixes=fixes, settings=replace(base, uwb_corr_learn=learn))
         for learn in (True, False)
     ]
     assert [repr(p) for p in outs[0].poses] == [repr(p) for p in outs[1].poses]

@@ -17,9 +17,17 @@ from tracker.settings import TrackerSettings
 NS = 1_000_000_000
 
 
-def _walk(offset_along: float, seed: int = 0, sigma: float = 0.3, rate: float = 10.0, seconds: float = 240.0):
+def _walk(
+    offset_along: float,
+    seed: int = 0,
+    sigma: float = 0.3,
+    rate: float = 10.0,
+    seconds: float = 240.0,
+    decorrelation_s: float | None = None,
+):
     """A walk at 1.2 m/s turning 90° every 6 s, fed to a FixOffset as fixes that sit
-    ``offset_along`` m along the walk from the body (negative: behind) with noise ``sigma``."""
+    ``offset_along`` m along the walk from the body (negative: behind) with white noise ``sigma``;
+    decorrelation_s as the tracker passes it (None: weigh the pairs by their span)."""
     s = TrackerSettings()
     fo = FixOffset(s)
     rng = np.random.default_rng(seed)
@@ -30,7 +38,13 @@ def _walk(offset_along: float, seed: int = 0, sigma: float = 0.3, rate: float = 
     z = p + offset_along * np.stack([np.cos(th), np.sin(th)], axis=1) + rng.normal(0, sigma, p.shape)
     for k in range(len(t)):
         fo.add_fix(
-            int(t[k] * NS), float(z[k, 0]), float(z[k, 1]), float(th[k]), float(p[k, 0]), float(p[k, 1])
+            int(t[k] * NS),
+            float(z[k, 0]),
+            float(z[k, 1]),
+            float(th[k]),
+            float(p[k, 0]),
+            float(p[k, 1]),
+            decorrelation_s=decorrelation_s,
         )
     return fo
 
@@ -44,6 +58,21 @@ def test_fixes_trailing_the_walker_are_learned_from_the_turns():
     fo = _walk(-0.35)
     assert abs(fo.along_m - (-0.35)) < 0.05
     assert fo.cross_m == 0.0  # the cross-track component is not applied by default
+
+
+def test_white_fixes_weigh_each_pair_fully_and_teach_the_offset_at_the_first_turn():
+    # 10 s of 10 Hz fixes, one turn. Pairs that share no fix are independent when the errors are
+    # white (decorrelation 0); weighed by their span (None, as before), or when the errors'
+    # correlation spans the pair (over 0.5 s), one pair's worth per second: the prior holds b back.
+    def mean_after_one_turn(d: float | None) -> float:
+        return float(
+            np.mean([_walk(-0.35, seed=k, seconds=10.0, decorrelation_s=d).along_m for k in range(8)])
+        )
+
+    white, unknown, correlated = (mean_after_one_turn(d) for d in (0.0, None, 1.0))
+    assert abs(white + 0.35) < 0.05
+    assert unknown > -0.25 and correlated == unknown
+    assert abs(_walk(-0.35, decorrelation_s=0.0).along_m + 0.35) < 0.05  # and right at the end
 
 
 def test_fixes_on_the_body_leave_the_offset_at_its_prior():

@@ -76,7 +76,7 @@ class FixOffset:
         self.prior = (-s.lever_arm_m, 0.0)
         self.along_m, self.cross_m = self.prior
         self.events: list[TrackerEvent] = []
-        self._recent: deque[tuple[int, float, float, float, float, float]] = deque()
+        self._recent: deque[tuple[int, float, float, float, float, float, float | None]] = deque()
         self._last_pair_t: int | None = None
         self._last_t: int | None = None
         # The normal equations, Hermitian: [[m11, m12], [conj(m12), m22]] (β, γ) = (r1, r2).
@@ -100,12 +100,21 @@ class FixOffset:
         self._recent.clear()
 
     def add_fix(
-        self, t: int, x: float, y: float, theta: float, px: float, py: float, gyro: float | None = None
+        self,
+        t: int,
+        x: float,
+        y: float,
+        theta: float,
+        px: float,
+        py: float,
+        gyro: float | None = None,
+        decorrelation_s: float | None = None,
     ) -> None:
         """A fix taken while walking at phone time t ns, (x, y) m GF as received; θ the fused heading
         (rad) and (px, py) the fused path's cumulative displacement (m) at t; gyro: the gyroscope's
         heading Θ at t (rad, any origin; None: not known), for the pair's turn
-        (``fix_offset_gyro_turn``)."""
+        (``fix_offset_gyro_turn``); decorrelation_s: the fix errors' decorrelation time (s; 0:
+        white; None: not known, weigh by the pair's span), for the pairs' weights."""
         s = self.s
         if not s.fix_offset_learn:
             return
@@ -119,13 +128,26 @@ class FixOffset:
         j = self._recent[0]
         if j[0] > t - pair_ns or t - j[0] > 2 * pair_ns:
             return
-        # Every fix pairs with the one a pair's span before it; pairs overlap at fix rates above
-        # 1/fix_offset_pair_s, so each weighs its share of the span (one pair's worth per span).
-        w = min(1.0, (t - self._last_pair_t) / pair_ns) if self._last_pair_t is not None else 1.0
-        self._last_pair_t = t
+        w = self._pair_weight(t, pair_ns, decorrelation_s if s.fix_offset_weigh_by_noise else None)
         if s.fix_offset_gyro_turn and gyro is not None and j[6] is not None:
             theta = j[3] + (gyro - j[6])  # the turn between the two fixes, as the gyroscope saw it
         self._add_pair(t, j, (t, x, y, theta, px, py, gyro), w)
+
+    def _pair_weight(self, t: int, pair_ns: int, decorrelation_s: float | None) -> float:
+        """What one pair weighs (1: an independent one). Every fix pairs with the one a pair's span
+        before it, so at fix rates above 1/``fix_offset_pair_s`` the pairs overlap in time. Their
+        noise is the two fixes' (the PDR's over a second is centimetres), and pairs that share no
+        fix are independent when the fix errors are white: each weighs its fix interval over the
+        errors' decorrelation time (2τ for errors correlated over τ, ``decorrelation_s``; 0 for
+        white ones), at most 1. None (not known yet, or ``fix_offset_weigh_by_noise`` off): over
+        the span itself, one pair's worth per span, as before the twenty-first session."""
+        last = self._last_pair_t
+        self._last_pair_t = t
+        if last is None:
+            return 1.0
+        dt_ns = t - last
+        span_ns = pair_ns if decorrelation_s is None else decorrelation_s * 1e9
+        return 1.0 if dt_ns >= span_ns else dt_ns / span_ns
 
     def _priors(self, sig: float) -> tuple[float, float]:
         """Priors in units of the pairs' information: β within ``fix_offset_prior_sigma_m`` of the

@@ -472,6 +472,7 @@ class FixCorrelation:
     tau: float = 0.0  # s: the correlation time (0: white)
     h_long: float = 0.0  # s: the long pairs' mean lag at the last fit
     since_fit: int = 0
+    known: bool = False  # τ was fitted at least once (white or not)
 
     @classmethod
     def new(cls, s: TrackerSettings) -> FixCorrelation:
@@ -502,6 +503,8 @@ class FixCorrelation:
     def fit(self, s: TrackerSettings) -> None:
         """τ from the windows (see the class docstring)."""
         q = self.ratio(s)
+        if q is not None:
+            self.known = True
         if q is None or q >= s.uwb_corr_white_ratio:
             self.tau = 0.0
             return

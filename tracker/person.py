@@ -637,7 +637,13 @@ class PersonTracker:
         if f.heading_known:
             walking = self._walking(t)
             if walking:
-                self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum, self._theta(t))
+                # The pairs' decorrelation: 2τ of the fix errors once learned (0: white); until then,
+                # or when it is not learned, the pair's span (taking them for white before it is
+                # known made real hand-held walks with errors correlated over 1 s worse: 10 Hz
+                # 0.86 → 0.88 of the fixes, worst walk 1.11 → 1.24).
+                corr = self.fix.noise.corr
+                decorrelation = 2.0 * corr.tau if corr is not None and corr.known else None
+                self.offset.add_fix(t, x, y, float(f.x[2]), *self._path_cum, self._theta(t), decorrelation)
             if walking or self.s.fix_offset_standing:
                 dx, dy = self.offset.correction(float(f.x[2]))
                 z = (x + dx, y + dy)

@@ -555,6 +555,14 @@ class TrackerSettings:
     #: walks: fused/UWB-only 0.702 → 0.632, with fixes 0.6 s late 0.830 → 0.693, belt-worn with
     #: fixes 0.6 s late 0.747 → 0.637; IPIN dev walks 1 Hz 0.612 → 0.605, 10 Hz the same.
     fix_offset_gyro_turn: bool = True
+    #: Weigh each pair by its fix interval over the fix errors' decorrelation time (2τ, τ as
+    #: tracker/fix_update.py's FixCorrelation learns it; 1 when they are white; the span until τ is
+    #: known) instead of over the pair's span (False: one pair's worth per span, before the
+    #: twenty-first session). Pairs that share no fix are independent when the errors are white,
+    #: and a lag's offset is learned at the first turns: the second simulator's belt walk with
+    #: fixes 0.15 s late 0.33 → 0.30 of the fixes, the bench's lagging_fixes 0.407 → 0.393 of
+    #: UWB-only; the IPIN dev walks the same (README, "Pair weights").
+    fix_offset_weigh_by_noise: bool = True
     #: Half-life of what the pairs taught (s): a wearer's offset changes when the phone is moved.
     fix_offset_half_life_s: float = 300.0
     #: Pairs farther than this many robust σ from the current fit are left out (NLOS).
