@@ -164,6 +164,18 @@ def test_a_person_without_data_for_too_long_leaves_the_map(live: LiveMap) -> Non
     assert np.all(live.scene.bodies.batched_scales[1] == 0)  # the freed slot draws nothing
 
 
+def test_a_person_with_no_uwb_fix_yet_is_listed_but_not_drawn(live: LiveMap) -> None:
+    live._last_list_t = -math.inf
+    off = MapPerson("p9", "worker 9", math.nan, math.nan, activity="motion", speed=1.1, data_age_s=0.5)
+    st = live.update_once([view(0, 1, 1), off])
+    assert st.persons == 1 and st.removed == 0 and set(live.scene.labels) == {"p0"}
+    assert "worker 9 (not on the map: no UWB fix yet) | motion" in live.panel.persons_md.content
+    assert "worker 9" not in live.panel.person_dd.options  # nothing to centre on
+    live._last_list_t = -math.inf
+    live.update_once([off])
+    assert "worker 9 (not on the map" in live.panel.persons_md.content
+
+
 def test_ellipse_and_heading_follow_the_snapshot(live: LiveMap) -> None:
     live.update_once([view(0, 5, 6)])
     s = live.scene.ellipses.batched_scales[0]

@@ -3,6 +3,8 @@ the origin with heading 0: it is never shown or streamed as a position on the si
 
 from __future__ import annotations
 
+import math
+
 from server_fixtures import SITE, client, phone, wait_for
 
 from loggers import sim
@@ -54,7 +56,8 @@ def test_a_phone_heard_before_its_tag_has_no_site_position_until_a_fix(tmp_path)
             bob = wait_for(lambda: (b := c.get("/api/v1/persons/bob").json())["steps"] and b, timeout=20.0)
             assert bob["frame"] == "relative" and bob["position"] is None and bob["pose"] is None
             assert bob["activity"] is not None  # what the phone says is still shown
-            assert ad.views() == []  # not drawn on the site's map
+            (off,) = ad.views()  # listed, not drawn on the site's map
+            assert off.name == "Bob" and math.isnan(off.x) and math.isnan(off.y)
             for k in range(25, 49):  # then the phone and its tag together
                 up = p.t0_ns + k * 250_000_000
                 assert c.post(SL, json=p.message(up)).status_code == 200
@@ -66,5 +69,5 @@ def test_a_phone_heard_before_its_tag_has_no_site_position_until_a_fix(tmp_path)
             lambda: (b := c.get("/api/v1/persons/bob").json())["frame"] == "site" and b, timeout=20.0
         )
         assert bob["position"] is not None
-        (v,) = wait_for(lambda: ad.views(), timeout=20.0)
+        (v,) = wait_for(lambda: [w for w in ad.views() if math.isfinite(w.x)], timeout=20.0)
         assert v.person_id == "bob"

@@ -124,8 +124,23 @@ class RuntimeAdapter:
         for pid, v in live.items():
             snap = v.snapshot
             pose = v.last_pose
-            if snap is None or snap.t_ns is None or snap.relative:
-                continue  # no position yet, or not on the site (a track started with no UWB)
+            if snap is None or snap.t_ns is None:
+                continue
+            age = None if v.last_received_ns is None else (now - v.last_received_ns) / NS
+            if snap.relative:
+                # A track started with no UWB is not on the site: listed, not drawn (x, y NaN).
+                out.append(
+                    MapPerson(
+                        person_id=pid,
+                        name=self._name(pid),
+                        x=float("nan"),
+                        y=float("nan"),
+                        activity=snap.activity,
+                        speed=float(snap.speed),
+                        data_age_s=float(age) if age is not None else float("inf"),
+                    )
+                )
+                continue
             h = self._hist.setdefault(pid, _History())
             x, y = float(snap.x), float(snap.y)
             if not (math.isfinite(x) and math.isfinite(y)):
@@ -144,7 +159,6 @@ class RuntimeAdapter:
             h.gated_count = gated
             t_arr = np.fromiter((t for t, _, _ in h.trail), dtype=np.int64, count=len(h.trail))
             trail = np.asarray([(a, b) for _, a, b in h.trail], dtype=float).reshape(-1, 2)
-            age = None if v.last_received_ns is None else (now - v.last_received_ns) / NS
             layer_since = now - keep_ns
             out.append(
                 MapPerson(

@@ -243,8 +243,9 @@ class MapPanel:
         if self.events_md.content != text:
             self.events_md.content = text
 
-    def update_person_list(self, shown: Sequence[MapPerson]) -> None:
-        """Refresh the persons dropdown and the table under it (name, activity, speed, data age)."""
+    def update_person_list(self, shown: Sequence[MapPerson], unplaced: Sequence[MapPerson] = ()) -> None:
+        """Refresh the persons dropdown and the table under it (name, activity, speed, data age);
+        ``unplaced``: persons with data but no position on the site, listed after them."""
         s = self.settings
         names = tuple(sorted(v.name for v in shown))
         options = (NOBODY, *names)
@@ -253,14 +254,17 @@ class MapPanel:
             self.person_dd.options = options
             if current in options:
                 self.person_dd.value = current
-        if not shown:
+        if not shown and not unplaced:
             self.persons_md.content = "No persons on the map."
             return
         rows = ["| person | activity | m/s | data |", "|---|---|---|---|"]
-        for v in sorted(shown, key=lambda v: v.name)[: s.list_rows]:
+        listed = [(v, False) for v in sorted(shown, key=lambda v: v.name)]
+        listed += [(v, True) for v in sorted(unplaced, key=lambda v: v.name)]
+        for v, off_map in listed[: s.list_rows]:
             stale = v.data_age_s > s.stale_after_s
             sp = f"{v.speed:.1f}" if math.isfinite(v.speed) else "–"
-            rows.append(f"| {v.name} | {'no data' if stale else v.activity} | {sp} | {v.data_age_s:.0f} s |")
-        if len(shown) > s.list_rows:
-            rows.append(f"\n… and {len(shown) - s.list_rows} more")
+            name = f"{v.name} (not on the map: no UWB fix yet)" if off_map else v.name
+            rows.append(f"| {name} | {'no data' if stale else v.activity} | {sp} | {v.data_age_s:.0f} s |")
+        if len(listed) > s.list_rows:
+            rows.append(f"\n… and {len(listed) - s.list_rows} more")
         self.persons_md.content = "\n".join(rows)

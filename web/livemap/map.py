@@ -286,7 +286,13 @@ class LiveMap:
             v for v in raw
             if math.isfinite(v.x) and math.isfinite(v.y) and not (v.data_age_s > s.remove_after_s)
         ]  # fmt: skip
-        stats = FrameStats(persons=len(shown), removed=len(raw) - len(shown))
+        # Persons with data but no position on the site (a phone whose tag is not heard yet):
+        # listed under the map's persons, not drawn.
+        unplaced = [
+            v for v in raw
+            if not (math.isfinite(v.x) and math.isfinite(v.y)) and not (v.data_age_s > s.remove_after_s)
+        ]  # fmt: skip
+        stats = FrameStats(persons=len(shown), removed=len(raw) - len(shown) - len(unplaced))
         self.scene.forget_colors_except({v.person_id for v in shown})
         sv = self.current_safety() if safety is None else safety
         self.last_safety = sv
@@ -303,7 +309,7 @@ class LiveMap:
                 self.safety.draw(sv, shown, live=not self.replaying)
         self.panel.frame_views = shown
         if now - self._last_list_t >= 1.0 / s.list_hz:
-            self.panel.update_person_list(shown)
+            self.panel.update_person_list(shown, unplaced)
             if sv is not None:
                 self.panel.update_events(sv.events)
             self._last_list_t = now
