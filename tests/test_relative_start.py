@@ -9,6 +9,7 @@ from server_fixtures import SITE, client, phone, wait_for
 
 from loggers import sim
 from server.cli.bench_scenarios import make_scenario
+from server.cli.track import track_rows
 from tracker.feeding import feed_all
 from tracker.person import PersonTracker
 from tracker.types import RELATIVE, UwbFixes
@@ -42,6 +43,11 @@ def test_poses_before_the_first_fix_are_marked_relative_and_the_fix_places_the_t
     assert out.on_site("fused") == [p for p in out.by_source("fused") if p.trigger != RELATIVE]
     alone = feed_all(PersonTracker(site=rec.site), items[:first_fix])
     assert alone.on_site("fused") == alone.by_source("fused") != []
+    # The track CSV's rows too (humantrack track, and the server's track.csv through on_site).
+    rows = track_rows(out, "all")
+    assert RELATIVE not in {p.trigger for p in rows} and {p.source for p in rows} == {"fused", "pdr", "uwb"}
+    assert [p for p in out.poses if p.trigger != RELATIVE] == rows  # the tracker's order
+    assert track_rows(alone, "fused") == alone.by_source("fused")
 
 
 def test_a_phone_heard_before_its_tag_has_no_site_position_until_a_fix(tmp_path):

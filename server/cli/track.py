@@ -89,8 +89,12 @@ def track_rows(out: TrackerOutput, source: str = "all") -> list[Pose]:
     steps: after fixes while no step draws it, and at a re-initialisation), the pdr poses (at
     steps) and the uwb poses. The same rows as the server's ``track.csv`` of the session: a track
     that says where the worker was at any time, standing included (with the step rows alone, a
-    reader interpolating in time would slide a standing worker towards their next step)."""
-    keep = [p for p in out.poses if p.source in ("fused", "pdr", "uwb") and source in ("all", p.source)]
+    reader interpolating in time would slide a standing worker towards their next step). In the
+    site's frame: the stretch tracked before any UWB (trigger ``relative``) is left out when fixes
+    placed the rest (:meth:`TrackerOutput.on_site`; a phone alone keeps its own frame's rows)."""
+    sources = ("fused", "pdr", "uwb") if source == "all" else (source,)
+    kept = {id(p) for src in sources for p in out.on_site(src)}
+    keep = [p for p in out.poses if id(p) in kept]
     keep.sort(key=lambda p: p.t_ns)  # stable: a step's rows keep the tracker's order
     return keep
 

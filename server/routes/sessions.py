@@ -57,7 +57,9 @@ def track_geojson(session_id: str, source: str, poses: list[Pose]) -> dict[str, 
 
 def _poses(store: StoreDep, session_id: str, source: Source, variant: str) -> list[Pose]:
     out = store.session_output(session_id, variant)
-    return sorted(out.by_source(source.value), key=lambda p: p.t_ns)
+    # In the site's frame: a stretch tracked before any UWB (trigger 'relative') is left out once
+    # fixes placed the rest (TrackerOutput.on_site).
+    return sorted(out.on_site(source.value), key=lambda p: p.t_ns)
 
 
 @router.get("")
