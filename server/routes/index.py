@@ -20,7 +20,6 @@ from fastapi.responses import HTMLResponse
 
 from server.auth import presented_token, scope_of
 from server.deps import RuntimeDep, SettingsDep, StoreDep
-from tracker.types import RELATIVE
 from tracker.units import NS_PER_S as NS
 
 router = APIRouter(tags=["pages"])
@@ -56,9 +55,8 @@ def page_context(store: Any, runtime: Any, map_url: str | None, token: str | Non
     for p in store.persons():
         v = views.get(p.id)
         snap = v.snapshot if v is not None else None
-        pose = v.last_pose if v is not None else None  # as GET /api/v1/persons reports it
-        # A track started with no UWB is not on the site until a fix places it (as the API says).
-        has_pos = pose is not None and pose.trigger != RELATIVE and not (snap is not None and snap.relative)
+        pose = v.site_pose if v is not None else None  # as GET /api/v1/persons reports it
+        has_pos = pose is not None
         persons.append(
             {
                 "id": p.id,

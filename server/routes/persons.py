@@ -14,7 +14,6 @@ from server.deps import RuntimeDep, StoreDep
 from server.errors import BadInput
 from server.runtime import PersonView
 from server.store import Person
-from tracker.types import RELATIVE
 
 router = APIRouter(prefix="/api/v1/persons", tags=["persons"])
 
@@ -53,16 +52,16 @@ def person_json(p: Person, view: PersonView | None) -> dict[str, Any]:
             session_id=None,
         )
         return out
-    pose = view.last_pose
-    snap = view.snapshot
-    out["session_id"] = view.session_id
     # A track started with no UWB is in a frame of its own until a fix places it: no position on
     # the site yet (frame "relative"; its steps, activity and speed still show).
-    relative = snap is not None and snap.relative
+    pose = view.site_pose
+    snap = view.snapshot
+    relative = view.relative
+    out["session_id"] = view.session_id
     out["frame"] = "relative" if relative else "site"
     out["pose"] = (
         None
-        if pose is None or relative or pose.trigger == RELATIVE
+        if pose is None
         else {"t_ns": pose.t_ns, "x": _num(pose.x), "y": _num(pose.y), "heading_rad": _num(pose.heading),
               "source": pose.source}
     )  # fmt: skip

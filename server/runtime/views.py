@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from tracker.types import Pose, TrackerSnapshot
+from tracker.types import RELATIVE, Pose, TrackerSnapshot
 
 
 @dataclass
@@ -17,6 +17,17 @@ class PersonView:
     last_pose: Pose | None
     last_received_ns: int | None
     lag_s: float | None
+
+    @property
+    def relative(self) -> bool:
+        """The track started with no UWB and no fix has placed it on the site yet."""
+        return self.snapshot is not None and self.snapshot.relative
+
+    @property
+    def site_pose(self) -> Pose | None:
+        """The last pose, when it is a position on the site (None while the track is relative)."""
+        p = self.last_pose
+        return None if p is None or self.relative or p.trigger == RELATIVE else p
 
 
 class LastSeenTracker:
