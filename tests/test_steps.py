@@ -48,3 +48,33 @@ def test_slowing_down_does_not_lose_the_steps():
     a = np.concatenate([a1, a2])
     steps = StepDetector(80.0, TrackerSettings()).process(t, a, np.ones(len(t), dtype=bool))
     assert len(steps) >= 18 + 15 - 3
+
+
+def _alternating_walk(rate: float, step_s: float, steps: int, strong: float, weak: float) -> np.ndarray:
+    """Vertical acceleration of steps of ``step_s`` each, one period of a sine per step, the left
+    and right steps of different strength (a hand-held phone's)."""
+    n = int(round(step_s * rate))
+    one = np.sin(2 * np.pi * np.arange(n) / n)
+    return np.concatenate([one * (strong if i % 2 == 0 else weak) for i in range(steps)])
+
+
+def test_a_stride_long_l_does_not_merge_the_next_walks_steps():
+    # A first walk of slow, strong 1.1 s "steps" (as an IPIN log's handling before its walk)
+    # teaches l a stride; the real walk's weaker steps, 0.6 s long, end in valleys shallower than
+    # 0.8 of the strong ones. Judged against that l they are not of the usual length and the
+    # weak valleys are refused (two steps merge into one, which keeps l at a stride); against
+    # at most the population's 1.5 Hz they are steps.
+    rate = 50.0
+    a = np.concatenate(
+        [_alternating_walk(rate, 1.1, 12, 1.6, 1.6), _alternating_walk(rate, 0.6, 40, 1.6, 1.05)]
+    )
+    t = (np.arange(len(a)) * 1e9 / rate).astype(np.int64)
+    moving = np.ones(len(a), dtype=bool)
+    t_walk = int(12 * 1.1 * 1e9)
+
+    def found(settings: TrackerSettings) -> int:
+        steps = StepDetector(rate, settings).process(t, a, moving)
+        return sum(1 for s in steps if s.t_start_ns > t_walk + 2e9)  # after the walk's first steps
+
+    assert found(TrackerSettings()) >= 40 - 4 - 2
+    assert found(TrackerSettings(rhythm_length_capped=False)) <= 25  # the lock this setting breaks

@@ -95,6 +95,16 @@ class TrackerSettings:
     rhythm_slack: float = 0.25
     rhythm_min_length: float = 0.7
     rhythm_threshold_ratio: float = 0.5
+    #: "The usual length" above is judged against l, but at most the population's step
+    #: (1/``step_freq_init_hz``): l can learn a stride (two steps merged, from handling or a slow
+    #: walk before a walk), and then a walk's weaker steps are not of the usual length, their
+    #: valleys are refused, and two steps merge into one, which keeps l at a stride. On the IPIN
+    #: dev walks l starts each walk at 1.5–2× the walk's own (their logs begin with handling);
+    #: with 2 s IMU holes every 30 s this had held l at a stride for the first 6 s of T02 rep 01
+    #: (1.29× its fixes, now 0.60). A slow walker's steps (l above the cap) are no worse off:
+    #: simulated walks at 0.45–1.3 m/s, four mountings, count the same steps but one pocket walk's
+    #: 288 → 291 of 296, and the Oxford counts are the same (False: judged against l alone).
+    rhythm_length_capped: bool = True
     #: Post-processing when the walk ends: the lobes since the last step are looked at again with
     #: thresholds of this fraction of the reference (the last steps of a walk are weaker).
     post_threshold_ratio: float = 0.4

@@ -72,6 +72,8 @@ class StepDetector:
         self.delay_ns = int(round(gd / rate_hz * 1e9))
         #: l: samples per walking step, initialised from the rate and 1.5 Hz.
         self.l = rate_hz / settings.step_freq_init_hz
+        #: l0: the population's step (samples), the cap of "the usual length" (rhythm_length_capped).
+        self.l0 = self.l
         self._zi: NDArray[np.float64] | None = None
         self._ref_max: list[float] = []
         self._ref_min: list[float] = []
@@ -244,7 +246,8 @@ class StepDetector:
             self._phase = "idle"
             return None
         v_thr = self.v_a
-        if self._ref_min and length >= s.rhythm_min_length * self.l:
+        l_ref = min(self.l, self.l0) if s.rhythm_length_capped else self.l
+        if self._ref_min and length >= s.rhythm_min_length * l_ref:
             # A step of the usual length: a weaker valley ends it (else two steps merge into one).
             v_thr = min(s.min_valley, s.rhythm_threshold_ratio * max(self._ref_min))
         if ext > v_thr:
