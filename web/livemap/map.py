@@ -282,17 +282,12 @@ class LiveMap:
             raise RuntimeError("LiveMap.start() first")
         s = self.settings
         raw = list(self.current_views() if views is None else views)
-        shown = [
-            v for v in raw
-            if math.isfinite(v.x) and math.isfinite(v.y) and not (v.data_age_s > s.remove_after_s)
-        ]  # fmt: skip
+        kept = [v for v in raw if not (v.data_age_s > s.remove_after_s)]
+        shown = [v for v in kept if math.isfinite(v.x) and math.isfinite(v.y)]
         # Persons with data but no position on the site (a phone whose tag is not heard yet):
         # listed under the map's persons, not drawn.
-        unplaced = [
-            v for v in raw
-            if not (math.isfinite(v.x) and math.isfinite(v.y)) and not (v.data_age_s > s.remove_after_s)
-        ]  # fmt: skip
-        stats = FrameStats(persons=len(shown), removed=len(raw) - len(shown) - len(unplaced))
+        unplaced = [v for v in kept if not (math.isfinite(v.x) and math.isfinite(v.y))]
+        stats = FrameStats(persons=len(shown), removed=len(raw) - len(kept))
         self.scene.forget_colors_except({v.person_id for v in shown})
         sv = self.current_safety() if safety is None else safety
         self.last_safety = sv
