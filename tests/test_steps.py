@@ -78,3 +78,35 @@ def test_a_stride_long_l_does_not_merge_the_next_walks_steps():
 
     assert found(TrackerSettings()) >= 40 - 4 - 2
     assert found(TrackerSettings(rhythm_length_capped=False)) <= 25  # the lock this setting breaks
+
+
+def _lobes(rate: float, pieces: list[tuple[float, float]]) -> np.ndarray:
+    """Half-sine lobes of (amplitude m/s², seconds) one after the other."""
+    return np.concatenate(
+        [
+            amp * np.sin(np.pi * np.arange(1, int(round(s * rate)) + 1) / (int(round(s * rate)) + 1))
+            for amp, s in pieces
+        ]
+    )
+
+
+def test_a_short_dip_before_the_valley_does_not_lose_the_step():
+    # A phone in a trouser pocket (Oxford step-counter trace Pixel_Jamie_Hard_FrontPocket_1, as
+    # the prefilter gives it): every other step, the far leg's, is a peak, a dip 0.22 s after the
+    # peak began (too soon for a step, deep enough for a valley), a tiny bump and then its
+    # valley. Refused at the dip, the step was lost (268 steps counted as 216); waiting for the
+    # valley finds it.
+    rate = 400.0
+    regular = [(3.0, 0.25), (-3.0, 0.25)] * 6
+    stride = [(3.8, 0.33), (-5.8, 0.21), (4.2, 0.17), (-2.3, 0.05), (0.3, 0.03), (-2.5, 0.26)]
+    a = _lobes(rate, regular + stride * 20 + [(1.0, 0.2)])
+    t = (np.arange(len(a)) * 1e9 / rate).astype(np.int64)
+    moving = np.ones(len(a), dtype=bool)
+
+    def found(settings: TrackerSettings) -> int:
+        det = StepDetector(rate, settings)
+        det.prefilter = lambda x: x.copy()  # the lobes as the prefilter gives them
+        return len(det.process(t, a, moving))
+
+    assert found(TrackerSettings()) >= 6 + 40 - 2
+    assert found(TrackerSettings(short_valley_waits=False)) <= 6 + 20 + 2

@@ -108,6 +108,10 @@ class TrackerSettings:
     #: Post-processing when the walk ends: the lobes since the last step are looked at again with
     #: thresholds of this fraction of the reference (the last steps of a walk are weaker).
     post_threshold_ratio: float = 0.4
+    #: A valley that would end a step shorter than ``min_step_s`` is a dip inside the step (the
+    #: other leg's heel strike felt by a phone in a trouser pocket): the step waits for the next
+    #: valley (False: the step is refused there).
+    short_valley_waits: bool = True
     #: Plausible step duration (s).
     min_step_s: float = 0.25
     max_step_s: float = 1.6

@@ -252,6 +252,8 @@ class StepDetector:
             v_thr = min(s.min_valley, s.rhythm_threshold_ratio * max(self._ref_min))
         if ext > v_thr:
             return None  # a shallow dip inside the peak phase: keep waiting for the valley
+        if length < min_len and s.short_valley_waits:
+            return None  # a dip before the step could have ended: its valley is still to come
         self._phase = "idle"
         if length < min_len or not moving:
             return None
@@ -298,6 +300,9 @@ class StepDetector:
                 sg, _, _, e_i, e_t, ex = lobes[j]
                 if not sg and ex <= v_a:
                     length = e_i - i0
+                    if length < min_len and s.short_valley_waits:
+                        j += 1  # too soon for the step's valley (as in _close_lobe)
+                        continue
                     if min_len <= length <= max_len:
                         out.append(RawStep(t0 - self.delay_ns, e_t - self.delay_ns, peak, ex, int(length)))
                     break
