@@ -1,7 +1,8 @@
 """``humantrack bench``: the paper's tables on simulated walks, step counts on the Oxford traces, throughput.
 
     humantrack bench [--quick] [--seeds 0,1,2] [--scenarios paper_line,paper_loop,warehouse_aisles]
-                     [--mount MOUNT] [--oxford DIR] [--json FILE] [--realphones GITDIR]
+                     [--mount MOUNT] [--oxford DIR] [--oxford-repo GITDIR] [--json FILE]
+                     [--realphones GITDIR]
 
 What it prints (issue 2, "Benchmark"):
 
@@ -13,7 +14,9 @@ What it prints (issue 2, "Benchmark"):
 2. Table I/II for activity detection (motion positive), the step count, β (learned vs the
    simulator's hidden one), the step-length error over steps matched in time, and the fused heading
    error once the magnetometer calibration is stable.
-3. The step count on each Oxford step-counter file next to the Oxford app's count and the truth.
+3. The step count on each Oxford step-counter file next to the Oxford app's count and the truth,
+   and, given the dataset's fetched repository, on each of its 60 traces
+   (:mod:`server.cli.bench_oxford`).
 4. Throughput: the tracker core on data already in memory (IMU samples of all sensors per second,
    pinned to one core) and the whole ``humantrack track`` command in a subprocess.
 
@@ -37,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from loggers import sim
+from server.cli.bench_oxford import default_source, oxford_dataset_figures
 from server.cli.bench_report import render
 from server.cli.bench_scenarios import evaluate_scenario, oxford_figures, summarize_scenario
 from server.cli.bench_settings import (
@@ -61,13 +65,15 @@ def run_bench(
     seeds: Sequence[int] = DEFAULT_SEEDS,
     mount: str | None = None,
     oxford_dir: Path | None = DEFAULT_OXFORD_DIR,
+    oxford_repo: str | None = None,
     throughput_walk_s: float | None = THROUGHPUT_WALK_S,
     progress: Callable[[str], None] | None = None,
     shift_s: float | None = SHIFT_WALK_S,
 ) -> dict[str, Any]:
     """All figures as one JSON-ready dict: {'meta', 'scenarios', 'oxford', 'throughput'}.
 
-    oxford_dir None skips the Oxford files; throughput_walk_s None skips throughput; shift_s: the
+    oxford_dir None skips the Oxford files; oxford_repo: the whole Oxford dataset's repository
+    (:mod:`server.cli.bench_oxford`; None: skipped, and said so); throughput_walk_s None skips throughput; shift_s: the
     shift the commands are timed on (None: the throughput walk)."""
     say = progress or (lambda _msg: None)
     t_start = time.perf_counter()
@@ -84,6 +90,8 @@ def run_bench(
     if oxford_dir is not None:
         say(f"Oxford files in {oxford_dir}")
         results["oxford"] = oxford_figures(oxford_dir)
+        say("the whole Oxford dataset" + (f" in {oxford_repo}" if oxford_repo else ": none given"))
+        results["oxford_dataset"] = oxford_dataset_figures(oxford_repo)
     if throughput_walk_s is not None:
         say(f"throughput on a {throughput_walk_s:.0f} s walk")
         results["throughput"] = throughput_figures(throughput_walk_s, mount, shift_s)
@@ -157,6 +165,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"Oxford step-counter folder (default {DEFAULT_OXFORD_DIR})",
     )
     parser.add_argument("--no-oxford", action="store_true", help="skip the Oxford files")
+    parser.add_argument(
+        "--oxford-repo",
+        metavar="GITDIR",
+        help="the whole Oxford step-counter dataset: the fetched github:Oxford-step-counter/DataSet "
+        "(git directory or checkout; default $HUMANTRACK_OXFORD_REPO; skipped when neither)",
+    )
     parser.add_argument("--no-throughput", action="store_true", help="skip the throughput runs")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write all figures as JSON")
     parser.add_argument(
@@ -176,8 +190,11 @@ def command_line(args: argparse.Namespace, seeds: Sequence[int]) -> str:
         parts += ["--mount", args.mount]
     if args.no_oxford:
         parts.append("--no-oxford")
-    elif args.oxford != DEFAULT_OXFORD_DIR:
-        parts += ["--oxford", str(args.oxford)]
+    else:
+        if args.oxford != DEFAULT_OXFORD_DIR:
+            parts += ["--oxford", str(args.oxford)]
+        if getattr(args, "oxford_repo", None):
+            parts += ["--oxford-repo", str(args.oxford_repo)]
     if args.no_throughput:
         parts.append("--no-throughput")
     return " ".join(parts)
@@ -197,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
         seeds=seeds,
         mount=args.mount,
         oxford_dir=None if args.no_oxford else args.oxford,
+        oxford_repo=default_source(args.oxford_repo),
         throughput_walk_s=None if args.no_throughput else walk_s,
         shift_s=None if args.quick else SHIFT_WALK_S,
         progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True),

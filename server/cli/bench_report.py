@@ -211,6 +211,30 @@ def oxford_table(ox: dict[str, Any]) -> Any:
     return t
 
 
+def oxford_dataset_table(ox: dict[str, Any]) -> Any:
+    """Step counts on every trace of the whole Oxford dataset (:mod:`server.cli.bench_oxford`)."""
+    t = _table(
+        f"Oxford step-counter dataset, every trace ({ox['source']}; Oxford Step Counter project, CC BY 4.0)",
+        ["trace", "walker", "phone", "placement", "truth", "detected", "err"],
+    )
+    for r in ox["traces"]:
+        t.add_row(
+            r["trace"],
+            r["walker"],
+            r["phone"],
+            r["placement"],
+            fmt(r["truth"]),
+            fmt(r["detected"]),
+            spct(r["error"]),
+        )
+    t.caption = (
+        f"{len(ox['traces'])} traces: mean |error| {pct(ox['mean_abs_error'])}, median "
+        f"{pct(ox['median_abs_error'])}, within 5 %: {ox['within_5pct']}, worst {ox['worst']['trace']} "
+        f"{spct(ox['worst']['error'])}"
+    )
+    return t
+
+
 def throughput_table(th: dict[str, Any]) -> Any:
     """Samples per second of the core, of the command and of the textbook EKF, and their ratio."""
     w = th["walk"]
@@ -274,6 +298,12 @@ def render(results: dict[str, Any], console: Any) -> None:
             )
         else:
             console.print(oxford_table(ox))
+    oxd = results.get("oxford_dataset")
+    if oxd is not None:
+        if "missing" in oxd:
+            console.print(f"Oxford step-counter dataset: skipped ({oxd['missing']})")
+        else:
+            console.print(oxford_dataset_table(oxd))
     th = results.get("throughput")
     if th is not None:
         console.print(throughput_table(th))
