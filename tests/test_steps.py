@@ -110,3 +110,21 @@ def test_a_short_dip_before_the_valley_does_not_lose_the_step():
 
     assert found(TrackerSettings()) >= 6 + 40 - 2
     assert found(TrackerSettings(short_valley_waits=False)) <= 6 + 20 + 2
+
+
+def test_a_weak_step_among_strong_ones_is_a_step():
+    # Every fifth step 0.35 of the others (a hand-held or swinging phone's step-to-step spread):
+    # inside the walking rhythm 0.3 of the reference finds it; 0.5 (before the twenty-fourth
+    # session) refused every one.
+    rate = 100.0
+    n = int(round(0.55 * rate))
+    one = np.sin(2 * np.pi * np.arange(n) / n)
+    a = np.concatenate([one * amp for _ in range(10) for amp in (2.0, 2.0, 2.0, 2.0, 0.7)])
+    t = (np.arange(len(a)) * 1e9 / rate).astype(np.int64)
+    moving = np.ones(len(a), dtype=bool)
+
+    def found(settings: TrackerSettings) -> int:
+        return len(StepDetector(rate, settings).process(t, a, moving))
+
+    assert found(TrackerSettings()) >= 50 - 2
+    assert found(TrackerSettings(rhythm_threshold_ratio=0.5)) <= 40 + 1

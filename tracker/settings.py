@@ -91,10 +91,16 @@ class TrackerSettings:
     threshold_relax_factor: float = 0.6
     #: Walking rhythm: a lobe that starts within rhythm_slack·l of the last step's end, or a
     #: candidate step at least rhythm_min_length·l long, needs only rhythm_threshold_ratio of the
-    #: reference (left/right and step-to-step variation is larger than 20 %).
+    #: reference (left/right and step-to-step variation is larger than 20 %: a real hand-held or
+    #: swinging phone's step can be a third of the one before). 0.5 before the twenty-fourth
+    #: session; 0.3 on real phones: the Oxford step-counter dataset's 60 traces (five walkers,
+    #: three phone makes, seven placements) 1.9 → 1.5 % mean |error| (0.4: 1.6 %, 0.2 and 0.0,
+    #: the floors alone: 1.5 %), the IPIN dev walks' fused/fixes 0.605 / 0.396 / 0.264 → 0.605 /
+    #: 0.384 / 0.256 (worst walk 0.81 / 0.52 / 0.48 → 0.82 / 0.54 / 0.47; 0.2 puts the 1 Hz worst
+    #: at 0.84); the simulated walks find 2 more of 1 742 steps.
     rhythm_slack: float = 0.25
     rhythm_min_length: float = 0.7
-    rhythm_threshold_ratio: float = 0.5
+    rhythm_threshold_ratio: float = 0.3
     #: "The usual length" above is judged against l, but at most the population's step
     #: (1/``step_freq_init_hz``): l can learn a stride (two steps merged, from handling or a slow
     #: walk before a walk), and then a walk's weaker steps are not of the usual length, their
