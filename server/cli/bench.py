@@ -193,7 +193,7 @@ def command_line(args: argparse.Namespace, seeds: Sequence[int]) -> str:
     else:
         if args.oxford != DEFAULT_OXFORD_DIR:
             parts += ["--oxford", str(args.oxford)]
-        if getattr(args, "oxford_repo", None):
+        if args.oxford_repo:
             parts += ["--oxford-repo", str(args.oxford_repo)]
     if args.no_throughput:
         parts.append("--no-throughput")

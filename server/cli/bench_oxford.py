@@ -10,7 +10,8 @@ files are not copied into this repository. What it holds:
   duration and the ground-truth step count of each), ``accelerometer.csv`` each: time ns, sensor
   accuracy, x, y, z in m/s², gravity included, at 100–400 Hz;
 - ``validation/``: 12 traces of two walkers in six placements, in the format that
-  :func:`tracker.formats.read_phone` reads (the six of user 1 are the bench's ``--oxford`` files).
+  :func:`tracker.formats.oxford.read_oxford` reads (the six of user 1 are the bench's ``--oxford``
+  files).
 
 Each trace is tracked as ``humantrack track`` tracks a phone without gyroscope and the steps are
 counted against the truth: other walkers, phones and placements than the development data, real
@@ -21,13 +22,13 @@ from __future__ import annotations
 
 import os
 import subprocess
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tracker import accuracy
+from tracker.formats.common import sorted_chunk
 from tracker.types import ImuChunk
 
 #: Environment variable naming the git directory (or checkout) of the Oxford dataset.
@@ -66,11 +67,7 @@ def optimisation_chunk(raw: bytes) -> ImuChunk:
     """An optimisation trace's ``accelerometer.csv`` (time ns, accuracy, x, y, z) as samples of
     ``totalacceleration``, in time order (repeated times dropped)."""
     a = np.loadtxt(raw.decode("ascii").splitlines(), delimiter=",", ndmin=2)
-    t = a[:, 0].astype(np.int64)
-    order = np.argsort(t, kind="stable")
-    t, xyz = t[order], a[order, 2:5]
-    keep = np.concatenate([[True], np.diff(t) > 0])
-    return ImuChunk("totalacceleration", t[keep], np.ascontiguousarray(xyz[keep]))
+    return sorted_chunk("totalacceleration", a[:, 0].astype(np.int64), a[:, 2:5])[0]
 
 
 def _row(
@@ -91,7 +88,7 @@ def _row(
 def oxford_dataset_figures(source: str | None) -> dict[str, Any]:
     """Steps found in every trace of the dataset at ``source`` against its truth, and the mean and
     worst |error|; {'missing': why} when no source is given or it holds no dataset."""
-    from tracker.formats import read_phone
+    from tracker.formats.oxford import read_oxford
     from tracker.person import run_tracker
 
     if not source:
@@ -117,10 +114,7 @@ def oxford_dataset_figures(source: str | None) -> dict[str, Any]:
         if raw is None:
             continue
         name = Path(path).name
-        with tempfile.TemporaryDirectory() as tmp:
-            f = Path(tmp) / name
-            f.write_bytes(raw)
-            rec = read_phone(f)
+        rec = read_oxford(Path(name), raw.decode("utf-8", errors="replace"))
         out = run_tracker(rec.chunks.values())
         walker, placement = (name.split("_") + ["", ""])[:2]
         rows.append(
