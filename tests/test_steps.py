@@ -53,9 +53,15 @@ def test_slowing_down_does_not_lose_the_steps():
 def _alternating_walk(rate: float, step_s: float, steps: int, strong: float, weak: float) -> np.ndarray:
     """Vertical acceleration of steps of ``step_s`` each, one period of a sine per step, the left
     and right steps of different strength (a hand-held phone's)."""
+    return _sine_steps(rate, step_s, [strong if i % 2 == 0 else weak for i in range(steps)])
+
+
+def _sine_steps(rate: float, step_s: float, amps: list[float]) -> np.ndarray:
+    """Vertical acceleration of steps of ``step_s`` each, one period of a sine per step, of the
+    amplitudes ``amps`` (m/s²) in turn."""
     n = int(round(step_s * rate))
     one = np.sin(2 * np.pi * np.arange(n) / n)
-    return np.concatenate([one * (strong if i % 2 == 0 else weak) for i in range(steps)])
+    return np.concatenate([one * a for a in amps])
 
 
 def test_a_stride_long_l_does_not_merge_the_next_walks_steps():
@@ -117,9 +123,7 @@ def test_a_weak_step_among_strong_ones_is_a_step():
     # inside the walking rhythm 0.3 of the reference finds it; 0.5 (before the twenty-fourth
     # session) refused every one.
     rate = 100.0
-    n = int(round(0.55 * rate))
-    one = np.sin(2 * np.pi * np.arange(n) / n)
-    a = np.concatenate([one * amp for _ in range(10) for amp in (2.0, 2.0, 2.0, 2.0, 0.7)])
+    a = _sine_steps(rate, 0.55, [2.0, 2.0, 2.0, 2.0, 0.7] * 10)
     t = (np.arange(len(a)) * 1e9 / rate).astype(np.int64)
     moving = np.ones(len(a), dtype=bool)
 
