@@ -127,6 +127,13 @@ class TrackerSettings:
     # --- step length, Eq. 4-5 ---------------------------------------------------------------------
     #: β before any UWB has been seen (Weinberg coefficient for an average adult, m/(m/s²)^¼).
     beta_prior: float = 0.47
+    #: The prior's relative standard deviation: β is the inverse-variance weighted mean of the
+    #: prior and the windows' β_n (Eq. 5 with the prior as one more sample). Weinberg's coefficient
+    #: differs between adults and between phone mountings by a fifth or so. A window at 1 Hz fixes
+    #: with 1 m noise measures β to ~10 %: alone it no longer replaces a sound prior by its noise,
+    #: and four such windows already outweigh the prior sixteen to one. 0: the windows alone (the
+    #: paper's plain average).
+    beta_prior_rel_sigma: float = 0.2
     #: β_n from UWB: window of at least this many steps ...
     beta_window_steps: int = 5
     #: ... and at least this chord (m), judged on the PDR's chord (the UWB one is noisy) ...

@@ -321,7 +321,9 @@ class BetaLearner:
     β_n = |p_UWB(t_b) − p_UWB(t_a)| / |Σ_j (a_M,j − a_m,j)^¼ · u(θ_j)|, with θ_j the gyro heading of
     step j (only heading differences matter). Comparing chords, not path lengths, keeps turns
     honest. A β_n outside the plausible range or far from the running median (MAD) is rejected;
-    the average is weighted by the chord's UWB quality (inverse variance of β_n).
+    the average is weighted by the chord's UWB quality (inverse variance of β_n), and the prior
+    ``beta_prior`` counts as one more sample of relative σ ``beta_prior_rel_sigma`` (where the
+    paper's plain average lets the first noisy window replace the prior).
     """
 
     def __init__(self, settings: TrackerSettings) -> None:
@@ -350,5 +352,9 @@ class BetaLearner:
         self.samples.append((beta_n, w))
         self.accepted += 1
         vals = np.array(self.samples)
-        self.beta = float(np.sum(vals[:, 0] * vals[:, 1]) / np.sum(vals[:, 1]))
+        num, den = float(np.sum(vals[:, 0] * vals[:, 1])), float(np.sum(vals[:, 1]))
+        if s.beta_prior_rel_sigma > 0:  # the prior as one more sample of its own weight
+            w0 = 1.0 / s.beta_prior_rel_sigma**2
+            num, den = num + w0 * s.beta_prior, den + w0
+        self.beta = num / den
         return True
