@@ -440,6 +440,8 @@ def run(args: argparse.Namespace) -> int:
     except FormatError as e:
         console.print(f"replay: {e}", markup=False)
         return 2
+    for note in rec.notes:
+        console.print(f"replay: {path}: {note}", markup=False)
     settings = UploaderSettings(batch_period_s=args.batch_period, timeout_s=args.timeout)
     scope = server_scope(args.server)
     uploader = Uploader(args.server, args.token, Spool(args.spool, scope=scope), settings).start()

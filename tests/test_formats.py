@@ -299,6 +299,33 @@ def test_malformed_getsensordata_lines_are_reported_at_their_line(tmp_path):
     assert e.line == 3 and "'%' comment" in e.message
 
 
+def test_a_few_broken_getsensordata_lines_in_a_long_recording_are_skipped_with_a_note(tmp_path):
+    """A recording of 300 gyroscope lines with one cut short and one line without a code (an app
+    killed mid-write): read without them, and the note names the first; the rest is all there."""
+    lines = ["% Date of creation: Mon Sep 05 16:50:35 GMT+02:00 2016"]
+    for k in range(300):
+        t = 0.01 * k
+        lines.append(f"ACCE;{t:.3f};{5 + t:.3f};0.1;9.8;0.2;3")
+        lines.append(f"GYRO;{t + 0.005:.3f};{5.005 + t:.3f};0.01;0.02;0.03;3")
+    lines[102] = "GYRO;0.505;5.505;0.0"  # cut short: line 103
+    lines.insert(300, "0.2;9.8;0.1;3")  # a line's tail without its code: line 301
+    p = tmp_path / "long.txt"
+    p.write_text("\n".join(lines) + "\n")
+    rec = read_phone(p)
+    assert len(rec.chunks["gyroscope"].t_ns) == 299 and len(rec.chunks["totalacceleration"].t_ns) == 300
+    assert any("1 of 300 GYRO lines malformed and skipped, the first at line 103" in n for n in rec.notes)
+    assert any(
+        "1 of 601 lines without a code malformed and skipped, the first at line 301" in n for n in rec.notes
+    )
+    # A share of broken lines above 1 % is not a few: the file is refused at the first, as before.
+    for k in range(1, 100, 20):
+        lines[2 * k + 2] = "GYRO;x"  # lines 5, 45, 85, 125, 165
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(FormatError) as e:
+        read_phone(p)
+    assert e.value.line == 5 and "GYRO;AppTimestamp" in e.value.message
+
+
 def test_malformed_oxford_line_is_reported_at_its_line(tmp_path):
     good = "1000000,0.1,9.8,0.3,0,0,0\n2000000,0.1,9.8,0.3,0,0,0\n"
     e = _err(tmp_path, "ox.csv", good + "3000000,0.1,9.8\n")

@@ -273,6 +273,26 @@ def test_malformed_phone_file_reports_path_and_line(tmp_path, walk_files):
     assert "Traceback" not in proc.stderr
 
 
+def test_a_few_broken_lines_of_a_long_logfile_are_skipped_and_said(tmp_path, capsys):
+    """A GetSensorData logfile of 400 samples with one line cut short is tracked, and the command
+    says which line it skipped; the same with a tenth of its lines cut short is refused there."""
+    lines = ["% Date of creation: Mon Sep 05 16:50:35 GMT+02:00 2016"]
+    for k in range(400):
+        t = 0.01 * k
+        lines += [f"ACCE;{t:.3f};{5 + t:.3f};0.1;9.8;0.2;3", f"GYRO;{t:.3f};{5 + t:.3f};0.0;0.0;0.0;3"]
+    lines[200] = lines[200][:12]  # line 201, a GYRO line
+    log = tmp_path / "log.txt"
+    log.write_text("\n".join(lines) + "\n")
+    assert main(["--phone", str(log), "-o", str(tmp_path / "t.csv")]) == 0
+    err = capsys.readouterr().err
+    assert f"{log}: 1 of 400 GYRO lines malformed and skipped, the first at line 201" in err
+    for k in range(2, len(lines), 20):
+        lines[k] = lines[k][:12]
+    log.write_text("\n".join(lines) + "\n")
+    proc = _run(["--phone", str(log), "-o", str(tmp_path / "t2.csv")])
+    assert proc.returncode == 2 and f"{log}:3: expected 'GYRO;AppTimestamp" in proc.stderr
+
+
 def test_malformed_uwb_and_site_files_report_path_and_line(tmp_path, walk_files):
     uwb = tmp_path / "uwb.csv"
     uwb.write_text("time_ns,tag,x,y\n1,t,1.0,2.0\n2,t,1.0,two\n")

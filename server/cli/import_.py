@@ -127,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
     except FormatError as e:
         print(f"import: {e}")
         return EXIT_BAD_INPUT
+    for note in rec.notes:
+        print(f"import: {path}: {note}")
     t0 = rec.t_start_ns
     if t0 is None:
         print(f"import: {path}: no samples")

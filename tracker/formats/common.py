@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, overload
+from typing import IO, Any, TypeVar, overload
 
 import numpy as np
 
 from tracker.types import SENSORS, ImuChunk
 from tracker.units import NS_PER_S
+
+T = TypeVar("T")
 
 #: Characters of an offending line quoted in an error message.
 QUOTE_CHARS = 80
@@ -196,6 +198,49 @@ def column(path: str, rows: Sequence[Row], idx: int, kind: str, what: str) -> np
                 path, line, f"expected {what} (column {idx + 1}) to be a number, found {s!r}"
             ) from None
     return out
+
+
+#: A long recording with a few broken lines (an app killed mid-write, a card's bad sector) is read
+#: without them, with a note naming the first: at most this share of a stream's lines. More, and
+#: the file is refused at the first one.
+MAX_MALFORMED_SHARE = 0.01
+
+
+def row_ok(fields: list[str], n: int, numeric: Sequence[int]) -> bool:
+    """A line has at least n fields, and the fields ``numeric`` are finite numbers."""
+    if len(fields) < n:
+        return False
+    try:
+        return all(math.isfinite(float(fields[i])) for i in numeric)
+    except ValueError:
+        return False
+
+
+def without_broken_rows(
+    read: Callable[[list[Row]], T],
+    rows: list[Row],
+    n: int,
+    numeric: Sequence[int],
+    what: str,
+    notes: list[str],
+) -> T:
+    """``read(rows)``; if it raises a FormatError, ``read`` of the rows that :func:`row_ok` keeps,
+    with a note in ``notes`` (how many of what, the first one's line and message), when they are
+    at most ``MAX_MALFORMED_SHARE`` of the rows; else the error, as before."""
+    try:
+        return read(rows)
+    except FormatError as e:
+        good = [r for r in rows if row_ok(r[1], n, numeric)]
+        n_bad = len(rows) - len(good)
+        if n_bad == 0 or n_bad > MAX_MALFORMED_SHARE * len(rows):
+            raise
+        notes.append(skipped_note(what, n_bad, len(rows), e))
+        return read(good)
+
+
+def skipped_note(what: str, n_bad: int, n: int, first: FormatError) -> str:
+    """The note of :func:`without_broken_rows`."""
+    return f"{n_bad} of {n} {what} malformed and skipped, the first at line {first.line}: {first.message}"
 
 
 def require_fields(path: str, rows: Iterable[Row], n: int, expected: str, sep: str) -> None:

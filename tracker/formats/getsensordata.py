@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from tracker.formats.common import (
+    MAX_MALFORMED_SHARE,
     FormatError,
     PhoneRecording,
     ReferencePoint,
@@ -21,6 +22,8 @@ from tracker.formats.common import (
     column,
     quote,
     require_fields,
+    skipped_note,
+    without_broken_rows,
 )
 from tracker.units import NS_PER_S
 
@@ -80,12 +83,26 @@ def _tz_offset_hours(tz: str) -> float | None:
     return TZ_ABBREVIATIONS.get(tz.upper())
 
 
+def _sensor_columns(spath: str, code: str, rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """AppTimestamp (s), SensorTimestamp (s) and (n, 3) values of one sensor's lines; a
+    FormatError at the first line with too few fields or a value that is not a number."""
+    require_fields(spath, rows, 6, f"'{code};AppTimestamp;SensorTimestamp;x;y;z[;accuracy]'", ";")
+    app = column(spath, rows, 1, "f", "AppTimestamp (s)")
+    sens = column(spath, rows, 2, "f", "SensorTimestamp (s)")
+    xyz = np.column_stack(
+        [column(spath, rows, k, "f", f"{c} value") for k, c in zip((3, 4, 5), "xyz", strict=True)]
+    )
+    return app, sens, xyz
+
+
 def read_getsensordata(path: Path, text: str) -> PhoneRecording:
     spath = str(path)
     header: list[str] = []
     by_code: dict[str, list[Row]] = {c: [] for c in GSD_CODES}
     posi: list[Row] = []
     ignored: dict[str, int] = {}
+    uncoded: list[FormatError] = []
+    n_lines = 0
     for no, line in enumerate(text.splitlines(), 1):
         s = line.strip()
         if not s:
@@ -93,14 +110,18 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
         if s.startswith("%"):
             header.append(s)
             continue
+        n_lines += 1
         fields = s.split(";")
         code = fields[0].strip().upper()
         if not re.fullmatch(r"[A-Z0-9]{4}", code):
-            raise FormatError(
-                spath,
-                no,
-                f"expected a 'CODE;...' line (ACCE, GYRO, MAGN, POSI, ...) or a '%' comment; found {quote(s)}",
+            uncoded.append(
+                FormatError(
+                    spath,
+                    no,
+                    f"expected a 'CODE;...' line (ACCE, GYRO, MAGN, POSI, ...) or a '%' comment; found {quote(s)}",
+                )
             )
+            continue
         if code in by_code:
             by_code[code].append((no, fields))
         elif code == "POSI":
@@ -109,15 +130,21 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
             ignored[code] = ignored.get(code, 0) + 1
     base_ns, note = _gsd_base_epoch_ns(header)
     notes = [note] if note else []
+    if uncoded:
+        if len(uncoded) > MAX_MALFORMED_SHARE * n_lines:
+            raise uncoded[0]
+        notes.append(skipped_note("lines without a code", len(uncoded), n_lines, uncoded[0]))
     streams: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
     for code, rows in by_code.items():
         if not rows:
             continue
-        require_fields(spath, rows, 6, f"'{code};AppTimestamp;SensorTimestamp;x;y;z[;accuracy]'", ";")
-        app = column(spath, rows, 1, "f", "AppTimestamp (s)")
-        sens = column(spath, rows, 2, "f", "SensorTimestamp (s)")
-        xyz = np.column_stack(
-            [column(spath, rows, k, "f", f"{c} value") for k, c in zip((3, 4, 5), "xyz", strict=True)]
+        app, sens, xyz = without_broken_rows(
+            lambda rs, code=code: _sensor_columns(spath, code, rs),
+            rows,
+            6,
+            range(1, 6),
+            f"{code} lines",
+            notes,
         )
         # SensorTimestamp spaces the samples accurately; AppTimestamp carries the common clock.
         offset = app - sens

@@ -43,6 +43,7 @@ from tracker.formats.common import (
     quote,
     read_text,
     require_fields,
+    without_broken_rows,
 )
 from tracker.types import ImuChunk
 from tracker.units import NS_PER_S
@@ -298,8 +299,9 @@ def read_sensorlogger_export(path: Path) -> PhoneRecording:
             f"Magnetometer.csv or TotalAcceleration.csv; found {', '.join(sorted(names)[:10]) or 'no files'}",
         )
     streams: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
+    notes: list[str] = []
     for stem, (fpath, text) in files.items():
-        t, xyz = _read_export_csv(fpath, text)
+        t, xyz = _read_export_csv(fpath, text, notes)
         if len(t):
             key = _EXPORT_FILES[stem]
             streams[key] = (t, xyz, key.endswith("~u"))
@@ -316,11 +318,13 @@ def read_sensorlogger_export(path: Path) -> PhoneRecording:
         backwards=back,
         uncalibrated=uncal,
         platform=meta.get("platform", "").strip().lower(),
+        notes=notes,
     )
 
 
-def _read_export_csv(fpath: str, text: str) -> tuple[np.ndarray, np.ndarray]:
-    """One export CSV (header ``time,seconds_elapsed,z,y,x``, read by name) -> (t_ns, xyz)."""
+def _read_export_csv(fpath: str, text: str, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """One export CSV (header ``time,seconds_elapsed,z,y,x``, read by name) -> (t_ns, xyz); a few
+    broken lines are skipped with a note in ``notes`` (:func:`tracker.formats.common.without_broken_rows`)."""
     rows: list[Row] = []
     header: list[str] | None = None
     header_no = 0
@@ -344,16 +348,21 @@ def _read_export_csv(fpath: str, text: str) -> tuple[np.ndarray, np.ndarray]:
         )
     idx = {c: header.index(c) for c in ("time", "x", "y", "z")}
     n = max(idx.values()) + 1
-    require_fields(
-        fpath, rows, n, f"{len(header)} comma-separated values like the header {','.join(header)}", ","
-    )
-    t = column(fpath, rows, idx["time"], "i", "time (epoch ns)")
-    xyz = (
-        np.column_stack([column(fpath, rows, idx[c], "f", c) for c in ("x", "y", "z")])
-        if rows
-        else np.zeros((0, 3))
-    )
-    return t, xyz
+
+    def read(rs: list[Row]) -> tuple[np.ndarray, np.ndarray]:
+        require_fields(
+            fpath, rs, n, f"{len(header)} comma-separated values like the header {','.join(header)}", ","
+        )
+        t = column(fpath, rs, idx["time"], "i", "time (epoch ns)")
+        xyz = (
+            np.column_stack([column(fpath, rs, idx[c], "f", c) for c in ("x", "y", "z")])
+            if rs
+            else np.zeros((0, 3))
+        )
+        return t, xyz
+
+    name = Path(fpath).name
+    return without_broken_rows(read, rows, n, list(idx.values()), f"lines of {name}", notes)
 
 
 def _read_metadata(fpath: str, text: str) -> dict[str, str]:
