@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from server.cli.bench_data import read_dataset_file
 from tracker import accuracy
 from tracker.formats.common import sorted_chunk
 from tracker.types import ImuChunk
@@ -37,16 +38,6 @@ ENV_VAR = "HUMANTRACK_OXFORD_REPO"
 STATS = "optimisation/stats.csv"
 OPTIMISATION = "optimisation/data"
 VALIDATION = "validation"
-
-
-def _read(source: str, path: str) -> bytes | None:
-    """One file of the dataset from a checkout (``source/path``) or a git directory (``git show``);
-    None when it has no such file (the patients' traces are listed but absent)."""
-    p = Path(source) / path
-    if p.is_file():
-        return p.read_bytes()
-    r = subprocess.run(["git", "--git-dir", source, "show", f"HEAD:{path}"], capture_output=True, check=False)
-    return r.stdout if r.returncode == 0 and r.stdout else None
 
 
 def _validation_files(source: str) -> list[str]:
@@ -93,7 +84,7 @@ def oxford_dataset_figures(source: str | None) -> dict[str, Any]:
 
     if not source:
         return {"missing": f"no Oxford step-counter repository given (--oxford-repo GITDIR or ${ENV_VAR})"}
-    stats = _read(source, STATS)
+    stats = read_dataset_file(source, STATS)
     if stats is None:
         return {
             "source": source,
@@ -104,13 +95,13 @@ def oxford_dataset_figures(source: str | None) -> dict[str, Any]:
         if not line.strip() or line.startswith("#"):
             continue
         d, walker, phone, placement, _surface, _duration, steps = (f.strip() for f in line.split(","))
-        raw = _read(source, f"{OPTIMISATION}/{d}/accelerometer.csv")
+        raw = read_dataset_file(source, f"{OPTIMISATION}/{d}/accelerometer.csv")
         if raw is None:
             continue
         out = run_tracker([optimisation_chunk(raw)])
         rows.append(_row(d, "optimisation", walker, phone, placement, int(steps), len(out.steps)))
     for path in _validation_files(source):
-        raw = _read(source, path)
+        raw = read_dataset_file(source, path)
         if raw is None:
             continue
         name = Path(path).name

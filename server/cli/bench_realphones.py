@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -41,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from server.cli.bench_data import read_dataset_file
 from tracker.types import ImuChunk, TrackerOutput, UwbFixes
 
 #: Environment variable naming the git directory (or folder) of the IPIN 2023 Track 3 logfiles.
@@ -97,18 +97,12 @@ def source_from(arg: str | None) -> str | None:
 def read_logfile(source: str, walk: str) -> bytes:
     """The logfile of ``walk`` from a git directory (``git show HEAD:...``) or a plain folder."""
     name = f"IPIN2023_T3_{walk}.txt"
-    p = Path(source)
-    for cand in (p / name, p / FOLDER / name):
-        if cand.is_file():
-            return cand.read_bytes()
-    r = subprocess.run(
-        ["git", "--git-dir", str(p), "show", f"HEAD:{FOLDER}/{name}"], capture_output=True, check=False
-    )
-    if r.returncode != 0:
+    data = read_dataset_file(source, f"{FOLDER}/{name}", name)
+    if data is None:
         raise FileNotFoundError(
             f"{source}: no {name} (not a folder holding it, nor the competition's git directory)"
         )
-    return r.stdout
+    return data
 
 
 def local_waypoints(lat: Sequence[float], lon: Sequence[float]) -> NDArray[np.float64]:
