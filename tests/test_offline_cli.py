@@ -273,6 +273,22 @@ def test_malformed_phone_file_reports_path_and_line(tmp_path, walk_files):
     assert "Traceback" not in proc.stderr
 
 
+def test_a_recording_stopped_mid_write_is_read_without_its_cut_last_line(tmp_path, walk_files, capsys):
+    """The last message cut short with no newline after it (a logger killed while appending): the
+    recording is tracked without it and the command says so; cut short with a newline after it,
+    it is a broken line like any other."""
+    lines = walk_files["phone"].read_text().splitlines()
+    cut = tmp_path / "cut.jsonl"
+    cut.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
+    assert main(["--phone", str(cut), "-o", str(tmp_path / "t.csv")]) == 0
+    assert f"{cut}: the last line ({len(lines)}) is cut short" in capsys.readouterr().err
+    cut.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2] + "\n")
+    proc = _run(["--phone", str(cut), "-o", str(tmp_path / "t2.csv")])
+    assert (
+        proc.returncode == 2 and f"{cut}:{len(lines)}: expected a Sensor Logger push message" in proc.stderr
+    )
+
+
 def test_a_few_broken_lines_of_a_long_logfile_are_skipped_and_said(tmp_path, capsys):
     """A GetSensorData logfile of 400 samples with one line cut short is tracked, and the command
     says which line it skipped; the same with a tenth of its lines cut short is refused there."""

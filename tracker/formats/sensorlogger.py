@@ -100,7 +100,10 @@ def read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
     ignored: dict[str, int] = {}
     device_id = session_id = ""
     n_test = 0
+    notes: list[str] = []
     loads = _loads
+    # A recording stopped mid-write ends in part of a line, with no newline after it.
+    cut_tail = not text.endswith(("\n", "\r"))
     for no, line in enumerate(text.splitlines(), 1):
         s = line.strip()
         if not s:
@@ -110,7 +113,15 @@ def read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
             payload = msg["payload"]
             if not isinstance(payload, list):
                 raise TypeError
-        except (json.JSONDecodeError, KeyError, TypeError):
+        except json.JSONDecodeError:
+            if cut_tail and lines and text.rstrip().endswith(s):
+                notes.append(
+                    f"the last line ({no}) is cut short, as a recording stopped mid-write leaves it: skipped"
+                )
+                continue
+            _check_message(spath, no, s)
+            raise  # pragma: no cover - _check_message always raises here
+        except (KeyError, TypeError):
             _check_message(spath, no, s)
             raise  # pragma: no cover - _check_message always raises here
         lines.append(s)
@@ -162,6 +173,7 @@ def read_sensorlogger_jsonl(path: Path, text: str) -> PhoneRecording:
         chunks=chunks,
         device_id=device_id,
         session_id=session_id,
+        notes=notes,
         messages=PushMessages(lines),
         duplicates=dups,
         backwards=back,
