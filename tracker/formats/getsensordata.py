@@ -101,7 +101,8 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
     by_code: dict[str, list[Row]] = {c: [] for c in GSD_CODES}
     posi: list[Row] = []
     ignored: dict[str, int] = {}
-    uncoded: list[FormatError] = []
+    n_uncoded = 0  # lines without a code ...
+    first_uncoded: FormatError | None = None  # ... and the error of the first
     n_lines = 0
     for no, line in enumerate(text.splitlines(), 1):
         s = line.strip()
@@ -114,13 +115,13 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
         fields = s.split(";")
         code = fields[0].strip().upper()
         if not re.fullmatch(r"[A-Z0-9]{4}", code):
-            uncoded.append(
-                FormatError(
+            n_uncoded += 1
+            if first_uncoded is None:
+                first_uncoded = FormatError(
                     spath,
                     no,
                     f"expected a 'CODE;...' line (ACCE, GYRO, MAGN, POSI, ...) or a '%' comment; found {quote(s)}",
                 )
-            )
             continue
         if code in by_code:
             by_code[code].append((no, fields))
@@ -130,10 +131,10 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
             ignored[code] = ignored.get(code, 0) + 1
     base_ns, note = _gsd_base_epoch_ns(header)
     notes = [note] if note else []
-    if uncoded:
-        if len(uncoded) > MAX_MALFORMED_SHARE * n_lines:
-            raise uncoded[0]
-        notes.append(skipped_note("lines without a code", len(uncoded), n_lines, uncoded[0]))
+    if first_uncoded is not None:
+        if n_uncoded > MAX_MALFORMED_SHARE * n_lines:
+            raise first_uncoded
+        notes.append(skipped_note("lines without a code", n_uncoded, n_lines, first_uncoded))
     streams: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
     for code, rows in by_code.items():
         if not rows:
