@@ -3,6 +3,7 @@ acceptance, and the tracker that has no straight stretch for the UWB course."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -120,3 +121,67 @@ def test_the_fixes_it_uses_feed_only_while_the_heading_is_unknown():
         tr.drain()
         if isinstance(item, (ImuChunk, UwbFixes)) and tr.fused.heading_known:
             assert not tr._path_heading.pairs  # cleared once the heading is known
+
+
+def test_fixes_20_s_apart_keep_the_last_few_for_the_fit_up_to_the_sparse_window():
+    """A fix every 20 s (a tag the anchors mostly lose): the 20 s window would hold one fix at a
+    time and never measure the heading; the last ``heading_path_min_fixes`` are kept, up to
+    ``heading_path_sparse_window_s`` old, and the third fix gives the heading. Fixes farther apart
+    than that are not fitted together."""
+    s = TrackerSettings()
+    pairs = _arc(3, 1.2, 1.0, 0.1)
+
+    def feed(settings, spacing_s):
+        ph = PathHeading(settings)
+        out = []
+        for i, (zx, zy, qx, qy) in enumerate(pairs):
+            ph.q = (qx, qy)
+            out.append(ph.add_fix(int(i * spacing_s * 1e9), zx, zy, 0.1))
+        return out
+
+    out = feed(s, 20.0)
+    assert out[:2] == [None, None] and out[2] is not None
+    assert abs(math.remainder(out[2][0] - 1.2, 2 * math.pi)) < 3 * out[2][1]
+    assert feed(s.replace(heading_path_sparse_window_s=s.heading_path_window_s), 20.0) == [None] * 3
+    assert feed(s, 35.0) == [None] * 3  # 70 s from the first to the third: too old to fit
+
+
+def test_a_fix_every_20_s_is_not_gated_and_gives_the_heading():
+    """Sparse fixes on a simulated walk, one every 20 s: while the heading is unknown the position's
+    variance grows with the PDR's chord (the walker went that far in some direction), so the next
+    fix is taken, not gated as 10-20 m off a random walk's few metres, and the third gives the
+    heading; then the fused track follows the walker between the fixes. With the random walk (Δs²
+    per step) and the 20 s window alone the heading was never known (and on the IPIN dev walks
+    the fixes were refused as 16-28 m off). The
+    phone logs without holes here (a hole in the gyro between two fixes starts the fit again)."""
+    scn = sim.SCENARIOS["paper_loop"](0)
+    rec = sim.simulate(dataclasses.replace(scn, phone=dataclasses.replace(scn.phone, gap_prob_per_s=0.0)), 0)
+    kept: set[int] = set()
+
+    def sparse(f: UwbFixes) -> UwbFixes:
+        keep = []
+        for i, t in enumerate(f.t_ns.tolist()):
+            slot = t // (20 * 10**9)
+            if slot not in kept:
+                kept.add(slot)
+                keep.append(i)
+        k = np.array(keep, dtype=int)
+        return UwbFixes(f.t_ns[k], f.x[k], f.y[k], f.z[k], f.quality[k])
+
+    def run(settings):
+        kept.clear()
+        return _run(rec, fixes=sparse, settings=settings)
+
+    _, poses, _, events = run(TrackerSettings())
+    assert not [e for e in events if e.event == "uwb_gated"]
+    inits = [e for e in events if e.event == "heading_init"]
+    assert inits and inits[0].t_ns < rec.truth.t_ns[0] + 80 * 10**9
+    p = [x for x in poses if x.source == "fused" and x.t_ns > inits[0].t_ns]
+    truth = np.stack([rec.truth.x, rec.truth.y], 1)
+    e = accuracy.error_vs_time(
+        np.array([x.t_ns for x in p]), np.array([[x.x, x.y] for x in p]), rec.truth.t_ns, truth
+    )
+    assert float(np.nanmean(e)) < 1.5
+    old = TrackerSettings(unknown_heading_chord=False, heading_path_sparse_window_s=20.0)
+    _, _, _, events_old = run(old)
+    assert not [e for e in events_old if e.event == "heading_init"]

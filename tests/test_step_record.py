@@ -47,3 +47,23 @@ def test_only_the_steps_of_the_speed_history_are_kept() -> None:
     newest = rec.recent[-1][0]
     assert rec.recent[0][0] >= newest - S.speed_history_s * 1e9
     assert len(rec.recent) <= S.speed_history_s / 0.5 + 1
+
+
+def test_the_chord_spread_grows_with_the_distance_walked_straight_not_its_square_root():
+    """With the heading unknown, N steps of L straight ahead put the walker N·L away in some
+    direction: the variance added reaches (N·L)²/2 per axis (a heading uniform on the circle),
+    never less than Δs² per share, and walking back adds no more than the random walk's floor."""
+    from tracker.step_update import chord_spread
+
+    chord, added = (0.0, 0.0), 0.0
+    incs = []
+    for _ in range(10):
+        chord, added, inc = chord_spread(chord, added, 0.7, 0.3)
+        incs.append(inc)
+    assert abs(added - (10 * 0.7) ** 2 / 2) < 1e-9
+    assert all(i >= 0.7**2 - 1e-12 for i in incs) and incs[-1] > incs[2]
+    before = added
+    for _ in range(10):  # back the same way: the chord shrinks, the variance does not
+        chord, added, inc = chord_spread(chord, added, 0.7, 0.3 + math.pi)
+        assert abs(inc - 0.49) < 1e-12
+    assert abs(math.hypot(*chord)) < 1e-9 and added == pytest.approx(before + 10 * 0.49)

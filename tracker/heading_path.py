@@ -89,7 +89,8 @@ class _GyroPath:
 
 class PathHeading(_GyroPath):
     """The path and the fixes since the heading became unknown (the last ``heading_path_window_s``
-    of them), and the fit once it measures the heading well enough."""
+    of them, or the last ``heading_path_min_fixes`` when the fixes are sparser, up to
+    ``heading_path_sparse_window_s`` old), and the fit once it measures the heading well enough."""
 
     def __init__(self, s: TrackerSettings) -> None:
         super().__init__()
@@ -109,7 +110,11 @@ class PathHeading(_GyroPath):
         s = self.s
         self.pairs.append((t, x, y, self.q[0], self.q[1]))
         oldest = t - int(s.heading_path_window_s * 1e9)
-        while self.pairs and self.pairs[0][0] < oldest:
+        sparse_oldest = t - int(s.heading_path_sparse_window_s * 1e9)
+        while self.pairs and (
+            self.pairs[0][0] < sparse_oldest
+            or (self.pairs[0][0] < oldest and len(self.pairs) > s.heading_path_min_fixes)
+        ):
             self.pairs.popleft()
         if len(self.pairs) < s.heading_path_min_fixes:
             return None

@@ -420,8 +420,13 @@ class PersonTracker:
                 f.x, f.P, ds, dtheta, course[0], course[1], sigma_ds, mpn**2 * dt
             )
         else:
+            spread = None
+            if fused and ds and covered and not f.heading_known and not directed and s.unknown_heading_chord:
+                f.chord, f.chord_var, spread = step_update.chord_spread(
+                    f.chord, f.chord_var, ds, self._theta(t) - 0.5 * dtheta
+                )
             f.x, f.P = step_update.predict(
-                f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q, directed
+                f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q, directed, spread
             )
         if fused and f.heading_known and not self._relative:
             if not covered:
@@ -617,6 +622,7 @@ class PersonTracker:
             f.P = np.diag([sigma**2, sigma**2, np.pi**2])
             f.t = t
             f.ready = True
+            f.reset_chord()
             self._uwb_hist.add(t, x, y, sigma)
             self._out.events.append(TrackerEvent(t, "reinit", "init"))
             self._draw_between_steps("init")
@@ -651,6 +657,7 @@ class PersonTracker:
             self.offset.break_run()
         accepted = self._position_update(f, t, z, sigma)
         if accepted:
+            f.reset_chord()
             self._uwb_hist.add(t, x, y, sigma)
             self._uwb_hist.trim(t)
             if not f.heading_known and self._heading_lost:
@@ -814,6 +821,7 @@ class PersonTracker:
         self._heading_check.reset()
         f.x, f.P = heading_update.heading_init(f.x, f.P, z, sig, self.s)
         f.heading_known = True
+        f.reset_chord()
         self._path_heading.reset()
         self._out.events.append(TrackerEvent(t, "heading_init", round(z, 4)))
         if not self._pdr_anchored:
@@ -877,6 +885,7 @@ class PersonTracker:
         )
         self._counts["ranges_gated"] += gated
         if gated < len(epoch):
+            f.reset_chord()
             self._draw_between_steps("uwb")
         if not self._uwb.fixes and len(epoch) >= self.s.range_min_anchors:
             # No master fixes: the UWB-only track and the UWB history come from multilateration.

@@ -411,6 +411,10 @@ class TrackerSettings:
     #: ... and in a hand (mount modes in_front, swinging): the hand moves the phone around the
     #: body by a decimetre or more within a stride, and the walk between steps is less even.
     motion_position_noise_handheld: float = 0.1
+    #: While the heading is unknown, the position's variance grows with the PDR's chord since the
+    #: last fix (|c|²/2 per axis: the walker went |c| in an unknown direction), not only by Δs² per
+    #: step (a random walk): tracker/step_update.py chord_spread. Off: Δs² per step.
+    unknown_heading_chord: bool = True
     #: Initial heading uncertainty once set from the UWB course (rad), floor.
     heading_init_sigma_min: float = 0.05
     #: The initial heading from the walk's shape (tracker/heading_path.py): the PDR's path in the
@@ -420,6 +424,12 @@ class TrackerSettings:
     #: ... over the fixes of at most this long (s): a phone gyro's heading drifts by hundredths
     #: of a radian in that time, and a hand's yaw wanders little more ...
     heading_path_window_s: float = 20.0
+    #: ... or, when fewer than heading_path_min_fixes fixes fall inside it (a fix every 10–20 s,
+    #: most refused as NLOS), over the last heading_path_min_fixes fixes of at most this long (s):
+    #: the gyro's drift over a minute (hundredths of a radian per √s after its bias) is still well
+    #: inside heading_path_max_sigma. Without it sparse fixes never give the heading (IPIN dev
+    #: walks with a fix every 20 s: the heading never known, the track a random walk around them).
+    heading_path_sparse_window_s: float = 60.0
     #: ... once at least this many fixes (a rotation, a scale and a translation are fitted: 3 leave
     #: 2 degrees of freedom for the residual, whose σ is floored at the fixes' own, so few fixes
     #: can only make σ_ψ larger; the extent below is what rules out a fit on fixes close together.

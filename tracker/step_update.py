@@ -34,6 +34,14 @@ class FilterState:
     heading_known: bool = False
     #: The recent turn (rad), for the heading noise of a turn (:func:`turn_share`).
     turn: float = 0.0
+    #: While the heading is unknown: the PDR's chord since the last fix in the gyro's frame (m)
+    #: and the position variance added for it so far (m² per axis), :func:`chord_spread`.
+    chord: tuple[float, float] = (0.0, 0.0)
+    chord_var: float = 0.0
+
+    def reset_chord(self) -> None:
+        """A fix placed the position (or the heading became known): the chord starts again."""
+        self.chord, self.chord_var = (0.0, 0.0), 0.0
 
     @classmethod
     def unknown(cls, s: TrackerSettings) -> FilterState:
@@ -45,6 +53,7 @@ class FilterState:
         self.x, self.P = other.x.copy(), other.P.copy()
         self.t, self.ready, self.heading_known = other.t, other.ready, other.heading_known
         self.turn = other.turn
+        self.chord, self.chord_var = other.chord, other.chord_var
 
     def pose(
         self, source: str, trigger: str, activity: str, heading: float, step_length: float, beta: float
@@ -125,6 +134,28 @@ def heading_sigma(
     return s.gyro_heading_noise * math.sqrt(dt * q_scale)
 
 
+def chord_spread(
+    chord: tuple[float, float], added: float, ds: float, theta_mid: float
+) -> tuple[tuple[float, float], float, float]:
+    """The position variance (m² per axis) a step share adds while the heading is unknown.
+
+    The steps say how far the walker went and the gyro how the direction turned, so the
+    displacement since the last fix is the PDR's chord c = Σ Δs (cos Θ_m, sin Θ_m) (the gyro's
+    frame) turned by the unknown heading: for a heading uniform on the circle its covariance is
+    |c|²/2 per axis. A walker going straight for N steps of length L is up to N·L away, not
+    √N·L: a variance of Δs² per step (a random walk, each step in a direction of its own) lets
+    a fix 20 s later be gated, and the track never catches up with the walker (IPIN dev walks
+    with a fix every 20 s: 28 m off, the fixes refused). Each share adds at least Δs² (the
+    random walk's, which the sum of a few steps' chord need not reach) and, beyond what has been
+    added since the last fix, up to |c|²/2.
+
+    chord: c before (m); added: variance added since the last fix (m²); ds: the share (m);
+    theta_mid: Θ at mid-interval (rad). Returns (c after, added after, this share's variance)."""
+    cx, cy = chord[0] + ds * math.cos(theta_mid), chord[1] + ds * math.sin(theta_mid)
+    inc = max(ds * ds, 0.5 * (cx * cx + cy * cy) - added)
+    return (cx, cy), added + inc, inc
+
+
 def predict(
     x: NDArray[np.float64],
     P: NDArray[np.float64],
@@ -135,6 +166,7 @@ def predict(
     sigma_th: float,
     q_pos: float = 0.0,
     directed: bool = False,
+    spread: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eq. 8 (:func:`tracker.ekf.predict`) when the heading is known; else θ += Δθ and the position
     diffuses by Δs² (a step says how far, not where). ``directed``: the heading was lost (an IMU
@@ -145,7 +177,9 @@ def predict(
 
     x: (3,) [m, m, rad]; P: (3, 3); ds: displacement Δs (m); dtheta: Θ change (rad);
     sigma_ds, sigma_th: their standard deviations (m, rad); q_pos: the position random walk
-    (m², :func:`position_noise`) added after them. Returns (x, P).
+    (m², :func:`position_noise`) added after them; spread: the position variance of the
+    displacement with the heading unknown (m² per axis, :func:`chord_spread`; None: Δs²).
+    Returns (x, P).
     """
     if heading_known:
         return ekf.predict(x, P, ds, dtheta, sigma_ds, sigma_th, q_pos)
@@ -155,7 +189,7 @@ def predict(
         x[0] += ds * math.cos(thm)
         x[1] += ds * math.sin(thm)
     x[2] = ekf.wrap(float(x[2] + dtheta))
-    Pn = ekf.diffuse(P, ds**2, sigma_th**2)
+    Pn = ekf.diffuse(P, ds**2 if spread is None else spread, sigma_th**2)
     if q_pos:
         Pn[0, 0] += q_pos
         Pn[1, 1] += q_pos
