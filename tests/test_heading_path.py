@@ -47,23 +47,33 @@ def test_the_fits_sigma_covers_its_error_on_noisy_fixes():
     assert 0.7 < float(np.std(z)) < 1.4
 
 
-def test_three_sparse_fixes_give_the_heading_and_a_sigma_that_covers_its_error():
-    """Fixes 5 s apart (a BLE-like source, or a master that loses the tag): the third fix
-    already measures the heading, and the fit's σ (its residual floored at the fixes' own σ, with
-    only two degrees of freedom left) is not overconfident."""
+def test_two_sparse_fixes_give_the_heading_and_a_sigma_that_covers_its_error():
+    """Fixes 5 s apart (a BLE-like source, or a master that loses the tag): the second fix
+    already measures the heading (two fit exactly: σ_ψ from the fixes' σ and the chord), and the
+    fit's σ is not overconfident, with two fixes or with three (two degrees of freedom left)."""
     s = TrackerSettings()
     ph = PathHeading(s)
     out = []
-    for i, (zx, zy, qx, qy) in enumerate(_arc(3, 1.2, 1.0, 0.5)):
+    for i, (zx, zy, qx, qy) in enumerate(_arc(2, 1.2, 1.0, 0.5)):
         ph.q = (qx, qy)
         out.append(ph.add_fix(i * 5 * 10**9, zx, zy, 0.5))
-    assert out[:2] == [None, None]
-    assert out[2] is not None and abs(math.remainder(out[2][0] - 1.2, 2 * math.pi)) < 3 * out[2][1]
-    z = []
-    for seed in range(300):
-        psi_hat, sig, _, _ = fit_rotation(_arc(3, 1.2, 1.0, 0.5, seed), 0.5)
-        z.append(math.remainder(psi_hat - 1.2, 2 * math.pi) / sig)
-    assert float(np.std(z)) < 1.2
+    assert out[0] is None
+    assert out[1] is not None and abs(math.remainder(out[1][0] - 1.2, 2 * math.pi)) < 3 * out[1][1]
+    for n in (2, 3):
+        z = []
+        for seed in range(300):
+            psi_hat, sig, _, _ = fit_rotation(_arc(n, 1.2, 1.0, 0.5, seed), 0.5)
+            z.append(math.remainder(psi_hat - 1.2, 2 * math.pi) / sig)
+        assert float(np.std(z)) < 1.2
+
+
+def test_two_fixes_close_together_give_no_heading():
+    """1 m fixes a second apart: their chord is no longer than their noise, σ_ψ is far above
+    ``heading_path_max_sigma``, and the heading waits for more of the walk."""
+    ph = PathHeading(TrackerSettings())
+    assert ph.add_fix(0, 0.0, 0.0, 1.0) is None
+    ph.q = (1.4, 0.0)
+    assert ph.add_fix(10**9, 1.3, 0.4, 1.0) is None
 
 
 def test_a_walker_standing_still_or_a_path_of_another_scale_gives_no_heading():
@@ -124,10 +134,10 @@ def test_the_fixes_it_uses_feed_only_while_the_heading_is_unknown():
 
 
 def test_fixes_20_s_apart_keep_the_last_few_for_the_fit_up_to_the_sparse_window():
-    """A fix every 20 s (a tag the anchors mostly lose): the 20 s window would hold one fix at a
-    time and never measure the heading; the last ``heading_path_min_fixes`` are kept, up to
-    ``heading_path_sparse_window_s`` old, and the third fix gives the heading. Fixes farther apart
-    than that are not fitted together."""
+    """A fix every 25 s (a tag the anchors mostly lose): the 20 s window would hold one fix at a
+    time and never measure the heading; the last ``heading_path_init_min_fixes`` are kept, up to
+    ``heading_path_sparse_window_s`` old, and the second fix gives the heading. Fixes farther
+    apart than that are not fitted together."""
     s = TrackerSettings()
     pairs = _arc(3, 1.2, 1.0, 0.1)
 
@@ -139,18 +149,18 @@ def test_fixes_20_s_apart_keep_the_last_few_for_the_fit_up_to_the_sparse_window(
             out.append(ph.add_fix(int(i * spacing_s * 1e9), zx, zy, 0.1))
         return out
 
-    out = feed(s, 20.0)
-    assert out[:2] == [None, None] and out[2] is not None
-    assert abs(math.remainder(out[2][0] - 1.2, 2 * math.pi)) < 3 * out[2][1]
-    assert feed(s.replace(heading_path_sparse_window_s=s.heading_path_window_s), 20.0) == [None] * 3
-    assert feed(s, 35.0) == [None] * 3  # 70 s from the first to the third: too old to fit
+    out = feed(s, 25.0)
+    assert out[0] is None and out[1] is not None
+    assert abs(math.remainder(out[1][0] - 1.2, 2 * math.pi)) < 3 * out[1][1]
+    assert feed(s.replace(heading_path_sparse_window_s=s.heading_path_window_s), 25.0) == [None] * 3
+    assert feed(s, 65.0) == [None] * 3  # 65 s apart: too old to fit together
 
 
 def test_a_fix_every_20_s_is_not_gated_and_gives_the_heading():
     """Sparse fixes on a simulated walk, one every 20 s: while the heading is unknown the position's
     variance grows with the PDR's chord (the walker went that far in some direction), so the next
-    fix is taken, not gated as 10-20 m off a random walk's few metres, and the third gives the
-    heading; then the fused track follows the walker between the fixes. With the random walk (Δs²
+    fix is taken, not gated as 10-20 m off a random walk's few metres, and the second or third
+    gives the heading; then the fused track follows the walker between the fixes. With the random walk (Δs²
     per step) and the 20 s window alone the heading was never known (and on the IPIN dev walks
     the fixes were refused as 16-28 m off). The
     phone logs without holes here (a hole in the gyro between two fixes starts the fit again)."""
@@ -182,6 +192,8 @@ def test_a_fix_every_20_s_is_not_gated_and_gives_the_heading():
         np.array([x.t_ns for x in p]), np.array([[x.x, x.y] for x in p]), rec.truth.t_ns, truth
     )
     assert float(np.nanmean(e)) < 1.5
-    old = TrackerSettings(unknown_heading_chord=False, heading_path_sparse_window_s=20.0)
+    old = TrackerSettings(
+        unknown_heading_chord=False, heading_path_sparse_window_s=20.0, heading_path_init_min_fixes=3
+    )
     _, _, _, events_old = run(old)
     assert not [e for e in events_old if e.event == "heading_init"]

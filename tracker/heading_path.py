@@ -36,9 +36,11 @@ def fit_rotation(
 
     pairs: (z_x, z_y, q_x, q_y) per fix (m: the fix in the ground frame, the path in the gyro's);
     sigma_min: floor of the residual σ (m). Returns (ψ rad, σ_ψ rad, k, path extent m: the RMS of
-    |q_c|), or None with fewer than three pairs or no extent."""
+    |q_c|), or None with fewer than two pairs or no extent. Two pairs fit exactly (no residual):
+    σ_ψ is then the floor's, √2·σ_min/(k|q₂ − q₁|), which only a long chord between them (sparse
+    fixes) brings under ``heading_path_max_sigma``."""
     n = len(pairs)
-    if n < 3:
+    if n < 2:
         return None
     zx = sum(p[0] for p in pairs) / n
     zy = sum(p[1] for p in pairs) / n
@@ -89,7 +91,7 @@ class _GyroPath:
 
 class PathHeading(_GyroPath):
     """The path and the fixes since the heading became unknown (the last ``heading_path_window_s``
-    of them, or the last ``heading_path_min_fixes`` when the fixes are sparser, up to
+    of them, or the last ``heading_path_init_min_fixes`` when the fixes are sparser, up to
     ``heading_path_sparse_window_s`` old), and the fit once it measures the heading well enough."""
 
     def __init__(self, s: TrackerSettings) -> None:
@@ -105,7 +107,7 @@ class PathHeading(_GyroPath):
         """An accepted fix at phone time t (ns), GF position (m), the fixes' σ per axis as the
         tracker knows it now (m: the floor of the fit's residual, which a few fixes can
         underestimate; learned, or the prior). Returns (ψ rad, σ_ψ rad) once
-        ``heading_path_min_fixes`` over a path extent of ``heading_path_min_extent_m`` give σ_ψ of
+        ``heading_path_init_min_fixes`` over a path extent of ``heading_path_min_extent_m`` give σ_ψ of
         at most ``heading_path_max_sigma`` with k within ``heading_path_scale`` of 1, else None."""
         s = self.s
         self.pairs.append((t, x, y, self.q[0], self.q[1]))
@@ -113,10 +115,10 @@ class PathHeading(_GyroPath):
         sparse_oldest = t - int(s.heading_path_sparse_window_s * 1e9)
         while self.pairs and (
             self.pairs[0][0] < sparse_oldest
-            or (self.pairs[0][0] < oldest and len(self.pairs) > s.heading_path_min_fixes)
+            or (self.pairs[0][0] < oldest and len(self.pairs) > s.heading_path_init_min_fixes)
         ):
             self.pairs.popleft()
-        if len(self.pairs) < s.heading_path_min_fixes:
+        if len(self.pairs) < s.heading_path_init_min_fixes:
             return None
         fit = fit_rotation([p[1:] for p in self.pairs], max(sigma, s.uwb_sigma_min))
         if fit is None or not measures(fit, s):

@@ -424,8 +424,9 @@ class TrackerSettings:
     #: ... over the fixes of at most this long (s): a phone gyro's heading drifts by hundredths
     #: of a radian in that time, and a hand's yaw wanders little more ...
     heading_path_window_s: float = 20.0
-    #: ... or, when fewer than heading_path_min_fixes fixes fall inside it (a fix every 10–20 s,
-    #: most refused as NLOS), over the last heading_path_min_fixes fixes of at most this long (s):
+    #: ... or, when fewer than heading_path_init_min_fixes fixes fall inside it (a fix every
+    #: 10–20 s, most refused as NLOS), over the last heading_path_init_min_fixes fixes of at most
+    #: this long (s):
     #: the gyro's drift over a minute (hundredths of a radian per √s after its bias) is still well
     #: inside heading_path_max_sigma. Without it sparse fixes never give the heading (IPIN dev
     #: walks with a fix every 20 s: the heading never known, the track a random walk around them).
@@ -436,6 +437,13 @@ class TrackerSettings:
     #: With sparse fixes the 4th comes late: IPIN dev walks with fixes every 5 s, fused/fixes 1.13
     #: with 4, 1.01 with 3; at 0.5 Hz and faster the same within 0.003) ...
     heading_path_min_fixes: int = 3
+    #: ... but the first heading (PathHeading) from 2 fixes already when their chord is long
+    #: enough: two fit exactly, σ_ψ = √2·σ/(k·chord) from the fixes' σ alone, under
+    #: heading_path_max_sigma only when the fixes are far apart (1 m fixes 1 s apart never are:
+    #: the same tracks at 0.5 Hz and faster). IPIN dev walks with a fix every 5 s, σ 0.3 m: 0.90 →
+    #: 0.84 m (the fixes interpolated 0.81 m); every 10 s 1.66 → 1.45 m, every 20 s 4.02 → 3.37 m;
+    #: with 10 % outliers as well 1.13 → 1.10 m and 1.67 → 1.46 m.
+    heading_path_init_min_fixes: int = 2
     #: ... span a path of at least this RMS extent about its centre (m): a walker who has gone a
     #: couple of steps, not one standing still in the fixes' noise ...
     heading_path_min_extent_m: float = 1.5
