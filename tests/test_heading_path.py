@@ -13,7 +13,7 @@ from test_person import _run
 from loggers import sim
 from tracker import accuracy
 from tracker.heading_path import PathHeading, fit_rotation
-from tracker.person import PersonTracker
+from tracker.person import PersonTracker, run_tracker
 from tracker.settings import TrackerSettings
 from tracker.types import ImuChunk, UwbFixes
 
@@ -197,3 +197,38 @@ def test_a_fix_every_20_s_is_not_gated_and_gives_the_heading():
     )
     _, _, _, events_old = run(old)
     assert not [e for e in events_old if e.event == "heading_init"]
+
+
+def test_a_heading_lost_to_an_imu_hole_with_sparse_fixes_is_not_run_away_from_the_fixes():
+    """A 2.5 s hole in the phone's data after the heading is known, fixes every 10 s: the heading
+    is lost and the position goes on along the last one (most holes are walked straight) while
+    its variance grows with the chord walked since the last fix, as with the heading unknown; so
+    the next fixes are taken and the track comes back, where Δs² per step had them gated and the
+    track ran on tens of metres away."""
+    scn = sim.SCENARIOS["paper_line"](0)
+    rec = sim.simulate(dataclasses.replace(scn, phone=dataclasses.replace(scn.phone, gap_prob_per_s=0.0)), 0)
+    t0 = int(rec.truth.t_ns[0])
+    chunks = []
+    for c in rec.stream(1.0, fixes=False, ranges=False):
+        if isinstance(c, ImuChunk):
+            k = ~((c.t_ns >= t0 + 35 * 10**9) & (c.t_ns < t0 + 37_500_000_000))
+            chunks.append(ImuChunk(c.sensor, c.t_ns[k], c.xyz[k]))
+    f = rec.fixes
+    slot = (f.t_ns - t0) // (10 * 10**9)
+    keep = np.r_[True, np.diff(slot) > 0]
+    fixes = UwbFixes(f.t_ns[keep], f.x[keep], f.y[keep], f.z[keep], f.quality[keep])
+    truth = np.stack([rec.truth.x, rec.truth.y], 1)
+
+    def run(settings):
+        out = run_tracker(chunks, fixes=fixes, settings=settings)
+        p = [x for x in out.poses if x.source == "fused"]
+        e = accuracy.error_vs_time(
+            np.array([x.t_ns for x in p]), np.array([[x.x, x.y] for x in p]), rec.truth.t_ns, truth
+        )
+        return out.events, float(np.nanmean(e))
+
+    events, err = run(TrackerSettings())
+    assert [e for e in events if e.event == "heading_lost"]
+    assert not [e for e in events if e.event == "uwb_gated"]
+    events_old, err_old = run(TrackerSettings(unknown_heading_chord=False))
+    assert [e for e in events_old if e.event == "uwb_gated"] and err < 0.5 * err_old

@@ -421,7 +421,7 @@ class PersonTracker:
             )
         else:
             spread = None
-            if fused and ds and covered and not f.heading_known and not directed and s.unknown_heading_chord:
+            if fused and ds and covered and not f.heading_known and s.unknown_heading_chord:
                 f.chord, f.chord_var, spread = step_update.chord_spread(
                     f.chord, f.chord_var, ds, self._theta(t) - 0.5 * dtheta
                 )
@@ -800,6 +800,7 @@ class PersonTracker:
         sigma = math.sqrt(float(f.P[2, 2]))
         f.P = heading_update.heading_forget(f.P)
         f.heading_known = False
+        f.reset_chord()
         self._heading_lost = True
         self.offset.break_run()
         self._out.events.append(TrackerEvent(t, "heading_lost", round(sigma, 3)))

@@ -411,9 +411,10 @@ class TrackerSettings:
     #: ... and in a hand (mount modes in_front, swinging): the hand moves the phone around the
     #: body by a decimetre or more within a stride, and the walk between steps is less even.
     motion_position_noise_handheld: float = 0.1
-    #: While the heading is unknown, the position's variance grows with the PDR's chord since the
-    #: last fix (|c|²/2 per axis: the walker went |c| in an unknown direction), not only by Δs² per
-    #: step (a random walk): tracker/step_update.py chord_spread. Off: Δs² per step.
+    #: While the heading is unknown (or lost to an IMU hole and followed as it was), the position's
+    #: variance grows with the PDR's chord since the last fix (|c|²/2 per axis: the walker went |c|
+    #: in an unknown direction), not only by Δs² per step (a random walk): tracker/step_update.py
+    #: chord_spread. Off: Δs² per step.
     unknown_heading_chord: bool = True
     #: Initial heading uncertainty once set from the UWB course (rad), floor.
     heading_init_sigma_min: float = 0.05

@@ -147,7 +147,9 @@ def chord_spread(
     a fix 20 s later be gated, and the track never catches up with the walker (IPIN dev walks
     with a fix every 20 s: 28 m off, the fixes refused). Each share adds at least Δs² (the
     random walk's, which the sum of a few steps' chord need not reach) and, beyond what has been
-    added since the last fix, up to |c|²/2.
+    added since the last fix, up to |c|²/2. The same while a heading lost to an IMU hole is
+    followed (``directed``): the position goes on along the last heading, which the hole may have
+    left anywhere.
 
     chord: c before (m); added: variance added since the last fix (m²); ds: the share (m);
     theta_mid: Θ at mid-interval (rad). Returns (c after, added after, this share's variance)."""
