@@ -29,6 +29,7 @@ import argparse
 import math
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -37,15 +38,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from server.cli import bench_realphones as b  # noqa: E402
 from server.cli.track import track_rows  # noqa: E402
+from tracker.formats import read_phone  # noqa: E402
 from tracker.person import run_tracker  # noqa: E402
 from tracker.types import ImuChunk, UwbFixes  # noqa: E402
 
-#: Trace line types -> our sensor names (TYPE_ACCELEROMETER includes gravity).
-CODES = {
-    "TYPE_ACCELEROMETER": "totalacceleration",
-    "TYPE_GYROSCOPE": "gyroscope",
-    "TYPE_MAGNETIC_FIELD": "magnetometer",
-}
 NS_PER_MS = 1_000_000
 
 
@@ -61,42 +57,29 @@ def trace_names(gitdir: str) -> list[str]:
 
 def read_trace(gitdir: str, name: str) -> tuple[list[ImuChunk], np.ndarray, np.ndarray] | None:
     """(chunks, waypoint times ns (N,), waypoints m (N, 2)) of one trace, or None when the
-    snapshot lacks the file's content; lines that do not parse (a few traces have them) are left
-    out."""
+    snapshot lacks the file's content. The phone's data through :func:`tracker.formats.read_phone`
+    (what ``humantrack track`` reads); the waypoints from the ``TYPE_WAYPOINT`` lines."""
     proc = subprocess.run(
         ["git", f"--git-dir={gitdir}", "show", f"HEAD:{name}"], capture_output=True, check=False
     )
     if proc.returncode != 0:
         return None
-    text = proc.stdout.decode("utf-8", "replace")
-    rows: dict[str, list[tuple[int, float, float, float]]] = {c: [] for c in CODES.values()}
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / Path(name).name
+        path.write_bytes(proc.stdout)
+        rec = read_phone(path)
     wp: list[tuple[int, float, float]] = []
-    for line in text.splitlines():
-        if line.startswith("#"):
-            continue
+    for line in proc.stdout.decode("utf-8", "replace").splitlines():
         f = line.split("\t")
-        if len(f) < 4:
-            continue
-        try:
-            if f[1] in CODES:
-                rows[CODES[f[1]]].append((int(f[0]), float(f[2]), float(f[3]), float(f[4])))
-            elif f[1] == "TYPE_WAYPOINT":
+        if len(f) >= 4 and f[1] == "TYPE_WAYPOINT":
+            try:
                 wp.append((int(f[0]), float(f[2]), float(f[3])))
-        except (ValueError, IndexError):
-            continue
-    chunks = []
-    for sensor, r in rows.items():
-        if not r:
-            continue
-        a = np.array(r)
-        a = a[np.argsort(a[:, 0], kind="stable")]
-        t = a[:, 0].astype(np.int64) * NS_PER_MS
-        keep = np.r_[True, np.diff(t) > 0]
-        chunks.append(ImuChunk(sensor, t[keep], a[keep, 1:4].copy()))
+            except ValueError:
+                continue
     wp.sort()
     t_ns = np.array([w[0] for w in wp], dtype=np.int64) * NS_PER_MS
     xy = np.array([[w[1], w[2]] for w in wp], dtype=float).reshape(-1, 2)
-    return chunks, t_ns, xy
+    return list(rec.chunks.values()), t_ns, xy
 
 
 def score(
@@ -182,10 +165,6 @@ def turn_disagreement(chunks: list[ImuChunk], t_ns: np.ndarray, xy: np.ndarray) 
 
 def ipin_checks(gitdir: str, settings: list[tuple[float, ...]], q: float) -> None:
     """The turn agreement and the CV filter on the IPIN 2023 development walks."""
-    import tempfile
-
-    from tracker.formats import read_phone
-
     walks = []
     for w in b.DEV_WALKS:
         with tempfile.TemporaryDirectory() as d:

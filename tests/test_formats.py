@@ -184,6 +184,88 @@ def test_getsensordata_without_header_date_starts_at_epoch_zero(tmp_path):
     assert "Date of creation" in rec.notes[0]
 
 
+# ---------------------------------------------------------------- Indoor Location Competition 2.0 trace
+
+ILC_T0_MS = 1_574_659_531_598
+
+
+def _ilc_trace(tmp_path, body_lines, name="5dda14a2c5b77e0006b17533.txt"):
+    """A trace in the competition's layout (tab-separated, '#' header lines, Unix ms)."""
+    head = [
+        f"#\tstartTime:{ILC_T0_MS}",
+        "#\tSiteID:5a0546857ecc773753327266\tSiteName:test\tFloorId:f\tFloorName:F1",
+        "#\tBrand:OPPO\tModel:PBCM10\tAndroidName:8.1.0\tAPILevel:27\t",
+    ]
+    p = tmp_path / name
+    p.write_text("\n".join(head + body_lines) + "\n", encoding="utf-8")
+    return p
+
+
+def _ilc_samples(n=50, types=("TYPE_ACCELEROMETER", "TYPE_GYROSCOPE", "TYPE_MAGNETIC_FIELD")):
+    lines = [f"{ILC_T0_MS}\tTYPE_WAYPOINT\t196.41757\t117.84907"]
+    for k in range(n):
+        t = ILC_T0_MS + 20 * k
+        for ty in types:
+            vals = {"TYPE_ACCELEROMETER": (-1.7, -0.27, 9.6), "TYPE_GYROSCOPE": (0.01 * k, 0.0, 0.1)}.get(
+                ty, (20.1, 16.2, -32.2)
+            )
+            extra = "\t0.0\t0.0\t0.0" if ty.endswith("_UNCALIBRATED") else ""
+            lines.append(f"{t}\t{ty}\t{vals[0]}\t{vals[1]}\t{vals[2]}{extra}\t3")
+        if k % 10 == 0:
+            lines.append(f"{t}\tTYPE_WIFI\tssid\t0e:74:9c:a7:b2:e4\t-43\t5805\t{t}")
+            lines.append(f"{t}\tTYPE_ROTATION_VECTOR\t-0.0085\t0.0513\t0.3625\t3")
+    return lines
+
+
+def test_ilc_trace_is_detected_and_read_in_unix_ms(tmp_path):
+    rec = read_phone(_ilc_trace(tmp_path, _ilc_samples()))
+    assert rec.kind == "ilc" and rec.platform == "android" and rec.device_id == "OPPO PBCM10"
+    acc = rec.chunks["totalacceleration"]  # TYPE_ACCELEROMETER includes gravity
+    np.testing.assert_array_equal(acc.t_ns, (ILC_T0_MS + 20 * np.arange(50)) * 1_000_000)
+    np.testing.assert_allclose(acc.xyz[0], [-1.7, -0.27, 9.6])
+    np.testing.assert_allclose(rec.chunks["gyroscope"].xyz[3], [0.03, 0.0, 0.1])
+    assert len(rec.chunks["magnetometer"]) == 50 and rec.uncalibrated == ()
+    assert rec.ignored == {"TYPE_WIFI": 5, "TYPE_ROTATION_VECTOR": 5}
+    assert rec.notes == ["1 TYPE_WAYPOINT lines (the surveyor's positions on the floor plan, m) not used"]
+
+
+def test_ilc_uncalibrated_streams_stand_in_for_missing_calibrated_ones(tmp_path):
+    types = (
+        "TYPE_ACCELEROMETER",
+        "TYPE_GYROSCOPE_UNCALIBRATED",
+        "TYPE_MAGNETIC_FIELD",
+        "TYPE_MAGNETIC_FIELD_UNCALIBRATED",
+    )
+    rec = read_phone(_ilc_trace(tmp_path, _ilc_samples(types=types)))
+    assert set(rec.chunks) == {"totalacceleration", "gyroscope", "magnetometer"}
+    assert rec.uncalibrated == ("gyroscope",)  # the calibrated magnetometer is there: it is used
+
+
+def test_ilc_broken_lines_follow_the_one_percent_rule(tmp_path):
+    lines = _ilc_samples(n=400)
+    k = next(i for i, line in enumerate(lines) if i > 100 and "\tTYPE_ACCELEROMETER\t" in line)
+    lines[k] = lines[k].rsplit("\t", 3)[0]  # cut short: too few values
+    rec = read_phone(_ilc_trace(tmp_path, lines))
+    assert len(rec.chunks["totalacceleration"]) + len(rec.chunks["gyroscope"]) == 799
+    assert any("malformed and skipped" in n for n in rec.notes)
+    few = _ilc_samples(n=5)
+    few[1] = few[1].replace("-1.7", "abc")  # the first accelerometer line: 1 of 5 is too many
+    with pytest.raises(FormatError, match="to be a number") as e:
+        read_phone(_ilc_trace(tmp_path, few))
+    assert e.value.line == 3 + 2  # three header lines, then the second body line
+    with pytest.raises(FormatError, match="TYPE_ACCELEROMETER, TYPE_GYROSCOPE"):
+        read_phone(_ilc_trace(tmp_path, [f"{ILC_T0_MS}\tTYPE_WAYPOINT\t1.0\t2.0"]))
+
+
+def test_ilc_trace_tracks_with_the_track_command(tmp_path):
+    """``humantrack track`` takes the trace as it takes any phone recording."""
+    from server.cli.track import main as track_main
+
+    out = tmp_path / "track.csv"
+    assert track_main(["--phone", str(_ilc_trace(tmp_path, _ilc_samples(n=300))), "-o", str(out)]) == 0
+    assert out.read_text().startswith("time_ns,x,y,heading_rad,source,activity,step_length_m")
+
+
 # ---------------------------------------------------------------- Oxford
 
 

@@ -2,7 +2,7 @@
 
 One module per format family (../shared/DESIGN.md, "File formats"): :mod:`~tracker.formats.phone`
 (:func:`read_phone` detects which of :mod:`~tracker.formats.sensorlogger`,
-:mod:`~tracker.formats.getsensordata` and :mod:`~tracker.formats.oxford`), :mod:`~tracker.formats.uwb`,
+:mod:`~tracker.formats.getsensordata`, :mod:`~tracker.formats.ilc` and :mod:`~tracker.formats.oxford`), :mod:`~tracker.formats.uwb`,
 :mod:`~tracker.formats.site` and :mod:`~tracker.formats.track`; :mod:`~tracker.formats.common` holds
 what they share. Readers return the value types of :mod:`tracker.types`; writers write exactly the
 formats the readers read back unchanged. :mod:`~tracker.formats.sensorlogger_push` is the columnar

@@ -24,7 +24,7 @@ T = TypeVar("T")
 #: Characters of an offending line quoted in an error message.
 QUOTE_CHARS = 80
 #: The phone formats :func:`tracker.formats.phone.read_phone` reads (:attr:`PhoneRecording.kind`).
-PHONE_KINDS = ("sensorlogger-jsonl", "sensorlogger-csv", "getsensordata", "oxford")
+PHONE_KINDS = ("sensorlogger-jsonl", "sensorlogger-csv", "getsensordata", "ilc", "oxford")
 
 
 class FormatError(ValueError):

@@ -2,6 +2,7 @@
 
 - Sensor Logger HTTP Push as JSON Lines, or its "Zipped CSV" export (:mod:`tracker.formats.sensorlogger`);
 - a GetSensorData / IPIN competition logfile (:mod:`tracker.formats.getsensordata`);
+- an Indoor Location Competition 2.0 trace (:mod:`tracker.formats.ilc`);
 - an Oxford step-counter CSV (:mod:`tracker.formats.oxford`).
 
 Sensor names follow :data:`tracker.types.SENSORS`.
@@ -20,12 +21,14 @@ from tracker.formats.common import (
     read_text,
 )
 from tracker.formats.getsensordata import read_getsensordata
+from tracker.formats.ilc import looks_like_ilc, read_ilc
 from tracker.formats.oxford import read_oxford
 from tracker.formats.sensorlogger import read_sensorlogger_export, read_sensorlogger_jsonl
 
 _PHONE_EXPECTED = (
     "expected a phone recording: Sensor Logger push JSON Lines, a Sensor Logger zipped-CSV "
-    "export (folder or .zip), a GetSensorData/IPIN logfile or an Oxford step-counter CSV"
+    "export (folder or .zip), a GetSensorData/IPIN logfile, an Indoor Location Competition trace or an "
+    "Oxford step-counter CSV"
 )
 
 
@@ -50,6 +53,8 @@ def read_phone(path: str | Path) -> PhoneRecording:
         raise FormatError(p, None, f"{_PHONE_EXPECTED}; found an empty file")
     if first.startswith("{"):
         return read_sensorlogger_jsonl(p, text)
+    if looks_like_ilc(first):
+        return read_ilc(p, text)
     if first.startswith("%") or re.match(r"^[A-Z0-9]{4};", first):
         return read_getsensordata(p, text)
     fields = first.split(",")
