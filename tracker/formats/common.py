@@ -238,6 +238,32 @@ def without_broken_rows(
         return read(good)
 
 
+@dataclass
+class UncodedLines:
+    """The lines of a line-coded phone file (GetSensorData, an Indoor Location Competition trace)
+    that carry no code: counted, the first one's error kept (the file may be something else
+    altogether: no error is built for the others). :meth:`settle`: at most
+    ``MAX_MALFORMED_SHARE`` of the file's lines are skipped with a note; more refuse the file at
+    the first."""
+
+    expected: str  # what a line should be, for the error ("a 'CODE;...' line or a '%' comment")
+    count: int = 0
+    first: FormatError | None = None
+
+    def add(self, path: str, line: int, text: str) -> None:
+        self.count += 1
+        if self.first is None:
+            self.first = FormatError(path, line, f"expected {self.expected}; found {quote(text)}")
+
+    def settle(self, n_lines: int, what: str, notes: list[str]) -> None:
+        """Raise the first one's error when there are too many, else add the note (if any)."""
+        if self.first is None:
+            return
+        if self.count > MAX_MALFORMED_SHARE * n_lines:
+            raise self.first
+        notes.append(skipped_note(what, self.count, n_lines, self.first))
+
+
 def skipped_note(what: str, n_bad: int, n: int, first: FormatError) -> str:
     """The note of :func:`without_broken_rows`."""
     return f"{n_bad} of {n} {what} malformed and skipped, the first at line {first.line}: {first.message}"

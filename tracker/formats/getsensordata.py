@@ -13,16 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from tracker.formats.common import (
-    MAX_MALFORMED_SHARE,
     FormatError,
     PhoneRecording,
     ReferencePoint,
     Row,
+    UncodedLines,
     collect_streams,
     column,
-    quote,
     require_fields,
-    skipped_note,
     without_broken_rows,
 )
 from tracker.units import NS_PER_S
@@ -101,8 +99,7 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
     by_code: dict[str, list[Row]] = {c: [] for c in GSD_CODES}
     posi: list[Row] = []
     ignored: dict[str, int] = {}
-    n_uncoded = 0  # lines without a code ...
-    first_uncoded: FormatError | None = None  # ... and the error of the first
+    uncoded = UncodedLines("a 'CODE;...' line (ACCE, GYRO, MAGN, POSI, ...) or a '%' comment")
     n_lines = 0
     for no, line in enumerate(text.splitlines(), 1):
         s = line.strip()
@@ -115,13 +112,7 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
         fields = s.split(";")
         code = fields[0].strip().upper()
         if not re.fullmatch(r"[A-Z0-9]{4}", code):
-            n_uncoded += 1
-            if first_uncoded is None:
-                first_uncoded = FormatError(
-                    spath,
-                    no,
-                    f"expected a 'CODE;...' line (ACCE, GYRO, MAGN, POSI, ...) or a '%' comment; found {quote(s)}",
-                )
+            uncoded.add(spath, no, s)
             continue
         if code in by_code:
             by_code[code].append((no, fields))
@@ -131,10 +122,7 @@ def read_getsensordata(path: Path, text: str) -> PhoneRecording:
             ignored[code] = ignored.get(code, 0) + 1
     base_ns, note = _gsd_base_epoch_ns(header)
     notes = [note] if note else []
-    if first_uncoded is not None:
-        if n_uncoded > MAX_MALFORMED_SHARE * n_lines:
-            raise first_uncoded
-        notes.append(skipped_note("lines without a code", n_uncoded, n_lines, first_uncoded))
+    uncoded.settle(n_lines, "lines without a code", notes)
     streams: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
     for code, rows in by_code.items():
         if not rows:

@@ -17,15 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from tracker.formats.common import (
-    MAX_MALFORMED_SHARE,
     FormatError,
     PhoneRecording,
     Row,
+    UncodedLines,
     collect_streams,
     column,
-    quote,
     require_fields,
-    skipped_note,
     without_broken_rows,
 )
 
@@ -63,8 +61,8 @@ def read_ilc(path: Path, text: str) -> PhoneRecording:
     ignored: dict[str, int] = {}
     header: dict[str, str] = {}
     waypoints = 0
-    n_bad, n_lines = 0, 0
-    first_bad: FormatError | None = None
+    n_lines = 0
+    uncoded = UncodedLines("a 'TIME<tab>TYPE_...<tab>values' line or a '#' header")
     for no, line in enumerate(text.splitlines(), 1):
         s = line.rstrip("\r\n")
         if not s.strip():
@@ -79,13 +77,7 @@ def read_ilc(path: Path, text: str) -> PhoneRecording:
         fields = s.split("\t")
         kind = fields[1].strip() if len(fields) > 1 else ""
         if not re.fullmatch(r"TYPE_[A-Z0-9_]+", kind):
-            n_bad += 1
-            if first_bad is None:
-                first_bad = FormatError(
-                    spath,
-                    no,
-                    f"expected a 'TIME<tab>TYPE_...<tab>values' line or a '#' header; found {quote(s)}",
-                )
+            uncoded.add(spath, no, s)
             continue
         if kind in by_type:
             by_type[kind].append((no, fields))
@@ -94,10 +86,7 @@ def read_ilc(path: Path, text: str) -> PhoneRecording:
         else:
             ignored[kind] = ignored.get(kind, 0) + 1
     notes: list[str] = []
-    if first_bad is not None:
-        if n_bad > MAX_MALFORMED_SHARE * n_lines:
-            raise first_bad
-        notes.append(skipped_note("lines without a TYPE_", n_bad, n_lines, first_bad))
+    uncoded.settle(n_lines, "lines without a TYPE_", notes)
     streams: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
     for kind, rows in by_type.items():
         if not rows:
