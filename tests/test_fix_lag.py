@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 from functools import lru_cache
 
 import numpy as np
@@ -85,17 +86,24 @@ def _poses(out: TrackerOutput) -> np.ndarray:
     return np.array([[p.t_ns, p.x, p.y] for p in out.poses if p.source == "fused"])
 
 
-def _deliver(rec, chunk_s: float, uwb_delay_windows: int, settings=None) -> TrackerOutput:
+def _deliver(
+    rec, chunk_s: float, uwb_delay_windows: int, settings=None, every_s: float = 0.0
+) -> TrackerOutput:
     """Feed the recording with phone chunks of ``chunk_s`` and each UWB batch held back by
-    ``uwb_delay_windows`` windows (a slower UWB path), draining after every message."""
+    ``uwb_delay_windows`` windows (a slower UWB path), draining after every message. every_s:
+    only the fixes in the first 0.1 s of every ``every_s`` of the walk (sparse fixes; 0: all)."""
     tr = PersonTracker(settings, rec.site)
     out = TrackerOutput()
     held: list[list[UwbFixes]] = []
+    t0 = int(rec.truth.t_ns[0])
     for item in rec.stream(chunk_s):
         if isinstance(item, ImuChunk):
             tr.feed_imu(item)
             out.extend(tr.drain())
             continue
+        if every_s:
+            k = (item.t_ns - t0) % int(every_s * 1e9) < 100_000_000
+            item = UwbFixes(item.t_ns[k], item.x[k], item.y[k], item.z[k], item.quality[k])
         held.append([item])
         if len(held) > uwb_delay_windows:
             for f in held.pop(0):
@@ -132,3 +140,50 @@ def test_delivery_speed_and_chunking_do_not_change_the_track(settings):
         err = np.hypot(gx - ref[:, 1], gy - ref[:, 2])
         assert float(np.max(err)) < (0.02 if settings is None else 0.05)
         assert float(np.percentile(err, 99)) < 0.02
+
+
+def test_delivery_speed_and_chunking_do_not_change_the_track_with_sparse_fixes():
+    """The same with a fix every 10 s, where the heading comes from the walk's shape over two
+    fixes and the position's variance from the chord walked between them, and with the UWB path
+    up to 2 s slower than the phone's: that is longer than the tracker waits for UWB that looks
+    active (a fix 10 s ago does not), so the horizon waits as long as UWB has been late
+    (``uwb_delay_max_s``). Only the first fix, before any delay is known, lands late: the track
+    is the same to 2 cm (it was up to 12 m off with the UWB path 1-2 s slower)."""
+    rec = _rec()
+
+    def on_site(out: TrackerOutput) -> np.ndarray:
+        return np.array([[p.t_ns, p.x, p.y] for p in out.on_site("fused")])
+
+    ref = on_site(_deliver(rec, 0.25, 0, every_s=10.0))
+    assert len(ref) > 100
+    for chunk_s, delay in ((0.1, 0), (0.05, 1), (1.0, 1), (1.0, 2), (0.5, 3)):
+        got = on_site(_deliver(rec, chunk_s, delay, every_s=10.0))
+        assert abs(len(got) - len(ref)) <= 2
+        t = ref[:, 0].astype(float)
+        gx = np.interp(t, got[:, 0].astype(float), got[:, 1])
+        gy = np.interp(t, got[:, 0].astype(float), got[:, 2])
+        assert float(np.max(np.hypot(gx - ref[:, 1], gy - ref[:, 2]))) < 0.02
+
+
+def test_the_uwb_delay_waited_for_is_the_latest_of_the_last_half_minute_and_capped():
+    """The horizon waits as long as UWB has come late behind the phone lately: the most over the
+    batches fed in the last ``uwb_delay_memory_s`` of phone time, at most ``uwb_delay_max_s`` (a
+    spool minutes late waits no more than that, and is forgotten)."""
+    from tracker.uwb_intake import UwbIntake
+
+    s = TrackerSettings()
+    intake = UwbIntake(s, None)
+    counts: dict[str, int] = collections.defaultdict(int)
+    sec = 10**9
+
+    def feed(t_s: float, phone_s: float) -> float:
+        f = UwbFixes(np.array([int(t_s * sec)]), np.zeros(1), np.zeros(1))
+        intake.add_fixes(f, 0.0, counts, int(phone_s * sec))
+        return intake.delay_ns / sec
+
+    assert feed(10.0, 9.0) == 0.0  # ahead of the phone: nothing to wait for
+    assert feed(12.0, 14.0) == 2.0
+    assert feed(40.0, 40.5) == 2.0  # the 2 s of 26 s ago still count
+    assert feed(50.0, 50.2) == 0.5  # forgotten after 30 s: the latest since
+    assert feed(60.0, 300.0) == s.uwb_delay_max_s  # a spool: capped
+    assert feed(331.0, 331.1) == pytest.approx(0.1)

@@ -180,12 +180,12 @@ class PersonTracker:
 
     def feed_uwb_fixes(self, fixes: UwbFixes) -> None:
         """UWB master positions (GF, master clock). Non-finite and far-off-site fixes are refused."""
-        self._uwb.add_fixes(fixes, self.clock_offset_ns, self._counts)
+        self._uwb.add_fixes(fixes, self.clock_offset_ns, self._counts, self._phone.last_seen())
         self._dirty = True
 
     def feed_uwb_ranges(self, ranges: UwbRanges) -> None:
         """Raw anchor ranges (master clock). Ranges to anchors the site does not know are counted."""
-        self._uwb.add_ranges(ranges, self.clock_offset_ns, self._counts)
+        self._uwb.add_ranges(ranges, self.clock_offset_ns, self._counts, self._phone.last_seen())
         self._dirty = True
 
     def finish(self) -> None:
@@ -310,6 +310,7 @@ class PersonTracker:
             self._released_t,
             open_since,
             self.s,
+            self._uwb.delay_ns,
         )
 
     def _run_filter(self) -> None:

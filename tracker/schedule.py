@@ -28,6 +28,7 @@ def horizon(
     released_t: int | None,
     open_step_since: int | None,
     s: TrackerSettings,
+    uwb_delay_ns: int = 0,
 ) -> int:
     """Phone time (ns) up to which the filter may process steps and UWB data.
 
@@ -51,6 +52,10 @@ def horizon(
     h = released_t - reorder
     if uwb_last_t is not None and imu_seen_t is not None and imu_seen_t - uwb_last_t <= absent:
         h = min(h, uwb_last_t)  # UWB active: wait until it has passed h too (it may come later)
+    if uwb_delay_ns and uwb_last_t is not None and imu_seen_t is not None:
+        # UWB has arrived this late behind the phone: wait as long for what may still come (sparse
+        # fixes, whose last is too old to say that UWB is active, and a master that posts late).
+        h = min(h, imu_seen_t - uwb_delay_ns)
     if open_step_since is not None:
         hold = int(s.max_uwb_hold_s * 1e9)
         h = min(h, max(open_step_since - 1, released_t - hold))

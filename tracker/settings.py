@@ -36,6 +36,17 @@ class TrackerSettings:
     imu_absent_s: float = 2.0
     #: Longest time a UWB fix waits for the step that contains it to be detected.
     max_uwb_hold_s: float = 1.2
+    #: UWB data that arrives behind the phone's (a master posting late, a slower network path) is
+    #: waited for by as much as it has been late, up to this (s): the filter's horizon stays that far
+    #: behind the phone's newest sample, so that late fixes are used at their own time, as offline;
+    #: within imu_absent_s of the last UWB datum the filter waits for UWB anyway. Sparse fixes (one
+    #: every 10 s, delivered 2 s late) otherwise landed behind the filter and moved the track by up
+    #: to 12 m from the same data delivered on time ...
+    uwb_delay_max_s: float = 3.0
+    #: ... as late as the latest of the batches fed over this much phone time (s): a spike (a spool
+    #: after a Wi-Fi outage, which the server re-tracks) is forgotten, and the live pose's latency
+    #: comes back to the phone's.
+    uwb_delay_memory_s: float = 30.0
 
     # --- frames (gravity, vertical axis) ----------------------------------------------------------
     #: Time constant of the gravity low-pass that finds "up" for any phone mounting (s).

@@ -89,6 +89,11 @@ class UwbIntake:
         self.first_t: int | None = None
         self.last_t: int | None = None
         self.ranges_seen_t: int | None = None
+        #: How far behind the phone's newest sample the UWB data has arrived (ns: the most over the
+        #: batches fed in the last ``uwb_delay_memory_s`` of phone time, at most ``uwb_delay_max_s``):
+        #: the filter's horizon waits that much for it (schedule.horizon).
+        self.delay_ns = 0
+        self._delays: deque[tuple[int, int]] = deque()  # (phone time fed at, delay ns), delays decreasing
         self.set_site(site)
 
     def set_site(self, site: Site | None) -> None:
@@ -96,15 +101,44 @@ class UwbIntake:
         self.anchors = site.anchor_xyz() if site is not None else {}
         self.bounds = site.bounds(self.s.site_margin_m) if site is not None else None
 
-    def add_fixes(self, fixes: UwbFixes, offset_ns: float, counts: dict[str, int]) -> None:
-        """Queue master fixes (:func:`queue_fixes`); offset_ns: UWB master minus phone clock (ns)."""
-        for t in queue_fixes(fixes, self.bounds, self.fixes, counts):
+    def add_fixes(
+        self, fixes: UwbFixes, offset_ns: float, counts: dict[str, int], phone_seen: int | None = None
+    ) -> None:
+        """Queue master fixes (:func:`queue_fixes`); offset_ns: UWB master minus phone clock (ns);
+        phone_seen: the phone's newest sample fed so far (ns, phone clock; None: none)."""
+        accepted = queue_fixes(fixes, self.bounds, self.fixes, counts)
+        for t in accepted:
             self._note(t, offset_ns)
+        self._note_delay(accepted, offset_ns, phone_seen)
 
-    def add_ranges(self, ranges: UwbRanges, offset_ns: float, counts: dict[str, int]) -> None:
-        """Queue raw ranges (:func:`queue_ranges`); offset_ns: UWB master minus phone clock (ns)."""
-        for t in queue_ranges(ranges, self.anchors, self.ranges, counts):
+    def add_ranges(
+        self, ranges: UwbRanges, offset_ns: float, counts: dict[str, int], phone_seen: int | None = None
+    ) -> None:
+        """Queue raw ranges (:func:`queue_ranges`); offset_ns: UWB master minus phone clock (ns);
+        phone_seen: as :meth:`add_fixes`."""
+        accepted = queue_ranges(ranges, self.anchors, self.ranges, counts)
+        for t in accepted:
             self._note(t, offset_ns)
+        self._note_delay(accepted, offset_ns, phone_seen)
+
+    def _note_delay(self, accepted: list[int], offset_ns: float, phone_seen: int | None) -> None:
+        """The data's delay behind the phone: the phone's newest sample minus the batch's first
+        datum (phone clock), at most ``uwb_delay_max_s``; :attr:`delay_ns` is the most over the
+        last ``uwb_delay_memory_s`` (a monotone queue: a spike, a spool after an outage, is
+        forgotten, and the live pose's latency comes back)."""
+        if phone_seen is None:
+            return
+        memory = int(self.s.uwb_delay_memory_s * 1e9)
+        q = self._delays
+        while q and q[0][0] < phone_seen - memory:
+            q.popleft()
+        if accepted:
+            late = min(phone_seen - int(accepted[0] - offset_ns), int(self.s.uwb_delay_max_s * 1e9))
+            if late > 0:
+                while q and q[-1][1] <= late:
+                    q.pop()
+                q.append((phone_seen, late))
+        self.delay_ns = q[0][1] if q else 0
 
     def _note(self, t_uwb: int, offset_ns: float) -> None:
         t = int(t_uwb - offset_ns)
