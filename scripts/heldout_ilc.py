@@ -1,6 +1,7 @@
 """A second real-phone dataset, held out: the Indoor Location Competition 2.0 sample traces.
 
     python scripts/heldout_ilc.py GITDIR [--min-s 40] [--every 4] [--settings 1,1,0 10,0.3,0 ...]
+                                  [--setting NAME=VALUE ...] [--ipin IPIN_GITDIR]
 
 GITDIR: the git directory that the search tool's fetch made of the public repository
 ``github:location-competition/indoor-location-competition-20`` (Microsoft Research's sample data,
@@ -26,6 +27,8 @@ Nothing here is tuned on: it is a check on walks the tracker was not developed o
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
 import subprocess
 import sys
@@ -40,6 +43,7 @@ from server.cli import bench_realphones as b  # noqa: E402
 from server.cli.track import track_rows  # noqa: E402
 from tracker.formats import read_phone  # noqa: E402
 from tracker.person import run_tracker  # noqa: E402
+from tracker.settings import TrackerSettings  # noqa: E402
 from tracker.types import ImuChunk, UwbFixes  # noqa: E402
 
 NS_PER_MS = 1_000_000
@@ -83,16 +87,23 @@ def read_trace(gitdir: str, name: str) -> tuple[list[ImuChunk], np.ndarray, np.n
 
 
 def score(
-    chunks: list[ImuChunk], t_ns: np.ndarray, xy: np.ndarray, rate: float, sigma: float, outl: float
+    chunks: list[ImuChunk],
+    t_ns: np.ndarray,
+    xy: np.ndarray,
+    rate: float,
+    sigma: float,
+    outl: float,
+    settings: TrackerSettings | None = None,
 ) -> tuple[float, float] | None:
-    """(fixes alone, fused) mean error (m) at the waypoints but the first, as the IPIN bench."""
+    """(fixes alone, fused) mean error (m) at the waypoints but the first, as the IPIN bench;
+    settings: the tracker's (None: the defaults)."""
     t0 = int(t_ns[0])
     t_s = (t_ns - t0) / 1e9
     tf, fxy = b.synthesise_fixes(t_s, xy, rate, sigma, outl, b.SEED)
     tf_ns = t0 + np.round(tf * 1e9).astype(np.int64)
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
-    rows = track_rows(run_tracker(chunks, fixes=fixes), "fused")
+    rows = track_rows(run_tracker(chunks, fixes=fixes, settings=settings), "fused")
     if not rows:
         return None
     tt = np.array([p.t_ns for p in rows], dtype=float)
@@ -203,7 +214,18 @@ def main(argv: list[str] | None = None) -> int:
         help="the IPIN 2023 Track 3 git directory: the same two "
         "checks on its development walks, for comparison (their tracker figures: humantrack bench)",
     )
+    ap.add_argument(
+        "--setting",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a TrackerSettings field for a second fused figure, VALUE as JSON (repeatable)",
+    )
     a = ap.parse_args(argv)
+    other = None
+    if a.setting:
+        pairs = [text.partition("=") for text in a.setting]
+        other = dataclasses.replace(TrackerSettings(), **{k: json.loads(v) for k, _, v in pairs})
     if a.ipin:
         ipin_checks(a.ipin, [tuple(float(v) for v in s.split(",")) for s in a.settings], a.cv_q)
     settings = [tuple(float(v) for v in s.split(",")) for s in a.settings]
@@ -240,6 +262,10 @@ def main(argv: list[str] | None = None) -> int:
             f"worst {ratios.max():.2f}, {int((ratios > 1.1).sum())} above 1.1), "
             f"CV filter on the fixes {cv:.3f} m ({cv / fixes:.2f}×)"
         )
+        if other is not None:
+            alt = [r for _, c, t, xy in walks if (r := score(c, t, xy, rate, sigma, outl, other))]
+            fused2 = float(np.mean([r[1] for r in alt]))
+            print(f"    with {' '.join(a.setting)}: fused {fused2:.3f} m ({fused2 / fixes:.2f}×)")
     return 0
 
 
