@@ -89,10 +89,6 @@ class UwbIntake:
         self.first_t: int | None = None
         self.last_t: int | None = None
         self.ranges_seen_t: int | None = None
-        #: How far behind the phone's newest sample the UWB data has arrived (ns: the most over the
-        #: batches fed in the last ``uwb_delay_memory_s`` of phone time, at most ``uwb_delay_max_s``):
-        #: the filter's horizon waits that much for it (schedule.horizon).
-        self.delay_ns = 0
         self._delays: deque[tuple[int, int]] = deque()  # (phone time fed at, delay ns), delays decreasing
         self.set_site(site)
 
@@ -138,7 +134,13 @@ class UwbIntake:
                 while q and q[-1][1] <= late:
                     q.pop()
                 q.append((phone_seen, late))
-        self.delay_ns = q[0][1] if q else 0
+
+    @property
+    def delay_ns(self) -> int:
+        """How far behind the phone's newest sample the UWB data has arrived (ns: the most over the
+        batches fed in the last ``uwb_delay_memory_s`` of phone time, at most ``uwb_delay_max_s``):
+        the filter's horizon waits that much for it (schedule.horizon)."""
+        return self._delays[0][1] if self._delays else 0
 
     def _note(self, t_uwb: int, offset_ns: float) -> None:
         t = int(t_uwb - offset_ns)
