@@ -156,6 +156,14 @@ def test_fixes_20_s_apart_keep_the_last_few_for_the_fit_up_to_the_sparse_window(
     assert feed(s, 65.0) == [None] * 3  # 65 s apart: too old to fit together
 
 
+def _first_fix_every(f: UwbFixes, origin_ns: int, every_s: float) -> UwbFixes:
+    """The first fix of every ``every_s`` (s) counted from ``origin_ns``: a tag the anchors hear
+    only now and then."""
+    slot = (f.t_ns - origin_ns) // int(every_s * 10**9)
+    k = np.r_[True, np.diff(slot) > 0]
+    return UwbFixes(f.t_ns[k], f.x[k], f.y[k], f.z[k], f.quality[k])
+
+
 def test_a_fix_every_20_s_is_not_gated_and_gives_the_heading():
     """Sparse fixes on a simulated walk, one every 20 s: while the heading is unknown the position's
     variance grows with the PDR's chord (the walker went that far in some direction), so the next
@@ -166,20 +174,13 @@ def test_a_fix_every_20_s_is_not_gated_and_gives_the_heading():
     phone logs without holes here (a hole in the gyro between two fixes starts the fit again)."""
     scn = sim.SCENARIOS["paper_loop"](0)
     rec = sim.simulate(dataclasses.replace(scn, phone=dataclasses.replace(scn.phone, gap_prob_per_s=0.0)), 0)
-    kept: set[int] = set()
+    kept_t = _first_fix_every(rec.fixes, 0, 20.0).t_ns
 
     def sparse(f: UwbFixes) -> UwbFixes:
-        keep = []
-        for i, t in enumerate(f.t_ns.tolist()):
-            slot = t // (20 * 10**9)
-            if slot not in kept:
-                kept.add(slot)
-                keep.append(i)
-        k = np.array(keep, dtype=int)
+        k = np.isin(f.t_ns, kept_t)
         return UwbFixes(f.t_ns[k], f.x[k], f.y[k], f.z[k], f.quality[k])
 
     def run(settings):
-        kept.clear()
         return _run(rec, fixes=sparse, settings=settings)
 
     _, poses, _, events = run(TrackerSettings())
@@ -213,10 +214,7 @@ def test_a_heading_lost_to_an_imu_hole_with_sparse_fixes_is_not_run_away_from_th
         if isinstance(c, ImuChunk):
             k = ~((c.t_ns >= t0 + 35 * 10**9) & (c.t_ns < t0 + 37_500_000_000))
             chunks.append(ImuChunk(c.sensor, c.t_ns[k], c.xyz[k]))
-    f = rec.fixes
-    slot = (f.t_ns - t0) // (10 * 10**9)
-    keep = np.r_[True, np.diff(slot) > 0]
-    fixes = UwbFixes(f.t_ns[keep], f.x[keep], f.y[keep], f.z[keep], f.quality[keep])
+    fixes = _first_fix_every(rec.fixes, t0, 10.0)
     truth = np.stack([rec.truth.x, rec.truth.y], 1)
 
     def run(settings):
