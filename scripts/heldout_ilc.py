@@ -40,6 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from server.cli import bench_realphones as b  # noqa: E402
+from server.cli.bench_data import read_dataset_file  # noqa: E402
 from server.cli.track import track_rows  # noqa: E402
 from tracker.formats import read_phone  # noqa: E402
 from tracker.person import run_tracker  # noqa: E402
@@ -63,17 +64,15 @@ def read_trace(gitdir: str, name: str) -> tuple[list[ImuChunk], np.ndarray, np.n
     """(chunks, waypoint times ns (N,), waypoints m (N, 2)) of one trace, or None when the
     snapshot lacks the file's content. The phone's data through :func:`tracker.formats.read_phone`
     (what ``humantrack track`` reads); the waypoints from the ``TYPE_WAYPOINT`` lines."""
-    proc = subprocess.run(
-        ["git", f"--git-dir={gitdir}", "show", f"HEAD:{name}"], capture_output=True, check=False
-    )
-    if proc.returncode != 0:
+    data = read_dataset_file(gitdir, name)
+    if data is None:
         return None
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / Path(name).name
-        path.write_bytes(proc.stdout)
+        path.write_bytes(data)
         rec = read_phone(path)
     wp: list[tuple[int, float, float]] = []
-    for line in proc.stdout.decode("utf-8", "replace").splitlines():
+    for line in data.decode("utf-8", "replace").splitlines():
         f = line.split("\t")
         if len(f) >= 4 and f[1] == "TYPE_WAYPOINT":
             try:
