@@ -388,3 +388,20 @@ def test_recording_without_accelerometer_is_refused(tmp_path, capsys):
     write_phone_jsonl(phone, {"gyroscope": chunks["gyroscope"]}, "d", "s")
     assert main(["--phone", str(phone), "-o", str(tmp_path / "t.csv")]) == 2
     assert "expected accelerometer samples" in capsys.readouterr().err
+
+
+def test_source_smoothed_writes_the_fused_rows_smoothed_and_nearer_the_walk(walk_files, walk_run, tmp_path):
+    out = tmp_path / "s.csv"
+    rc = main(["--phone", str(walk_files["phone"]), "--uwb", str(walk_files["uwb"]), "--site",
+               str(walk_files["site"]), "--source", "smoothed", "-o", str(out)])  # fmt: skip
+    assert rc == 0
+    rows = read_track(out)
+    fused = _by_source(walk_run["track"])["fused"]
+    assert {p.source for p in rows} == {"smoothed"}
+    assert [p.t_ns for p in rows] == [p.t_ns for p in fused]  # one smoothed row per fused row
+    t_s = np.array([(p.t_ns - T0) / 1e9 for p in rows])
+    walking = (t_s > STILL_S + 2) & (t_s < STILL_S + WALK_S)
+    err_s = np.abs(np.array([p.x for p in rows]) - _truth_x(t_s))[walking]
+    err_f = np.abs(np.array([p.x for p in fused]) - _truth_x(t_s))[walking]
+    assert err_s.mean() < err_f.mean()
+    assert "smoothed" not in {p.source for p in walk_run["track"]}  # never part of "all"

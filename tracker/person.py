@@ -40,6 +40,7 @@ from tracker.lag import FixLag
 from tracker.pdr import PdrFrontEnd
 from tracker.phone_streams import PhoneStreams, imu_rate
 from tracker.settings import TrackerSettings
+from tracker.smoother import SmootherLog
 from tracker.step_update import FilterState, PendingStep
 from tracker.steps import BetaLearner, weinberg_length
 from tracker.types import (
@@ -76,13 +77,19 @@ class PersonTracker:
     """The online tracker of one person. See the module docstring.
 
     settings: TrackerSettings; site: anchors (needed for raw ranges) and bounds (fixes far outside
-    are refused); clock_offset_ns: prior of UWB master clock minus phone clock.
+    are refused); clock_offset_ns: prior of UWB master clock minus phone clock; smooth: log the
+    fused filter for :meth:`smoothed` (offline only: the log grows with the walk).
     """
 
     def __init__(
-        self, settings: TrackerSettings | None = None, site: Site | None = None, clock_offset_ns: int = 0
+        self,
+        settings: TrackerSettings | None = None,
+        site: Site | None = None,
+        clock_offset_ns: int = 0,
+        smooth: bool = False,
     ) -> None:
         self.s = settings or TrackerSettings()
+        self._smooth = SmootherLog() if smooth else None  # the fused filter's log (tracker/smoother.py)
         self.site = site
         # UWB master minus phone clock: the prior, what the fixes teach, what the walk shows.
         self.clock = ClockOffset(self.s, clock_offset_ns)
@@ -194,6 +201,15 @@ class PersonTracker:
         self._dirty = True
         self._phone_fed = True  # everything held is released now
         self._advance()
+
+    def smoothed(self) -> list[Pose]:
+        """Every fused pose emitted so far, smoothed over all the data processed so far
+        (:mod:`tracker.smoother`; source ``smoothed``). Needs ``smooth=True``; call it after
+        :meth:`finish` for the whole recording's."""
+        if self._smooth is None:
+            raise ValueError("this tracker was made without smooth=True")
+        self._advance()
+        return self._smooth.smoothed_poses(self.fused.x, self.fused.P)
 
     def drain(self) -> TrackerOutput:
         """Process what has been fed, and return everything emitted since the last drain.
@@ -415,6 +431,7 @@ class PersonTracker:
         )
         directed = fused and self._heading_lost
         course = self._fix_course(t, directed, covered) if fused and ds and not f.heading_known else None
+        x_before, P_before = f.x, f.P
         if course is not None:
             mpn = s.motion_position_noise_handheld if handheld else s.motion_position_noise
             f.x, f.P = step_update.predict_along(
@@ -429,6 +446,9 @@ class PersonTracker:
             f.x, f.P = step_update.predict(
                 f.x, f.P, f.heading_known, ds, dtheta, sigma_ds, sig_th, q, directed, spread
             )
+        if fused and self._smooth is not None:
+            follows = course is None and (f.heading_known or directed)
+            self._smooth.predicted(x_before, P_before, f.x, f.P, follows)
         if fused and f.heading_known and not self._relative:
             if not covered:
                 self._in_hole = True
@@ -553,9 +573,12 @@ class PersonTracker:
                 )
         if self._relative:
             trigger = RELATIVE  # not a position on the site (see Pose)
-        self._out.poses.append(f.pose(source, trigger, act, heading, L, self.beta))
+        pose = f.pose(source, trigger, act, heading, L, self.beta)
+        self._out.poses.append(pose)
         if f is self.fused:
             self._fused_drawn_t = int(f.t)
+            if self._smooth is not None:
+                self._smooth.emitted(pose)
 
     def _draw_between_steps(self, trigger: str) -> None:
         """The fused pose after a UWB correction, while no step has drawn it for
@@ -918,15 +941,19 @@ def run_tracker(
     site: Site | None = None,
     settings: TrackerSettings | None = None,
     clock_offset_ns: int = 0,
+    smooth: bool = False,
 ) -> TrackerOutput:
     """Run a whole recording through a PersonTracker (offline): IMU chunks (any pieces, or each
     sensor whole: cut on the window grid, :func:`tracker.feeding.imu_pieces`) in time order, UWB
     interleaved by phone-clock time (:func:`tracker.feeding.offline_order`; clock_offset_ns: UWB
     master minus phone, the prior), drained once per window of data
-    (:func:`tracker.feeding.feed_windows`). Returns everything it emitted."""
-    return feed_offline(
-        PersonTracker(settings, site, clock_offset_ns), chunks, fixes, ranges, clock_offset_ns
-    )
+    (:func:`tracker.feeding.feed_windows`). Returns everything it emitted; with ``smooth``, the
+    fused poses smoothed as well (:meth:`PersonTracker.smoothed`, source ``smoothed``)."""
+    tracker = PersonTracker(settings, site, clock_offset_ns, smooth=smooth)
+    out = feed_offline(tracker, chunks, fixes, ranges, clock_offset_ns)
+    if smooth:
+        out.poses.extend(tracker.smoothed())
+    return out
 
 
 __all__ = ["PersonTracker", "run_tracker", "MOTION", "STILL"]

@@ -1,6 +1,6 @@
 """``humantrack track``: track a recording offline and write DESIGN.md's track CSV.
 
-    humantrack track --phone PHONE [--uwb UWB.csv] [--site SITE.json] [--source fused|pdr|uwb|all]
+    humantrack track --phone PHONE [--uwb UWB.csv] [--site SITE.json] [--source fused|pdr|uwb|smoothed|all]
                      [--tag TAG] [--events EVENTS.csv] -o TRACK.csv
 
 PHONE is any recording :func:`tracker.formats.read_phone` reads (Sensor Logger push JSON Lines, a
@@ -8,7 +8,9 @@ Sensor Logger zipped-CSV export folder or .zip, a GetSensorData/IPIN logfile, an
 CSV). The track has one ``pdr`` and one ``fused`` row per detected step, ``fused`` rows between
 steps (about one a second after the fixes' corrections while no step draws the pose, and at a
 re-initialisation: rows with no step length), and one ``uwb`` row per UWB fix; ``--source`` keeps
-one kind. ``--uwb`` and ``--site`` are optional (PDR only); UWB ranges need
+one kind. ``--source smoothed`` writes the fused rows smoothed over the whole recording instead
+(:mod:`tracker.smoother`: each row also uses the data after it; not what a live map can show, so
+never part of ``all``). ``--uwb`` and ``--site`` are optional (PDR only); UWB ranges need
 the site's anchors. Problems with the input files are reported as "PATH:LINE: what was expected,
 what was found" on stderr with exit code 2.
 """
@@ -33,7 +35,7 @@ from tracker.formats import (
 )
 from tracker.types import ImuChunk, Pose, Site, TrackerOutput, UwbFixes, UwbRanges
 
-SOURCES = ("fused", "pdr", "uwb", "all")
+SOURCES = ("fused", "pdr", "uwb", "smoothed", "all")
 EXIT_USAGE = 2
 
 
@@ -74,14 +76,16 @@ def track(
     fixes: UwbFixes | None = None,
     ranges: UwbRanges | None = None,
     site: Site | None = None,
+    smooth: bool = False,
 ) -> TrackerOutput:
     """Run :func:`tracker.person.run_tracker` over a whole recording (it cuts the IMU on its
     window grid, :data:`tracker.feeding.OFFLINE_WINDOW_S`, and interleaves the UWB data by time).
 
-    chunks: sensor -> all samples (sorted). fixes / ranges: one tag's UWB data. site: needed for ranges."""
+    chunks: sensor -> all samples (sorted). fixes / ranges: one tag's UWB data. site: needed for
+    ranges. smooth: the smoothed fused poses as well (source ``smoothed``)."""
     from tracker.person import run_tracker
 
-    return run_tracker(chunks.values(), fixes=fixes, ranges=ranges, site=site)
+    return run_tracker(chunks.values(), fixes=fixes, ranges=ranges, site=site, smooth=smooth)
 
 
 def track_rows(out: TrackerOutput, source: str = "all") -> list[Pose]:
@@ -137,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         chunks = standardise(chunks, check)
     for note in rec.notes:
         print(f"{prog}: {rec.path}: {note}", file=sys.stderr)
-    out = track(chunks, fixes, ranges, site)
+    out = track(chunks, fixes, ranges, site, smooth=args.source == "smoothed")
     rows = track_rows(out, args.source)
     try:
         write_track_csv(args.output, rows)
@@ -146,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as e:
         print(f"{prog}: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
         return EXIT_USAGE
-    counts = {s: sum(1 for p in rows if p.source == s) for s in ("fused", "pdr", "uwb")}
+    counts = {s: sum(1 for p in rows if p.source == s) for s in ("fused", "pdr", "uwb", "smoothed")}
     truth = f" (the file's ground truth: {rec.truth_steps})" if rec.truth_steps is not None else ""
     n_fix = len(fixes) if fixes is not None else 0
     n_rng = len(ranges) if ranges is not None else 0
@@ -154,7 +158,9 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{Path(args.phone).name}: {len(out.steps)} steps{truth} in {rec.duration_s:.1f} s, "
         f"{rec.n_samples} IMU samples, {uwb_in}; wrote {len(rows)} rows "
-        f"({counts['fused']} fused, {counts['pdr']} pdr, {counts['uwb']} uwb) to {args.output}"
+        f"({counts['fused']} fused, {counts['pdr']} pdr, {counts['uwb']} uwb"
+        + (f", {counts['smoothed']} smoothed" if counts["smoothed"] else "")
+        + f") to {args.output}"
     )
     return 0
 

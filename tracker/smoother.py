@@ -1,0 +1,142 @@
+"""A fixed-interval smoother of the fused filter: the Rauch–Tung–Striebel pass, for offline tracks.
+
+The paper's filter (Eq. 8–12) is causal: the pose at t uses the data up to t, as a live map must.
+A track looked at afterwards (``humantrack track --source smoothed``, an incident's review) can
+use the data after t as well. With fixes a second or more apart, the forward filter's pose between
+two fixes knows only the last one, and an interpolation of the fixes knows both: the smoother
+gives the fused track that knowledge without losing the PDR's shape between them.
+
+The forward filter logs itself (:class:`SmootherLog`): before and after every prediction (Eq. 8,
+a step or a share of one, or a diffusion), its state and covariance. Everything the filter does
+between two predictions (a fix's correction, Eq. 10; a heading's, Eq. 12; an initialisation, the
+guard's re-initialisation) is taken as one measurement at that instant: the smoother needs only
+the posterior before each prediction and the prior after it. The prediction's Jacobian F is that
+of Eq. 8, ∂(x, y)/∂θ = (−Δy, Δx) for the position's change (Δx, Δy) when the displacement follows
+θ (heading known, or the last heading followed after an IMU hole), else the identity (the heading
+unknown: a step diffuses the position; a course from the fixes: not θ's). Eq. 8's Jacobians
+compose by adding their displacements, so any run of predictions has the same form.
+
+The backward pass (Rauch, Tung and Striebel 1965), from the last node N (the filter's state now):
+
+    C_k = P_k|k F_kᵀ P_k+1|k⁻¹
+    x_k|N = x_k|k + C_k (x_k+1|N − x_k+1|k)        (θ's difference wrapped)
+    P_k|N = P_k|k + C_k (P_k+1|N − P_k+1|k) C_kᵀ
+
+Each fused pose the filter emitted gets its node's smoothed state (source ``smoothed``; its
+heading stays NaN where the filter's was). The live tracker never smooths: the log grows by a
+node per prediction, which an offline run can afford and a shift-long live session need not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracker.types import Pose
+
+#: The source name of the smoothed poses.
+SMOOTHED = "smoothed"
+
+
+@dataclass
+class SmootherLog:
+    """The forward filter's predictions and emitted poses, in order (see the module docstring)."""
+
+    #: Per prediction: the posterior before it (x 3, P 3x3), the prior after it, and the
+    #: position's change with the displacement following θ (Δx, Δy m) or None (F = I).
+    before_x: list[NDArray[np.float64]] = field(default_factory=list)
+    before_P: list[NDArray[np.float64]] = field(default_factory=list)
+    after_x: list[NDArray[np.float64]] = field(default_factory=list)
+    after_P: list[NDArray[np.float64]] = field(default_factory=list)
+    coupling: list[tuple[float, float] | None] = field(default_factory=list)
+    #: The fused poses emitted, each with its node: the number of predictions before it.
+    poses: list[tuple[int, Pose]] = field(default_factory=list)
+
+    def predicted(
+        self,
+        x_before: NDArray[np.float64],
+        P_before: NDArray[np.float64],
+        x_after: NDArray[np.float64],
+        P_after: NDArray[np.float64],
+        follows_heading: bool,
+    ) -> None:
+        """One prediction of the filter: its state before and after (copied), and whether the
+        displacement followed θ (then F couples the position to θ, Eq. 8)."""
+        self.before_x.append(np.array(x_before, dtype=float))
+        self.before_P.append(np.array(P_before, dtype=float))
+        self.after_x.append(np.array(x_after, dtype=float))
+        self.after_P.append(np.array(P_after, dtype=float))
+        self.coupling.append(
+            (float(x_after[0] - x_before[0]), float(x_after[1] - x_before[1])) if follows_heading else None
+        )
+
+    def emitted(self, pose: Pose) -> None:
+        """A fused pose of the filter's current state (at the current node)."""
+        self.poses.append((len(self.before_x), pose))
+
+    def smoothed_poses(self, x_now: NDArray[np.float64], P_now: NDArray[np.float64]) -> list[Pose]:
+        """The emitted poses, smoothed over everything logged (the filter's state now: x_now,
+        P_now), source :data:`SMOOTHED`, in the order emitted."""
+        if not self.poses:
+            return []
+        xs, Ps = rts(self.before_x, self.before_P, self.after_x, self.after_P, self.coupling, x_now, P_now)
+        out = []
+        for k, p in self.poses:
+            x, P = xs[k], Ps[k]
+            heading = float(x[2]) if not math.isnan(p.heading) else float("nan")
+            out.append(replace(p, source=SMOOTHED, x=float(x[0]), y=float(x[1]), heading=heading, cov=P))
+        return out
+
+
+def _jacobian(coupling: tuple[float, float] | None) -> NDArray[np.float64]:
+    F = np.eye(3)
+    if coupling is not None:
+        F[0, 2], F[1, 2] = -coupling[1], coupling[0]
+    return F
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def rts(
+    before_x: list[NDArray[np.float64]],
+    before_P: list[NDArray[np.float64]],
+    after_x: list[NDArray[np.float64]],
+    after_P: list[NDArray[np.float64]],
+    coupling: list[tuple[float, float] | None],
+    x_now: NDArray[np.float64],
+    P_now: NDArray[np.float64],
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+    """The Rauch–Tung–Striebel backward pass over M predictions (module docstring): node k's
+    posterior is ``before_*[k]`` (k < M) or the state now (k = M), node k+1's prior
+    ``after_*[k]``, F_k from ``coupling[k]``. Returns the smoothed (x, P) of nodes 0..M.
+
+    A prior whose covariance cannot be inverted (a filter not yet placed) passes nothing back:
+    the smoothed node is the forward one."""
+    m = len(before_x)
+    xs: list[NDArray[np.float64]] = [np.empty(0)] * (m + 1)
+    Ps: list[NDArray[np.float64]] = [np.empty(0)] * (m + 1)
+    xs[m], Ps[m] = np.array(x_now, dtype=float), np.array(P_now, dtype=float)
+    for k in range(m - 1, -1, -1):
+        Pk, Pa = before_P[k], after_P[k]
+        F = _jacobian(coupling[k])
+        try:
+            # C = P_k F^T Pa^-1, Pa symmetric: C^T = Pa^-1 F P_k.
+            C = np.linalg.solve(Pa, F @ Pk).T
+        except np.linalg.LinAlgError:
+            xs[k], Ps[k] = before_x[k], Pk
+            continue
+        dx = xs[k + 1] - after_x[k]
+        dx[2] = _wrap(float(dx[2]))
+        x = before_x[k] + C @ dx
+        x[2] = _wrap(float(x[2]))
+        P = Pk + C @ (Ps[k + 1] - Pa) @ C.T
+        xs[k], Ps[k] = x, 0.5 * (P + P.T)
+    return xs, Ps
+
+
+__all__ = ["SMOOTHED", "SmootherLog", "rts"]
