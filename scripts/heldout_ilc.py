@@ -93,28 +93,36 @@ def score(
     sigma: float,
     outl: float,
     settings: TrackerSettings | None = None,
-) -> tuple[float, float] | None:
-    """(fixes alone, fused) mean error (m) at the waypoints but the first, as the IPIN bench;
-    settings: the tracker's (None: the defaults)."""
+    smoothed: bool = False,
+) -> tuple[float, float, float] | None:
+    """(fixes alone, fused, smoothed) mean error (m) at the waypoints but the first, as the IPIN
+    bench; settings: the tracker's (None: the defaults); smoothed: score the smoothed track too
+    (else NaN)."""
     t0 = int(t_ns[0])
     t_s = (t_ns - t0) / 1e9
     tf, fxy = b.synthesise_fixes(t_s, xy, rate, sigma, outl, b.SEED)
     tf_ns = t0 + np.round(tf * 1e9).astype(np.int64)
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
-    rows = track_rows(run_tracker(chunks, fixes=fixes, settings=settings), "fused")
+    out = run_tracker(chunks, fixes=fixes, settings=settings, smooth=smoothed)
+    rows = track_rows(out, "fused")
     if not rows:
         return None
     tt = np.array([p.t_ns for p in rows], dtype=float)
     X, Y = np.array([p.x for p in rows]), np.array([p.y for p in rows])
+    sm = track_rows(out, "smoothed") if smoothed else rows
+    ts, XS, YS = (np.array([getattr(p, k) for p in sm], dtype=float) for k in ("t_ns", "x", "y"))
     tfn = tf_ns.astype(float)
-    ef, eu = [], []
+    ef, eu, es = [], [], []
     for tw, (ex, ny) in zip(t_ns[1:].astype(float), xy[1:], strict=True):
         if tw < tt[0] or tw > tt[-1]:
             continue
         ef.append(math.hypot(np.interp(tw, tt, X) - ex, np.interp(tw, tt, Y) - ny))
         eu.append(math.hypot(np.interp(tw, tfn, fxy[:, 0]) - ex, np.interp(tw, tfn, fxy[:, 1]) - ny))
-    return (float(np.mean(eu)), float(np.mean(ef))) if ef else None
+        es.append(math.hypot(np.interp(tw, ts, XS) - ex, np.interp(tw, ts, YS) - ny))
+    if not ef:
+        return None
+    return float(np.mean(eu)), float(np.mean(ef)), float(np.mean(es)) if smoothed else float("nan")
 
 
 def cv_filter(t: np.ndarray, z: np.ndarray, sigma: float, q: float) -> np.ndarray:
@@ -220,6 +228,11 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME=VALUE",
         help="a TrackerSettings field for a second fused figure, VALUE as JSON (repeatable)",
     )
+    ap.add_argument(
+        "--smoothed",
+        action="store_true",
+        help="score the smoothed track as well (humantrack track --source smoothed; offline only)",
+    )
     a = ap.parse_args(argv)
     other = None
     if a.setting:
@@ -249,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         res = [
             (r, cv_score(t, xy, rate, sigma, outl, a.cv_q))
             for _, c, t, xy in walks
-            if (r := score(c, t, xy, rate, sigma, outl))
+            if (r := score(c, t, xy, rate, sigma, outl, smoothed=a.smoothed))
         ]
         fixes = float(np.mean([r[0][0] for r in res]))
         fused = float(np.mean([r[0][1] for r in res]))
@@ -261,6 +274,9 @@ def main(argv: list[str] | None = None) -> int:
             f"worst {ratios.max():.2f}, {int((ratios > 1.1).sum())} above 1.1), "
             f"CV filter on the fixes {cv:.3f} m ({cv / fixes:.2f}×)"
         )
+        if a.smoothed:
+            smooth = float(np.mean([r[0][2] for r in res]))
+            print(f"    smoothed (offline): {smooth:.3f} m ({smooth / fixes:.2f}×)")
         if other is not None:
             alt = [r for _, c, t, xy in walks if (r := score(c, t, xy, rate, sigma, outl, other))]
             fused2 = float(np.mean([r[1] for r in alt]))

@@ -256,3 +256,15 @@ def test_the_robustness_options_refuse_nonsense():
     ):
         with pytest.raises(SystemExit):
             rb.main(["/nowhere", *args])
+
+
+def test_smoothed_scores_the_smoothed_track_beside_the_same_fused_one():
+    """``--smoothed``: the smoothed track's figure, the causal one's unchanged."""
+    from pathlib import Path
+
+    text = (Path(__file__).parent / "fixtures" / "getsensordata.txt").read_bytes()
+    a, b = rb.run_walk(text, "w", 1.0, 1.0), rb.run_walk(text, "w", 1.0, 1.0, smoothed=True)
+    assert a is not None and b is not None
+    assert a.smoothed_m is None and b.smoothed_m is not None and math.isfinite(b.smoothed_m)
+    assert (a.fixes_m, a.fused_m) == (b.fixes_m, b.fused_m)
+    assert b.smoothed_m != b.fused_m

@@ -83,6 +83,8 @@ class WalkResult:
     nis_in_band: float
     gated: int
     events: dict[str, int]
+    #: The smoothed track's mean error (m; :mod:`tracker.smoother`), None when not asked for.
+    smoothed_m: float | None = None
 
     @property
     def ratio(self) -> float:
@@ -251,6 +253,7 @@ def run_walk(
     corr_s: float = 0.0,
     gyro_scale: float = 1.0,
     drop: float = 0.0,
+    smoothed: bool = False,
 ) -> WalkResult | None:
     """Track one walk with synthesised fixes (noise from ``seed``) and score it (None: no
     waypoints or no fused rows). shift_s: the fixes are stamped this much late (s), as by a
@@ -262,7 +265,8 @@ def run_walk(
     alone are interpolated across them, as the scorer does); corr_s: the fix noise correlated
     over this (s, :func:`correlate`); gyro_scale: the gyroscope's readings times this
     (:func:`scale_gyroscope`); drop: the share of the fixes lost at random (:func:`fix_drops`;
-    the fixes alone are interpolated across them)."""
+    the fixes alone are interpolated across them); smoothed: the smoothed track scored as well
+    (:mod:`tracker.smoother`, ``humantrack track --source smoothed``)."""
     from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
@@ -297,14 +301,16 @@ def run_walk(
         chunks = rotate_phone(chunks, rotate_deg)
     if gyro_scale != 1.0:
         chunks = scale_gyroscope(chunks, gyro_scale)
-    out = run_tracker(chunks, fixes=fixes, settings=settings)
+    out = run_tracker(chunks, fixes=fixes, settings=settings, smooth=smoothed)
     rows = track_rows(out, "fused")
     if not rows:
         return None
     tt = np.array([p.t_ns for p in rows], dtype=float)
     X = np.array([p.x for p in rows])
     Y = np.array([p.y for p in rows])
-    ef, eu = [], []
+    sm = track_rows(out, "smoothed") if smoothed else rows
+    ts, XS, YS = (np.array([getattr(p, k) for p in sm], dtype=float) for k in ("t_ns", "x", "y"))
+    ef, eu, es = [], [], []
     tfn = tf_true.astype(float)
     for r, (ex, ny) in zip(refs[1:], xy[1:], strict=True):
         tn = float(r.t_ns)
@@ -312,6 +318,7 @@ def run_walk(
             continue
         ef.append(math.hypot(np.interp(tn, tt, X) - ex, np.interp(tn, tt, Y) - ny))
         eu.append(math.hypot(np.interp(tn, tfn, fxy[:, 0]) - ex, np.interp(tn, tfn, fxy[:, 1]) - ny))
+        es.append(math.hypot(np.interp(tn, ts, XS) - ex, np.interp(tn, ts, YS) - ny))
     if not ef:
         return None
     nis_mean, nis_band, gated = nis_figures(out)
@@ -321,7 +328,15 @@ def run_walk(
             key = e.event if e.event == "clock_found" else f"{e.event}:{e.value}"
             counts[key] = counts.get(key, 0) + 1
     return WalkResult(
-        walk, float(np.mean(eu)), float(np.mean(ef)), len(ef), nis_mean, nis_band, gated, counts
+        walk,
+        float(np.mean(eu)),
+        float(np.mean(ef)),
+        len(ef),
+        nis_mean,
+        nis_band,
+        gated,
+        counts,
+        float(np.mean(es)) if smoothed else None,
     )
 
 
@@ -341,10 +356,11 @@ def realphones_figures(
     corr_s: float = 0.0,
     gyro_scale: float = 1.0,
     drop: float = 0.0,
+    smoothed: bool = False,
 ) -> dict[str, Any]:
     """Every setting's per-walk and pooled figures, JSON-ready; {'missing': why} when no source.
     seed: of the fix noise (the reference scorer's by default; others show how much a walk's
-    figure owes to one draw of the noise)."""
+    figure owes to one draw of the noise). smoothed: the smoothed track's figures as well."""
     if source is None:
         return {"missing": f"no logfiles given (--realphones GITDIR or ${ENV_VAR})"}
     say = progress or (lambda _msg: None)
@@ -361,6 +377,7 @@ def realphones_figures(
         "fix_corr_s": corr_s,
         "gyro_scale": gyro_scale,
         "fix_drop": drop,
+        "smoothed": smoothed,
         "settings": [],
     }
     variant = {
@@ -373,6 +390,7 @@ def realphones_figures(
         "corr_s": corr_s,
         "gyro_scale": gyro_scale,
         "drop": drop,
+        "smoothed": smoothed,
     }
     for name, rate, sigma, outl in settings_list:
         rows = []
@@ -395,6 +413,7 @@ def realphones_figures(
                         "fixes_m": r.fixes_m,
                         "fused_m": r.fused_m,
                         "ratio": r.ratio,
+                        "smoothed_m": r.smoothed_m,
                         "waypoints": r.waypoints,
                         "nis_mean": r.nis_mean,
                         "nis_in_band": r.nis_in_band,
@@ -406,6 +425,9 @@ def realphones_figures(
                 "fixes_m": fixes,
                 "fused_m": fused,
                 "ratio": fused / fixes if rows else float("nan"),
+                "smoothed_m": float(np.mean([r.smoothed_m for r in rows if r.smoothed_m is not None]))
+                if rows and smoothed
+                else None,
                 "worst_ratio": max((r.ratio for r in rows), default=float("nan")),
                 "nis_mean": float(np.nanmean([r.nis_mean for r in rows])) if rows else float("nan"),
                 "nis_in_band": float(np.nanmean([r.nis_in_band for r in rows])) if rows else float("nan"),
@@ -419,6 +441,7 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
     from rich.table import Table
 
     tables = []
+    smoothed = bool(fig.get("smoothed"))
     for s in fig["settings"]:
         shift = fig.get("clock_shift_s") or 0.0
         variant = f", fixes stamped {shift:g} s late" if shift else ""
@@ -439,17 +462,9 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
         t = Table(
             title=f"Real phones (IPIN 2023 Track 3, Torres-Sospedra et al., doi 10.5281/zenodo.8362205): {s['name']}{variant}"
         )
-        for c in (
-            "walk",
-            "waypoints",
-            "fixes m",
-            "fused m",
-            "fused/fixes",
-            "NIS mean",
-            "NIS in 95 % band",
-            "gated",
-            "events",
-        ):
+        cols = ["walk", "waypoints", "fixes m", "fused m", "fused/fixes"]
+        cols += ["smoothed m", "smoothed/fixes"] if smoothed else []
+        for c in (*cols, "NIS mean", "NIS in 95 % band", "gated", "events"):
             t.add_column(c)
         for w in s["walks"]:
             ev = ", ".join(f"{k}×{v}" for k, v in sorted(w["events"].items()))
@@ -459,6 +474,7 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
                 f"{w['fixes_m']:.2f}",
                 f"{w['fused_m']:.2f}",
                 f"{w['ratio']:.2f}",
+                *_smooth_cells(w, smoothed),
                 f"{w['nis_mean']:.2f}",
                 f"{100 * w['nis_in_band']:.0f} %",
                 str(w["gated"]),
@@ -470,6 +486,7 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
             f"{s['fixes_m']:.2f}",
             f"{s['fused_m']:.2f}",
             f"{s['ratio']:.2f} (worst {s['worst_ratio']:.2f})",
+            *_smooth_cells(s, smoothed),
             f"{s['nis_mean']:.2f}",
             f"{100 * s['nis_in_band']:.0f} %",
             "",
@@ -477,6 +494,13 @@ def realphones_tables(fig: dict[str, Any]) -> list[Any]:
         )
         tables.append(t)
     return tables
+
+
+def _smooth_cells(row: dict[str, Any], on: bool) -> list[str]:
+    """The smoothed track's cells of a table row (none when it was not scored)."""
+    if not on:
+        return []
+    return [f"{row['smoothed_m']:.2f}", f"{row['smoothed_m'] / row['fixes_m']:.2f}"]
 
 
 def run_and_print(arg: str | None, console: Any) -> dict[str, Any]:
@@ -528,7 +552,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m server.cli.bench_realphones GITDIR [WALK ...] [--setting N | --fixes
     RATE,SIGMA[,OUTLIERS]] [--seed N] [--clock-shift S] [--imu-holes EVERY,HOLE] [--without
     SENSOR] [--rotate X,Y,Z] [--nlos-bursts SHARE,SECONDS,METRES] [--fix-gaps EVERY,GAP]
-    [--fix-corr SECONDS] [--gyro-scale K] [--fix-drop SHARE]``: the tables alone."""
+    [--fix-corr SECONDS] [--gyro-scale K] [--fix-drop SHARE] [--smoothed]``: the tables alone."""
     import argparse
 
     from rich.console import Console
@@ -608,6 +632,12 @@ def main(argv: list[str] | None = None) -> int:
         help="lose each fix with probability SHARE, as a tag not heard or a packet lost (a "
         "robustness variant; default 0)",
     )
+    ap.add_argument(
+        "--smoothed",
+        action="store_true",
+        help="score the smoothed track as well (humantrack track --source smoothed: each pose also "
+        "uses the data after it; offline only)",
+    )
     a = ap.parse_args(argv)
     if not 0 <= a.fix_drop < 1:
         ap.error(f"--fix-drop: expected 0 ≤ SHARE < 1, got {a.fix_drop:g}")
@@ -655,6 +685,7 @@ def main(argv: list[str] | None = None) -> int:
         corr_s=a.fix_corr,
         gyro_scale=a.gyro_scale,
         drop=a.fix_drop,
+        smoothed=a.smoothed,
     )
     console = Console(width=200)
     if "missing" in fig:
