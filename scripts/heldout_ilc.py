@@ -110,7 +110,7 @@ def score(
         return None
     tt = np.array([p.t_ns for p in rows], dtype=float)
     X, Y = np.array([p.x for p in rows]), np.array([p.y for p in rows])
-    sm = track_rows(out, "smoothed") if smoothed else rows
+    sm = track_rows(out, "smoothed")  # empty unless smoothed
     ts, XS, YS = (np.array([getattr(p, k) for p in sm], dtype=float) for k in ("t_ns", "x", "y"))
     tfn = tf_ns.astype(float)
     ef, eu, es = [], [], []
@@ -119,10 +119,11 @@ def score(
             continue
         ef.append(math.hypot(np.interp(tw, tt, X) - ex, np.interp(tw, tt, Y) - ny))
         eu.append(math.hypot(np.interp(tw, tfn, fxy[:, 0]) - ex, np.interp(tw, tfn, fxy[:, 1]) - ny))
-        es.append(math.hypot(np.interp(tw, ts, XS) - ex, np.interp(tw, ts, YS) - ny))
+        if len(sm):
+            es.append(math.hypot(np.interp(tw, ts, XS) - ex, np.interp(tw, ts, YS) - ny))
     if not ef:
         return None
-    return float(np.mean(eu)), float(np.mean(ef)), float(np.mean(es)) if smoothed else float("nan")
+    return float(np.mean(eu)), float(np.mean(ef)), float(np.mean(es)) if es else float("nan")
 
 
 def cv_filter(t: np.ndarray, z: np.ndarray, sigma: float, q: float) -> np.ndarray:

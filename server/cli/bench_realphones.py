@@ -308,7 +308,7 @@ def run_walk(
     tt = np.array([p.t_ns for p in rows], dtype=float)
     X = np.array([p.x for p in rows])
     Y = np.array([p.y for p in rows])
-    sm = track_rows(out, "smoothed") if smoothed else rows
+    sm = track_rows(out, "smoothed")  # empty unless smoothed
     ts, XS, YS = (np.array([getattr(p, k) for p in sm], dtype=float) for k in ("t_ns", "x", "y"))
     ef, eu, es = [], [], []
     tfn = tf_true.astype(float)
@@ -318,7 +318,8 @@ def run_walk(
             continue
         ef.append(math.hypot(np.interp(tn, tt, X) - ex, np.interp(tn, tt, Y) - ny))
         eu.append(math.hypot(np.interp(tn, tfn, fxy[:, 0]) - ex, np.interp(tn, tfn, fxy[:, 1]) - ny))
-        es.append(math.hypot(np.interp(tn, ts, XS) - ex, np.interp(tn, ts, YS) - ny))
+        if len(sm):
+            es.append(math.hypot(np.interp(tn, ts, XS) - ex, np.interp(tn, ts, YS) - ny))
     if not ef:
         return None
     nis_mean, nis_band, gated = nis_figures(out)
@@ -336,7 +337,7 @@ def run_walk(
         nis_band,
         gated,
         counts,
-        float(np.mean(es)) if smoothed else None,
+        float(np.mean(es)) if es else None,
     )
 
 
