@@ -183,10 +183,10 @@ def test_reprocess_adds_a_variant_and_leaves_raw_data_alone(server) -> None:
         for b in store.phone_batches(SID)
     ]
     assert raw_after == raw_before
-    # the variant is run_tracker on the stored raw data with the changed settings
+    # the variant is run_tracker on the stored raw data with the changed settings, smoothed too
     inp = store.session_inputs(SID)
     expect = run_tracker(
-        inp.chunks, inp.fixes, inp.ranges, inp.site, replace(TrackerSettings(), beta_prior=0.6)
+        inp.chunks, inp.fixes, inp.ranges, inp.site, replace(TrackerSettings(), beta_prior=0.6), smooth=True
     )
     got = store.session_output(SID, "beta-060")
     key = lambda p: repr((p.t_ns, p.source, p.x, p.y))  # noqa: E731

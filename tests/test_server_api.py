@@ -137,3 +137,38 @@ def test_healthz_and_metrics(tmp_path):
         for name in ("humantrack_queue_depth", "process_resident_memory_bytes", "humantrack_persons"):
             assert name in text
         assert c.get("/docs").status_code == 200
+
+
+def test_the_smoothed_track_of_a_session_live_and_reprocessed(tmp_path):
+    import numpy as np
+
+    p = phone(seconds_ago=15)
+    with client(tmp_path, track_flush_s=0.0) as c:
+        c.put("/api/v1/site", json=SITE)
+        c.put("/api/v1/persons/alice", json={"device_id": p.device_id, "tag_id": p.tag_id})
+        _walk(c, p, 10)
+        c.app.state.runtime.stop()
+        url = f"/api/v1/sessions/{p.session_id}/track.csv"
+
+        def rows(query: str) -> list[dict[str, str]]:
+            r = c.get(f"{url}?{query}")
+            assert r.status_code == 200, r.text
+            return list(csv.DictReader(io.StringIO(r.text)))
+
+        live = rows("source=smoothed")  # tracked again from the stored raw data, smoothed
+        assert {row["source"] for row in live} == {"smoothed"} and len(live) > 5
+        times = [int(row["time_ns"]) for row in live]
+        assert times == sorted(times)
+        tx, ty, _ = p.truth(np.array(times))
+        err = np.hypot(
+            np.array([float(r["x"]) for r in live]) - tx, np.array([float(r["y"]) for r in live]) - ty
+        )
+        assert err.max() < 2.0  # near the true walker, as the fused track
+        r = c.post(f"/api/v1/sessions/{p.session_id}/reprocess", json={"variant": "again", "settings": {}})
+        assert r.status_code == 201, r.text
+        again = rows("source=smoothed&variant=again")  # kept with the variant
+        assert [row["time_ns"] for row in again] == [row["time_ns"] for row in live]
+        assert [row["x"] for row in again] == [row["x"] for row in live]
+        fused = rows("source=fused&variant=again")  # the same data tracked offline
+        assert {row["source"] for row in fused} == {"fused"}
+        assert [row["time_ns"] for row in fused] == [row["time_ns"] for row in live]  # one per fused pose

@@ -36,6 +36,7 @@ from server.reports.model import (
 from tracker.safety import event_from_omlox, fences_from_site_zones
 from tracker.safety.geometry import FenceError
 from tracker.settings import TrackerSettings
+from tracker.smoother import SMOOTHED
 from tracker.types import TrackerOutput
 from tracker.units import NS_PER_S as NS
 
@@ -147,17 +148,20 @@ class Processed:
     magcal_state: dict[str, Any] | None
 
 
-def process_inputs(inputs: Any, settings: TrackerSettings) -> Processed:
+def process_inputs(inputs: Any, settings: TrackerSettings, smooth: bool = False) -> Processed:
     """Run stored raw data (``server.store.SessionInputs``) through a fresh PersonTracker, offline,
     exactly as :func:`tracker.person.run_tracker` does, with the clock prior the live tracker had
     (``inputs.clock_offset_ns``), keeping the tracker to read its counters and magnetometer
-    calibration (run_tracker returns the output only)."""
+    calibration (run_tracker returns the output only). smooth: the fused poses smoothed as well
+    (source ``smoothed``, :mod:`tracker.smoother`)."""
     from tracker.feeding import feed_offline
     from tracker.person import PersonTracker
 
     off = int(inputs.clock_offset_ns)
-    tr = PersonTracker(settings, inputs.site, off)
+    tr = PersonTracker(settings, inputs.site, off, smooth=smooth)
     out = feed_offline(tr, inputs.chunks, inputs.fixes, inputs.ranges, off)
+    if smooth:
+        out.poses.extend(tr.smoothed())
     counters = tr.snapshot().counters
     return Processed(out, {str(k): int(v) for k, v in counters.items()}, _plain(tr.magcal_state()))
 
@@ -180,15 +184,16 @@ def _plain(v: Any) -> Any:
 def reprocess(store: Any, session_id: str, variant: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     """Run a session's stored raw data through the tracker with ``overrides`` and store it as ``variant``.
 
-    The raw data is only read. Returns a summary (variant, settings, counts). Raises SettingsError for
-    bad overrides, ValueError for a bad variant name, the store's NotFound for an unknown session.
+    The raw data is only read; the variant keeps the smoothed track too (source ``smoothed``).
+    Returns a summary (variant, settings, counts). Raises SettingsError for bad overrides,
+    ValueError for a bad variant name, the store's NotFound for an unknown session.
     """
     if not VARIANT_NAME.match(variant) or variant == LIVE:
         raise ValueError(f"variant: 1-64 letters, digits, '_', '-' or '.', and not {LIVE!r}")
     settings = settings_with(overrides)
     inputs = store.session_inputs(session_id)
     try:
-        res = process_inputs(inputs, settings)
+        res = process_inputs(inputs, settings, smooth=True)
     except (ValueError, TypeError, ArithmeticError, IndexError, KeyError) as e:
         # settings come from the network: a combination the tracker cannot run is the caller's error
         raise TrackerRunError(
@@ -201,7 +206,7 @@ def reprocess(store: Any, session_id: str, variant: str, overrides: Mapping[str,
         "session": session_id,
         "variant": variant,
         "settings": meta["settings"],
-        "poses": len(res.output.poses),
+        "poses": sum(1 for p in res.output.poses if p.source != SMOOTHED),
         "steps": len(res.output.steps),
         "events": len(res.output.events),
         "counters": res.counters,

@@ -12,8 +12,10 @@ from fastapi.responses import Response
 
 from server.auth import ReadAuth
 from server.deps import StoreDep
+from server.reports.from_store import process_inputs
 from server.store import LIVE
 from tracker.formats.track import write_track_csv
+from tracker.settings import TrackerSettings
 from tracker.types import Pose
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
@@ -23,6 +25,9 @@ class Source(StrEnum):
     fused = "fused"
     pdr = "pdr"
     uwb = "uwb"
+    #: The fused track smoothed over the whole session (tracker/smoother.py): each pose also uses
+    #: the data after it; for looking back, not what the live map showed.
+    smoothed = "smoothed"
 
 
 def track_csv(poses: list[Pose]) -> str:
@@ -57,6 +62,11 @@ def track_geojson(session_id: str, source: str, poses: list[Pose]) -> dict[str, 
 
 def _poses(store: StoreDep, session_id: str, source: Source, variant: str) -> list[Pose]:
     out = store.session_output(session_id, variant)
+    if source is Source.smoothed and variant == LIVE:
+        # The live tracker does not smooth: the stored raw data tracked again offline, as the
+        # live tracker did (its clock prior, the default settings), smoothed. A re-processed
+        # variant keeps its own smoothed track.
+        out = process_inputs(store.session_inputs(session_id), TrackerSettings(), smooth=True).output
     # In the site's frame: a stretch tracked before any UWB (trigger 'relative') is left out once
     # fixes placed the rest (TrackerOutput.on_site).
     return sorted(out.on_site(source.value), key=lambda p: p.t_ns)
