@@ -447,3 +447,26 @@ def test_process_inputs_feeds_the_tracker_exactly_as_run_tracker(simulated) -> N
     assert [(e.t_ns, e.event, e.value) for e in mine.events] == [
         (e.t_ns, e.event, e.value) for e in theirs.events
     ]
+
+
+def test_the_report_scores_the_smoothed_track_beside_the_causal_ones(simulated) -> None:
+    """The smoothed track (tracker/smoother.py) in the accuracy tables: run_tracker's own, nearer the
+    truth than the fused track on the paper's first experiment, and in the HTML."""
+    from tracker.person import run_tracker
+
+    rec, data = simulated
+    doc = report_json(data)
+    acc = doc["variants"][0]["accuracy"]
+    out = run_tracker(list(rec.imu.values()), rec.fixes, rec.ranges, rec.site, smooth=True)
+    poses = sorted(out.by_source("smoothed"), key=lambda p: p.t_ns)
+    t = np.array([p.t_ns for p in poses], dtype=np.int64)
+    xy = np.array([[p.x, p.y] for p in poses])
+    truth = rec.truth
+    timed = accuracy.error_stats(
+        accuracy.error_vs_time(t, xy, truth.t_ns, np.column_stack([truth.x, truth.y]))
+    ).as_dict()
+    assert acc["timed"]["smoothed"]["n"] == timed["n"] == len(poses) > 0
+    assert acc["timed"]["smoothed"]["mean"] == pytest.approx(timed["mean"], rel=1e-12)
+    assert acc["timed"]["smoothed"]["mean"] < acc["timed"]["fused"]["mean"]
+    assert "smoothed" not in acc["missing_sources"] and doc["missing"] == []
+    assert "fused, smoothed (offline)" in build_report(data).html

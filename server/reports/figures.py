@@ -30,6 +30,7 @@ SOURCE_STYLE: dict[str, tuple[str, str]] = {
     "fused": ("tab:blue", "PDR+UWB (fused)"),
     "uwb": ("tab:red", "UWB only"),
     "pdr": ("tab:green", "PDR only"),
+    "smoothed": ("tab:purple", "fused, smoothed (offline)"),
 }
 REFERENCE_COLOUR = "black"
 #: Fence fill by kind (as on the live map: danger red, restricted orange, work blue; others green).

@@ -78,11 +78,13 @@ def input_from_recording(
     runs = list(processed or [])
     if not runs:
         for name, overrides in (variants or {"live": {}}).items():
-            runs.append((name, dict(overrides), process_inputs(inputs, settings_with(overrides))))
+            runs.append(
+                (name, dict(overrides), process_inputs(inputs, settings_with(overrides), smooth=True))
+            )
     vs = [
         VariantData(
             name=name,
-            tracks={s: p.output.on_site(s) for s in ("fused", "pdr", "uwb")},
+            tracks={s: p.output.on_site(s) for s in ("fused", "pdr", "uwb", "smoothed")},
             steps=p.output.steps,
             events=p.output.events,
             settings=overrides,

@@ -264,18 +264,21 @@ def load_report_input(
         out = store.session_output(session_id, name)
         meta = store.reference(session_id, VARIANT_META_PREFIX + name)
         note = ""
+        smoothed = out.on_site(SMOOTHED)  # a re-processed variant keeps its own
         if meta is None and recompute_live_state and inputs.chunks:
-            res = process_inputs(inputs, TrackerSettings())
+            res = process_inputs(inputs, TrackerSettings(), smooth=True)
             meta = {"settings": {}, "counters": res.counters, "magcal_state": res.magcal_state}
+            smoothed = res.output.on_site(SMOOTHED)
             note = (
-                "Tracks and events as tracked live; counters and magnetometer calibration from "
-                "re-processing the stored raw data with default settings (the live tracker does not store them)."
+                "Tracks and events as tracked live; counters, magnetometer calibration and the smoothed "
+                "track from re-processing the stored raw data with default settings (the live tracker "
+                "does not keep them)."
             )
         meta = meta or {}
         variants.append(
             VariantData(
                 name=name,
-                tracks={s: out.on_site(s) for s in ("fused", "pdr", "uwb")},
+                tracks={**{s: out.on_site(s) for s in ("fused", "pdr", "uwb")}, SMOOTHED: smoothed},
                 steps=out.steps,
                 events=out.events,
                 settings=meta.get("settings") or {},

@@ -22,6 +22,10 @@ from tracker.types import Pose, Site, StepEvent, TrackerEvent, UwbRanges
 #: Track sources the tracker emits, in the order the report shows them.
 SOURCES: tuple[str, ...] = ("fused", "uwb", "pdr")
 
+#: Every track a variant may hold: the sources, and the fused track smoothed over the session
+#: (tracker/smoother.py; a re-processing's, not the live tracker's), shown where it is given.
+TRACKS: tuple[str, ...] = (*SOURCES, "smoothed")
+
 #: Reference kinds accepted by :class:`Reference`.
 REFERENCE_KINDS: tuple[str, ...] = ("polyline", "points", "track")
 
@@ -228,7 +232,7 @@ class VariantData:
 
     name: 'live' for what the server tracked as data came in, others for re-processing runs.
     settings: the TrackerSettings overrides used ({} = defaults).
-    tracks: source ('fused'|'pdr'|'uwb') -> Track (or list of Pose).
+    tracks: source ('fused'|'pdr'|'uwb', and 'smoothed' where it was made) -> Track (or list of Pose).
     counters: the tracker's counters (imu_samples, uwb_fixes, uwb_gated, mag_rejected, ...).
     magcal_state: the tracker's magcal_state() at the end (None if never calibrated).
     note: where the numbers come from, when it is not obvious (shown in the report).
@@ -244,7 +248,7 @@ class VariantData:
     note: str = ""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "tracks", {s: as_track(self.tracks.get(s)) for s in SOURCES})
+        object.__setattr__(self, "tracks", {s: as_track(self.tracks.get(s)) for s in TRACKS})
         object.__setattr__(self, "steps", tuple(sorted(self.steps, key=lambda s: s.t_end_ns)))
         object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_ns)))
         object.__setattr__(self, "settings", dict(self.settings))

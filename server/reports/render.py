@@ -9,7 +9,7 @@ from typing import Any
 import jinja2
 
 from server.reports import figures
-from server.reports.model import SOURCES
+from server.reports.model import TRACKS
 
 TEMPLATES = Path(__file__).parent / "templates"
 
@@ -62,6 +62,6 @@ def _render(doc: dict[str, Any], figs: Mapping[str, str]) -> str:
     return _ENV.get_template("report.html.j2").render(
         r=doc,
         fig={k: figs.get(k) for k in FIGURE_KEYS},
-        sources=SOURCES,
+        sources=TRACKS,
         source_label={k: v[1] for k, v in figures.SOURCE_STYLE.items()},
     )

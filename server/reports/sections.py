@@ -22,7 +22,7 @@ from server.reports.common import (
     activity_intervals,
     stable_since,
 )
-from server.reports.model import SOURCES, ReportInput, Track, VariantData
+from server.reports.model import SOURCES, TRACKS, ReportInput, Track, VariantData
 from server.reports.settings import ReportSettings
 from tracker import accuracy as scoring
 from tracker.accuracy import path_errors
@@ -121,7 +121,8 @@ def _stops(
 
 
 def accuracy(v: VariantData, data: ReportInput, rs: ReportSettings, t0: int) -> dict[str, Any]:
-    """Errors of the three tracks against the reference (Tables III–IV, Fig. 5, ISO/IEC 18305)."""
+    """Errors of the three tracks, and the smoothed one where it was made, against the reference
+    (Tables III–IV, Fig. 5, ISO/IEC 18305)."""
     ref = data.reference
     if ref is None:
         return {"available": False, "missing": "no reference set for this session: no error figures"}
@@ -138,10 +139,11 @@ def accuracy(v: VariantData, data: ReportInput, rs: ReportSettings, t0: int) -> 
     out["stops_found_by"] = stops_how
     out["at_stops"] = {}
     out["at_end"] = {}
-    for source in SOURCES:
+    for source in TRACKS:
         tr = v.track(source)
         if not len(tr):
-            out["missing_sources"].append(source)
+            if source in SOURCES:  # the smoothed track is there only where a re-processing made it
+                out["missing_sources"].append(source)
             continue
         if ref.kind in ("polyline", "track"):
             path_err = path_errors(tr.xy, ref.xy, rs.path_tolerance_m, rs.polyline_budget)
