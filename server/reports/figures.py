@@ -173,9 +173,10 @@ def _draw_fences(ax: plt.Axes, fences: Sequence[Fence]) -> None:
 def error_vs_time(
     series: Mapping[str, tuple[NDArray[np.float64], NDArray[np.float64]]], fs: FigureSettings
 ) -> bytes:
-    """Error [m] against time [s] per source (the paper's Fig. 5). series: source -> (t_s, err_m)."""
+    """Error [m] against time [s] per source (the paper's Fig. 5; the smoothed track too where it was
+    made). series: source -> (t_s, err_m)."""
     fig, ax = plt.subplots(figsize=fs.wide, layout="constrained")
-    for source in ("fused", "uwb", "pdr"):
+    for source in ("fused", "uwb", "pdr", "smoothed"):
         if source not in series:
             continue
         t, e = series[source]
