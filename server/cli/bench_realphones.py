@@ -506,11 +506,14 @@ def _smooth_cells(row: dict[str, Any], on: bool) -> list[str]:
 
 def run_and_print(arg: str | None, console: Any) -> dict[str, Any]:
     """The bench's real-phone part: figures for the source given (or $HUMANTRACK_REALPHONES),
-    printed on ``console``; says so and skips when there is none."""
+    the smoothed track's beside the fused one's, printed on ``console``; says so and skips when
+    there is none."""
     import sys
 
     fig = realphones_figures(
-        source_from(arg), progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True)
+        source_from(arg),
+        progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True),
+        smoothed=True,
     )
     if "missing" in fig:
         console.print(f"Real phones: skipped ({fig['missing']})")
