@@ -92,6 +92,7 @@ class SmootherLog:
 
 
 def _jacobian(coupling: tuple[float, float] | None) -> NDArray[np.float64]:
+    """Eq. 8's F for a position change (Δx, Δy) m that followed θ: ∂(x, y)/∂θ = (−Δy, Δx); None: I."""
     F = np.eye(3)
     if coupling is not None:
         F[0, 2], F[1, 2] = -coupling[1], coupling[0]
@@ -99,6 +100,7 @@ def _jacobian(coupling: tuple[float, float] | None) -> NDArray[np.float64]:
 
 
 def _wrap(a: float) -> float:
+    """An angle (rad) in [−π, π)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
@@ -125,17 +127,17 @@ def rts(
         Pk, Pa = before_P[k], after_P[k]
         F = _jacobian(coupling[k])
         try:
-            # C = P_k F^T Pa^-1, Pa symmetric: C^T = Pa^-1 F P_k.
+            # C_k = P_k|k F_kᵀ P_k+1|k⁻¹; P_k+1|k symmetric: C_kᵀ = P_k+1|k⁻¹ F_k P_k|k.
             C = np.linalg.solve(Pa, F @ Pk).T
         except np.linalg.LinAlgError:
             xs[k], Ps[k] = before_x[k], Pk
             continue
-        dx = xs[k + 1] - after_x[k]
+        dx = xs[k + 1] - after_x[k]  # x_k+1|N − x_k+1|k
         dx[2] = _wrap(float(dx[2]))
-        x = before_x[k] + C @ dx
+        x = before_x[k] + C @ dx  # x_k|N = x_k|k + C_k (x_k+1|N − x_k+1|k)
         x[2] = _wrap(float(x[2]))
-        P = Pk + C @ (Ps[k + 1] - Pa) @ C.T
-        xs[k], Ps[k] = x, 0.5 * (P + P.T)
+        P = Pk + C @ (Ps[k + 1] - Pa) @ C.T  # P_k|N = P_k|k + C_k (P_k+1|N − P_k+1|k) C_kᵀ
+        xs[k], Ps[k] = x, 0.5 * (P + P.T)  # symmetric in floating point
     return xs, Ps
 
 
