@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from tracker.ekf import wrap
 from tracker.types import Pose
 
 #: The source name of the smoothed poses.
@@ -99,11 +100,6 @@ def _jacobian(coupling: tuple[float, float] | None) -> NDArray[np.float64]:
     return F
 
 
-def _wrap(a: float) -> float:
-    """An angle (rad) in [−π, π)."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def rts(
     before_x: list[NDArray[np.float64]],
     before_P: list[NDArray[np.float64]],
@@ -133,9 +129,9 @@ def rts(
             xs[k], Ps[k] = before_x[k], Pk
             continue
         dx = xs[k + 1] - after_x[k]  # x_k+1|N − x_k+1|k
-        dx[2] = _wrap(float(dx[2]))
+        dx[2] = float(wrap(float(dx[2])))
         x = before_x[k] + C @ dx  # x_k|N = x_k|k + C_k (x_k+1|N − x_k+1|k)
-        x[2] = _wrap(float(x[2]))
+        x[2] = float(wrap(float(x[2])))
         P = Pk + C @ (Ps[k + 1] - Pa) @ C.T  # P_k|N = P_k|k + C_k (P_k+1|N − P_k+1|k) C_kᵀ
         xs[k], Ps[k] = x, 0.5 * (P + P.T)  # symmetric in floating point
     return xs, Ps
