@@ -10,7 +10,6 @@ import math
 from functools import lru_cache
 
 import numpy as np
-import pytest
 
 from loggers import sim
 from tracker.bias import StandstillBias
@@ -277,21 +276,3 @@ def test_the_carrying_mode_is_reported_in_the_events():
     assert set(modes) <= {"in_front", "upright", "sideways", "swinging"} | {
         m for m in modes if str(m).startswith("rotated")
     }
-
-
-def test_stride_axis_closed_form_agrees_with_the_eigendecomposition():
-    rng = np.random.default_rng(3)
-    for _ in range(50):
-        n = 90
-        acc = rng.normal(0, 1.0, (n, 3)) * rng.uniform(0.1, 2.0, 3) + [0.0, 0.0, 9.81]
-        up = np.tile([0.0, 0.0, 1.0], (n, 1))
-        theta = rng.uniform(-0.3, 0.3, n)
-        axis, ratio = stride_axis(acc, up, theta)
-        # the same covariance through numpy's eigh: C = gᵀg / N in the gyro frame
-        h = acc[:, :2]
-        c, s = np.cos(theta), np.sin(theta)
-        g = np.column_stack([c * h[:, 0] - s * h[:, 1], s * h[:, 0] + c * h[:, 1]])
-        g -= g.mean(axis=0)
-        w, v = np.linalg.eigh(g.T @ g / n)
-        assert abs(axis_difference(axis, math.atan2(v[1, 1], v[0, 1]) % math.pi)) < 1e-9
-        assert ratio == pytest.approx(w[1] / w[0], rel=1e-9)

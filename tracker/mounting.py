@@ -49,15 +49,10 @@ def stride_axis(
     c, s = np.cos(theta), np.sin(theta)
     g = stack_columns(c * h[:, 0] - s * h[:, 1], s * h[:, 0] + c * h[:, 1])
     g = g - mean(g)
-    gx, gy = g[:, 0], g[:, 1]
-    n = len(g)
-    a, b, d = float(gx @ gx) / n, float(gx @ gy) / n, float(gy @ gy) / n  # C = gᵀg / N
-    # The 2×2 symmetric eigenproblem in closed form (np.linalg.eigh costs more than the rest of the
-    # stride): λ = (a + d)/2 ± √(((a − d)/2)² + b²), the major axis at ½·atan2(2b, a − d).
-    half, r = 0.5 * (a + d), math.hypot(0.5 * (a - d), b)
-    w0, w1 = half - r, half + r
-    ratio = w1 / w0 if w0 > 1e-12 else float("inf")
-    return (0.5 * math.atan2(2.0 * b, a - d)) % math.pi, ratio
+    C = g.T @ g / len(g)
+    w, v = np.linalg.eigh(C)  # ascending
+    ratio = float(w[1] / w[0]) if w[0] > 1e-12 else float("inf")
+    return math.atan2(float(v[1, 1]), float(v[0, 1])) % math.pi, ratio
 
 
 #: Modes in which the phone is in a hand, not fixed to the body.
