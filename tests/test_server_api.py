@@ -19,6 +19,14 @@ def _walk(c, p, seconds: float) -> None:
         assert c.post("/api/v1/ingest/uwb", json={"fixes": p.fixes(up)}).status_code == 200
 
 
+def _alice_walked(c, p) -> None:
+    """The site, alice with the phone and its tag, a 10 s walk, everything held fed."""
+    c.put("/api/v1/site", json=SITE)
+    c.put("/api/v1/persons/alice", json={"device_id": p.device_id, "tag_id": p.tag_id})
+    _walk(c, p, 10)
+    c.app.state.runtime.stop()
+
+
 def test_person_put_get_and_list_with_latest_pose(tmp_path):
     p = phone(seconds_ago=15)
     with client(tmp_path) as c:
@@ -78,10 +86,7 @@ def test_calibrate_recovers_anchor_geometry_from_ranges(tmp_path):
 def test_sessions_list_detail_track_csv_and_geojson(tmp_path):
     p = phone(seconds_ago=15)
     with client(tmp_path, track_flush_s=0.0) as c:
-        c.put("/api/v1/site", json=SITE)
-        c.put("/api/v1/persons/alice", json={"device_id": p.device_id, "tag_id": p.tag_id})
-        _walk(c, p, 10)
-        c.app.state.runtime.stop()
+        _alice_walked(c, p)
         (s,) = c.get("/api/v1/sessions").json()
         assert s["id"] == p.session_id and s["n_samples"] == 40 * 60 and s["person_id"] == "alice"
         detail = c.get(f"/api/v1/sessions/{p.session_id}").json()
@@ -144,10 +149,7 @@ def test_the_smoothed_track_of_a_session_live_and_reprocessed(tmp_path):
 
     p = phone(seconds_ago=15)
     with client(tmp_path, track_flush_s=0.0) as c:
-        c.put("/api/v1/site", json=SITE)
-        c.put("/api/v1/persons/alice", json={"device_id": p.device_id, "tag_id": p.tag_id})
-        _walk(c, p, 10)
-        c.app.state.runtime.stop()
+        _alice_walked(c, p)
         url = f"/api/v1/sessions/{p.session_id}/track.csv"
 
         def rows(query: str) -> list[dict[str, str]]:
