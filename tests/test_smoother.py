@@ -11,7 +11,7 @@ from loggers import sim
 from server.cli.bench_scenarios import make_scenario
 from tracker.feeding import feed_offline
 from tracker.person import PersonTracker
-from tracker.smoother import SMOOTHED, SmootherLog, rts
+from tracker.smoother import SMOOTHED, SmootherLog, rts, shape_unknown_heading
 from tracker.types import ImuChunk
 
 
@@ -140,3 +140,73 @@ def test_the_log_does_not_change_the_causal_track(sparse_walk):
 def test_smoothed_needs_a_tracker_made_to_smooth():
     with pytest.raises(ValueError, match="smooth=True"):
         PersonTracker().smoothed()
+
+
+def _unknown_heading_log(headings, ds=0.7):
+    """A log of steps walked with the heading unknown (the position diffused, θ turned by the
+    gyroscope), from the origin, the walker's true headings per step; a fix placed the last node.
+    Returns the log and the true positions of the nodes."""
+    log = SmootherLog()
+    true = [np.zeros(2)]
+    x = np.array([0.0, 0.0, headings[0]])
+    for k, th in enumerate(headings):
+        nxt = headings[k + 1] if k + 1 < len(headings) else th
+        after = np.array([x[0], x[1], nxt])
+        P = np.diag([1.0, 1.0, 0.01])
+        log.predicted(x, P, after, P, False, ds)
+        true.append(true[-1] + ds * np.array([np.cos(0.5 * (th + nxt)), np.sin(0.5 * (th + nxt))]))
+        x = after
+    return log, np.array(true)
+
+
+def test_a_stretch_walked_with_the_heading_unknown_follows_the_pdr_between_its_fixes():
+    # ten steps east, then ten north: the fixes at the two ends only
+    headings = [0.0] * 10 + [np.pi / 2] * 10
+    log, true = _unknown_heading_log(headings)
+    n = len(true)
+    xs = [np.array([true[0][0], true[0][1], headings[0]])]
+    xs += [np.array([np.nan, np.nan, headings[min(k, len(headings) - 1)]]) for k in range(1, n - 1)]
+    xs.append(np.array([true[-1][0], true[-1][1], headings[-1]]))
+    Ps = [np.diag([0.1, 0.1, 0.01])] * n
+    moved = shape_unknown_heading(xs, Ps, log, max_sigma=0.3)
+    assert moved == set(range(1, n - 1))
+    got = np.array([x[:2] for x in xs])
+    np.testing.assert_allclose(got, true, atol=1e-9)  # round the corner, not across the diagonal
+    across = true[0] + 0.5 * (true[-1] - true[0])  # where interpolating the two fixes puts node 10
+    assert np.hypot(*(true[10] - across)) > 4.0
+
+
+def test_a_heading_the_smoother_does_not_know_leaves_the_stretch_alone():
+    log, true = _unknown_heading_log([0.0] * 6)
+    xs = [np.array([k * 0.5, 0.0, 0.0]) for k in range(len(true))]
+    before = [x.copy() for x in xs]
+    Ps = [np.diag([0.1, 0.1, 1.0])] * len(true)  # σ_θ 1 rad
+    assert shape_unknown_heading(xs, Ps, log, max_sigma=0.3) == set()
+    np.testing.assert_array_equal(np.array(xs), np.array(before))
+
+
+def test_sparse_fixes_smoothed_walk_the_pdr_before_the_first_heading():
+    """paper_loop with a fix every 10 s from the true path: the stretch before the heading is
+    known walks the PDR's shape instead of cutting between the fixes."""
+    rec = sim.simulate(make_scenario("paper_loop", 0), 0)
+    t = np.arange(rec.truth.t_ns[0], rec.truth.t_ns[-1], 10 * 1_000_000_000)
+    rng = np.random.default_rng(0)
+    from tracker.types import UwbFixes
+
+    fixes = UwbFixes(
+        t,
+        np.interp(t, rec.truth.t_ns, rec.truth.x) + rng.normal(0, 0.3, len(t)),
+        np.interp(t, rec.truth.t_ns, rec.truth.y) + rng.normal(0, 0.3, len(t)),
+        np.zeros(len(t)),
+        np.full(len(t), np.nan),
+    )
+    imu = [c for c in rec.stream(1.0, fixes=False, ranges=False) if isinstance(c, ImuChunk)]
+    tr = PersonTracker(site=rec.site, smooth=True)
+    out = feed_offline(tr, imu, fixes, None, 0)
+    fused = out.by_source("fused")
+    smoothed = tr.smoothed()
+    unknown = np.array([np.isnan(p.heading) for p in fused])
+    assert unknown.sum() > 5
+    e_f, e_s = _errors(rec, fused), _errors(rec, smoothed)
+    assert e_s[unknown].mean() < 0.6 * e_f[unknown].mean()
+    assert e_s.mean() < e_f.mean()

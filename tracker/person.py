@@ -209,7 +209,7 @@ class PersonTracker:
         if self._smooth is None:
             raise ValueError("this tracker was made without smooth=True")
         self._advance()
-        return self._smooth.smoothed_poses(self.fused.x, self.fused.P)
+        return self._smooth.smoothed_poses(self.fused.x, self.fused.P, self.s.heading_path_max_sigma)
 
     def drain(self) -> TrackerOutput:
         """Process what has been fed, and return everything emitted since the last drain.
@@ -448,7 +448,8 @@ class PersonTracker:
             )
         if fused and self._smooth is not None:
             follows = course is None and (f.heading_known or directed)
-            self._smooth.predicted(x_before, P_before, f.x, f.P, follows)
+            diffused = ds if course is None and not f.heading_known and not directed else None
+            self._smooth.predicted(x_before, P_before, f.x, f.P, follows, diffused)
         if fused and f.heading_known and not self._relative:
             if not covered:
                 self._in_hole = True
