@@ -41,7 +41,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from server.cli import bench_realphones as b  # noqa: E402
 from server.cli.bench_data import read_dataset_file  # noqa: E402
-from server.cli.track import track_rows  # noqa: E402
 from tracker.formats import read_phone  # noqa: E402
 from tracker.person import run_tracker  # noqa: E402
 from tracker.settings import TrackerSettings  # noqa: E402
@@ -105,25 +104,11 @@ def score(
     n = len(tf_ns)
     fixes = UwbFixes(tf_ns, fxy[:, 0].copy(), fxy[:, 1].copy(), np.zeros(n), np.full(n, np.nan))
     out = run_tracker(chunks, fixes=fixes, settings=settings, smooth=smoothed)
-    rows = track_rows(out, "fused")
-    if not rows:
+    scores = b.waypoint_errors(out, t_ns, xy, tf_ns, fxy)
+    if scores is None:
         return None
-    tt = np.array([p.t_ns for p in rows], dtype=float)
-    X, Y = np.array([p.x for p in rows]), np.array([p.y for p in rows])
-    sm = track_rows(out, "smoothed")  # empty unless smoothed
-    ts, XS, YS = (np.array([getattr(p, k) for p in sm], dtype=float) for k in ("t_ns", "x", "y"))
-    tfn = tf_ns.astype(float)
-    ef, eu, es = [], [], []
-    for tw, (ex, ny) in zip(t_ns[1:].astype(float), xy[1:], strict=True):
-        if tw < tt[0] or tw > tt[-1]:
-            continue
-        ef.append(math.hypot(np.interp(tw, tt, X) - ex, np.interp(tw, tt, Y) - ny))
-        eu.append(math.hypot(np.interp(tw, tfn, fxy[:, 0]) - ex, np.interp(tw, tfn, fxy[:, 1]) - ny))
-        if len(sm):
-            es.append(math.hypot(np.interp(tw, ts, XS) - ex, np.interp(tw, ts, YS) - ny))
-    if not ef:
-        return None
-    return float(np.mean(eu)), float(np.mean(ef)), float(np.mean(es)) if es else float("nan")
+    fixes_m, fused_m, smoothed_m, _ = scores
+    return fixes_m, fused_m, smoothed_m if smoothed_m is not None else float("nan")
 
 
 def cv_filter(t: np.ndarray, z: np.ndarray, sigma: float, q: float) -> np.ndarray:

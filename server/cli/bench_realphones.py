@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from server.cli.bench_data import read_dataset_file
-from tracker.types import ImuChunk, TrackerOutput, UwbFixes
+from tracker.types import ImuChunk, Pose, TrackerOutput, UwbFixes
 
 #: Environment variable naming the git directory (or folder) of the IPIN 2023 Track 3 logfiles.
 ENV_VAR = "HUMANTRACK_REALPHONES"
@@ -267,7 +267,6 @@ def run_walk(
     (:func:`scale_gyroscope`); drop: the share of the fixes lost at random (:func:`fix_drops`;
     the fixes alone are interpolated across them); smoothed: the smoothed track scored as well
     (:mod:`tracker.smoother`, ``humantrack track --source smoothed``)."""
-    from server.cli.track import track_rows
     from tracker.formats import read_phone
     from tracker.person import run_tracker
 
@@ -302,43 +301,53 @@ def run_walk(
     if gyro_scale != 1.0:
         chunks = scale_gyroscope(chunks, gyro_scale)
     out = run_tracker(chunks, fixes=fixes, settings=settings, smooth=smoothed)
-    rows = track_rows(out, "fused")
-    if not rows:
+    scores = waypoint_errors(out, np.array([r.t_ns for r in refs]), xy, tf_true, fxy)
+    if scores is None:
         return None
-    tt = np.array([p.t_ns for p in rows], dtype=float)
-    X = np.array([p.x for p in rows])
-    Y = np.array([p.y for p in rows])
-    sm = track_rows(out, "smoothed")  # empty unless smoothed
-    ts, XS, YS = (np.array([getattr(p, k) for p in sm], dtype=float) for k in ("t_ns", "x", "y"))
-    ef, eu, es = [], [], []
-    tfn = tf_true.astype(float)
-    for r, (ex, ny) in zip(refs[1:], xy[1:], strict=True):
-        tn = float(r.t_ns)
-        if tn < tt[0] or tn > tt[-1]:
-            continue
-        ef.append(math.hypot(np.interp(tn, tt, X) - ex, np.interp(tn, tt, Y) - ny))
-        eu.append(math.hypot(np.interp(tn, tfn, fxy[:, 0]) - ex, np.interp(tn, tfn, fxy[:, 1]) - ny))
-        if len(sm):
-            es.append(math.hypot(np.interp(tn, ts, XS) - ex, np.interp(tn, ts, YS) - ny))
-    if not ef:
-        return None
+    fixes_m, fused_m, smoothed_m, n_waypoints = scores
     nis_mean, nis_band, gated = nis_figures(out)
     counts: dict[str, int] = {}
     for e in out.events:
         if e.event in ("reinit", "guard", "mount", "clock_found"):
             key = e.event if e.event == "clock_found" else f"{e.event}:{e.value}"
             counts[key] = counts.get(key, 0) + 1
-    return WalkResult(
-        walk,
-        float(np.mean(eu)),
-        float(np.mean(ef)),
-        len(ef),
-        nis_mean,
-        nis_band,
-        gated,
-        counts,
-        float(np.mean(es)) if es else None,
-    )
+    return WalkResult(walk, fixes_m, fused_m, n_waypoints, nis_mean, nis_band, gated, counts, smoothed_m)
+
+
+def waypoint_errors(
+    out: TrackerOutput,
+    t_ns: NDArray[np.int64],
+    xy: NDArray[np.float64],
+    tf_ns: NDArray[np.int64],
+    fxy: NDArray[np.float64],
+) -> tuple[float, float, float | None, int] | None:
+    """The protocol's scores of one walk: mean errors (m) at the waypoints but the first (times
+    t_ns (N,) ns, xy (N, 2) m) that fall within the fused track's span, of the fixes alone (times
+    tf_ns (M,) ns, fxy (M, 2) m, interpolated in time), the fused track and the smoothed one
+    (None when ``out`` has none), and the number of waypoints scored. None: no fused rows, or
+    no waypoint within them. Each track is interpolated in time at the waypoints."""
+    from server.cli.track import track_rows
+
+    rows = track_rows(out, "fused")  # in time order
+    if not rows:
+        return None
+    tw = np.asarray(t_ns[1:], dtype=float)
+    keep = (tw >= rows[0].t_ns) & (tw <= rows[-1].t_ns)
+    if not keep.any():
+        return None
+    tw, wxy = tw[keep], np.asarray(xy[1:])[keep]
+
+    def mean_error(t: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[np.float64]) -> float:
+        return float(np.mean(np.hypot(np.interp(tw, t, x) - wxy[:, 0], np.interp(tw, t, y) - wxy[:, 1])))
+
+    def of(poses: Sequence[Pose]) -> float:
+        return mean_error(
+            *(np.array([getattr(p, k) for p in poses], dtype=float) for k in ("t_ns", "x", "y"))
+        )
+
+    smoothed = track_rows(out, "smoothed")
+    fixes = mean_error(np.asarray(tf_ns, dtype=float), fxy[:, 0], fxy[:, 1])
+    return fixes, of(rows), of(smoothed) if smoothed else None, int(keep.sum())
 
 
 def realphones_figures(
