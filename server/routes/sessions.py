@@ -61,12 +61,13 @@ def track_geojson(session_id: str, source: str, poses: list[Pose]) -> dict[str, 
 
 
 def _poses(store: StoreDep, session_id: str, source: Source, variant: str) -> list[Pose]:
-    out = store.session_output(session_id, variant)
     if source is Source.smoothed and variant == LIVE:
         # The live tracker does not smooth: the stored raw data tracked again offline, as the
         # live tracker did (its clock prior, the default settings), smoothed. A re-processed
         # variant keeps its own smoothed track.
         out = process_inputs(store.session_inputs(session_id), TrackerSettings(), smooth=True).output
+    else:
+        out = store.session_output(session_id, variant)
     # In the site's frame: a stretch tracked before any UWB (trigger 'relative') is left out once
     # fixes placed the rest (TrackerOutput.on_site).
     return sorted(out.on_site(source.value), key=lambda p: p.t_ns)
